@@ -1,0 +1,52 @@
+"""Build for colcon (ament_python) and pip alike."""
+from glob import glob
+
+from setuptools import find_packages, setup
+
+package_name = "vistracker_ros"
+
+setup(
+    name=package_name,
+    version="0.1.0",
+    packages=find_packages(exclude=["test", "test.*"]),
+    data_files=[
+        ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
+        ("share/" + package_name, ["package.xml"]),
+        ("share/" + package_name + "/config", glob("config/*")),
+    ],
+    python_requires=">=3.10",
+    install_requires=[
+        "ros-jazzy-rclpy",
+        "ros-jazzy-common-interfaces",
+        "ros-jazzy-rmw-fastrtps-cpp",
+        # The CPU build lies on this machine's disk; any other spec pulls CUDA.
+        "torch==2.13.0",
+        "numpy",
+        "scipy",
+        "opencv-python-headless",
+        "trimesh",
+        # Boolean unions make the object templates closed surfaces.
+        "manifold3d",
+        # trimesh needs it for closest-point queries.
+        "rtree",
+        "anny",
+        "roma",
+        "pyyaml",
+        "rosbags",
+    ],
+    extras_require={
+        "smpl": ["smplx"],
+        "test": ["pytest", "pytest-timeout"],
+        "render": ["moderngl"],
+    },
+    zip_safe=True,
+    maintainer="vistracker_ros developers",
+    maintainer_email="vistracker@example.org",
+    description="Visibility-aware human-object interaction tracking (VisTracker) for ROS 2.",
+    license="Apache-2.0",
+    entry_points={
+        "console_scripts": [
+            "vistracker = vistracker_ros.cli.main:main",
+        ],
+    },
+)

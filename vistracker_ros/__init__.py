@@ -1,0 +1,1 @@
+"""vistracker_ros: visibility-aware human-object interaction tracking for ROS 2."""

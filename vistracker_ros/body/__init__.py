@@ -1,0 +1,40 @@
+"""Body models behind one interface: Anny (default, two resolutions) and SMPL via smplx."""
+from __future__ import annotations
+
+from vistracker_ros.body.layouts import BANK, LAYOUTS, MAIN_JOINTS, layout_names
+from vistracker_ros.body.model import BodyModel, BodyModelError, BodyOutput, BodyParams
+from vistracker_ros.body.parts import PART_NAMES
+
+__all__ = [
+    "BANK",
+    "LAYOUTS",
+    "MAIN_JOINTS",
+    "PART_NAMES",
+    "BodyModel",
+    "BodyModelError",
+    "BodyOutput",
+    "BodyParams",
+    "create_body_model",
+    "layout_names",
+]
+
+
+def create_body_model(name: str = "anny", resolution: str = "full", model_path: str | None = None) -> BodyModel:
+    """Build a body model by name.
+
+    Args:
+        name: ``"anny"`` or ``"smpl"`` (SMPL files are the user's own, see ``model_path``).
+        resolution: Anny only, ``"full"`` or ``"fitting"``.
+        model_path: SMPL only, the model file (.pkl/.npz) or its folder.
+    """
+    if name == "anny":
+        from vistracker_ros.body.anny_body import AnnyBody
+
+        return AnnyBody(resolution)
+    if name == "smpl":
+        from vistracker_ros.body.smpl_body import SMPLBody
+
+        if model_path is None:
+            raise BodyModelError("body model 'smpl' needs model_path: the SMPL file of your licence")
+        return SMPLBody(model_path)
+    raise BodyModelError(f"unknown body model {name!r}; known: anny, smpl")

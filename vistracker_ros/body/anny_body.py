@@ -1,0 +1,187 @@
+"""Anny (NAVER, Apache-2.0, MakeHuman CC0 assets) behind the BodyModel interface.
+
+Two resolutions share one skeleton and one parameter vector: ``full`` (13 718 vertices)
+for outputs and evaluation, ``fitting`` (the ``notoes_collapse10pc`` topology, 1 229
+vertices) for fitting losses. Anny's keypoint regressor exists for the full topology only;
+the fitting model takes its weights through a barycentric transfer onto its own surface.
+"""
+from __future__ import annotations
+
+import functools
+import os
+
+import numpy as np
+import roma
+import torch
+import trimesh
+
+from vistracker_ros.body.layouts import BANK, MAIN_JOINTS
+from vistracker_ros.body.model import BodyModel, BodyModelError, BodyOutput, BodyParams
+from vistracker_ros.body.parts import PART_NAMES, anny_bone_part
+
+__all__ = ["AnnyBody", "TOPOLOGIES"]
+
+TOPOLOGIES = {"full": "anny", "fitting": "notoes_collapse10pc"}
+
+# MAIN_JOINTS → Anny bones. Anny's five spine bones run spine05 (lowest) to spine01.
+_JOINT_BONES = {
+    "left_hip": "upperleg01.L", "right_hip": "upperleg01.R", "spine1": "spine05",
+    "left_knee": "lowerleg01.L", "right_knee": "lowerleg01.R", "spine2": "spine03",
+    "left_ankle": "foot.L", "right_ankle": "foot.R", "spine3": "spine01", "neck": "neck01",
+    "left_collar": "clavicle.L", "right_collar": "clavicle.R", "head": "head",
+    "left_shoulder": "upperarm01.L", "right_shoulder": "upperarm01.R",
+    "left_elbow": "lowerarm01.L", "right_elbow": "lowerarm01.R",
+    "left_wrist": "wrist.L", "right_wrist": "wrist.R",
+}
+
+# Anny is z up, facing −y (Blender); the canonical body frame is y up, facing +z.
+_ANNY_TO_CANONICAL = torch.tensor([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]])
+
+
+@functools.lru_cache(maxsize=None)
+def _anny(topology: str):
+    import anny  # deferred: importing warp and anny costs seconds
+
+    try:
+        return anny.Anny(topology=topology, skinning_method="lbs").to(torch.float32)
+    except Exception as exc:
+        raise BodyModelError(
+            f"cannot build the Anny '{topology}' topology (cache: {os.environ.get('ANNY_CACHE_DIR', '~/.cache/anny')}): {exc}"
+        ) from exc
+
+
+def _nearest_vertex(vertices: np.ndarray, point: np.ndarray, mask: np.ndarray | None = None) -> int:
+    d = np.linalg.norm(vertices - point, axis=1)
+    if mask is not None:
+        d = np.where(mask, d, np.inf)
+    return int(np.argmin(d))
+
+
+@functools.lru_cache(maxsize=None)
+def _full_keypoint_bank() -> np.ndarray:
+    """(K_bank, V_full) regression weights of the BANK keypoints on the full topology.
+
+    The COCO-WholeBody body and foot points come from Anny's own regressor; MediaPipe's
+    eye corners, mouth corners and hand points, which it lacks, are single vertices picked
+    on the rest mesh next to anatomical landmarks.
+    """
+    import anny
+
+    model = _anny(TOPOLOGIES["full"])
+    coco = anny.KeypointsRegressor.coco(model)
+    bank = np.zeros((len(BANK), len(model.template_vertices)), np.float32)
+    for k, name in enumerate(BANK):
+        if name in coco.labels:
+            bank[k] = coco.regression_weights[coco.labels.index(name)].numpy()
+    with torch.no_grad():
+        rest = model()
+    verts = rest["rest_vertices"][0].numpy()
+    heads = rest["rest_bone_heads"][0].numpy()
+    kp = {name: bank[k] @ verts for k, name in enumerate(BANK) if bank[k].any()}
+    parts = _vertex_parts(model)
+    head_mask = parts == PART_NAMES.index("head")
+    picks = {
+        # Anny frame: x to the body's left, z up, the face towards −y.
+        "left_eye_inner": (kp["left_eye"] - [0.014, 0, 0], head_mask),
+        "left_eye_outer": (kp["left_eye"] + [0.014, 0, 0], head_mask),
+        "right_eye_inner": (kp["right_eye"] + [0.014, 0, 0], head_mask),
+        "right_eye_outer": (kp["right_eye"] - [0.014, 0, 0], head_mask),
+        "mouth_left": (kp["nose"] + [0.024, 0.0, -0.05], head_mask),
+        "mouth_right": (kp["nose"] + [-0.024, 0.0, -0.05], head_mask),
+    }
+    bones = model.bone_labels
+    for side, prefix in (("L", "left"), ("R", "right")):
+        hand = parts == PART_NAMES.index(f"{prefix}_forearm")
+        picks[f"{prefix}_pinky"] = (heads[bones.index(f"finger5-1.{side}")], hand)
+        picks[f"{prefix}_index"] = (heads[bones.index(f"finger2-1.{side}")], hand)
+        picks[f"{prefix}_thumb"] = (heads[bones.index(f"finger1-3.{side}")], hand)
+    for name, (point, mask) in picks.items():
+        bank[BANK.index(name), _nearest_vertex(verts, np.asarray(point), mask)] = 1.0
+    return bank
+
+
+def _vertex_parts(model) -> np.ndarray:
+    """(V,) index into PART_NAMES of the bone that skins each vertex most."""
+    weights = model.vertex_bone_weights.numpy()
+    bones = model.vertex_bone_indices.numpy()
+    dominant = bones[np.arange(len(bones)), np.argmax(weights, axis=1)]
+    bone_part = np.array([PART_NAMES.index(anny_bone_part(b)) for b in model.bone_labels])
+    return bone_part[dominant]
+
+
+def _transfer_to(bank_full: np.ndarray, topology: str) -> np.ndarray:
+    """Move full-topology regression weights onto another topology by barycentric transfer.
+
+    Each full vertex with a non-zero weight is replaced by its closest point on the other
+    topology's rest surface, written in that triangle's barycentric coordinates.
+    """
+    full = _anny(TOPOLOGIES["full"])
+    other = _anny(topology)
+    with torch.no_grad():
+        full_rest = full()["rest_vertices"][0].numpy()
+        other_rest = other()["rest_vertices"][0].numpy()
+    faces = other.get_triangular_faces().numpy()
+    used = np.flatnonzero(np.abs(bank_full).sum(axis=0) > 0)
+    surface = trimesh.Trimesh(other_rest, faces, process=False)
+    closest, _, tri = trimesh.proximity.closest_point(surface, full_rest[used])
+    bary = trimesh.triangles.points_to_barycentric(other_rest[faces[tri]], closest)
+    out = np.zeros((bank_full.shape[0], len(other_rest)), np.float32)
+    for j in range(3):
+        np.add.at(out.T, faces[tri, j], (bary[:, j:j + 1] * bank_full[:, used].T).astype(np.float32))
+    return out
+
+
+class AnnyBody(BodyModel):
+    """Anny with the parameters of BodyParams.
+
+    Args:
+        resolution: ``"full"`` or ``"fitting"`` (see TOPOLOGIES).
+    """
+
+    name = "anny"
+
+    def __init__(self, resolution: str = "full") -> None:
+        super().__init__()
+        if resolution not in TOPOLOGIES:
+            raise BodyModelError(f"unknown Anny resolution {resolution!r}; known: {', '.join(TOPOLOGIES)}")
+        self.resolution = resolution
+        self.model = _anny(TOPOLOGIES[resolution])
+        self.phenotype_labels = tuple(self.model.phenotype_labels)
+        self.shape_dim = len(self.phenotype_labels)
+        bones = list(self.model.bone_labels)
+        self.register_buffer("_joint_bones", torch.tensor([bones.index(_JOINT_BONES[j]) for j in MAIN_JOINTS]))
+        self._root_bone = bones.index("root")
+        self._num_bones = len(bones)
+        bank = _full_keypoint_bank()
+        if resolution != "full":
+            bank = _transfer_to(bank, TOPOLOGIES[resolution])
+        self.register_buffer("_bank", torch.from_numpy(bank))
+        self.register_buffer("_faces", self.model.get_triangular_faces().to(torch.int64))
+        self.register_buffer("_parts", torch.from_numpy(_vertex_parts(self.model)).to(torch.int64))
+
+    @property
+    def faces(self) -> torch.Tensor:
+        return self._faces
+
+    @property
+    def vertex_parts(self) -> torch.Tensor:
+        return self._parts
+
+    @property
+    def default_shape(self) -> torch.Tensor:
+        return torch.full((self.shape_dim,), 0.5)
+
+    def forward(self, params: BodyParams) -> BodyOutput:
+        self.check_params(params)
+        b = params.batch_size
+        root = roma.rotvec_to_rotmat(params.global_orient) @ _ANNY_TO_CANONICAL.to(params.transl)
+        pose = torch.eye(4, dtype=params.transl.dtype).repeat(b, self._num_bones, 1, 1)
+        pose[:, self._root_bone, :3, :3] = root
+        pose[:, self._root_bone, :3, 3] = params.transl
+        pose[:, self._joint_bones, :3, :3] = roma.rotvec_to_rotmat(params.body_pose)
+        out = self.model(pose_parameters=pose, phenotype_kwargs=params.shape)
+        vertices = out["vertices"]
+        heads = out["bone_poses"][:, :, :3, 3]
+        joints = torch.cat([heads[:, self._root_bone:self._root_bone + 1], heads[:, self._joint_bones]], dim=1)
+        bank = torch.einsum("kv,bvd->bkd", self._bank, vertices)
+        return BodyOutput(vertices=vertices, joints=joints, keypoint_bank=bank)

@@ -1,0 +1,81 @@
+"""2D keypoint layouts (COCO-17, OpenPose BODY_25, MediaPipe-33) and the joint set.
+
+Every body model regresses one bank of named surface keypoints; a layout is a list of
+bank entries, or of midpoints of two entries (OpenPose's neck and mid-hip).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["MAIN_JOINTS", "LAYOUTS", "BANK", "layout_matrix", "layout_names"]
+
+# The posed joints, SMPL's body joints without the toes and the hand ends (held at rest).
+MAIN_JOINTS: tuple[str, ...] = (
+    "left_hip", "right_hip", "spine1", "left_knee", "right_knee", "spine2",
+    "left_ankle", "right_ankle", "spine3", "neck", "left_collar", "right_collar", "head",
+    "left_shoulder", "right_shoulder", "left_elbow", "right_elbow", "left_wrist", "right_wrist",
+)
+
+# The keypoint bank every body model provides, in this order.
+BANK: tuple[str, ...] = (
+    "nose", "left_eye", "right_eye", "left_ear", "right_ear",
+    "left_shoulder", "right_shoulder", "left_elbow", "right_elbow", "left_wrist", "right_wrist",
+    "left_hip", "right_hip", "left_knee", "right_knee", "left_ankle", "right_ankle",
+    "left_big_toe", "right_big_toe", "left_small_toe", "right_small_toe", "left_heel", "right_heel",
+    "left_eye_inner", "left_eye_outer", "right_eye_inner", "right_eye_outer",
+    "mouth_left", "mouth_right",
+    "left_pinky", "right_pinky", "left_index", "right_index", "left_thumb", "right_thumb",
+)
+
+_COCO17 = BANK[:17]
+
+_BODY25 = (
+    "nose", ("left_shoulder", "right_shoulder"), "right_shoulder", "right_elbow", "right_wrist",
+    "left_shoulder", "left_elbow", "left_wrist", ("left_hip", "right_hip"), "right_hip", "right_knee",
+    "right_ankle", "left_hip", "left_knee", "left_ankle", "right_eye", "left_eye", "right_ear",
+    "left_ear", "left_big_toe", "left_small_toe", "left_heel", "right_big_toe", "right_small_toe",
+    "right_heel",
+)
+
+_MEDIAPIPE33 = (
+    "nose", "left_eye_inner", "left_eye", "left_eye_outer", "right_eye_inner", "right_eye",
+    "right_eye_outer", "left_ear", "right_ear", "mouth_left", "mouth_right", "left_shoulder",
+    "right_shoulder", "left_elbow", "right_elbow", "left_wrist", "right_wrist", "left_pinky",
+    "right_pinky", "left_index", "right_index", "left_thumb", "right_thumb", "left_hip", "right_hip",
+    "left_knee", "right_knee", "left_ankle", "right_ankle", "left_heel", "right_heel",
+    "left_big_toe", "right_big_toe",
+)
+
+LAYOUTS: dict[str, tuple] = {"coco17": _COCO17, "body25": _BODY25, "mediapipe33": _MEDIAPIPE33}
+
+_BODY25_NAMES = (
+    "nose", "neck", "right_shoulder", "right_elbow", "right_wrist", "left_shoulder", "left_elbow",
+    "left_wrist", "mid_hip", "right_hip", "right_knee", "right_ankle", "left_hip", "left_knee",
+    "left_ankle", "right_eye", "left_eye", "right_ear", "left_ear", "left_big_toe", "left_small_toe",
+    "left_heel", "right_big_toe", "right_small_toe", "right_heel",
+)
+_MEDIAPIPE33_NAMES = _MEDIAPIPE33[:31] + ("left_foot_index", "right_foot_index")
+
+
+def layout_names(layout: str) -> tuple[str, ...]:
+    """The keypoint names of a layout in its own order and spelling."""
+    if layout == "body25":
+        return _BODY25_NAMES
+    if layout == "mediapipe33":
+        return _MEDIAPIPE33_NAMES
+    if layout == "coco17":
+        return _COCO17
+    raise KeyError(f"unknown keypoint layout {layout!r}; known: {', '.join(LAYOUTS)}")
+
+
+def layout_matrix(layout: str) -> np.ndarray:
+    """(K_layout, K_bank) float32 weights that turn bank keypoints into the layout's."""
+    if layout not in LAYOUTS:
+        raise KeyError(f"unknown keypoint layout {layout!r}; known: {', '.join(LAYOUTS)}")
+    entries = LAYOUTS[layout]
+    out = np.zeros((len(entries), len(BANK)), np.float32)
+    for k, entry in enumerate(entries):
+        names = entry if isinstance(entry, tuple) else (entry,)
+        for name in names:
+            out[k, BANK.index(name)] += 1.0 / len(names)
+    return out

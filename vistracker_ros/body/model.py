@@ -1,0 +1,156 @@
+"""The body-model interface every stage uses.
+
+A body model maps parameters to a mesh in the camera frame (OpenCV optical axes, metres):
+
+    v_cam = R(global_orient) · v_body(body_pose, shape) + transl
+
+where ``v_body`` is the posed body in its canonical frame (y up, facing +z, left side at
++x, as SMPL) with the root joint (mid-hip) at the origin, so ``transl`` is the camera-frame
+position of the root joint.
+"""
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from dataclasses import dataclass, fields
+
+import numpy as np
+import torch
+
+from vistracker_ros.body.layouts import BANK, MAIN_JOINTS, layout_matrix
+from vistracker_ros.body.parts import PART_NAMES
+
+__all__ = ["BodyModel", "BodyModelError", "BodyOutput", "BodyParams"]
+
+
+class BodyModelError(ValueError):
+    """A body model that cannot be built, or parameters it cannot take."""
+
+
+@dataclass
+class BodyParams:
+    """Body parameters of a batch of B bodies (float32 tensors).
+
+    Attributes:
+        global_orient: (B, 3) axis-angle of the root in the camera frame, radians.
+        body_pose: (B, J, 3) axis-angle of the MAIN_JOINTS in their parents' frames.
+        transl: (B, 3) camera-frame root-joint position, metres.
+        shape: (B, S) shape coefficients (Anny: 6 phenotypes in [0, 1]; SMPL: betas).
+    """
+
+    global_orient: torch.Tensor
+    body_pose: torch.Tensor
+    transl: torch.Tensor
+    shape: torch.Tensor
+
+    @property
+    def batch_size(self) -> int:
+        return int(self.transl.shape[0])
+
+    def detach(self) -> "BodyParams":
+        return BodyParams(**{f.name: getattr(self, f.name).detach() for f in fields(self)})
+
+    def __getitem__(self, index) -> "BodyParams":
+        return BodyParams(**{f.name: getattr(self, f.name)[index] for f in fields(self)})
+
+    @staticmethod
+    def cat(items: list["BodyParams"]) -> "BodyParams":
+        return BodyParams(**{f.name: torch.cat([getattr(p, f.name) for p in items]) for f in fields(BodyParams)})
+
+    def numpy(self) -> dict[str, np.ndarray]:
+        return {f.name: getattr(self, f.name).detach().cpu().numpy() for f in fields(self)}
+
+    @staticmethod
+    def from_numpy(arrays: dict[str, np.ndarray]) -> "BodyParams":
+        return BodyParams(**{f.name: torch.as_tensor(np.asarray(arrays[f.name]), dtype=torch.float32)
+                             for f in fields(BodyParams)})
+
+
+@dataclass
+class BodyOutput:
+    """Posed bodies in the camera frame.
+
+    Attributes:
+        vertices: (B, V, 3) metres.
+        joints: (B, 1 + J, 3) root then MAIN_JOINTS positions, metres.
+        keypoint_bank: (B, K_bank, 3) the BANK surface keypoints, metres.
+    """
+
+    vertices: torch.Tensor
+    joints: torch.Tensor
+    keypoint_bank: torch.Tensor
+
+
+class BodyModel(ABC, torch.nn.Module):
+    """Interface of a body model (Anny, SMPL, …).
+
+    Subclasses set ``name``, ``shape_dim``, ``default_shape``, ``faces`` (F, 3),
+    ``vertex_parts`` (V,) part indices into PART_NAMES, and implement ``forward``.
+    """
+
+    name: str
+    shape_dim: int
+    joint_names: tuple[str, ...] = MAIN_JOINTS
+
+    def __init__(self) -> None:
+        super().__init__()
+        self._layouts: dict[str, torch.Tensor] = {}
+
+    @property
+    def num_joints(self) -> int:
+        return len(self.joint_names)
+
+    @property
+    @abstractmethod
+    def faces(self) -> torch.Tensor:
+        """(F, 3) int64 triangle indices."""
+
+    @property
+    @abstractmethod
+    def vertex_parts(self) -> torch.Tensor:
+        """(V,) int64 index into PART_NAMES of each vertex's body part."""
+
+    @property
+    @abstractmethod
+    def default_shape(self) -> torch.Tensor:
+        """(S,) the mean shape."""
+
+    @abstractmethod
+    def forward(self, params: BodyParams) -> BodyOutput:
+        """Pose a batch of bodies."""
+
+    def keypoints(self, output: BodyOutput, layout: str) -> torch.Tensor:
+        """(B, K, 3) keypoints of a layout ('coco17', 'body25', 'mediapipe33'), metres."""
+        if layout not in self._layouts:
+            self._layouts[layout] = torch.from_numpy(layout_matrix(layout))
+        weights = self._layouts[layout].to(output.keypoint_bank)
+        return torch.einsum("kb,nbd->nkd", weights, output.keypoint_bank)
+
+    def rest_params(self, batch_size: int = 1) -> BodyParams:
+        """Mean shape, rest pose, identity orientation, at the origin."""
+        return BodyParams(
+            global_orient=torch.zeros(batch_size, 3),
+            body_pose=torch.zeros(batch_size, self.num_joints, 3),
+            transl=torch.zeros(batch_size, 3),
+            shape=self.default_shape.expand(batch_size, -1).clone(),
+        )
+
+    def check_params(self, params: BodyParams) -> None:
+        b = params.batch_size
+        expected = {
+            "global_orient": (b, 3),
+            "body_pose": (b, self.num_joints, 3),
+            "transl": (b, 3),
+            "shape": (b, self.shape_dim),
+        }
+        for key, shape in expected.items():
+            got = tuple(getattr(params, key).shape)
+            if got != shape:
+                raise BodyModelError(f"{self.name}: {key} has shape {got}, expected {shape}")
+
+    @staticmethod
+    def part_names() -> tuple[str, ...]:
+        return PART_NAMES
+
+    @staticmethod
+    def bank_names() -> tuple[str, ...]:
+        return BANK

@@ -1,0 +1,89 @@
+"""`vistracker demo`: the main job end to end on a small sequence.
+
+Today the tracking stages are still being built, so the demo poses the body and object
+models along a scripted interaction, draws them over the frames and scores with the
+paper's protocol (a) the ground truth against itself and (b) a copy corrupted with known
+noise and depth drift, whose errors are what the protocol must expose. It grows into the
+full pipeline as the stages land.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import cv2
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from vistracker_ros.body import BodyParams, create_body_model
+from vistracker_ros.data import scripted_carry
+from vistracker_ros.evaluation import evaluate, format_table
+from vistracker_ros.geometry import KINECT_K1
+from vistracker_ros.objects import load_template
+from vistracker_ros.results import FrameResult, Results, save_results
+from vistracker_ros.visualization import MeshLayer, draw_meshes
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser("demo", help="run the main job end to end on a small sequence", description=__doc__)
+    p.add_argument("--out", type=Path, default=Path("vistracker_demo"), help="output folder")
+    p.add_argument("--object", default="basketball", help="object category or mesh file")
+    p.add_argument("--frames", type=int, default=60)
+    p.add_argument("--seed", type=int, default=0)
+
+
+def corrupt(gt: Results, seed: int, noise_m: float = 0.02, drift_m_per_s: float = 0.10,
+            rot_noise_deg: float = 5.0) -> Results:
+    """A copy with Gaussian translation noise, a depth drift and object rotation noise."""
+    rng = np.random.default_rng(seed)
+    out = Results(body_model=gt.body_model, object_category=gt.object_category,
+                  object_template=gt.object_template, fps=gt.fps)
+    for f in gt.frames:
+        shift = rng.normal(0, noise_m, 3) + np.array([0.0, 0.0, drift_m_per_s * f.stamp])
+        body = dict(f.body, transl=f.body["transl"] + shift)
+        dr = Rotation.from_rotvec(np.radians(rot_noise_deg) * rng.normal(0, 1, 3) / np.sqrt(3))
+        out.frames.append(FrameResult(
+            name=f.name, stamp_ns=f.stamp_ns, body=body,
+            object_rotation=(dr * Rotation.from_matrix(f.object_rotation)).as_matrix(),
+            object_translation=f.object_translation + shift, object_visibility=f.object_visibility,
+        ))
+    return out
+
+
+def _render(results: Results, model, template, intrinsics, index: int) -> np.ndarray:
+    frame = results.frames[index]
+    h, w = intrinsics.height, intrinsics.width
+    background = np.tile(np.linspace(90, 170, h, dtype=np.uint8)[:, None, None], (1, w, 3))
+    params = BodyParams.from_numpy({k: v[None] for k, v in frame.body.items()})
+    verts = model(params).vertices[0].detach().numpy()
+    layers = [
+        MeshLayer(verts, model.faces.numpy(), (200, 170, 140)),
+        MeshLayer(template.posed(frame.object_rotation, frame.object_translation), template.faces, (40, 120, 230)),
+    ]
+    return draw_meshes(background, layers, intrinsics)
+
+
+def run(args: argparse.Namespace) -> int:
+    args.out.mkdir(parents=True, exist_ok=True)
+    model = create_body_model("anny", "full")
+    template = load_template(args.object)
+    intrinsics = KINECT_K1.scaled(640, 480)
+    gt = scripted_carry(model, template, frames=args.frames, seed=args.seed)
+    noisy = corrupt(gt, seed=args.seed + 1)
+    save_results(gt, args.out / "gt.json")
+    save_results(noisy, args.out / "corrupted.json")
+    print("The tracking stages are not built yet: scoring the ground truth against itself and a copy\n"
+          "with 2 cm noise, 10 cm/s depth drift and 5 deg object-rotation noise.\n")
+    metrics = {}
+    for label, pred in (("ground truth", gt), ("corrupted", noisy)):
+        report = evaluate(pred, gt, window_seconds=10.0)
+        print(format_table(report, method=label) + "\n")
+        metrics[label] = report.metrics
+    (args.out / "metrics.json").write_text(json.dumps(metrics, indent=1))
+    mid = len(gt.frames) // 2
+    panel = np.concatenate([_render(gt, model, template, intrinsics, mid),
+                            _render(noisy, model, template, intrinsics, mid)], axis=1)
+    cv2.imwrite(str(args.out / "overlay.png"), panel)
+    print(f"wrote {args.out}/gt.json, corrupted.json, metrics.json and overlay.png (left: ground truth, right: corrupted)")
+    return 0

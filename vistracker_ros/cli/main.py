@@ -1,0 +1,56 @@
+"""The `vistracker` command: one subcommand per job a user runs."""
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+
+from vistracker_ros.cli import demo_cmd, eval_cmd, prepare_cmd
+
+__all__ = ["main"]
+
+# Each module offers add_parser(subparsers) and run(args) -> exit code.
+COMMANDS = {
+    "eval": eval_cmd,
+    "demo": demo_cmd,
+    "prepare": prepare_cmd,
+}
+
+# Errors a user can cause with their input; anything else is a bug and keeps its traceback.
+def _user_errors() -> tuple[type[Exception], ...]:
+    from vistracker_ros.body import BodyModelError
+    from vistracker_ros.config import ConfigError
+    from vistracker_ros.evaluation import EvaluationError
+    from vistracker_ros.objects import ObjectTemplateError
+    from vistracker_ros.results import ResultsError
+
+    return (BodyModelError, ConfigError, EvaluationError, ObjectTemplateError, ResultsError, FileNotFoundError)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="vistracker",
+        description="Visibility-aware human-object tracking from one RGB camera (VisTracker, CVPR 2023).",
+    )
+    parser.add_argument("-v", "--verbose", action="store_true", help="log debug messages")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    for module in COMMANDS.values():
+        module.add_parser(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    logging.basicConfig(level=logging.DEBUG if args.verbose else logging.INFO,
+                        format="%(levelname)s %(name)s: %(message)s")
+    try:
+        return COMMANDS[args.command].run(args)
+    except _user_errors() as exc:
+        print(f"vistracker {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,52 @@
+"""Finding and reading the package's configuration files.
+
+Looked for in order: the ament index (a colcon install), ``<prefix>/share/vistracker_ros``
+(a pip wheel install, which does install ``data_files``), and the source tree next to the
+package (an editable install, which does not).
+"""
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+__all__ = ["ConfigError", "config_dir", "load_config"]
+
+PACKAGE = "vistracker_ros"
+
+
+class ConfigError(ValueError):
+    """A configuration file that is missing or malformed."""
+
+
+def config_dir() -> Path:
+    candidates = []
+    try:
+        from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
+
+        try:
+            candidates.append(Path(get_package_share_directory(PACKAGE)) / "config")
+        except PackageNotFoundError:
+            pass
+    except ImportError:
+        pass
+    candidates.append(Path(sys.prefix) / "share" / PACKAGE / "config")
+    candidates.append(Path(__file__).resolve().parents[1] / "config")
+    for path in candidates:
+        if (path / "vistracker.yaml").is_file():
+            return path
+    raise ConfigError("no vistracker.yaml found; looked in " + ", ".join(str(p) for p in candidates))
+
+
+def load_config(path: str | Path | None = None) -> dict[str, Any]:
+    """The YAML configuration as a dict (default: the installed vistracker.yaml)."""
+    file = Path(path) if path is not None else config_dir() / "vistracker.yaml"
+    try:
+        doc = yaml.safe_load(file.read_text())
+    except (OSError, yaml.YAMLError) as exc:
+        raise ConfigError(f"cannot read config {file}: {exc}") from exc
+    if not isinstance(doc, dict):
+        raise ConfigError(f"config {file} is not a mapping")
+    return doc

@@ -1,0 +1,59 @@
+"""Pinhole camera intrinsics and projection (OpenCV optical frame: x right, y down, z forward)."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+__all__ = ["CameraIntrinsics", "KINECT_K1", "project"]
+
+
+@dataclass(frozen=True)
+class CameraIntrinsics:
+    """fx, fy, cx, cy in pixels for an image of width × height pixels."""
+
+    fx: float
+    fy: float
+    cx: float
+    cy: float
+    width: int
+    height: int
+
+    def matrix(self) -> np.ndarray:
+        return np.array([[self.fx, 0, self.cx], [0, self.fy, self.cy], [0, 0, 1]], np.float64)
+
+    def scaled(self, width: int, height: int) -> "CameraIntrinsics":
+        """The same camera for an image resized to width × height."""
+        sx, sy = width / self.width, height / self.height
+        return CameraIntrinsics(self.fx * sx, self.fy * sy, self.cx * sx, self.cy * sy, width, height)
+
+    def to_dict(self) -> dict:
+        return {"fx": self.fx, "fy": self.fy, "cx": self.cx, "cy": self.cy, "width": self.width, "height": self.height}
+
+    @staticmethod
+    def from_dict(d: dict) -> "CameraIntrinsics":
+        return CameraIntrinsics(float(d["fx"]), float(d["fy"]), float(d["cx"]), float(d["cy"]),
+                                int(d["width"]), int(d["height"]))
+
+
+# BEHAVE's Kinect camera 1 colour intrinsics at 2048 × 1536.
+KINECT_K1 = CameraIntrinsics(fx=979.784, fy=979.840, cx=1018.952, cy=779.486, width=2048, height=1536)
+
+
+def project(points, intrinsics: CameraIntrinsics, min_depth: float = 1e-3):
+    """Pixel coordinates of camera-frame points: (..., 3) metres → (..., 2) pixels.
+
+    Works on numpy arrays and torch tensors (differentiably); depth is clamped at
+    ``min_depth`` so points behind the camera do not divide by zero.
+    """
+    if isinstance(points, torch.Tensor):
+        z = points[..., 2:3].clamp(min=min_depth)
+    else:
+        z = np.maximum(points[..., 2:3], min_depth)
+    uv = points[..., :2] / z
+    scale = (intrinsics.fx, intrinsics.fy)
+    offset = (intrinsics.cx, intrinsics.cy)
+    if isinstance(points, torch.Tensor):
+        return uv * uv.new_tensor(scale) + uv.new_tensor(offset)
+    return uv * np.asarray(scale) + np.asarray(offset)
