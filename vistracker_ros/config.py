@@ -28,7 +28,7 @@ def config_dir() -> Path:
 
         try:
             candidates.append(Path(get_package_share_directory(PACKAGE)) / "config")
-        except PackageNotFoundError:
+        except (PackageNotFoundError, OSError):  # OSError: AMENT_PREFIX_PATH unset (pip install)
             pass
     except ImportError:
         pass

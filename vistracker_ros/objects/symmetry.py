@@ -11,9 +11,13 @@ __all__ = ["Symmetry", "rotation_angle_deg"]
 
 
 def rotation_angle_deg(r_gt: np.ndarray, r_pred: np.ndarray) -> np.ndarray:
-    """Geodesic angle θ = arccos((tr(R_gt R_predᵀ) − 1) / 2) in degrees; (..., 3, 3) → (...)."""
-    trace = np.einsum("...ij,...ij->...", r_gt, r_pred)  # tr(A Bᵀ) = Σ A∘B
-    return np.degrees(np.arccos(np.clip((trace - 1.0) / 2.0, -1.0, 1.0)))
+    """Geodesic angle θ = arccos((tr(R_gt R_predᵀ) − 1) / 2) in degrees; (..., 3, 3) → (...).
+
+    Computed as 2·arcsin(‖R_gt − R_pred‖_F / 2√2), the same angle, because arccos near 1
+    turns rounding in stored matrices into spurious hundredths of a degree.
+    """
+    diff = np.linalg.norm(np.asarray(r_gt, float) - np.asarray(r_pred, float), axis=(-2, -1))
+    return np.degrees(2.0 * np.arcsin(np.clip(diff / (2.0 * np.sqrt(2.0)), 0.0, 1.0)))
 
 
 @dataclass(frozen=True)
@@ -67,10 +71,11 @@ class Symmetry:
         if self.kind == "axial":
             # Rotations about the axis are free, so only where the axis points matters.
             a = np.asarray(self.axis)
-            cos = np.einsum("...i,...i->...", r_gt @ a, r_pred @ a)
+            u, v = r_gt @ a, r_pred @ a
+            cos = np.einsum("...i,...i->...", u, v)
             if self.flip:
                 cos = np.abs(cos)
-            return np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
+            return np.degrees(np.arctan2(np.linalg.norm(np.cross(u, v), axis=-1), cos))
         errors = [rotation_angle_deg(r_gt, r_pred @ g) for g in self.rotations]
         return np.min(np.stack(errors), axis=0)
 

@@ -185,7 +185,7 @@ def _monitor():
 def _plasticcontainer():
     tub = _box((0.55, 0.30, 0.38), (0, 0.15, 0))
     lid = _box((0.57, 0.03, 0.40), (0, 0.305, 0))
-    return _union([tub, lid]), Symmetry.box()
+    return _union([tub, lid]), Symmetry.cyclic(2, axis=(0, 1, 0))  # the lid breaks the flips
 
 
 def _stool():

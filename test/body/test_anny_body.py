@@ -1,0 +1,101 @@
+import numpy as np
+import pytest
+import roma
+import torch
+
+from vistracker_ros.body import LAYOUTS, MAIN_JOINTS, PART_NAMES, BodyModelError, BodyParams, layout_names
+
+
+def random_params(b, j, seed=0):
+    g = torch.Generator().manual_seed(seed)
+    return BodyParams(
+        global_orient=torch.randn(b, 3, generator=g) * 0.6,
+        body_pose=torch.randn(b, j, 3, generator=g) * 0.3,
+        transl=torch.randn(b, 3, generator=g) + torch.tensor([0.0, 0.0, 3.0]),
+        shape=torch.rand(b, 6, generator=g),
+    )
+
+
+def test_shapes_of_both_resolutions(anny_full, anny_fitting):
+    p = random_params(3, len(MAIN_JOINTS))
+    full, low = anny_full(p), anny_fitting(p)
+    assert full.vertices.shape == (3, 13718, 3) and full.vertices.dtype == torch.float32
+    assert low.vertices.shape == (3, 1229, 3)
+    assert full.joints.shape == low.joints.shape == (3, 1 + len(MAIN_JOINTS), 3)
+    assert anny_full.faces.shape[1] == 3 and int(anny_full.faces.max()) == 13717
+    assert int(anny_fitting.faces.max()) == 1228
+    for layout in LAYOUTS:
+        assert anny_full.keypoints(full, layout).shape == (3, len(layout_names(layout)), 3)
+    assert len(layout_names("body25")) == 25 and len(layout_names("mediapipe33")) == 33
+
+
+def test_fitting_keypoints_agree_with_full_within_5mm(anny_full, anny_fitting):
+    p = random_params(32, len(MAIN_JOINTS), seed=1)
+    with torch.no_grad():
+        full, low = anny_full(p), anny_fitting(p)
+    for layout in LAYOUTS:
+        err = (anny_full.keypoints(full, layout) - anny_fitting.keypoints(low, layout)).norm(dim=-1)
+        assert err.mean() < 0.005, (layout, float(err.mean()))
+    # One skeleton: the joints agree exactly.
+    assert torch.allclose(full.joints, low.joints, atol=1e-5)
+
+
+def test_translation_is_the_root_joint_and_orientation_turns_about_it(anny_fitting):
+    p = random_params(2, len(MAIN_JOINTS), seed=2)
+    out = anny_fitting(p)
+    assert torch.allclose(out.joints[:, 0], p.transl, atol=1e-5)
+    q = roma.rotvec_to_rotmat(torch.tensor([0.3, -0.5, 0.2]))
+    turned = BodyParams(roma.rotmat_to_rotvec(q @ roma.rotvec_to_rotmat(p.global_orient)), p.body_pose, p.transl, p.shape)
+    expected = (out.vertices - p.transl[:, None]) @ q.T + p.transl[:, None]
+    assert torch.allclose(anny_fitting(turned).vertices, expected, atol=1e-4)
+
+
+def test_canonical_frame_is_y_up_facing_plus_z(anny_full):
+    rest = anny_full.rest_params()
+    out = anny_full(rest)
+    kp = dict(zip(layout_names("coco17"), anny_full.keypoints(out, "coco17")[0]))
+    assert kp["nose"][1] > 0.5 and kp["left_ankle"][1] < -0.6  # head up, feet down (m from mid-hip)
+    assert kp["nose"][2] > 0.08  # the face looks along +z
+    assert kp["left_shoulder"][0] > 0.1 > -0.1 > kp["right_shoulder"][0]
+    height = out.vertices[0, :, 1].max() - out.vertices[0, :, 1].min()
+    assert 1.5 < float(height) < 1.9
+
+
+def test_body_part_labels(anny_full):
+    parts = anny_full.vertex_parts
+    assert parts.shape == (13718,)
+    assert set(torch.unique(parts).tolist()) == set(range(len(PART_NAMES)))
+    out = anny_full(anny_full.rest_params())
+    v = out.vertices[0]
+    lhand = v[parts == PART_NAMES.index("left_forearm")].mean(0)
+    lwrist = out.joints[0, 1 + MAIN_JOINTS.index("left_wrist")]
+    assert (lhand - lwrist).norm() < 0.12 and lhand[0] > 0.3
+    assert v[parts == PART_NAMES.index("head")][:, 1].min() > 0.3
+    assert v[parts == PART_NAMES.index("right_foot")][:, 1].max() < -0.6
+
+
+def test_gradients_reach_every_parameter(anny_fitting):
+    p = random_params(2, len(MAIN_JOINTS), seed=4)
+    for t in (p.global_orient, p.body_pose, p.transl, p.shape):
+        t.requires_grad_(True)
+    anny_fitting.keypoints(anny_fitting(p), "body25").square().sum().backward()
+    for t in (p.global_orient, p.body_pose, p.transl, p.shape):
+        assert t.grad is not None and torch.isfinite(t.grad).all() and t.grad.abs().sum() > 0
+
+
+def test_bad_parameter_shape_names_the_field(anny_fitting):
+    p = random_params(2, len(MAIN_JOINTS))
+    bad = BodyParams(p.global_orient, p.body_pose[:, :5], p.transl, p.shape)
+    with pytest.raises(BodyModelError, match="body_pose"):
+        anny_fitting(bad)
+
+
+def test_unknown_resolution_and_model():
+    from vistracker_ros.body import create_body_model
+
+    with pytest.raises(BodyModelError, match="resolution"):
+        create_body_model("anny", "huge")
+    with pytest.raises(BodyModelError, match="unknown body model"):
+        create_body_model("mano")
+    with pytest.raises(BodyModelError, match="model_path"):
+        create_body_model("smpl")

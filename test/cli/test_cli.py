@@ -1,0 +1,54 @@
+import copy
+import json
+
+import numpy as np
+import pytest
+
+from vistracker_ros.cli.main import build_parser, main
+from vistracker_ros.config import config_dir, load_config
+from vistracker_ros.results import save_results
+
+
+def test_help_lists_the_subcommands(capsys):
+    with pytest.raises(SystemExit):
+        build_parser().parse_args(["--help"])
+    out = capsys.readouterr().out
+    for cmd in ("eval", "demo", "prepare"):
+        assert cmd in out
+
+
+def test_eval_of_ground_truth_against_itself_prints_zeros(tmp_path, short_sequence, capsys):
+    save_results(short_sequence, tmp_path / "seq")  # a folder holding results.json
+    rc = main(["eval", "--pred", str(tmp_path / "seq"), "--gt", str(tmp_path / "seq" / "results.json"),
+               "--samples", "2000", "--json", str(tmp_path / "m.json")])
+    assert rc == 0
+    m = json.loads((tmp_path / "m.json").read_text())
+    for key in ("smpl_cd_w1", "obj_cd_w1", "smpl_cd_w10", "obj_cd_w10", "obj_rot_deg", "obj_transl_cm", "accel"):
+        assert m[key] == pytest.approx(0.0, abs=1e-4)
+    assert m["frames"] == 12
+    assert "Align w=1" in capsys.readouterr().out
+
+
+def test_eval_of_a_perturbed_copy_prints_the_expected_errors(tmp_path, short_sequence):
+    pred = copy.deepcopy(short_sequence)
+    for f in pred.frames:
+        f.object_translation = f.object_translation + np.array([0.04, 0.0, 0.0])
+    save_results(short_sequence, tmp_path / "gt.json")
+    save_results(pred, tmp_path / "pred.json")
+    assert main(["eval", "--pred", str(tmp_path / "pred.json"), "--gt", str(tmp_path / "gt.json"),
+                 "--samples", "2000", "--json", str(tmp_path / "m.json")]) == 0
+    m = json.loads((tmp_path / "m.json").read_text())
+    assert m["obj_transl_cm"] == pytest.approx(4.0, abs=1e-4)
+    assert m["obj_rot_deg"] == pytest.approx(0.0, abs=1e-4)
+    assert m["obj_cd_w1"] > 0.5
+
+
+def test_eval_reports_bad_input_with_exit_code_2(tmp_path, capsys):
+    (tmp_path / "bad.json").write_text("{not json")
+    assert main(["eval", "--pred", str(tmp_path / "bad.json"), "--gt", str(tmp_path / "bad.json")]) == 2
+    assert "bad.json" in capsys.readouterr().err
+
+
+def test_config_is_found_next_to_the_package():
+    assert (config_dir() / "vistracker.yaml").is_file()
+    assert load_config()["evaluation"]["window_seconds"] == 10.0
