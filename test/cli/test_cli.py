@@ -52,3 +52,16 @@ def test_eval_reports_bad_input_with_exit_code_2(tmp_path, capsys):
 def test_config_is_found_next_to_the_package():
     assert (config_dir() / "vistracker.yaml").is_file()
     assert load_config()["evaluation"]["window_seconds"] == 10.0
+
+
+def test_demo_writes_results_metrics_and_overlay(tmp_path):
+    import cv2
+
+    assert main(["demo", "--out", str(tmp_path), "--frames", "6"]) == 0
+    metrics = json.loads((tmp_path / "metrics.json").read_text())
+    assert metrics["ground truth"]["smpl_cd_w10"] == pytest.approx(0.0, abs=1e-4)
+    assert metrics["corrupted"]["obj_rot_deg"] > 1.0 and metrics["corrupted"]["smpl_cd_w10"] > 0.1
+    overlay = cv2.imread(str(tmp_path / "overlay.png"))
+    assert overlay.shape == (480, 1280, 3)
+    # The meshes cover part of each panel: pixels differ from the plain gradient background.
+    assert (overlay[:, :640].std(axis=1) > 5).any()

@@ -156,16 +156,7 @@ class AnnyBody(BodyModel):
         if resolution != "full":
             bank = _transfer_to(bank, TOPOLOGIES[resolution])
         self.register_buffer("_bank", torch.from_numpy(bank))
-        self.register_buffer("_faces", self.model.get_triangular_faces().to(torch.int64))
-        self.register_buffer("_parts", torch.from_numpy(_vertex_parts(self.model)).to(torch.int64))
-
-    @property
-    def faces(self) -> torch.Tensor:
-        return self._faces
-
-    @property
-    def vertex_parts(self) -> torch.Tensor:
-        return self._parts
+        self._set_topology(self.model.get_triangular_faces(), torch.from_numpy(_vertex_parts(self.model)))
 
     @property
     def default_shape(self) -> torch.Tensor:

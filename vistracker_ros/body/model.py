@@ -83,8 +83,8 @@ class BodyOutput:
 class BodyModel(ABC, torch.nn.Module):
     """Interface of a body model (Anny, SMPL, …).
 
-    Subclasses set ``name``, ``shape_dim``, ``default_shape``, ``faces`` (F, 3),
-    ``vertex_parts`` (V,) part indices into PART_NAMES, and implement ``forward``.
+    Subclasses set ``name`` and ``shape_dim``, call ``_set_topology`` once, and implement
+    ``default_shape`` and ``forward``.
     """
 
     name: str
@@ -99,15 +99,19 @@ class BodyModel(ABC, torch.nn.Module):
     def num_joints(self) -> int:
         return len(self.joint_names)
 
-    @property
-    @abstractmethod
-    def faces(self) -> torch.Tensor:
-        """(F, 3) int64 triangle indices."""
+    def _set_topology(self, faces: torch.Tensor, vertex_parts: torch.Tensor) -> None:
+        self.register_buffer("_faces", faces.to(torch.int64))
+        self.register_buffer("_parts", vertex_parts.to(torch.int64))
 
     @property
-    @abstractmethod
+    def faces(self) -> torch.Tensor:
+        """(F, 3) int64 triangle indices."""
+        return self._faces
+
+    @property
     def vertex_parts(self) -> torch.Tensor:
         """(V,) int64 index into PART_NAMES of each vertex's body part."""
+        return self._parts
 
     @property
     @abstractmethod

@@ -70,10 +70,9 @@ class SMPLBody(BodyModel):
         if bad:
             raise BodyModelError(f"SMPL model {path} has {n_verts} vertices; keypoint vertex ids out of range: {bad}")
         self.shape_dim = self.smpl.num_betas
-        self.register_buffer("_faces", torch.as_tensor(np.asarray(self.smpl.faces, np.int64)))
         dominant = self.smpl.lbs_weights.argmax(dim=1).numpy()
         joint_part = np.array([PART_NAMES.index(SMPL_JOINT_PARTS[j]) for j in range(len(SMPL_JOINT_PARTS))])
-        self.register_buffer("_parts", torch.as_tensor(joint_part[dominant], dtype=torch.int64))
+        self._set_topology(torch.as_tensor(np.asarray(self.smpl.faces, np.int64)), torch.as_tensor(joint_part[dominant]))
         self._vertex_bank = self._surface_keypoints(ids)
 
     def _surface_keypoints(self, ids: dict[str, int]) -> dict[str, int]:
@@ -85,14 +84,6 @@ class SMPLBody(BodyModel):
             d = np.where(head, np.linalg.norm(rest - target, axis=1), np.inf)
             out[name] = int(np.argmin(d))
         return out
-
-    @property
-    def faces(self) -> torch.Tensor:
-        return self._faces
-
-    @property
-    def vertex_parts(self) -> torch.Tensor:
-        return self._parts
 
     @property
     def default_shape(self) -> torch.Tensor:
