@@ -16,8 +16,7 @@ from dataclasses import dataclass, fields
 import numpy as np
 import torch
 
-from vistracker_ros.body.layouts import BANK, MAIN_JOINTS, layout_matrix
-from vistracker_ros.body.parts import PART_NAMES
+from vistracker_ros.body.layouts import MAIN_JOINTS, layout_matrix
 
 __all__ = ["BodyModel", "BodyModelError", "BodyOutput", "BodyParams"]
 
@@ -45,16 +44,6 @@ class BodyParams:
     @property
     def batch_size(self) -> int:
         return int(self.transl.shape[0])
-
-    def detach(self) -> "BodyParams":
-        return BodyParams(**{f.name: getattr(self, f.name).detach() for f in fields(self)})
-
-    def __getitem__(self, index) -> "BodyParams":
-        return BodyParams(**{f.name: getattr(self, f.name)[index] for f in fields(self)})
-
-    @staticmethod
-    def cat(items: list["BodyParams"]) -> "BodyParams":
-        return BodyParams(**{f.name: torch.cat([getattr(p, f.name) for p in items]) for f in fields(BodyParams)})
 
     def numpy(self) -> dict[str, np.ndarray]:
         return {f.name: getattr(self, f.name).detach().cpu().numpy() for f in fields(self)}
@@ -150,11 +139,3 @@ class BodyModel(ABC, torch.nn.Module):
             got = tuple(getattr(params, key).shape)
             if got != shape:
                 raise BodyModelError(f"{self.name}: {key} has shape {got}, expected {shape}")
-
-    @staticmethod
-    def part_names() -> tuple[str, ...]:
-        return PART_NAMES
-
-    @staticmethod
-    def bank_names() -> tuple[str, ...]:
-        return BANK
