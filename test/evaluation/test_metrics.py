@@ -17,7 +17,6 @@ def test_known_offset_gives_known_chamfer():
     # on the other side is its own copy, 3 cm away, so Chamfer = 3 + 3 cm.
     plane = trimesh.creation.box((1.0, 1.0, 1e-9))
     verts = plane.vertices.copy()
-    s = SurfaceSampler(plane.faces, n=3000)
     top = verts[:, 2] > 0
     faces_top = plane.faces[np.all(top[plane.faces], axis=1)]
     s = SurfaceSampler(faces_top, n=3000)

@@ -72,7 +72,7 @@ class SMPLBody(BodyModel):
         self.shape_dim = self.smpl.num_betas
         dominant = self.smpl.lbs_weights.argmax(dim=1).numpy()
         joint_part = np.array([PART_NAMES.index(SMPL_JOINT_PARTS[j]) for j in range(len(SMPL_JOINT_PARTS))])
-        self._set_topology(torch.as_tensor(np.asarray(self.smpl.faces, np.int64)), torch.as_tensor(joint_part[dominant]))
+        self._set_topology(torch.as_tensor(np.asarray(self.smpl.faces)), torch.as_tensor(joint_part[dominant]))
         self._vertex_bank = self._surface_keypoints(ids)
 
     def _surface_keypoints(self, ids: dict[str, int]) -> dict[str, int]:

@@ -33,7 +33,7 @@ def scripted_carry(model: BodyModel, template: ObjectTemplate, frames: int = 60,
         pose[:, names.index(f"{side}_hip"), 0] = -0.5 * bend
         pose[:, names.index(f"{side}_elbow")] = rng.normal(0, 0.2, 3) * np.sin(2 * np.pi * 0.5 * t)[:, None]
     pose[:, names.index("spine2"), 1] = 0.2 * np.sin(2 * np.pi * 0.3 * t)
-    shape = np.clip(rng.uniform(0.2, 0.8, model.shape_dim), 0, 1)
+    shape = rng.uniform(0.2, 0.8, model.shape_dim)
     params = BodyParams.from_numpy({
         "global_orient": orient.as_rotvec(), "body_pose": pose, "transl": transl,
         "shape": np.repeat(shape[None], frames, 0),
