@@ -162,17 +162,25 @@ class AnnyBody(BodyModel):
     def default_shape(self) -> torch.Tensor:
         return torch.full((self.shape_dim,), 0.5)
 
-    def forward(self, params: BodyParams) -> BodyOutput:
+    def bone_poses(self, params: BodyParams) -> tuple[torch.Tensor, torch.Tensor]:
+        """Vertices (B, V, 3) and bone poses (B, K, 4, 4), both in the output frame."""
         self.check_params(params)
         b = params.batch_size
-        root = roma.rotvec_to_rotmat(params.global_orient) @ _ANNY_TO_CANONICAL.to(params.transl)
         pose = torch.eye(4, dtype=params.transl.dtype).repeat(b, self._num_bones, 1, 1)
-        pose[:, self._root_bone, :3, :3] = root
+        pose[:, self._root_bone, :3, :3] = roma.rotvec_to_rotmat(params.global_orient) @ _ANNY_TO_CANONICAL.to(params.transl)
         pose[:, self._root_bone, :3, 3] = params.transl
         pose[:, self._joint_bones, :3, :3] = roma.rotvec_to_rotmat(params.body_pose)
         out = self.model(pose_parameters=pose, phenotype_kwargs=params.shape)
-        vertices = out["vertices"]
-        heads = out["bone_poses"][:, :, :3, 3]
+        return out["vertices"], out["bone_poses"]
+
+    def rest_bone_poses(self, shape: torch.Tensor) -> torch.Tensor:
+        """(B, K, 4, 4) bone poses of Anny's own rest pose (its z-up frame) for (B, S) shapes."""
+        pose = torch.eye(4, dtype=shape.dtype).repeat(shape.shape[0], self._num_bones, 1, 1)
+        return self.model(pose_parameters=pose, phenotype_kwargs=shape)["bone_poses"]
+
+    def forward(self, params: BodyParams) -> BodyOutput:
+        vertices, bone_poses = self.bone_poses(params)
+        heads = bone_poses[:, :, :3, 3]
         joints = torch.cat([heads[:, self._root_bone:self._root_bone + 1], heads[:, self._joint_bones]], dim=1)
         bank = torch.einsum("kv,bvd->bkd", self._bank, vertices)
         return BodyOutput(vertices=vertices, joints=joints, keypoint_bank=bank)

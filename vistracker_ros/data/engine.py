@@ -1,0 +1,249 @@
+"""The data engine: generate interaction sequences in the BEHAVE layout, and the benchmark splits.
+
+generate_sequence: scene spec → program plan → world interaction (IK contacts) → camera
+frame → per frame render, masks, visibility, detector keypoints, contact labels → files.
+Deterministic from the spec's seed.
+"""
+from __future__ import annotations
+
+import json
+import logging
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+import torch
+from scipy.spatial.transform import Rotation
+
+from vistracker_ros.body import BodyParams, create_body_model
+from vistracker_ros.body.parts import PART_NAMES
+from vistracker_ros.data.behave import SequenceWriter, frame_name
+from vistracker_ros.data.detector import DetectorNoise
+from vistracker_ros.data.ik import HandIK
+from vistracker_ros.data.interaction import Interaction, body_front, realise
+from vistracker_ros.data.programs import PROGRAMS, Context, programs_for
+from vistracker_ros.data.render import ID_BODY, ID_OBJECT, Mesh, Renderer
+from vistracker_ros.data.scene import (SPLITS, SceneSpec, camera_pose, intrinsics_for, room_meshes,
+                                       sample_scene, split_pool)
+from vistracker_ros.geometry import project
+from vistracker_ros.objects import CATEGORIES, build_category
+from vistracker_ros.objects.surface import SurfaceDistance
+from vistracker_ros.results import FrameResult, Results, save_results
+
+__all__ = ["CONTACT_M", "Engine", "benchmark_plan", "summarise"]
+
+log = logging.getLogger(__name__)
+
+CONTACT_M = 0.02          # a body vertex within 2 cm of the object surface is in contact
+_VIS_BINS = (0.0, 0.1, 0.2, 0.3, 0.5, 0.7, 0.9, 1.0001)
+_CLOTHES = {"head": "skin", "left_forearm": "skin", "right_forearm": "skin", "left_midarm": "skin",
+            "right_midarm": "skin", "left_upperarm": "shirt", "right_upperarm": "shirt", "torso": "shirt",
+            "upper_left_leg": "pants", "upper_right_leg": "pants", "left_leg": "pants", "right_leg": "pants",
+            "left_foot": "shoes", "right_foot": "shoes"}
+
+
+class Engine:
+    """Holds the body models and the renderer for one image size; generates sequences."""
+
+    def __init__(self, width: int = 640, height: int = 480) -> None:
+        self.width, self.height = width, height
+        self.full = create_body_model("anny", "full")
+        self.fitting = create_body_model("anny", "fitting")
+        self.ik = HandIK(self.fitting)
+        self.renderer = Renderer(width, height)
+        self.detector = DetectorNoise()
+        self._parts = self.full.vertex_parts.numpy()
+        self._faces = self.full.faces.numpy()
+
+    def _body_colors(self, spec: SceneSpec, rng) -> np.ndarray:
+        part_color = np.array([spec.colors[_CLOTHES[p]] for p in PART_NAMES])
+        return np.clip(part_color[self._parts] * rng.uniform(0.95, 1.05, (len(self._parts), 1)), 0, 1)
+
+    def interaction(self, spec: SceneSpec, frames: int, fps: float) -> tuple[Interaction, object]:
+        rng = np.random.default_rng(spec.seed)
+        template = build_category(spec.category)
+        shape = np.asarray(spec.shape, np.float32)
+        ctx = Context(rng, template, frames, fps, body_front=body_front(self.fitting, shape))
+        plan = PROGRAMS[spec.program].build(ctx).fit(frames)
+        surface = SurfaceDistance(template)
+        return realise(plan, self.fitting, shape, np.asarray(spec.style), template, surface, self.ik), surface
+
+    def generate(self, spec: SceneSpec, out: Path, frames: int, fps: float = 30.0) -> dict:
+        """Write one sequence; returns its statistics (also written to stats.json)."""
+        rng = np.random.default_rng([spec.seed, 1])
+        template = build_category(spec.category)
+        inter, surface = self.interaction(spec, frames, fps)
+        centre = inter.params["transl"][:, [0, 2]].mean(0)
+        r_cw, t_cw = camera_pose(spec, centre)
+        k = intrinsics_for(spec, self.width, self.height)
+        # World → camera: the body rotates about its root joint, so transl maps like a point.
+        orient = Rotation.from_matrix(r_cw) * Rotation.from_rotvec(inter.params["global_orient"])
+        params = dict(inter.params, global_orient=orient.as_rotvec().astype(np.float32),
+                      transl=(inter.params["transl"] @ r_cw.T + t_cw).astype(np.float32))
+        obj_r = np.einsum("ij,tjk->tik", r_cw, inter.object_rotation)
+        obj_t = inter.object_translation @ r_cw.T + t_cw
+        self.renderer.set_static(room_meshes(spec, centre, r_cw, t_cw))
+        light = r_cw @ np.asarray(spec.light_dir)
+        body_colors = self._body_colors(spec, rng)
+        obj_colors = np.clip(np.asarray(spec.colors["object"]) * rng.uniform(0.9, 1.1, (len(template.vertices), 1)), 0, 1)
+
+        with torch.no_grad():
+            bp = BodyParams.from_numpy(params)
+            chunks = [self.full(BodyParams(*(getattr(bp, f)[i:i + 100] for f in ("global_orient", "body_pose", "transl", "shape"))))
+                      for i in range(0, frames, 100)]
+        vertices = np.concatenate([c.vertices.numpy() for c in chunks])
+        kp3d = np.concatenate([self.full.keypoints(c, "body25").numpy() for c in chunks])
+        uv = project(kp3d, k)
+        speed = np.zeros(uv.shape[:2])
+        speed[1:] = np.linalg.norm(np.diff(uv, axis=0), axis=-1)
+
+        info = {
+            "format": "behave", "generator": "vistracker data engine", "spec": spec.to_dict(),
+            "intrinsics": k.to_dict(), "image_size": [self.width, self.height], "fps": fps,
+            "object": {"category": spec.category, "template": None}, "body_model": "anny",
+            "kinect": "k1", "frames": frames,
+        }
+        writer = SequenceWriter(out, info)
+        gt = Results(body_model="anny", object_category=spec.category, fps=fps)
+        stats = {"visibility": [], "hand_contact_cm": [], "penetration_cm": [], "contact_frames": 0}
+        hands = [np.flatnonzero(self._parts == PART_NAMES.index(f"{s}_forearm")) for s in ("left", "right")]
+        for i in range(frames):
+            name = frame_name(i / fps)
+            frame = self.renderer.render(k, [
+                Mesh(vertices[i], self._faces, body_colors, ID_BODY),
+                Mesh(template.posed(obj_r[i], obj_t[i]), template.faces, obj_colors, ID_OBJECT),
+            ], light, spec.ambient)
+            person = frame.ids == ID_BODY
+            visible = frame.ids == ID_OBJECT
+            full_px = int(frame.object_alone.sum())
+            visibility = float(visible.sum()) / full_px if full_px else 0.0
+            det, clean = self.detector(rng, uv[i], kp3d[i, :, 2], speed[i], frame.depth, frame.ids)
+            writer.write_frame(name, frame.color, person, visible, frame.object_alone, det, clean)
+            # Contacts, hand distances and interpenetration in the template frame.
+            local = (vertices[i] - obj_t[i]) @ obj_r[i]
+            d = surface.signed(local, margin=0.05)
+            touching = np.abs(d) < CONTACT_M
+            contact_parts = sorted({PART_NAMES[p] for p in np.unique(self._parts[touching])})
+            stats["visibility"].append(visibility)
+            stats["penetration_cm"].append(float(max(0.0, -d.min())) * 100 if np.isfinite(d).any() else 0.0)
+            for side, idx in enumerate(hands):
+                if inter.hand_weight[i, side] >= 0.999:
+                    # The hand's contact vertices: its 20 closest to the surface.
+                    dh = np.sort(np.abs(surface.closest(local[idx])[0]))[:20]
+                    stats["hand_contact_cm"].append(float(dh.max()) * 100)
+            stats["contact_frames"] += int(bool(contact_parts))
+            gt.frames.append(FrameResult(
+                name=name, stamp_ns=int(round(i / fps * 1e9)),
+                body={key: params[key][i] for key in ("global_orient", "body_pose", "transl", "shape")},
+                object_rotation=obj_r[i], object_translation=obj_t[i], object_visibility=visibility,
+                contacts={"parts": contact_parts, "phase": inter.phase[i],
+                          "hands": [bool(inter.hand_weight[i, s] >= 0.999) for s in (0, 1)]},
+            ))
+        save_results(gt, out / "gt.json")
+        stats.update(frames=frames, category=spec.category, program=spec.program, split=spec.split)
+        (out / "stats.json").write_text(json.dumps(stats))
+        return stats
+
+    def close(self) -> None:
+        self.renderer.release()
+
+
+@dataclass
+class SequenceJob:
+    name: str
+    spec: SceneSpec
+    frames: int
+
+
+def synth_jobs(sequences: int, frames: int, seed: int, objects: list[str] | None = None) -> list[SequenceJob]:
+    """``vistracker data synth``: objects and programs dealt round-robin, scenes from the seed."""
+    cats = list(objects or CATEGORIES)
+    pool = split_pool("synth", seed)
+    jobs = []
+    rng = np.random.default_rng([seed, 11])
+    for i in range(sequences):
+        cat = cats[i % len(cats)]
+        progs = programs_for(cat)
+        prog = progs[rng.integers(len(progs))]
+        spec = sample_scene(seed * 100_003 + i, "synth", prog, cat, pool)
+        jobs.append(SequenceJob(f"seq{i:04d}_{prog}_{cat}", spec, frames))
+    return jobs
+
+
+BENCHMARK_SCALES = {
+    # split: (sequences, frames)
+    "small": {"train": (4, 60), "val": (2, 60), "test": (3, 90)},
+    "full": {"train": (80, 300), "val": (10, 300), "test": (20, 300)},
+}
+
+
+def benchmark_plan(scale: str, seed: int = 0) -> dict[str, list[SequenceJob]]:
+    """Fixed splits; every (program, object) pair is dealt in turn so the test split covers all 20 objects."""
+    pairs = [(p, c) for c in CATEGORIES for p in programs_for(c)]
+    out = {}
+    for split in SPLITS:
+        n, frames = BENCHMARK_SCALES[scale][split]
+        pool = split_pool(split, seed)
+        rng = np.random.default_rng([seed, SPLITS.index(split), 3])
+        # One sequence per object first (in a shuffled order), then random (program, object) pairs.
+        order = rng.permutation(len(CATEGORIES))
+        chosen = []
+        for i in range(n):
+            if i < len(CATEGORIES):
+                cat = CATEGORIES[order[i]]
+                prog = programs_for(cat)[rng.integers(len(programs_for(cat)))]
+            else:
+                prog, cat = pairs[rng.integers(len(pairs))]
+            chosen.append(SequenceJob(f"{split}{i:03d}_{prog}_{cat}", sample_scene(i, split, prog, cat, pool), frames))
+        out[split] = chosen
+    return out
+
+
+def run_jobs(engine_factory: Callable[[], Engine], jobs: list[SequenceJob], out: Path,
+             progress: Callable[[str], None] = print) -> dict:
+    """Generate the jobs not yet complete under ``out`` (a finished sequence has stats.json)."""
+    engine = None
+    done_frames, t0 = 0, time.perf_counter()
+    stats = {}
+    for n, job in enumerate(jobs, 1):
+        folder = out / job.name
+        if (folder / "stats.json").exists():
+            stats[job.name] = json.loads((folder / "stats.json").read_text())
+            progress(f"[{n}/{len(jobs)}] {job.name}: already there")
+            continue
+        engine = engine or engine_factory()
+        t = time.perf_counter()
+        stats[job.name] = engine.generate(job.spec, folder, job.frames)
+        done_frames += job.frames
+        dt = time.perf_counter() - t
+        vis = np.asarray(stats[job.name]["visibility"])
+        progress(f"[{n}/{len(jobs)}] {job.name}: {job.frames} frames in {dt:.1f} s "
+                 f"({job.frames / dt:.1f} fps), visibility < 0.5 in {np.mean(vis < 0.5) * 100:.0f} %")
+    if engine is not None:
+        engine.close()
+    elapsed = time.perf_counter() - t0
+    return {"stats": stats, "frames": done_frames, "seconds": elapsed}
+
+
+def summarise(stats: dict[str, dict]) -> dict:
+    """Frames, objects, visibility histogram and contact statistics of a set of sequences."""
+    vis = np.concatenate([np.asarray(s["visibility"]) for s in stats.values()]) if stats else np.zeros(0)
+    hands = np.concatenate([np.asarray(s["hand_contact_cm"]) for s in stats.values()] + [np.zeros(0)])
+    pen = np.concatenate([np.asarray(s["penetration_cm"]) for s in stats.values()]) if stats else np.zeros(0)
+    hist, _ = np.histogram(vis, bins=_VIS_BINS)
+    objects = sorted({s["category"] for s in stats.values()})
+    return {
+        "sequences": len(stats), "frames": int(len(vis)), "objects": objects, "num_objects": len(objects),
+        "programs": sorted({s["program"] for s in stats.values()}),
+        "visibility_bins": [round(b, 2) for b in _VIS_BINS[:-1]] + [1.0],
+        "visibility_hist": hist.tolist(),
+        "frac_visibility_lt_0.5": float(np.mean(vis < 0.5)) if len(vis) else 0.0,
+        "frac_visibility_lt_0.2": float(np.mean(vis < 0.2)) if len(vis) else 0.0,
+        "hand_contact_frames": int(len(hands)),
+        "hand_contact_within_2cm": float(np.mean(hands <= 2.0)) if len(hands) else 0.0,
+        "hand_contact_cm_median": float(np.median(hands)) if len(hands) else 0.0,
+        "frac_penetration_lt_2cm": float(np.mean(pen < 2.0)) if len(pen) else 0.0,
+        "penetration_cm_p95": float(np.percentile(pen, 95)) if len(pen) else 0.0,
+    }

@@ -1,0 +1,190 @@
+"""Turn a program's plan into a world-frame interaction: body parameters, object poses, contacts.
+
+Order matters: the body's posture gives its root height (feet on the floor, or the seat
+under it), the root trajectory places carried and pushed objects, and the hand IK then
+puts the palms on the grip points of the placed object.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+from scipy.spatial.transform import Rotation, Slerp
+
+from vistracker_ros.body import BodyParams
+from vistracker_ros.body.anny_body import AnnyBody
+from vistracker_ros.body.parts import PART_NAMES
+from vistracker_ros.data.ik import SIDES, HandIK, HandTargets
+from vistracker_ros.data.motion import yaw_matrix
+from vistracker_ros.data.programs import Plan
+from vistracker_ros.objects import ObjectTemplate
+from vistracker_ros.objects.surface import SurfaceDistance
+
+__all__ = ["Interaction", "body_front", "realise"]
+
+_ARM_JOINTS = tuple(f"{s}_{j}" for s in SIDES for j in ("collar", "shoulder", "elbow", "wrist"))
+
+
+@dataclass
+class Interaction:
+    """A realised interaction in the world frame (y up, floor y = 0).
+
+    Attributes:
+        params: world-frame body parameters of T frames (numpy arrays of BodyParams fields).
+        object_rotation: (T, 3, 3), object_translation: (T, 3), template → world.
+        hand_weight: (T, 2) how far the IK pulled each hand onto its grip (1: in contact).
+        phase: T phase labels.
+        seat: whether the body sits on the object.
+    """
+
+    params: dict[str, np.ndarray]
+    object_rotation: np.ndarray
+    object_translation: np.ndarray
+    hand_weight: np.ndarray
+    phase: list[str]
+    seat: bool
+
+
+def body_front(model: AnnyBody, shape: np.ndarray) -> float:
+    """How far the torso and arms reach in front of the root (canonical +z), metres."""
+    params = model.rest_params(1)
+    params.shape = torch.as_tensor(shape, dtype=torch.float32)[None]
+    with torch.no_grad():
+        v = model(params).vertices[0].numpy()
+    torso = model.vertex_parts.numpy() == PART_NAMES.index("torso")
+    return float(v[torso, 2].max())
+
+
+def _settle(model: AnnyBody, params: BodyParams, seat_top: float | None, sit: np.ndarray) -> np.ndarray:
+    """Root heights (T,) that put the lowest vertex on the floor, or the seat under the body."""
+    with torch.no_grad():
+        v = model(params).vertices.numpy()
+    y = -v[..., 1].min(1)
+    if seat_top is not None:
+        parts = model.vertex_parts.numpy()
+        seat_parts = np.isin(parts, [PART_NAMES.index(p) for p in ("torso", "upper_left_leg", "upper_right_leg")])
+        y_seat = seat_top - v[:, seat_parts, 1].min(1)
+        y = np.where(sit > 0.05, np.maximum(y, y_seat), y)
+    return y
+
+
+def _to_world(mode, root_r: np.ndarray, root_t: np.ndarray, template_v: np.ndarray):
+    kind = mode[0]
+    if kind == "floor":
+        return mode[1], mode[2]
+    if kind == "carry":
+        return root_r @ mode[1], root_t + root_r @ mode[2]
+    if kind == "push":
+        r = root_r @ mode[1]
+        t = root_t + root_r @ mode[2]
+        t[1] = -(template_v @ r.T)[:, 1].min()
+        return r, t
+    raise ValueError(f"unknown object mode {kind!r}")
+
+
+def _blend(a, b, w):
+    ra, ta = a
+    rb, tb = b
+    slerp = Slerp([0, 1], Rotation.from_matrix(np.stack([ra, rb])))
+    return slerp([w]).as_matrix()[0], (1 - w) * ta + w * tb
+
+
+def _object_track(plan: Plan, root_r, root_t, template_v):
+    t_count = len(root_t)
+    rot, trans = np.zeros((t_count, 3, 3)), np.zeros((t_count, 3))
+    placed = None
+    modes = plan.script.mode
+    for i in range(t_count):
+        mode = modes[i]
+        kind = mode[0]
+        if kind == "blend":
+            a = _to_world(mode[1], root_r[i], root_t[i], template_v)
+            b = _to_world(mode[2], root_r[i], root_t[i], template_v)
+            rot[i], trans[i] = _blend(a, b, mode[3])
+        elif kind == "put":
+            # Down onto the floor below where the object is at the end of the phase, upright.
+            end = i
+            while end + 1 < t_count and modes[end + 1][0] == "put":
+                end += 1
+            if placed is None:
+                r_end, t_end = _to_world(mode[1], root_r[end], root_t[end], template_v)
+                yaw = np.arctan2(r_end[0, 2], r_end[2, 2])
+                r0 = yaw_matrix(yaw)
+                placed = (r0, np.array([t_end[0], -(template_v @ r0.T)[:, 1].min(), t_end[2]]))
+                start = i
+            w = (i - start + 1) / (end - start + 1)
+            w = w * w * (3 - 2 * w)
+            rot[i], trans[i] = _blend(_to_world(mode[1], root_r[i], root_t[i], template_v), placed, w)
+        elif kind == "placed":
+            if placed is None:  # left where it last was, on the floor
+                r0 = rot[i - 1]
+                placed = (r0, np.array([trans[i - 1][0], -(template_v @ r0.T)[:, 1].min(), trans[i - 1][2]]))
+            rot[i], trans[i] = placed
+        elif kind == "ball":
+            _, u, hand_y, side, ahead = mode
+            radius = np.ptp(template_v[:, 1]) / 2
+            top = root_t[i][1] + hand_y - radius
+            fall = (2 * u) ** 2 if u < 0.5 else (2 * (1 - u)) ** 2
+            rot[i] = root_r[i]
+            trans[i] = root_t[i] + root_r[i] @ np.array([side, 0.0, ahead])
+            trans[i][1] = top - (top - radius) * fall
+        else:
+            rot[i], trans[i] = _to_world(mode, root_r[i], root_t[i], template_v)
+    return rot, trans
+
+
+def realise(plan: Plan, model: AnnyBody, shape: np.ndarray, style: np.ndarray, template: ObjectTemplate,
+            surface: SurfaceDistance, ik: HandIK | None = None) -> Interaction:
+    """World-frame body and object of a plan; ``model`` is the fitting-resolution Anny.
+
+    ``shape``: (S,) phenotype; ``style``: (4,) posture scales (see Timeline.joint_rotations).
+    """
+    template_v = template.vertices
+    tl = plan.timeline
+    a = tl.arrays()
+    t_count = len(tl)
+    pose = tl.joint_rotations(style)
+    root_r = yaw_matrix(a["heading"])    # the heading frame carried objects move with
+    pitch = Rotation.from_rotvec(np.outer(tl.pelvis_pitch(style), [1.0, 0.0, 0.0]))
+    params = BodyParams.from_numpy({
+        "global_orient": (Rotation.from_matrix(root_r) * pitch).as_rotvec(),
+        "body_pose": pose,
+        "transl": np.stack([a["root_xz"][:, 0], np.zeros(t_count), a["root_xz"][:, 1]], 1),
+        "shape": np.repeat(np.asarray(shape, np.float32)[None], t_count, 0),
+    })
+    seat_top = plan.seat["top"] if plan.seat else None
+    params.transl[:, 1] = torch.as_tensor(_settle(model, params, seat_top, a["sit"]), dtype=torch.float32)
+    root_t = params.transl.numpy().astype(np.float64)
+    rot, trans = _object_track(plan, root_r, root_t, template_v)
+
+    weight = np.asarray(plan.script.grip_weight, np.float64).reshape(t_count, 2)
+    grip = plan.script.grip
+    if grip is not None and (weight > 0).any():
+        hands = np.asarray(grip.hands, bool)
+        weight = weight * hands
+        rows = np.flatnonzero((weight > 0).any(1))
+        points = np.einsum("tij,kj->tki", rot[rows], grip.points) + trans[rows, None]
+        normals = np.einsum("tij,kj->tki", rot[rows], grip.normals)
+        sub = BodyParams(*(getattr(params, f)[rows] for f in ("global_orient", "body_pose", "transl", "shape")))
+        r_rows, t_rows = rot[rows], trans[rows]
+
+        def clearance(p: np.ndarray):
+            local = np.einsum("bji,bpj->bpi", r_rows, p - t_rows[:, None])
+            d, _, n = surface.closest(local.reshape(-1, 3))
+            return d.reshape(p.shape[:2]), np.einsum("bij,bpj->bpi", r_rows, n.reshape(p.shape))
+
+        solved, _ = (ik or HandIK(model)).solve(sub, HandTargets(points, normals, weight[rows] > 0, clearance))
+        names = model.joint_names
+        for k, side in enumerate(SIDES):
+            w = weight[rows, k]
+            for joint in _ARM_JOINTS[4 * k:4 * k + 4]:
+                j = names.index(joint)
+                base = Rotation.from_rotvec(params.body_pose[rows, j].numpy())
+                target = Rotation.from_rotvec(solved.body_pose[:, j].numpy())
+                # Per-frame slerp from the posture to the IK solution.
+                delta = (base.inv() * target).as_rotvec() * w[:, None]
+                blended = (base * Rotation.from_rotvec(delta)).as_rotvec()
+                params.body_pose[rows, j] = torch.as_tensor(blended, dtype=torch.float32)
+    return Interaction(params=params.numpy(), object_rotation=rot, object_translation=trans,
+                       hand_weight=weight, phase=list(tl.phase), seat=plan.script.seat)
