@@ -5,7 +5,7 @@ import argparse
 import logging
 import sys
 
-from vistracker_ros.cli import demo_cmd, eval_cmd, prepare_cmd
+from vistracker_ros.cli import data_cmd, demo_cmd, eval_cmd, prepare_cmd
 
 __all__ = ["main"]
 
@@ -14,17 +14,21 @@ COMMANDS = {
     "eval": eval_cmd,
     "demo": demo_cmd,
     "prepare": prepare_cmd,
+    "data": data_cmd,
 }
 
 # Errors a user can cause with their input; anything else is a bug and keeps its traceback.
 def _user_errors() -> tuple[type[Exception], ...]:
     from vistracker_ros.body import BodyModelError
     from vistracker_ros.config import ConfigError
+    from vistracker_ros.data.behave import SequenceError
+    from vistracker_ros.data.render import RenderError
     from vistracker_ros.evaluation import EvaluationError
     from vistracker_ros.objects import ObjectTemplateError
     from vistracker_ros.results import ResultsError
 
-    return (BodyModelError, ConfigError, EvaluationError, ObjectTemplateError, ResultsError, FileNotFoundError)
+    return (BodyModelError, ConfigError, EvaluationError, ObjectTemplateError, ResultsError, SequenceError,
+            RenderError, FileNotFoundError)
 
 
 def build_parser() -> argparse.ArgumentParser:

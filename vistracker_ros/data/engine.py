@@ -76,7 +76,10 @@ class Engine:
         template = build_category(spec.category)
         inter, surface = self.interaction(spec, frames, fps)
         centre = inter.params["transl"][:, [0, 2]].mean(0)
-        r_cw, t_cw = camera_pose(spec, centre)
+        engaged = inter.hand_weight.max(1) > 0.5
+        heading = inter.params["global_orient"][engaged if engaged.any() else slice(None)]
+        forward = Rotation.from_rotvec(heading).apply([0.0, 0.0, 1.0]).mean(0)
+        r_cw, t_cw = camera_pose(spec, centre, float(np.arctan2(forward[0], forward[2])))
         k = intrinsics_for(spec, self.width, self.height)
         # World → camera: the body rotates about its root joint, so transl maps like a point.
         orient = Rotation.from_matrix(r_cw) * Rotation.from_rotvec(inter.params["global_orient"])
@@ -201,30 +204,51 @@ def benchmark_plan(scale: str, seed: int = 0) -> dict[str, list[SequenceJob]]:
     return out
 
 
-def run_jobs(engine_factory: Callable[[], Engine], jobs: list[SequenceJob], out: Path,
+_worker_engine: Engine | None = None
+
+
+def _worker_init(size: tuple[int, int]) -> None:
+    global _worker_engine
+    torch.set_num_threads(1)  # one process per core does better than threads here
+    _worker_engine = Engine(*size)
+
+
+def _worker_run(job: "SequenceJob", folder: Path) -> tuple[dict, float]:
+    t = time.perf_counter()
+    stats = _worker_engine.generate(job.spec, folder, job.frames)
+    return stats, time.perf_counter() - t
+
+
+def run_jobs(jobs: list[SequenceJob], out: Path, size: tuple[int, int] = (640, 480), workers: int = 2,
              progress: Callable[[str], None] = print) -> dict:
-    """Generate the jobs not yet complete under ``out`` (a finished sequence has stats.json)."""
-    engine = None
-    done_frames, t0 = 0, time.perf_counter()
-    stats = {}
-    for n, job in enumerate(jobs, 1):
-        folder = out / job.name
-        if (folder / "stats.json").exists():
-            stats[job.name] = json.loads((folder / "stats.json").read_text())
-            progress(f"[{n}/{len(jobs)}] {job.name}: already there")
-            continue
-        engine = engine or engine_factory()
-        t = time.perf_counter()
-        stats[job.name] = engine.generate(job.spec, folder, job.frames)
-        done_frames += job.frames
-        dt = time.perf_counter() - t
-        vis = np.asarray(stats[job.name]["visibility"])
-        progress(f"[{n}/{len(jobs)}] {job.name}: {job.frames} frames in {dt:.1f} s "
-                 f"({job.frames / dt:.1f} fps), visibility < 0.5 in {np.mean(vis < 0.5) * 100:.0f} %")
-    if engine is not None:
-        engine.close()
-    elapsed = time.perf_counter() - t0
-    return {"stats": stats, "frames": done_frames, "seconds": elapsed}
+    """Generate the jobs not yet complete under ``out`` (a finished sequence has stats.json),
+    one sequence per worker process at a time. Re-running resumes; results do not depend
+    on the number of workers."""
+    import multiprocessing
+
+    stats, todo = {}, []
+    for job in jobs:
+        done = out / job.name / "stats.json"
+        if done.exists():
+            stats[job.name] = json.loads(done.read_text())
+        else:
+            todo.append(job)
+    if len(stats):
+        progress(f"{len(stats)} of {len(jobs)} sequences already there")
+    t0 = time.perf_counter()
+    frames = 0
+    if todo:
+        ctx = multiprocessing.get_context("spawn")  # a GL context must not cross a fork
+        with ctx.Pool(max(1, min(workers, len(todo))), initializer=_worker_init, initargs=(size,)) as pool:
+            pending = [(job, pool.apply_async(_worker_run, (job, out / job.name))) for job in todo]
+            for n, (job, result) in enumerate(pending, 1):
+                stats[job.name], dt = result.get()
+                frames += job.frames
+                vis = np.asarray(stats[job.name]["visibility"])
+                progress(f"[{len(stats)}/{len(jobs)}] {job.name}: {job.frames} frames in {dt:.1f} s, "
+                         f"visibility < 0.5 in {np.mean(vis < 0.5) * 100:.0f} % "
+                         f"({frames / (time.perf_counter() - t0):.1f} frames/s overall)")
+    return {"stats": {j.name: stats[j.name] for j in jobs}, "frames": frames, "seconds": time.perf_counter() - t0}
 
 
 def summarise(stats: dict[str, dict]) -> dict:

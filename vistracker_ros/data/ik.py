@@ -83,7 +83,7 @@ def _palm_geometry(model: AnnyBody) -> tuple[np.ndarray, np.ndarray, np.ndarray]
 class HandIK:
     """Solves the arm joints (collar, shoulder, elbow, wrist) of Anny so the palms reach targets."""
 
-    def __init__(self, model: AnnyBody, iterations: int = 12, damping: float = 0.03) -> None:
+    def __init__(self, model: AnnyBody, iterations: int = 8, damping: float = 0.03) -> None:
         if not isinstance(model, AnnyBody):
             raise TypeError("HandIK works on the Anny body model")
         self.model = model

@@ -40,6 +40,7 @@ class SceneSpec:
     camera_distance: float
     camera_height: float
     camera_azimuth: float
+    camera_behind: bool    # azimuth relative to the back of the person during the interaction
     target_height: float
     focal_scale: float
 
@@ -82,9 +83,10 @@ def sample_scene(seed: int, split: str, program: str, category: str, pool: dict)
         light_dir=[float(x) for x in (rng.uniform(-1, 1), rng.uniform(0.6, 1.5), rng.uniform(-1, 1))],
         ambient=float(rng.uniform(0.25, 0.55)),
         room_seed=int(rng.integers(1 << 31)),
-        camera_distance=float(rng.uniform(2.6, 4.0)),
+        camera_distance=float(rng.uniform(2.4, 3.8)),
         camera_height=float(rng.uniform(0.7, 1.8)),
         camera_azimuth=float(rng.uniform(-np.pi, np.pi)),
+        camera_behind=bool(rng.random() < 0.45),
         target_height=float(rng.uniform(0.6, 1.0)),
         focal_scale=float(1.0 if rng.random() < 0.5 else rng.uniform(0.8, 1.25)),
     )
@@ -109,8 +111,10 @@ def look_at(eye, target) -> tuple[np.ndarray, np.ndarray]:
     return r, -r @ eye
 
 
-def camera_pose(spec: SceneSpec, centre_xz: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    a = spec.camera_azimuth
+def camera_pose(spec: SceneSpec, centre_xz: np.ndarray, heading: float) -> tuple[np.ndarray, np.ndarray]:
+    """Camera on a circle around the action; behind the person (±63°) when ``camera_behind``,
+    so that the body hides what it holds."""
+    a = heading + np.pi + 0.35 * spec.camera_azimuth if spec.camera_behind else spec.camera_azimuth
     eye = np.array([centre_xz[0] + spec.camera_distance * np.sin(a), spec.camera_height,
                     centre_xz[1] + spec.camera_distance * np.cos(a)])
     return look_at(eye, [centre_xz[0], spec.target_height, centre_xz[1]])
