@@ -33,11 +33,11 @@ setup(
         "roma",
         "pyyaml",
         "rosbags",
+        "moderngl",
     ],
     extras_require={
         "smpl": ["smplx"],
         "test": ["pytest", "pytest-timeout"],
-        "render": ["moderngl"],
     },
     zip_safe=True,
     maintainer="vistracker_ros developers",

@@ -68,7 +68,8 @@ class Engine:
         ctx = Context(rng, template, frames, fps, body_front=body_front(self.fitting, shape))
         plan = PROGRAMS[spec.program].build(ctx).fit(frames)
         surface = SurfaceDistance(template)
-        return realise(plan, self.fitting, shape, np.asarray(spec.style), template, surface, self.ik), surface
+        return realise(plan, self.fitting, shape, np.asarray(spec.style), template, surface, self.ik,
+                       output_model=self.full), surface
 
     def generate(self, spec: SceneSpec, out: Path, frames: int, fps: float = 30.0) -> dict:
         """Write one sequence; returns its statistics (also written to stats.json)."""

@@ -135,8 +135,9 @@ def _object_track(plan: Plan, root_r, root_t, template_v):
 
 
 def realise(plan: Plan, model: AnnyBody, shape: np.ndarray, style: np.ndarray, template: ObjectTemplate,
-            surface: SurfaceDistance, ik: HandIK | None = None) -> Interaction:
-    """World-frame body and object of a plan; ``model`` is the fitting-resolution Anny.
+            surface: SurfaceDistance, ik: HandIK | None = None, output_model: AnnyBody | None = None) -> Interaction:
+    """World-frame body and object of a plan; ``model`` is the fitting-resolution Anny, and
+    ``output_model`` (default: the same) the one whose feet are put on the floor.
 
     ``shape``: (S,) phenotype; ``style``: (4,) posture scales (see Timeline.joint_rotations).
     """
@@ -154,7 +155,8 @@ def realise(plan: Plan, model: AnnyBody, shape: np.ndarray, style: np.ndarray, t
         "shape": np.repeat(np.asarray(shape, np.float32)[None], t_count, 0),
     })
     seat_top = plan.seat["top"] if plan.seat else None
-    params.transl[:, 1] = torch.as_tensor(_settle(model, params, seat_top, a["sit"]), dtype=torch.float32)
+    heights = _settle(output_model or model, params, seat_top, a["sit"])
+    params.transl[:, 1] = torch.as_tensor(heights, dtype=torch.float32)
     root_t = params.transl.numpy().astype(np.float64)
     rot, trans = _object_track(plan, root_r, root_t, template_v)
 

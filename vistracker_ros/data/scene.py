@@ -20,6 +20,10 @@ __all__ = ["SPLITS", "SceneSpec", "look_at", "room_meshes", "sample_scene", "spl
 SPLITS = ("train", "val", "test")
 _HUE_BANDS = 24          # hue circle cut into bands dealt round-robin to the splits
 _SUBJECTS = {"train": 24, "val": 4, "test": 6}
+# Anny phenotypes (gender, age, muscle, weight, height, proportions): adults of 1.45–1.95 m.
+# Age below ~0.45 gives children (0.05: a 0.8 m toddler), who do not carry tables.
+_PHENOTYPE_LOW = (0.0, 0.45, 0.1, 0.1, 0.2, 0.2)
+_PHENOTYPE_HIGH = (1.0, 1.0, 0.9, 0.9, 0.8, 0.8)
 _SEED_BASE = {"train": 1_000_000, "val": 2_000_000, "test": 3_000_000, "synth": 0}
 
 
@@ -53,7 +57,7 @@ def split_pool(split: str, seed: int) -> dict:
     k = SPLITS.index(split) if split in SPLITS else 0
     rng = np.random.default_rng([seed, 7919, k])
     n = _SUBJECTS.get(split, 8)
-    subjects = rng.uniform(0.05, 0.95, (n, 6))
+    subjects = rng.uniform(_PHENOTYPE_LOW, _PHENOTYPE_HIGH, (n, 6))
     bands = [b for b in range(_HUE_BANDS) if b % len(SPLITS) == k]
     return {"subjects": subjects, "bands": bands}
 
@@ -133,14 +137,15 @@ def room_meshes(spec: SceneSpec, centre_xz, rotation: np.ndarray, translation: n
     """A tiled floor and three walls around the action, in the camera frame."""
     rng = np.random.default_rng(spec.room_seed)
     tile = rng.uniform(0.3, 0.8)
-    n = int(np.ceil(16 / tile))
+    n = int(np.ceil(20 / tile))
     base = np.array(colorsys.hsv_to_rgb(rng.uniform(0, 1), rng.uniform(0.05, 0.5), rng.uniform(0.3, 0.8)))
     alt = np.clip(base * rng.uniform(0.6, 1.3), 0, 1)
     i, j = np.meshgrid(np.arange(n), np.arange(n), indexing="ij")
-    x0 = centre_xz[0] - 8 + i.reshape(-1) * tile
-    z0 = centre_xz[1] - 8 + j.reshape(-1) * tile
-    corners = np.stack([np.stack([x0, np.zeros_like(x0), z0], 1), np.stack([x0 + tile, np.zeros_like(x0), z0], 1),
-                        np.stack([x0 + tile, np.zeros_like(x0), z0 + tile], 1), np.stack([x0, np.zeros_like(x0), z0 + tile], 1)], 1)
+    x0 = centre_xz[0] - 10 + i.reshape(-1) * tile
+    z0 = centre_xz[1] - 10 + j.reshape(-1) * tile
+    y = np.full_like(x0, -0.003)  # a hair below the soles and resting objects: no depth fighting
+    corners = np.stack([np.stack([x0, y, z0], 1), np.stack([x0 + tile, y, z0], 1),
+                        np.stack([x0 + tile, y, z0 + tile], 1), np.stack([x0, y, z0 + tile], 1)], 1)
     checker = ((i + j) % 2).reshape(-1, 1)
     colors = np.where(checker, base, alt) * rng.uniform(0.9, 1.1, (len(x0), 1))
     walls = []
@@ -148,9 +153,9 @@ def room_meshes(spec: SceneSpec, centre_xz, rotation: np.ndarray, translation: n
     stripe = rng.uniform(0.2, 1.0)
     for k in range(4):
         yaw = yaw_matrix(k * np.pi / 2 + rng.uniform(-0.1, 0.1))
-        dist = rng.uniform(4.5, 7.0)
-        m = int(np.ceil(14 / stripe))
-        u = -7 + np.arange(m) * stripe
+        dist = rng.uniform(7.0, 9.0)
+        m = int(np.ceil(20 / stripe))
+        u = -10 + np.arange(m) * stripe
         c = [np.stack([u, np.zeros(m), np.full(m, dist)], 1), np.stack([u + stripe, np.zeros(m), np.full(m, dist)], 1),
              np.stack([u + stripe, np.full(m, 3.0), np.full(m, dist)], 1), np.stack([u, np.full(m, 3.0), np.full(m, dist)], 1)]
         c = np.stack(c, 1) @ yaw.T + [centre_xz[0], 0, centre_xz[1]]

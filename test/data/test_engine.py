@@ -1,0 +1,141 @@
+"""Generated sequences: masks against projected meshes, visibility against pixel counts,
+keypoint files against the layout, determinism, splits and program coverage."""
+from __future__ import annotations
+
+import json
+
+import cv2
+import numpy as np
+import pytest
+import torch
+
+from vistracker_ros.body import BodyParams
+from vistracker_ros.data.behave import BehaveSequence
+from vistracker_ros.data.engine import benchmark_plan
+from vistracker_ros.data.programs import PROGRAMS
+from vistracker_ros.data.scene import SPLITS
+from vistracker_ros.geometry import project
+from vistracker_ros.objects import CATEGORIES, build_category
+
+
+def _silhouette(points_uv: np.ndarray, faces: np.ndarray, shape) -> np.ndarray:
+    """Rasterise projected triangles with OpenCV (independent of the GL renderer)."""
+    out = np.zeros(shape, np.uint8)
+    tris = np.rint(points_uv[faces]).astype(np.int32)
+    for t in tris:
+        cv2.fillConvexPoly(out, t, 1)
+    return out.astype(bool)
+
+
+def test_masks_match_projected_meshes(generated, anny_full):
+    folder, _ = generated
+    seq = BehaveSequence(folder)
+    gt = seq.ground_truth()
+    template = build_category("boxmedium")
+    for i in (0, len(seq) // 2, len(seq) - 1):
+        frame = seq.frame(i)
+        f = gt.frames[i]
+        with torch.no_grad():
+            verts = anny_full(BodyParams.from_numpy({k: v[None] for k, v in f.body.items()})).vertices[0].numpy()
+        body = _silhouette(project(verts, seq.intrinsics), anny_full.faces.numpy(), frame.person_mask.shape)
+        obj = _silhouette(project(template.posed(f.object_rotation, f.object_translation), seq.intrinsics),
+                          template.faces, frame.person_mask.shape)
+        # Pixel-centre conventions differ by at most a pixel at silhouette borders.
+        grow = lambda m: cv2.dilate(m.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
+        shrink = lambda m: cv2.erode(m.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
+        assert (frame.object_full_mask & ~grow(obj)).sum() <= 2
+        assert (shrink(obj) & ~frame.object_full_mask).sum() <= 2
+        assert (frame.object_mask & ~frame.object_full_mask).sum() == 0
+        # The person mask is the body silhouette minus what the object hides in front.
+        assert (frame.person_mask & ~grow(body)).sum() <= 0.01 * body.sum() + 3
+        unhidden = shrink(body) & ~grow(obj)
+        # (OpenCV fills 1-pixel gaps between limbs that GL leaves open.)
+        assert (unhidden & ~frame.person_mask).sum() <= 0.04 * unhidden.sum() + 3
+        assert frame.person_mask.sum() > 100
+
+
+def test_visibility_is_the_pixel_ratio(generated):
+    folder, stats = generated
+    seq = BehaveSequence(folder)
+    gt = seq.ground_truth()
+    for i in range(len(seq)):
+        frame = seq.frame(i)
+        expected = frame.object_mask.sum() / max(frame.object_full_mask.sum(), 1)
+        assert gt.frames[i].object_visibility == pytest.approx(expected, abs=1e-6)
+        assert stats["visibility"][i] == pytest.approx(expected, abs=1e-6)
+        assert not (frame.object_mask & frame.person_mask).any()
+
+
+def test_keypoint_files_follow_body25(generated, anny_full):
+    folder, _ = generated
+    seq = BehaveSequence(folder)
+    gt = seq.ground_truth()
+    errors = []
+    for i in range(len(seq)):
+        doc = json.loads((folder / seq.frames[i] / "k1.color.json").read_text())
+        assert len(doc["body_joints"]) == 75 and len(doc["body_joints_gt"]) == 75
+        det = np.asarray(doc["body_joints"]).reshape(25, 3)
+        clean = np.asarray(doc["body_joints_gt"]).reshape(25, 3)
+        assert np.all((det[:, 2] >= 0) & (det[:, 2] <= 1))
+        f = gt.frames[i]
+        with torch.no_grad():
+            out = anny_full(BodyParams.from_numpy({k: v[None] for k, v in f.body.items()}))
+        uv = project(anny_full.keypoints(out, "body25")[0].numpy(), seq.intrinsics)
+        np.testing.assert_allclose(clean[:, :2], uv, atol=2e-3)
+        seen = det[:, 2] > 0.4
+        errors.append(np.linalg.norm(det[seen, :2] - uv[seen], axis=1))
+    # Detector-like noise: a few pixels typical, not exact, not wild.
+    err = np.concatenate(errors)
+    assert 0.5 < np.median(err) < 8.0
+
+
+def test_generation_is_deterministic(engine, small_spec, generated, tmp_path):
+    folder, _ = generated
+    again = tmp_path / "again"
+    engine.generate(small_spec, again, frames=16)
+    assert (again / "gt.json").read_text() == (folder / "gt.json").read_text()
+    name = sorted(p.name for p in folder.iterdir() if p.is_dir())[7]
+    assert (again / name / "k1.color.json").read_text() == (folder / name / "k1.color.json").read_text()
+    a = cv2.imread(str(again / name / "k1.obj_rend_mask.png"))
+    b = cv2.imread(str(folder / name / "k1.obj_rend_mask.png"))
+    assert np.array_equal(a, b)
+
+
+def test_contacts_in_the_carry_phase(generated):
+    folder, stats = generated
+    gt = BehaveSequence(folder).ground_truth()
+    hands = [f for f in gt.frames if any(f.contacts["hands"])]
+    assert stats["hand_contact_cm"], "a lift-and-carry sequence has hand contact frames"
+    assert np.median(stats["hand_contact_cm"]) < 2.0
+    touching = [bool({"left_forearm", "right_forearm"} & set(f.contacts["parts"])) for f in hands]
+    assert np.mean(touching) >= 0.8
+
+
+def test_programs_cover_all_categories():
+    covered = {c for p in PROGRAMS.values() for c in p.categories}
+    assert len(PROGRAMS) >= 8
+    assert covered == set(CATEGORIES)
+
+
+def test_benchmark_splits_do_not_overlap():
+    plan = benchmark_plan("full")
+    assert len(plan["test"]) >= 20 and all(j.frames >= 300 for j in plan["test"])
+    assert {j.spec.category for j in plan["test"]} == set(CATEGORIES)
+    shapes = {s: {tuple(np.round(j.spec.shape, 1)) for j in plan[s]} for s in SPLITS}
+    colors = {s: {tuple(np.round(j.spec.colors["object"], 3)) for j in plan[s]} for s in SPLITS}
+    seeds = {s: {j.spec.seed + 10**7 * SPLITS.index(s) for j in plan[s]} for s in SPLITS}
+    for a in SPLITS:
+        for b in SPLITS:
+            if a < b:
+                assert not colors[a] & colors[b]
+                assert not seeds[a] & seeds[b]
+    # Subjects: each split's phenotypes come from its own pool.
+    from vistracker_ros.data.scene import split_pool
+    pools = {s: split_pool(s, 0)["subjects"] for s in SPLITS}
+    for a in SPLITS:
+        for b in SPLITS:
+            if a < b:
+                d = np.linalg.norm(pools[a][:, None] - pools[b][None], axis=-1)
+                assert d.min() > 0.05
+    names = [j.name for s in SPLITS for j in plan[s]]
+    assert len(names) == len(set(names))
