@@ -167,7 +167,7 @@ class SequenceWriter:
         self.root.mkdir(parents=True, exist_ok=True)
         (self.root / "info.json").write_text(json.dumps(info, indent=1))
         self._jpeg = [cv2.IMWRITE_JPEG_QUALITY, jpeg_quality]
-        self._png = [cv2.IMWRITE_PNG_COMPRESSION, 1]
+        self._png = [cv2.IMWRITE_PNG_COMPRESSION, 1, cv2.IMWRITE_PNG_BILEVEL, 1]
 
     def write_frame(self, name: str, image: np.ndarray, person_mask: np.ndarray, object_mask: np.ndarray,
                     object_full_mask: np.ndarray, keypoints: np.ndarray, keypoints_gt: np.ndarray) -> None:

@@ -30,7 +30,8 @@ _CHAIN = ("collar", "shoulder", "elbow", "wrist")
 # How freely each chain joint moves (column scale of the Jacobian): the collar barely.
 _CHAIN_FREEDOM = {"collar": 0.25, "shoulder": 1.0, "elbow": 1.0, "wrist": 0.8}
 # Metres of position error worth one radian of palm-orientation error.
-_NORMAL_WEIGHT = 0.08
+_NORMAL_WEIGHT = 0.12
+_MAX_STEP = 0.17
 # Clearance probes (elbow head, mid-forearm, wrist head): margin in metres, chain joints that move them.
 _CLEARANCE = ((0.05, 2), (0.045, 3), (0.035, 3))
 
@@ -55,7 +56,7 @@ class HandTargets:
 
 @functools.lru_cache(maxsize=None)
 def _palm_geometry(model: AnnyBody) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Per side: palm-centre vertex index, palm vertices (for contact checks), rest palm normal."""
+    """Per side: palm-centre vertex index, rest palm normal, and how far the fingers reach in front (m)."""
     bones = list(model.model.bone_labels)
     with torch.no_grad():
         rest = model.model()
@@ -75,7 +76,8 @@ def _palm_geometry(model: AnnyBody) -> tuple[np.ndarray, np.ndarray, np.ndarray]
         in_plane = np.linalg.norm(rel - np.outer(rel @ n, n), axis=1)
         near = hand[in_plane < 0.03]
         centre_idx.append(near[np.argmax((verts[near] - centre) @ n)])
-        palms.append(hand[(in_plane < 0.045) & ((verts[hand] - centre) @ n > 0)])
+        # How far the relaxed fingers and thumb reach in front of the palm centre.
+        palms.append(float(((verts[hand] - verts[centre_idx[-1]]) @ n).max()))
         normals.append(n)
     return np.array(centre_idx), np.array(normals, np.float32), palms
 
@@ -83,13 +85,15 @@ def _palm_geometry(model: AnnyBody) -> tuple[np.ndarray, np.ndarray, np.ndarray]
 class HandIK:
     """Solves the arm joints (collar, shoulder, elbow, wrist) of Anny so the palms reach targets."""
 
-    def __init__(self, model: AnnyBody, iterations: int = 8, damping: float = 0.03) -> None:
+    def __init__(self, model: AnnyBody, iterations: int = 10, damping: float = 0.03) -> None:
         if not isinstance(model, AnnyBody):
             raise TypeError("HandIK works on the Anny body model")
         self.model = model
         self.iterations = iterations
         self.damping = damping
-        self.palm_vertex, self.rest_normals, self.palm_vertices = _palm_geometry(model)
+        self.palm_vertex, self.rest_normals, reach = _palm_geometry(model)
+        # Palm targets sit this far off the surface, so the fingertips touch it but stay out.
+        self.standoff = max(reach)
         bones = list(model.model.bone_labels)
         names = model.joint_names
         self._joint_index = {(side, j): names.index(f"{side}_{j}") for side in SIDES for j in _CHAIN}
@@ -108,19 +112,20 @@ class HandIK:
         return centres, torch.stack(normals, 1)
 
     @torch.no_grad()
-    def solve(self, params: BodyParams, targets: HandTargets) -> tuple[BodyParams, np.ndarray]:
+    def solve(self, params: BodyParams, targets: HandTargets, iterations: int | None = None) -> tuple[BodyParams, np.ndarray]:
         """New params with the active arms solved, and the residual palm distances (B, 2) in metres."""
+        iterations = self.iterations if iterations is None else iterations
         body_pose = params.body_pose.clone()
         rest_bones = self.model.rest_bone_poses(params.shape)
         tp = torch.as_tensor(targets.points, dtype=torch.float32)
         tn = torch.as_tensor(targets.normals, dtype=torch.float32)
         active = torch.as_tensor(targets.active, dtype=torch.bool)
-        for it in range(self.iterations + 1):
+        for it in range(iterations + 1):
             current = BodyParams(params.global_orient, body_pose, params.transl, params.shape)
             vertices, bones = self.model.bone_poses(current)
             centres, normals = self.palms(vertices, bones, rest_bones)
             residual = (tp - centres).norm(dim=-1)
-            if it == self.iterations:
+            if it == iterations:
                 break
             for k, side in enumerate(SIDES):
                 rows = active[:, k]
@@ -164,6 +169,9 @@ class HandIK:
             parent = self._parent[key]
             m = bones[:, parent, :3, :3] @ rest_bones[:, parent, :3, :3].transpose(1, 2)
             delta = _CHAIN_FREEDOM[j] * step[:, 3 * c:3 * c + 3]
+            # A trust region: linearised steps beyond ~10° overshoot when constraints switch on.
+            norm = delta.norm(dim=-1, keepdim=True)
+            delta = delta * torch.clamp(_MAX_STEP / norm.clamp_min(1e-9), max=1.0)
             local = (m.transpose(1, 2) @ delta[..., None])[..., 0]
             idx = self._joint_index[key]
             body_pose[:, idx] = roma.rotmat_to_rotvec(roma.rotvec_to_rotmat(local) @ roma.rotvec_to_rotmat(body_pose[:, idx]))

@@ -34,6 +34,7 @@ class Interaction:
         params: world-frame body parameters of T frames (numpy arrays of BodyParams fields).
         object_rotation: (T, 3, 3), object_translation: (T, 3), template → world.
         hand_weight: (T, 2) how far the IK pulled each hand onto its grip (1: in contact).
+        ik_residual: (T, 2) metres between each solved palm and its target (0 where not solved).
         phase: T phase labels.
         seat: whether the body sits on the object.
     """
@@ -42,6 +43,7 @@ class Interaction:
     object_rotation: np.ndarray
     object_translation: np.ndarray
     hand_weight: np.ndarray
+    ik_residual: np.ndarray
     phase: list[str]
     seat: bool
 
@@ -93,6 +95,8 @@ def _blend(a, b, w):
 def _object_track(plan: Plan, root_r, root_t, template_v):
     t_count = len(root_t)
     rot, trans = np.zeros((t_count, 3, 3)), np.zeros((t_count, 3))
+    follow = np.zeros(t_count)   # how far the object follows the hands (0: it rests on the floor)
+    floor_bound = np.zeros(t_count, bool)
     placed = None
     modes = plan.script.mode
     for i in range(t_count):
@@ -102,6 +106,7 @@ def _object_track(plan: Plan, root_r, root_t, template_v):
             a = _to_world(mode[1], root_r[i], root_t[i], template_v)
             b = _to_world(mode[2], root_r[i], root_t[i], template_v)
             rot[i], trans[i] = _blend(a, b, mode[3])
+            follow[i] = mode[3] if mode[1][0] == "floor" else 1 - mode[3]
         elif kind == "put":
             # Down onto the floor below where the object is at the end of the phase, upright.
             end = i
@@ -116,6 +121,7 @@ def _object_track(plan: Plan, root_r, root_t, template_v):
             w = (i - start + 1) / (end - start + 1)
             w = w * w * (3 - 2 * w)
             rot[i], trans[i] = _blend(_to_world(mode[1], root_r[i], root_t[i], template_v), placed, w)
+            follow[i] = 1 - w
         elif kind == "placed":
             if placed is None:  # left where it last was, on the floor
                 r0 = rot[i - 1]
@@ -129,9 +135,84 @@ def _object_track(plan: Plan, root_r, root_t, template_v):
             rot[i] = root_r[i]
             trans[i] = root_t[i] + root_r[i] @ np.array([side, 0.0, ahead])
             trans[i][1] = top - (top - radius) * fall
+            follow[i] = 1.0
         else:
             rot[i], trans[i] = _to_world(mode, root_r[i], root_t[i], template_v)
-    return rot, trans
+            follow[i] = 1.0 if kind in ("carry", "push") else 0.0
+            floor_bound[i] = kind == "push"
+    return rot, trans, follow, floor_bound
+
+
+def _solve_strided(ik: HandIK, params: BodyParams, points, normals, active, clearance_for, stride: int = 3):
+    """IK on every ``stride``-th frame (and the last), arm joints slerped in between.
+
+    Motion at 30 fps is smooth enough that interpolated arms start close to their targets;
+    a short polish on every frame finishes them, at a fraction of the cost of solving all.
+    """
+    b = params.batch_size
+    keep = np.unique(np.r_[np.arange(0, b, stride), b - 1])
+    sub = BodyParams(*(getattr(params, f)[keep] for f in ("global_orient", "body_pose", "transl", "shape")))
+
+    solved, res = ik.solve(sub, HandTargets(points[keep], normals[keep], active[keep], clearance_for(keep)))
+    body_pose = params.body_pose.clone()
+    names = ik.model.joint_names
+    for joint in _ARM_JOINTS:
+        j = names.index(joint)
+        rots = Rotation.from_rotvec(solved.body_pose[:, j].numpy().astype(np.float64))
+        body_pose[:, j] = torch.as_tensor(Slerp(keep, rots)(np.arange(b)).as_rotvec(), dtype=torch.float32)
+    residual = np.zeros((b, 2))
+    residual[keep] = res
+    return BodyParams(params.global_orient, body_pose, params.transl, params.shape), residual
+
+
+def _clear_body(rot, trans, vertices, surface: SurfaceDistance, follow, floor_bound, margin: float = 0.015) -> None:
+    """Slide a held object out of the body: along the object normals where body vertices sink in.
+
+    The margin covers the full mesh, which bulges a little beyond the fitting one used here.
+    """
+    for i in np.flatnonzero(follow > 0):
+        for _ in range(3):
+            local = (vertices[i] - trans[i]) @ rot[i]
+            near = np.flatnonzero(np.all(np.abs(local) < np.abs(surface.bounds).max(0) + 0.05, axis=1))
+            if not len(near):
+                break
+            d, _, n = surface.closest(local[near])
+            inside = d < 0
+            if not inside.any():
+                break
+            away = -(rot[i] @ n[inside].mean(0))
+            away /= max(np.linalg.norm(away), 1e-9)
+            shift = away * (margin - d[inside].min())
+            if floor_bound[i]:
+                shift[1] = 0.0
+            trans[i] = trans[i] + follow[i] * shift
+
+
+def _follow_hands(rot, trans, grip, palms, palm_normals, active, follow, floor_bound, standoff):
+    """Move the object rigidly so its grip points meet the palms the IK reached.
+
+    Two hands: the rigid fit (Kabsch, scipy) of grip points and normals onto the reached
+    contact points and palm normals; one hand: a translation. Scaled by ``follow``; a
+    floor-bound (pushed) object only slides.
+    """
+    for i in np.flatnonzero((follow > 0) & active.any(1)):
+        surf = rot[i] @ grip.points.T + trans[i][:, None]          # (3, 2) where the hands should be
+        reached = palms[i] + standoff * palm_normals[i]               # (2, 3) where the surface should be
+        hands = np.flatnonzero(active[i])
+        if len(hands) == 2 and not floor_bound[i]:
+            inward = rot[i] @ grip.normals.T
+            src = np.concatenate([surf.T, surf.T + 0.1 * inward.T]) - trans[i]
+            dst = np.concatenate([reached, reached + 0.1 * palm_normals[i]]) - trans[i]
+            delta, _ = Rotation.align_vectors(dst - dst.mean(0), src - src.mean(0))
+            delta = Rotation.from_rotvec(delta.as_rotvec() * follow[i])
+            shift = dst.mean(0) - delta.apply(src.mean(0))
+            rot[i] = delta.as_matrix() @ rot[i]
+            trans[i] = trans[i] + follow[i] * shift
+        else:
+            shift = (reached[hands] - surf.T[hands]).mean(0)
+            if floor_bound[i]:
+                shift[1] = 0.0
+            trans[i] = trans[i] + follow[i] * shift
 
 
 def realise(plan: Plan, model: AnnyBody, shape: np.ndarray, style: np.ndarray, template: ObjectTemplate,
@@ -158,25 +239,45 @@ def realise(plan: Plan, model: AnnyBody, shape: np.ndarray, style: np.ndarray, t
     heights = _settle(output_model or model, params, seat_top, a["sit"])
     params.transl[:, 1] = torch.as_tensor(heights, dtype=torch.float32)
     root_t = params.transl.numpy().astype(np.float64)
-    rot, trans = _object_track(plan, root_r, root_t, template_v)
+    rot, trans, follow, floor_bound = _object_track(plan, root_r, root_t, template_v)
 
     weight = np.asarray(plan.script.grip_weight, np.float64).reshape(t_count, 2)
     grip = plan.script.grip
+    ik_residual = np.zeros((t_count, 2))
     if grip is not None and (weight > 0).any():
         hands = np.asarray(grip.hands, bool)
         weight = weight * hands
         rows = np.flatnonzero((weight > 0).any(1))
-        points = np.einsum("tij,kj->tki", rot[rows], grip.points) + trans[rows, None]
+        ik = ik or HandIK(model)
         normals = np.einsum("tij,kj->tki", rot[rows], grip.normals)
+        points = np.einsum("tij,kj->tki", rot[rows], grip.points) + trans[rows, None] - ik.standoff * normals
         sub = BodyParams(*(getattr(params, f)[rows] for f in ("global_orient", "body_pose", "transl", "shape")))
         r_rows, t_rows = rot[rows], trans[rows]
 
-        def clearance(p: np.ndarray):
-            local = np.einsum("bji,bpj->bpi", r_rows, p - t_rows[:, None])
-            d, _, n = surface.closest(local.reshape(-1, 3))
-            return d.reshape(p.shape[:2]), np.einsum("bij,bpj->bpi", r_rows, n.reshape(p.shape))
+        def clearance_for(keep: np.ndarray):
+            """Signed distances and outward normals of (len(keep), P, 3) world points, for those rows."""
+            def clearance(p: np.ndarray):
+                r, t = r_rows[keep], t_rows[keep]
+                local = np.einsum("bji,bpj->bpi", r, p - t[:, None])
+                d, _, n = surface.closest(local.reshape(-1, 3))
+                return d.reshape(p.shape[:2]), np.einsum("bij,bpj->bpi", r, n.reshape(p.shape))
+            return clearance
 
-        solved, _ = (ik or HandIK(model)).solve(sub, HandTargets(points, normals, weight[rows] > 0, clearance))
+        solved, residual = _solve_strided(ik, sub, points, normals, weight[rows] > 0, clearance_for)
+        # Where the IK fell short, the held object follows the hands; then solve again.
+        with torch.no_grad():
+            vertices, bones = model.bone_poses(solved)
+            palms, palm_normals = ik.palms(vertices, bones, model.rest_bone_poses(solved.shape))
+        _follow_hands(r_rows, t_rows, grip, palms.numpy(), palm_normals.numpy(), weight[rows] >= 0.999,
+                      follow[rows], floor_bound[rows], ik.standoff)
+        _clear_body(r_rows, t_rows, vertices.numpy(), surface, follow[rows], floor_bound[rows])
+        rot[rows], trans[rows] = r_rows, t_rows
+        normals = np.einsum("tij,kj->tki", r_rows, grip.normals)
+        points = np.einsum("tij,kj->tki", r_rows, grip.points) + t_rows[:, None] - ik.standoff * normals
+        solved, residual = _solve_strided(ik, solved, points, normals, weight[rows] > 0, clearance_for)
+        # A few iterations on every frame polish the interpolated ones.
+        solved, residual = ik.solve(solved, HandTargets(points, normals, weight[rows] > 0,
+                                                        clearance_for(np.arange(len(rows)))), iterations=3)
         names = model.joint_names
         for k, side in enumerate(SIDES):
             w = weight[rows, k]
@@ -188,5 +289,6 @@ def realise(plan: Plan, model: AnnyBody, shape: np.ndarray, style: np.ndarray, t
                 delta = (base.inv() * target).as_rotvec() * w[:, None]
                 blended = (base * Rotation.from_rotvec(delta)).as_rotvec()
                 params.body_pose[rows, j] = torch.as_tensor(blended, dtype=torch.float32)
+        ik_residual[rows] = residual
     return Interaction(params=params.numpy(), object_rotation=rot, object_translation=trans,
-                       hand_weight=weight, phase=list(tl.phase), seat=plan.script.seat)
+                       hand_weight=weight, ik_residual=ik_residual, phase=list(tl.phase), seat=plan.script.seat)

@@ -22,7 +22,7 @@ __all__ = ["PROGRAMS", "Grip", "ObjectScript", "Program", "programs_for"]
 
 @dataclass
 class Grip:
-    """Palm targets on the object: (2, 3) points and inward normals in the template frame, per hand."""
+    """Contact points on the object surface: (2, 3) points and inward normals in the template frame, per hand."""
 
     points: np.ndarray
     normals: np.ndarray
@@ -105,13 +105,8 @@ class Context:
         for k, q in enumerate(queries):
             p, n = self.surface_point(q)
             inward[k] = -n if normals is None else normals[k]
-            points[k] = p - PALM_STANDOFF * inward[k]
+            points[k] = p
         return Grip(points, inward, hands)
-
-
-# Anny's relaxed fingers and thumb reach up to 3 cm in front of the palm centre: with the
-# palm this far off a flat surface the fingertips touch it and sink in by at most ~1.3 cm.
-PALM_STANDOFF = 0.018
 
 
 def _ramp(n: int, up: bool) -> list[float]:
@@ -207,7 +202,8 @@ def push_and_pull(ctx: Context) -> Plan:
     n = [ctx.seconds(f) for f in rng.dirichlet([3, 1.2, 3, 2.5, 1.2, 1.5]) * 0.98]
     script = ObjectScript(grip=grip)
     floor0 = ctx.floor_pose(obj_xz, psi_o)
-    crouch = float(np.clip(0.55 - top, 0.0, 0.4))
+    height = float(np.ptp(v[:, 1]))            # the edge's height above the floor
+    crouch = float(np.clip(1.3 * (1.0 - height), 0.0, 1.1))
     tl.walk(stand, n[0], "approach", face=psi_o)
     _extend(script, n[0], floor0, (0, 0))
     tl.hold(n[1], "grasp", crouch=crouch, reach=0.8)
@@ -275,8 +271,10 @@ def hold_and_turn(ctx: Context) -> Plan:
             tl.walk(_away_point(ctx, tl.last[0], psi, (0.3, 1.0)), ni, "walk", face=psi)
         else:
             tl.hold(ni, "hold")
-    axis = rng.normal(size=3) * np.array([1.0, 0.3, 1.0])
-    angle = rng.uniform(0.3, 0.8)
+    # Turned in the hands mostly about the vertical: tipping it towards the chest would run
+    # it into the body.
+    axis = rng.normal(size=3) * np.array([0.3, 1.0, 0.4])
+    angle = rng.uniform(0.25, 0.7)
     total = len(tl) - 1
     s = np.sin(np.linspace(0, rng.uniform(1.5, 3.0) * np.pi, total))
     tilts = Rotation.from_rotvec(np.outer(s * angle, axis / np.linalg.norm(axis)))

@@ -1,8 +1,8 @@
 """Headless rendering with moderngl on Mesa's llvmpipe through EGL.
 
-One pass draws the room, the body and the object with flat Lambert shading into an RGB
-target and an auxiliary float target holding (camera depth z in metres, surface id); a
-second pass draws the object alone for its unoccluded silhouette. Vertices come in the
+One pass draws the room, the body and the object with flat Lambert shading into an RGBA
+target (the surface id in alpha) and a float target holding the camera depth z in metres;
+a second pass draws the object alone into a one-byte target for its unoccluded silhouette. Vertices come in the
 OpenCV camera frame and are projected with the pinhole intrinsics, so pixels match
 ``geometry.project`` exactly.
 """
@@ -37,16 +37,18 @@ _FRAGMENT = """
 uniform vec3 light_dir;   // towards the light, camera frame
 uniform float ambient;
 uniform float surface_id;
+uniform int alone;           // 1: write the id into red (the object-alone pass)
 in vec3 v_pos;
 in vec3 v_color;
-layout(location = 0) out vec4 out_color;
-layout(location = 1) out vec2 out_aux;
+layout(location = 0) out vec4 out_color;   // RGB, surface id / 255 in alpha
+layout(location = 1) out float out_depth;  // camera z, metres
 void main() {
     vec3 n = normalize(cross(dFdx(v_pos), dFdy(v_pos)));
     if (dot(n, -v_pos) < 0.0) n = -n;   // two-sided
     float diffuse = max(dot(n, normalize(light_dir)), 0.0);
-    out_color = vec4(v_color * (ambient + (1.0 - ambient) * diffuse), 1.0);
-    out_aux = vec2(v_pos.z, surface_id);
+    out_color = vec4(v_color * (ambient + (1.0 - ambient) * diffuse), surface_id / 255.0);
+    out_depth = v_pos.z;
+    if (alone == 1) out_color = vec4(surface_id / 255.0);
 }
 """
 
@@ -108,9 +110,13 @@ class Renderer:
         self.width, self.height = width, height
         self.program = self.ctx.program(vertex_shader=_VERTEX, fragment_shader=_FRAGMENT)
         self._color = self.ctx.renderbuffer((width, height), components=4)
-        self._aux = self.ctx.renderbuffer((width, height), components=2, dtype="f4")
+        self._z = self.ctx.renderbuffer((width, height), components=1, dtype="f4")
         self._depth = self.ctx.depth_renderbuffer((width, height))
-        self.fbo = self.ctx.framebuffer(color_attachments=[self._color, self._aux], depth_attachment=self._depth)
+        self.fbo = self.ctx.framebuffer(color_attachments=[self._color, self._z], depth_attachment=self._depth)
+        # The object-alone pass only needs ids: one byte per pixel to read back.
+        self._alone = self.ctx.renderbuffer((width, height), components=1)
+        self._alone_depth = self.ctx.depth_renderbuffer((width, height))
+        self.alone_fbo = self.ctx.framebuffer(color_attachments=[self._alone], depth_attachment=self._alone_depth)
         self.ctx.enable(self.ctx.DEPTH_TEST)
         self._static: list = []
 
@@ -142,18 +148,22 @@ class Renderer:
         dynamic = [self._vao(m) for m in meshes]
         try:
             self.fbo.use()
-            self.fbo.clear(0.0, 0.0, 0.0, 1.0, depth=1.0)
+            self.fbo.clear(0.0, 0.0, 0.0, 0.0, depth=1.0)
             self._draw(self._static + dynamic)
             shape = (self.height, self.width)
-            color = np.frombuffer(self.fbo.read(components=3, attachment=0), np.uint8).reshape(*shape, 3)
-            aux = np.frombuffer(self.fbo.read(components=2, attachment=1, dtype="f4"), np.float32).reshape(*shape, 2)
-            ids = np.rint(aux[..., 1]).astype(np.uint8)
-            depth = np.where(aux[..., 0] > 0, aux[..., 0], np.inf).astype(np.float32)
-            # The object alone: clear and draw only it.
-            self.fbo.clear(0.0, 0.0, 0.0, 1.0, depth=1.0)
+            rgba = np.frombuffer(self.fbo.read(components=4, attachment=0), np.uint8).reshape(*shape, 4)
+            z = np.frombuffer(self.fbo.read(components=1, attachment=1, dtype="f4"), np.float32).reshape(shape)
+            ids = rgba[..., 3].copy()
+            depth = np.where(z > 0, z, np.inf).astype(np.float32)
+            color = rgba[..., :3]
+            # The object alone: its red channel holds the ids.
+            self.alone_fbo.use()
+            self.alone_fbo.clear(0.0, 0.0, 0.0, 0.0, depth=1.0)
+            self.program["alone"].value = 1
             self._draw([d for d in dynamic if d[2] == ID_OBJECT])
-            alone = np.frombuffer(self.fbo.read(components=2, attachment=1, dtype="f4"), np.float32).reshape(*shape, 2)
-            object_alone = np.rint(alone[..., 1]) == ID_OBJECT
+            self.program["alone"].value = 0
+            alone = np.frombuffer(self.alone_fbo.read(components=1), np.uint8).reshape(shape)
+            object_alone = alone == ID_OBJECT
         finally:
             for vao, vbo, _ in dynamic:
                 vao.release()

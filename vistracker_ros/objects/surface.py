@@ -2,8 +2,11 @@
 
 Distances come from a KD-tree (scipy) over dense area samples of the surface with their
 face normals: |d| is the distance to the nearest sample, its sign that of (p − s)·n_s
-(negative inside). With 20 000 samples the sampling error is a few millimetres on
-BEHAVE-sized objects, below what the contact and penetration checks resolve.
+(negative inside). Near an edge the nearest sample can lie on the other face and give an
+outside point the wrong sign, so a point counts as inside only when it lies behind the
+planes of all its six nearest samples. (trimesh's ray containment test is exact but
+costs ~5 ms per query here.) With 20 000 samples the sampling error is a few millimetres
+on BEHAVE-sized objects, below what the contact and penetration checks resolve.
 """
 from __future__ import annotations
 
@@ -31,8 +34,13 @@ class SurfaceDistance:
         """For (N, 3) points: signed distances (N,), nearest surface points (N, 3), their normals (N, 3)."""
         points = np.asarray(points, np.float64)
         dist, idx = self._tree.query(points, workers=-1)
-        sign = np.sign(np.einsum("nd,nd->n", points - self.points[idx], self.normals[idx]))
-        return np.where(sign == 0, 1.0, sign) * dist, self.points[idx], self.normals[idx]
+        sign = np.where(np.einsum("nd,nd->n", points - self.points[idx], self.normals[idx]) < 0, -1.0, 1.0)
+        check = np.flatnonzero(sign < 0)
+        if len(check):
+            _, knn = self._tree.query(points[check], k=6, workers=-1)
+            behind = np.einsum("nkd,nkd->nk", points[check, None] - self.points[knn], self.normals[knn]) < 0
+            sign[check[~behind.all(axis=1)]] = 1.0
+        return sign * dist, self.points[idx], self.normals[idx]
 
     def signed(self, points: np.ndarray, margin: float = 0.1) -> np.ndarray:
         """(N,) signed distances; points further than ``margin`` outside the bounding box get +inf."""
