@@ -4,8 +4,8 @@ from __future__ import annotations
 import pytest
 
 from vistracker_ros.body import create_body_model
-from vistracker_ros.data import scripted_carry
-from vistracker_ros.objects import build_category
+from vistracker_ros.data.engine import Engine
+from vistracker_ros.data.scene import sample_scene, split_pool
 
 
 @pytest.fixture(scope="session")
@@ -19,6 +19,7 @@ def anny_fitting():
 
 
 @pytest.fixture(scope="session")
-def short_sequence(anny_full):
-    """A 12-frame scripted ground truth at 30 fps with a basketball."""
-    return scripted_carry(anny_full, build_category("basketball"), frames=12, fps=30.0, seed=3)
+def short_sequence():
+    """The 12-frame ground truth (30 fps) of a generated hold-and-turn with a basketball."""
+    spec = sample_scene(3, "synth", "hold_and_turn", "basketball", split_pool("synth", 0))
+    return Engine(render=False).ground_truth(spec, frames=12)

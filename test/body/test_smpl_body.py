@@ -8,7 +8,7 @@ import trimesh
 
 pytest.importorskip("smplx")
 
-from vistracker_ros.body import MAIN_JOINTS, PART_NAMES, BodyModelError, BodyParams, layout_names  # noqa: E402
+from vistracker_ros.body import MAIN_JOINTS, PART_NAMES, BodyModelError, layout_names  # noqa: E402
 from vistracker_ros.body.smpl_body import SMPLBody  # noqa: E402
 
 PARENTS = [-1, 0, 0, 0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 9, 9, 12, 13, 14, 16, 17, 18, 19, 20, 21]

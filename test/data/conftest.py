@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import pytest
 
-from vistracker_ros.data.engine import Engine, SequenceJob
+from vistracker_ros.data.engine import Engine
 from vistracker_ros.data.scene import sample_scene, split_pool
 
 

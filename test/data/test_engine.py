@@ -121,7 +121,6 @@ def test_benchmark_splits_do_not_overlap():
     plan = benchmark_plan("full")
     assert len(plan["test"]) >= 20 and all(j.frames >= 300 for j in plan["test"])
     assert {j.spec.category for j in plan["test"]} == set(CATEGORIES)
-    shapes = {s: {tuple(np.round(j.spec.shape, 1)) for j in plan[s]} for s in SPLITS}
     colors = {s: {tuple(np.round(j.spec.colors["object"], 3)) for j in plan[s]} for s in SPLITS}
     seeds = {s: {j.spec.seed + 10**7 * SPLITS.index(s) for j in plan[s]} for s in SPLITS}
     for a in SPLITS:

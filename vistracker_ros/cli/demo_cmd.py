@@ -1,10 +1,10 @@
 """`vistracker demo`: the main job end to end on a small sequence.
 
-Today the tracking stages are still being built, so the demo poses the body and object
-models along a scripted interaction, draws them over the frames and scores with the
-paper's protocol (a) the ground truth against itself and (b) a copy corrupted with known
-noise and depth drift, whose errors are what the protocol must expose. It grows into the
-full pipeline as the stages land.
+Today the tracking stages are still being built, so the demo generates a short
+interaction sequence with the data engine (BEHAVE layout, rendered), draws the meshes
+over its frames and scores with the paper's protocol (a) the ground truth against itself
+and (b) a copy corrupted with known noise and depth drift, whose errors are what the
+protocol must expose. It grows into the full pipeline as the stages land.
 """
 from __future__ import annotations
 
@@ -16,11 +16,13 @@ import cv2
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from vistracker_ros.body import BodyParams, create_body_model
-from vistracker_ros.data import scripted_carry
+from vistracker_ros.body import BodyParams
+from vistracker_ros.data.behave import BehaveSequence
+from vistracker_ros.data.engine import Engine
+from vistracker_ros.data.programs import programs_for
+from vistracker_ros.data.scene import sample_scene, split_pool
 from vistracker_ros.evaluation import evaluate, format_table
-from vistracker_ros.geometry import KINECT_K1
-from vistracker_ros.objects import load_template
+from vistracker_ros.objects import CATEGORIES, build_category
 from vistracker_ros.results import FrameResult, Results, save_results
 from vistracker_ros.visualization import MeshLayer, draw_meshes
 
@@ -28,7 +30,7 @@ from vistracker_ros.visualization import MeshLayer, draw_meshes
 def add_parser(sub) -> None:
     p = sub.add_parser("demo", help="run the main job end to end on a small sequence", description=__doc__)
     p.add_argument("--out", type=Path, default=Path("vistracker_demo"), help="output folder")
-    p.add_argument("--object", default="basketball", help="object category or mesh file")
+    p.add_argument("--object", default="boxmedium", choices=CATEGORIES, help="object category")
     p.add_argument("--frames", type=int, default=60)
     p.add_argument("--seed", type=int, default=0)
 
@@ -51,25 +53,28 @@ def corrupt(gt: Results, seed: int, noise_m: float = 0.02, drift_m_per_s: float 
     return out
 
 
-def _render(results: Results, model, template, intrinsics, index: int) -> np.ndarray:
-    frame = results.frames[index]
-    h, w = intrinsics.height, intrinsics.width
-    background = np.tile(np.linspace(90, 170, h, dtype=np.uint8)[:, None, None], (1, w, 3))
-    params = BodyParams.from_numpy({k: v[None] for k, v in frame.body.items()})
+def _overlay(seq: BehaveSequence, results: Results, model, template, index: int) -> np.ndarray:
+    frame = seq.frame(index)
+    f = results.frames[index]
+    params = BodyParams.from_numpy({k: v[None] for k, v in f.body.items()})
     verts = model(params).vertices[0].detach().numpy()
     layers = [
         MeshLayer(verts, model.faces.numpy(), (200, 170, 140)),
-        MeshLayer(template.posed(frame.object_rotation, frame.object_translation), template.faces, (40, 120, 230)),
+        MeshLayer(template.posed(f.object_rotation, f.object_translation), template.faces, (40, 120, 230)),
     ]
-    return draw_meshes(background, layers, intrinsics)
+    return draw_meshes(frame.image[..., ::-1].copy(), layers, seq.intrinsics)
 
 
 def run(args: argparse.Namespace) -> int:
     args.out.mkdir(parents=True, exist_ok=True)
-    model = create_body_model("anny", "full")
-    template = load_template(args.object)
-    intrinsics = KINECT_K1.scaled(640, 480)
-    gt = scripted_carry(model, template, frames=args.frames, seed=args.seed)
+    engine = Engine(640, 480)
+    spec = sample_scene(args.seed, "synth", programs_for(args.object)[0], args.object, split_pool("synth", args.seed))
+    print(f"generating a {args.frames}-frame '{spec.program}' sequence with a {args.object} ...")
+    engine.generate(spec, args.out / "sequence", args.frames)
+    engine.close()
+    seq = BehaveSequence(args.out / "sequence")
+    gt = seq.ground_truth()
+    template = build_category(args.object)
     noisy = corrupt(gt, seed=args.seed + 1)
     save_results(gt, args.out / "gt.json")
     save_results(noisy, args.out / "corrupted.json")
@@ -77,13 +82,14 @@ def run(args: argparse.Namespace) -> int:
           "with 2 cm noise, 10 cm/s depth drift and 5 deg object-rotation noise.\n")
     metrics = {}
     for label, pred in (("ground truth", gt), ("corrupted", noisy)):
-        report = evaluate(pred, gt, window_seconds=10.0)
+        report = evaluate(pred, gt, window_seconds=10.0, body_model=engine.full)
         print(format_table(report, method=label) + "\n")
         metrics[label] = report.metrics
     (args.out / "metrics.json").write_text(json.dumps(metrics, indent=1))
     mid = len(gt.frames) // 2
-    panel = np.concatenate([_render(gt, model, template, intrinsics, mid),
-                            _render(noisy, model, template, intrinsics, mid)], axis=1)
+    panel = np.concatenate([_overlay(seq, gt, engine.full, template, mid),
+                            _overlay(seq, noisy, engine.full, template, mid)], axis=1)
     cv2.imwrite(str(args.out / "overlay.png"), panel)
-    print(f"wrote {args.out}/gt.json, corrupted.json, metrics.json and overlay.png (left: ground truth, right: corrupted)")
+    print(f"wrote {args.out}/sequence (BEHAVE layout), gt.json, corrupted.json, metrics.json and overlay.png "
+          "(left: ground truth, right: corrupted)")
     return 0

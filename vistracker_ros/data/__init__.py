@@ -1,4 +1,2 @@
-"""Sequences: scripted ground truth (the seed of the synthetic data engine)."""
-from vistracker_ros.data.scripted import scripted_carry
-
-__all__ = ["scripted_carry"]
+"""The data engine: interaction programs, IK contacts, scenes, rendering, detector noise,
+and the BEHAVE sequence layout (see engine.py for the flow)."""

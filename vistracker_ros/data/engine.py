@@ -44,15 +44,30 @@ _CLOTHES = {"head": "skin", "left_forearm": "skin", "right_forearm": "skin", "le
             "left_foot": "shoes", "right_foot": "shoes"}
 
 
-class Engine:
-    """Holds the body models and the renderer for one image size; generates sequences."""
+@dataclass
+class CameraSequence:
+    """An interaction seen by its camera: body parameters (BodyParams fields, T frames) and
+    object poses (T, 3, 3), (T, 3) in the OpenCV camera frame, with the camera."""
 
-    def __init__(self, width: int = 640, height: int = 480) -> None:
+    params: dict[str, np.ndarray]
+    object_rotation: np.ndarray
+    object_translation: np.ndarray
+    intrinsics: object
+    world_to_camera: tuple[np.ndarray, np.ndarray]
+    centre_xz: np.ndarray
+    interaction: Interaction
+    surface: SurfaceDistance
+
+
+class Engine:
+    """Holds the body models and (with ``render``) the renderer for one image size."""
+
+    def __init__(self, width: int = 640, height: int = 480, render: bool = True) -> None:
         self.width, self.height = width, height
         self.full = create_body_model("anny", "full")
         self.fitting = create_body_model("anny", "fitting")
         self.ik = HandIK(self.fitting)
-        self.renderer = Renderer(width, height)
+        self.renderer = Renderer(width, height) if render else None
         self.detector = DetectorNoise()
         self._parts = self.full.vertex_parts.numpy()
         self._faces = self.full.faces.numpy()
@@ -71,23 +86,46 @@ class Engine:
         return realise(plan, self.fitting, shape, np.asarray(spec.style), template, surface, self.ik,
                        output_model=self.full), surface
 
-    def generate(self, spec: SceneSpec, out: Path, frames: int, fps: float = 30.0) -> dict:
-        """Write one sequence; returns its statistics (also written to stats.json)."""
-        rng = np.random.default_rng([spec.seed, 1])
-        template = build_category(spec.category)
+    def camera_sequence(self, spec: SceneSpec, frames: int, fps: float = 30.0) -> CameraSequence:
+        """The scene's interaction in its camera's frame."""
         inter, surface = self.interaction(spec, frames, fps)
         centre = inter.params["transl"][:, [0, 2]].mean(0)
         engaged = inter.hand_weight.max(1) > 0.5
         heading = inter.params["global_orient"][engaged if engaged.any() else slice(None)]
         forward = Rotation.from_rotvec(heading).apply([0.0, 0.0, 1.0]).mean(0)
         r_cw, t_cw = camera_pose(spec, centre, float(np.arctan2(forward[0], forward[2])))
-        k = intrinsics_for(spec, self.width, self.height)
         # World → camera: the body rotates about its root joint, so transl maps like a point.
         orient = Rotation.from_matrix(r_cw) * Rotation.from_rotvec(inter.params["global_orient"])
         params = dict(inter.params, global_orient=orient.as_rotvec().astype(np.float32),
                       transl=(inter.params["transl"] @ r_cw.T + t_cw).astype(np.float32))
-        obj_r = np.einsum("ij,tjk->tik", r_cw, inter.object_rotation)
-        obj_t = inter.object_translation @ r_cw.T + t_cw
+        return CameraSequence(
+            params=params, object_rotation=np.einsum("ij,tjk->tik", r_cw, inter.object_rotation),
+            object_translation=inter.object_translation @ r_cw.T + t_cw,
+            intrinsics=intrinsics_for(spec, self.width, self.height), world_to_camera=(r_cw, t_cw),
+            centre_xz=centre, interaction=inter, surface=surface)
+
+    def ground_truth(self, spec: SceneSpec, frames: int, fps: float = 30.0) -> Results:
+        """The ground truth of a scene without rendering it (visibility unknown: None)."""
+        seq = self.camera_sequence(spec, frames, fps)
+        gt = Results(body_model="anny", object_category=spec.category, fps=fps)
+        for i in range(frames):
+            gt.frames.append(FrameResult(
+                name=frame_name(i / fps), stamp_ns=int(round(i / fps * 1e9)),
+                body={key: seq.params[key][i] for key in ("global_orient", "body_pose", "transl", "shape")},
+                object_rotation=seq.object_rotation[i], object_translation=seq.object_translation[i]))
+        return gt
+
+    def generate(self, spec: SceneSpec, out: Path, frames: int, fps: float = 30.0) -> dict:
+        """Render and write one sequence; returns its statistics (also written to stats.json)."""
+        if self.renderer is None:
+            raise ValueError("this Engine was built with render=False")
+        rng = np.random.default_rng([spec.seed, 1])
+        template = build_category(spec.category)
+        seq = self.camera_sequence(spec, frames, fps)
+        inter, surface, params, k = seq.interaction, seq.surface, seq.params, seq.intrinsics
+        obj_r, obj_t = seq.object_rotation, seq.object_translation
+        r_cw, t_cw = seq.world_to_camera
+        centre = seq.centre_xz
         self.renderer.set_static(room_meshes(spec, centre, r_cw, t_cw))
         light = r_cw @ np.asarray(spec.light_dir)
         body_colors = self._body_colors(spec, rng)
@@ -151,7 +189,8 @@ class Engine:
         return stats
 
     def close(self) -> None:
-        self.renderer.release()
+        if self.renderer is not None:
+            self.renderer.release()
 
 
 @dataclass

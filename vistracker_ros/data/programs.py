@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 from typing import Callable
 
 import numpy as np
-from scipy.spatial.transform import Rotation, Slerp
+from scipy.spatial.transform import Rotation
 
 from vistracker_ros.data.motion import Timeline, heading_of, yaw_matrix
 from vistracker_ros.objects import ObjectTemplate
