@@ -9,6 +9,8 @@ setup(
     name=package_name,
     version="0.1.0",
     packages=find_packages(exclude=["test", "test.*"]),
+    # Learned weights that ship with the package (each with the command that reproduces it).
+    package_data={"vistracker_ros.prefit": ["data/*.npz"]},
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml"]),

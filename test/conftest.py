@@ -23,3 +23,24 @@ def short_sequence():
     """The 12-frame ground truth (30 fps) of a generated hold-and-turn with a basketball."""
     spec = sample_scene(3, "synth", "hold_and_turn", "basketball", split_pool("synth", 0))
     return Engine(render=False).ground_truth(spec, frames=12)
+
+
+@pytest.fixture(scope="session")
+def engine():
+    """A data engine rendering at 320×240."""
+    e = Engine(320, 240)
+    yield e
+    e.close()
+
+
+@pytest.fixture(scope="session")
+def small_spec():
+    return sample_scene(5, "test", "lift_and_carry", "boxmedium", split_pool("test", 0))
+
+
+@pytest.fixture(scope="session")
+def generated(engine, small_spec, tmp_path_factory):
+    """(folder, stats) of a 16-frame lift-and-carry sequence at 320×240."""
+    out = tmp_path_factory.mktemp("seq") / "boxmedium"
+    stats = engine.generate(small_spec, out, frames=16)
+    return out, stats

@@ -154,6 +154,17 @@ class BehaveSequence:
             keypoints=joints,
         )
 
+    def keypoints(self) -> np.ndarray:
+        """(T, 25, 3) detections of all frames, read from the k1.color.json files only."""
+        out = np.zeros((len(self.frames), 25, 3))
+        for i, name in enumerate(self.frames):
+            path = self._path(name, "color", (".json",))
+            try:
+                out[i] = np.asarray(json.loads(path.read_text())["body_joints"], np.float64).reshape(25, 3)
+            except (OSError, json.JSONDecodeError, KeyError, ValueError) as exc:
+                raise SequenceError(f"{path}: needs 'body_joints' with 25 × 3 numbers (frame {name}): {exc}") from exc
+        return out
+
     def ground_truth(self) -> Results | None:
         path = self.root / "gt.json"
         return load_results(path) if path.exists() else None

@@ -1,0 +1,236 @@
+"""SMPL-T prefit (paper Sec. 3.2, Eq. 1): one body, one shape, camera-space translation
+that stays consistent over the sequence; and CHORE's per-frame fixed-depth baseline.
+
+Eq. 1 for the configured body model (Anny here; the paper's weights are for SMPL):
+
+    L = λ_J Σ_i Σ_k c_ik ρ(π(J_ik) − j_ik)        confidence-weighted robust reprojection
+      + λ_prior Σ_i P(θ_i)                        pose prior (prior.py)
+      + λ_a Σ_i ‖H_i − 2H_{i+1} + H_{i+2}‖²       vertex acceleration
+      + λ_θ Σ_i ‖θ_i − θ_i^0‖²                    deviation from the per-frame initialisation
+
+ρ is Geman–McClure on pixel residuals measured at a 640-pixel-wide image scale, so the
+weights do not depend on the resolution. The per-frame initialisation (FrankMocap in the
+paper, not available here) is an optimisation from the prior's mean pose, started at the
+depth that makes the body's neck–hip length match the 2D one.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import asdict, dataclass
+
+import numpy as np
+import roma
+import torch
+
+from vistracker_ros.body import BodyModel, BodyParams
+from vistracker_ros.body.layouts import layout_names
+from vistracker_ros.geometry import CameraIntrinsics, project
+from vistracker_ros.prefit.prior import PosePrior
+
+__all__ = ["PrefitConfig", "fit_fixed_depth", "fit_sequence", "initialise"]
+
+
+@dataclass
+class PrefitConfig:
+    """Weights and schedules of the prefit (see the module docstring); chosen on the train split."""
+
+    layout: str = "body25"
+    min_confidence: float = 0.2
+    sigma_px: float = 25.0          # Geman–McClure scale, pixels at 640 px width
+    w_keypoints: float = 1.0
+    w_prior: float = 2.0
+    w_accel: float = 2.0e4           # on metres² per frame², vertex mean
+    w_init: float = 0.5
+    init_iterations: int = 60
+    sequence_iterations: int = 100
+    lr: float = 0.03
+    fixed_depth: float = 2.2         # CHORE's depth, metres
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def _robust(residual_px: torch.Tensor, sigma: float) -> torch.Tensor:
+    r2 = (residual_px ** 2).sum(-1)
+    return sigma ** 2 * r2 / (r2 + sigma ** 2)
+
+
+class _Problem:
+    """Keypoint reprojection for a batch of frames."""
+
+    def __init__(self, model: BodyModel, keypoints: np.ndarray, intrinsics: CameraIntrinsics, cfg: PrefitConfig):
+        self.model, self.k, self.cfg = model, intrinsics, cfg
+        kp = torch.as_tensor(keypoints, dtype=torch.float32)
+        if kp.shape[1:] != (len(layout_names(cfg.layout)), 3):
+            raise ValueError(f"keypoints have shape {tuple(kp.shape)}, layout {cfg.layout} needs "
+                             f"(T, {len(layout_names(cfg.layout))}, 3)")
+        conf = torch.where(kp[..., 2] >= cfg.min_confidence, kp[..., 2], torch.zeros_like(kp[..., 2]))
+        self.uv, self.conf = kp[..., :2], conf
+        self.scale = 640.0 / intrinsics.width
+
+    def keypoint_loss(self, output) -> torch.Tensor:
+        """(B,) confidence-weighted robust reprojection error."""
+        uv = project(self.model.keypoints(output, self.cfg.layout), self.k)
+        rho = _robust((uv - self.uv) * self.scale, self.cfg.sigma_px)
+        return (self.conf * rho).sum(1) / self.conf.sum(1).clamp_min(1e-6)
+
+
+def _facing(keypoints: np.ndarray, names: tuple[str, ...]) -> np.ndarray:
+    """(T,) True where the person faces the camera: their left shoulder/hip is on the image right."""
+    score = np.zeros(len(keypoints))
+    for a, b in (("left_shoulder", "right_shoulder"), ("left_hip", "right_hip")):
+        la, rb = keypoints[:, names.index(a)], keypoints[:, names.index(b)]
+        ok = (la[:, 2] > 0) & (rb[:, 2] > 0)
+        score += np.where(ok, la[:, 0] - rb[:, 0], 0.0)
+    return score >= 0
+
+
+# The head and torso keypoints hardly move relative to the root: the PnP model points.
+_RIGID = ("nose", "neck", "right_shoulder", "left_shoulder", "mid_hip", "right_hip", "left_hip",
+          "right_eye", "left_eye", "right_ear", "left_ear")
+
+
+def _initial_placement(model: BodyModel, keypoints: np.ndarray, k: CameraIntrinsics, layout: str):
+    """Per-frame global orientation and root translation.
+
+    A first guess from the neck–hip length (depth) and the left/right order (facing the
+    camera or not), refined by OpenCV's iterative PnP on the rigid head and torso keypoints
+    of the rest body.
+    """
+    import cv2
+
+    names = layout_names(layout)
+    with torch.no_grad():
+        rest = model(model.rest_params(1))
+        kp3 = model.keypoints(rest, layout)[0].numpy().astype(np.float64)   # root at the origin
+    neck, hip = names.index("neck"), names.index("mid_hip")
+    torso_m = np.linalg.norm(kp3[neck] - kp3[hip])
+    t = len(keypoints)
+    conf = keypoints[..., 2] > 0
+    torso_px = np.linalg.norm(keypoints[:, neck, :2] - keypoints[:, hip, :2], axis=1)
+    ok = conf[:, neck] & conf[:, hip] & (torso_px > 2)
+    # Fall back on the height of the visible keypoints (~1.5 m from nose to ankles).
+    spans = np.array([np.ptp(kp[c, 1]) if c.sum() > 1 else 0.0 for kp, c in zip(keypoints, conf)])
+    depth = np.where(ok, k.fy * torso_m / np.maximum(torso_px, 1e-6), k.fy * 1.5 / np.maximum(spans, 1e-6))
+    good = np.isfinite(depth) & (depth > 0.3) & (depth < 20) & (ok | (spans > 10))
+    depth = np.where(good, depth, np.median(depth[good]) if good.any() else 3.0)
+    centre = np.where(conf[:, hip, None], keypoints[:, hip, :2],
+                      np.array([np.mean(kp[c, :2], 0) if c.any() else (k.cx, k.cy) for kp, c in zip(keypoints, conf)]))
+    transl = np.stack([(centre[:, 0] - k.cx) / k.fx * depth, (centre[:, 1] - k.cy) / k.fy * depth, depth], 1)
+    flip = roma.rotvec_to_rotmat(torch.tensor([np.pi, 0.0, 0.0], dtype=torch.float64))
+    turn = roma.rotvec_to_rotmat(torch.tensor([0.0, np.pi, 0.0], dtype=torch.float64))
+    facing = _facing(keypoints, names)
+    orient = np.where(facing[:, None, None], flip.numpy(), (flip @ turn).numpy())
+    rvecs = np.stack([cv2.Rodrigues(r)[0][:, 0] for r in orient])
+    rigid = [names.index(n) for n in _RIGID]
+    for i in range(t):
+        use = [j for j in rigid if keypoints[i, j, 2] > 0.3]
+        if len(use) < 6:
+            continue
+        found, rvec, tvec = cv2.solvePnP(kp3[use], keypoints[i, use, :2].astype(np.float64), k.matrix(), None,
+                                         rvecs[i].copy()[:, None], transl[i].copy()[:, None],
+                                         useExtrinsicGuess=True, flags=cv2.SOLVEPNP_ITERATIVE)
+        if found and 0.3 < tvec[2, 0] < 20:
+            rvecs[i], transl[i] = rvec[:, 0], tvec[:, 0]
+    return torch.as_tensor(rvecs, dtype=torch.float32), torch.as_tensor(transl, dtype=torch.float32)
+
+
+def _optimise(params: dict[str, torch.Tensor], loss_fn, iterations: int, lr: float) -> float:
+    opt = torch.optim.Adam([p for p in params.values() if p.requires_grad], lr=lr)
+    loss = torch.zeros(())
+    for _ in range(iterations):
+        opt.zero_grad()
+        loss = loss_fn()
+        loss.backward()
+        opt.step()
+    return float(loss.detach())
+
+
+def initialise(model: BodyModel, keypoints: np.ndarray, intrinsics: CameraIntrinsics, prior: PosePrior,
+               cfg: PrefitConfig = PrefitConfig(), fixed_depth: float | None = None) -> BodyParams:
+    """Per-frame fit of each frame alone: (T, K, 3) keypoints → T bodies with the default shape.
+
+    With ``fixed_depth`` the root stays at that depth and the shape is free per frame, which
+    is CHORE's setting (the body's size stands in for its distance).
+    """
+    problem = _Problem(model, keypoints, intrinsics, cfg)
+    t = len(keypoints)
+    orient0, transl0 = _initial_placement(model, keypoints, intrinsics, cfg.layout)
+    if fixed_depth is not None:
+        transl0 = transl0 * (fixed_depth / transl0[:, 2:3])
+    mean = torch.as_tensor(prior.mean).reshape(1, -1, 3).expand(t, -1, -1)
+    v = {
+        "orient": orient0.clone().requires_grad_(True),
+        "pose": mean.clone().requires_grad_(True),
+        "xy": transl0[:, :2].clone().requires_grad_(True),
+        "z": transl0[:, 2:].clone().requires_grad_(fixed_depth is None),
+        "shape": torch.zeros(t, model.shape_dim).requires_grad_(fixed_depth is not None),
+    }
+    default = model.default_shape
+
+    def params() -> BodyParams:
+        shape = torch.sigmoid(torch.logit(default.clamp(1e-3, 1 - 1e-3)) + v["shape"])
+        return BodyParams(v["orient"], v["pose"], torch.cat([v["xy"], v["z"]], 1), shape)
+
+    def loss():
+        p = params()
+        out = model(p)
+        return (cfg.w_keypoints * problem.keypoint_loss(out) + cfg.w_prior * prior(p.body_pose)).sum()
+
+    # Orientation and placement first, then the pose with them.
+    v["pose"].requires_grad_(False)
+    _optimise(v, loss, cfg.init_iterations // 3, cfg.lr)
+    v["pose"].requires_grad_(True)
+    _optimise(v, loss, cfg.init_iterations, cfg.lr)
+    return BodyParams(*(x.detach() for x in (params().global_orient, params().body_pose, params().transl, params().shape)))
+
+
+def fit_sequence(model: BodyModel, keypoints: np.ndarray, intrinsics: CameraIntrinsics, prior: PosePrior,
+                 cfg: PrefitConfig = PrefitConfig(), init: BodyParams | None = None,
+                 log=None) -> tuple[BodyParams, dict]:
+    """Eq. 1 over a whole sequence (or window): (T, K, 3) keypoints → T bodies sharing one shape.
+
+    Returns the parameters and timings/losses. ``init`` warm-starts (e.g. the previous window).
+    """
+    t0 = time.perf_counter()
+    if init is None:
+        init = initialise(model, keypoints, intrinsics, prior, cfg)
+    t_init = time.perf_counter() - t0
+    problem = _Problem(model, keypoints, intrinsics, cfg)
+    shape0 = init.shape.mean(0).clamp(1e-3, 1 - 1e-3)
+    v = {
+        "orient": init.global_orient.clone().requires_grad_(True),
+        "pose": init.body_pose.clone().requires_grad_(True),
+        "transl": init.transl.clone().requires_grad_(True),
+        "shape": torch.logit(shape0).clone().requires_grad_(True),
+    }
+    pose0 = init.body_pose.clone()
+
+    def params() -> BodyParams:
+        shape = torch.sigmoid(v["shape"]).expand(len(keypoints), -1)
+        return BodyParams(v["orient"], v["pose"], v["transl"], shape)
+
+    def loss():
+        p = params()
+        out = model(p)
+        terms = cfg.w_keypoints * problem.keypoint_loss(out).sum() + cfg.w_prior * prior(p.body_pose).sum()
+        terms = terms + cfg.w_init * ((p.body_pose - pose0) ** 2).sum((1, 2)).sum()
+        if len(keypoints) > 2:
+            h = out.vertices
+            accel = h[:-2] - 2 * h[1:-1] + h[2:]
+            terms = terms + cfg.w_accel * (accel ** 2).sum(-1).mean(-1).sum()
+        return terms
+
+    final = _optimise(v, loss, cfg.sequence_iterations, cfg.lr)
+    p = params()
+    out = BodyParams(*(x.detach() for x in (p.global_orient, p.body_pose, p.transl, p.shape)))
+    info = {"seconds_init": t_init, "seconds_total": time.perf_counter() - t0, "final_loss": final}
+    if log:
+        log(f"prefit: {len(keypoints)} frames in {info['seconds_total']:.1f} s (initialisation {t_init:.1f} s)")
+    return out, info
+
+
+def fit_fixed_depth(model: BodyModel, keypoints: np.ndarray, intrinsics: CameraIntrinsics, prior: PosePrior,
+                    cfg: PrefitConfig = PrefitConfig()) -> BodyParams:
+    """The CHORE-style baseline: every frame alone, root depth fixed, body size free."""
+    return initialise(model, keypoints, intrinsics, prior, cfg, fixed_depth=cfg.fixed_depth)
