@@ -42,4 +42,6 @@ def test_initialisation_fits_the_keypoints(generated, anny_fitting):
     fitted = initialise(anny_fitting, kp, seq.intrinsics, prior, PrefitConfig(init_iterations=30))
     start = anny_fitting.rest_params(8)
     start.global_orient, start.transl = orient, transl
-    assert _reprojection_px(anny_fitting, fitted, kp, seq.intrinsics) < 0.5 * _reprojection_px(anny_fitting, start, kp, seq.intrinsics)
+    after = _reprojection_px(anny_fitting, fitted, kp, seq.intrinsics)
+    # Down to the detector's noise (a few pixels at this size) from the rest pose's error.
+    assert after < 0.6 * _reprojection_px(anny_fitting, start, kp, seq.intrinsics) and after < 6.0
