@@ -45,6 +45,7 @@ class PrefitConfig:
     sequence_iterations: int = 100
     lr: float = 0.03
     fixed_depth: float = 2.2         # CHORE's depth, metres
+    refine_shape: bool = False
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -202,7 +203,8 @@ def fit_sequence(model: BodyModel, keypoints: np.ndarray, intrinsics: CameraIntr
         "orient": init.global_orient.clone().requires_grad_(True),
         "pose": init.body_pose.clone().requires_grad_(True),
         "transl": init.transl.clone().requires_grad_(True),
-        "shape": torch.logit(shape0).clone().requires_grad_(True),
+        # Shape and distance trade off in 2D: refining the shape lets it drift (off by default).
+        "shape": torch.logit(shape0).clone().requires_grad_(cfg.refine_shape),
     }
     pose0 = init.body_pose.clone()
 
