@@ -249,8 +249,9 @@ def realise(plan: Plan, model: AnnyBody, shape: np.ndarray, style: np.ndarray, t
         weight = weight * hands
         rows = np.flatnonzero((weight > 0).any(1))
         ik = ik or HandIK(model)
+        standoff = ik.standoff if grip.standoff is None else grip.standoff
         normals = np.einsum("tij,kj->tki", rot[rows], grip.normals)
-        points = np.einsum("tij,kj->tki", rot[rows], grip.points) + trans[rows, None] - ik.standoff * normals
+        points = np.einsum("tij,kj->tki", rot[rows], grip.points) + trans[rows, None] - standoff * normals
         sub = BodyParams(*(getattr(params, f)[rows] for f in ("global_orient", "body_pose", "transl", "shape")))
         r_rows, t_rows = rot[rows], trans[rows]
 
@@ -269,11 +270,11 @@ def realise(plan: Plan, model: AnnyBody, shape: np.ndarray, style: np.ndarray, t
             vertices, bones = model.bone_poses(solved)
             palms, palm_normals = ik.palms(vertices, bones, model.rest_bone_poses(solved.shape))
         _follow_hands(r_rows, t_rows, grip, palms.numpy(), palm_normals.numpy(), weight[rows] >= 0.999,
-                      follow[rows], floor_bound[rows], ik.standoff)
+                      follow[rows], floor_bound[rows], standoff)
         _clear_body(r_rows, t_rows, vertices.numpy(), surface, follow[rows], floor_bound[rows])
         rot[rows], trans[rows] = r_rows, t_rows
         normals = np.einsum("tij,kj->tki", r_rows, grip.normals)
-        points = np.einsum("tij,kj->tki", r_rows, grip.points) + t_rows[:, None] - ik.standoff * normals
+        points = np.einsum("tij,kj->tki", r_rows, grip.points) + t_rows[:, None] - standoff * normals
         solved, residual = _solve_strided(ik, solved, points, normals, weight[rows] > 0, clearance_for)
         # A few iterations on every frame polish the interpolated ones.
         solved, residual = ik.solve(solved, HandTargets(points, normals, weight[rows] > 0,

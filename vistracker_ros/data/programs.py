@@ -27,6 +27,9 @@ class Grip:
     points: np.ndarray
     normals: np.ndarray
     hands: tuple[bool, bool]   # (left, right) in use
+    # Palm-to-surface distance; None: the IK's default, for flat faces. Fingers curl round a
+    # bar, an edge or a ball, so those grips hold the palm closer.
+    standoff: float | None = None
 
 
 @dataclass
@@ -99,14 +102,18 @@ class Context:
         _, p, n = self._surface.closest(np.asarray(query, float)[None])
         return p[0], n[0]
 
-    def grip(self, queries, hands=(True, True), normals=None) -> Grip:
+    def grip(self, queries, hands=(True, True), normals=None, standoff=None) -> Grip:
         """Grip from (2, 3) template-frame query points (left, right): palms on the closest surface."""
         points, inward = np.zeros((2, 3)), np.zeros((2, 3))
         for k, q in enumerate(queries):
             p, n = self.surface_point(q)
             inward[k] = -n if normals is None else normals[k]
             points[k] = p
-        return Grip(points, inward, hands)
+        return Grip(points, inward, hands, standoff)
+
+
+BAR_STANDOFF = 0.015    # palm to a handle bar or a ball's top, metres
+EDGE_STANDOFF = 0.02    # palm to a top edge
 
 
 def _ramp(n: int, up: bool) -> list[float]:
@@ -195,7 +202,8 @@ def push_and_pull(ctx: Context) -> Plan:
     half_depth = 0.5 * ctx.extent[2]
     top = v[:, 1].max()
     xw = 0.35 * np.abs(v[:, 0]).max() + 0.05
-    grip = ctx.grip([(xw, top + 0.05, v[:, 2].min() - 0.05), (-xw, top + 0.05, v[:, 2].min() - 0.05)])
+    grip = ctx.grip([(xw, top + 0.05, v[:, 2].min() - 0.05), (-xw, top + 0.05, v[:, 2].min() - 0.05)],
+                    standoff=EDGE_STANDOFF)
     gap = half_depth + rng.uniform(0.32, 0.42)
     stand = _approach_point(obj_xz, psi_o, gap)
     tl = _start(ctx, stand, psi_o)
@@ -305,7 +313,7 @@ def bounce_ball(ctx: Context) -> Plan:
     side = 0.0 if big else -0.28                # the right hand dribbles: body's right is −x
     ahead = 0.2 + radius + (0.1 if big else 0.0)
     script = ObjectScript(grip=ctx.grip([(0.0, radius + 0.05, 0.0)] * 2, hands=(big, True),
-                                         normals=[(0.0, -1.0, 0.0)] * 2) if not big else
+                                         normals=[(0.0, -1.0, 0.0)] * 2, standoff=BAR_STANDOFF) if not big else
                           ctx.grip([(radius + 0.1, 0.0, 0.0), (-radius - 0.1, 0.0, 0.0)]))
     for i in range(total):
         script.mode.append(("ball", u[i], hand_y, side, ahead))
@@ -321,7 +329,8 @@ def drag_by_handle(ctx: Context) -> Plan:
     psi_o = rng.uniform(-np.pi, np.pi)
     obj_xz = rng.uniform(-0.3, 0.3, 2)
     top = v[:, 1].max()
-    handle = ctx.grip([(0.0, top + 0.05, 0.0)] * 2, hands=(False, True), normals=[(0.0, -1.0, 0.0)] * 2)
+    handle = ctx.grip([(0.0, top + 0.05, 0.0)] * 2, hands=(False, True), normals=[(0.0, -1.0, 0.0)] * 2,
+                      standoff=BAR_STANDOFF)
     stand = _approach_point(obj_xz, psi_o, 0.5 * ctx.extent[2] + 0.3)
     tl = _start(ctx, stand, psi_o)
     n = [ctx.seconds(f) for f in rng.dirichlet([3, 1.2, 1.2, 4, 1.2, 2]) * 0.98]
@@ -354,19 +363,22 @@ def carry_by_handle(ctx: Context) -> Plan:
     obj_xz = rng.uniform(-0.3, 0.3, 2)
     top = v[:, 1].max()
     # Template frame: the handle is on top; the palm faces down onto it.
-    grip = ctx.grip([(0.0, top + 0.05, 0.0)] * 2, hands=(False, True), normals=[(0.0, -1.0, 0.0)] * 2)
-    stand = _approach_point(obj_xz, psi_o, 0.5 * ctx.extent[2] + 0.25) + 0.2 * np.array([np.cos(psi_o), -np.sin(psi_o)])
+    grip = ctx.grip([(0.0, top + 0.05, 0.0)] * 2, hands=(False, True), normals=[(0.0, -1.0, 0.0)] * 2,
+                    standoff=BAR_STANDOFF)
+    # Stand with the object by the right foot, so that it comes up beside the leg.
+    left = np.array([np.cos(psi_o), -np.sin(psi_o)])
+    stand = _approach_point(obj_xz, psi_o, 0.1) + (0.3 + 0.5 * ctx.extent[2]) * left
     tl = _start(ctx, stand, psi_o)
     n = [ctx.seconds(f) for f in rng.dirichlet([3, 1.2, 1.2, 4, 1.2, 1, 2]) * 0.98]
     script = ObjectScript(grip=grip)
-    floor0 = ctx.floor_pose(obj_xz, psi_o)
+    floor0 = ctx.floor_pose(obj_xz, psi_o + np.pi / 2)   # turned like it will hang
     tl.walk(stand, n[0], "approach", face=psi_o)
     _extend(script, n[0], floor0, (0, 0))
-    low = float(np.clip(0.95 - 1.2 * top, 0.35, 0.85))
+    low = float(np.clip(1.35 - 1.2 * np.ptp(v[:, 1]), 0.35, 1.2))  # the handle's height above the floor
     tl.hold(n[1], "grasp", crouch=low, reach=0.3)
     _extend(script, n[1], floor0, lambda i: [0.0, float(_ramp(n[1], True)[i])])
     # Hanging at the right side: the handle near the hanging hand, the object clear of the leg.
-    side = ("carry", yaw_matrix(np.pi / 2), np.array([-0.25 - 0.5 * ctx.extent[2], -0.2 - top, 0.05]))
+    side = ("carry", yaw_matrix(np.pi / 2), np.array([-0.3 - 0.5 * ctx.extent[2], -0.2 - top, 0.1]))
     tl.hold(n[2], "lift", crouch=0.0, reach=0.0)
     _extend(script, n[2], None, (0, 1))
     script.mode[-n[2]:] = [("blend", floor0, side, w) for w in np.linspace(0, 1, n[2])]
