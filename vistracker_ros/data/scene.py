@@ -90,7 +90,7 @@ def sample_scene(seed: int, split: str, program: str, category: str, pool: dict)
         camera_distance=float(rng.uniform(2.4, 3.8)),
         camera_height=float(rng.uniform(0.7, 1.8)),
         camera_azimuth=float(rng.uniform(-np.pi, np.pi)),
-        camera_behind=bool(rng.random() < 0.45),
+        camera_behind=bool(rng.random() < 0.6),
         target_height=float(rng.uniform(0.6, 1.0)),
         focal_scale=float(1.0 if rng.random() < 0.5 else rng.uniform(0.8, 1.25)),
     )
@@ -116,9 +116,9 @@ def look_at(eye, target) -> tuple[np.ndarray, np.ndarray]:
 
 
 def camera_pose(spec: SceneSpec, centre_xz: np.ndarray, heading: float) -> tuple[np.ndarray, np.ndarray]:
-    """Camera on a circle around the action; behind the person (±63°) when ``camera_behind``,
+    """Camera on a circle around the action; behind the person (±40°) when ``camera_behind``,
     so that the body hides what it holds."""
-    a = heading + np.pi + 0.35 * spec.camera_azimuth if spec.camera_behind else spec.camera_azimuth
+    a = heading + np.pi + 0.22 * spec.camera_azimuth if spec.camera_behind else spec.camera_azimuth
     eye = np.array([centre_xz[0] + spec.camera_distance * np.sin(a), spec.camera_height,
                     centre_xz[1] + spec.camera_distance * np.cos(a)])
     return look_at(eye, [centre_xz[0], spec.target_height, centre_xz[1]])
