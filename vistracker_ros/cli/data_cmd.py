@@ -80,7 +80,14 @@ def _collect(root: Path) -> dict:
 
 
 def run(args: argparse.Namespace) -> int:
+    import signal
+    import sys
+
     from vistracker_ros.data.engine import benchmark_plan, run_jobs, summarise, synth_jobs
+
+    # SIGTERM unwinds like Ctrl-C, so the worker pool is terminated rather than orphaned;
+    # a re-run resumes from the finished sequences.
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))
 
     if args.data_command == "synth":
         jobs = synth_jobs(args.sequences, args.frames, args.seed, args.objects)
