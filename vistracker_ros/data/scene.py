@@ -116,10 +116,11 @@ def look_at(eye, target) -> tuple[np.ndarray, np.ndarray]:
 
 
 def camera_pose(spec: SceneSpec, centre_xz: np.ndarray, heading: float) -> tuple[np.ndarray, np.ndarray]:
-    """Camera on a circle around the action; behind the person (±40°) when ``camera_behind``,
-    so that the body hides what it holds."""
-    a = heading + np.pi + 0.22 * spec.camera_azimuth if spec.camera_behind else spec.camera_azimuth
-    eye = np.array([centre_xz[0] + spec.camera_distance * np.sin(a), spec.camera_height,
+    """Camera on a circle around the action; behind the person (±22°, below 1.4 m, so not
+    looking over the shoulder) when ``camera_behind``, so that the body hides what it holds."""
+    a = heading + np.pi + 0.12 * spec.camera_azimuth if spec.camera_behind else spec.camera_azimuth
+    height = min(spec.camera_height, 1.4) if spec.camera_behind else spec.camera_height
+    eye = np.array([centre_xz[0] + spec.camera_distance * np.sin(a), height,
                     centre_xz[1] + spec.camera_distance * np.cos(a)])
     return look_at(eye, [centre_xz[0], spec.target_height, centre_xz[1]])
 
