@@ -60,7 +60,12 @@ class CameraSequence:
 
 
 class Engine:
-    """Holds the body models and (with ``render``) the renderer for one image size."""
+    """Holds the body models and (with ``render``) the renderer for one image size.
+
+    Output is bit-identical across runs at the same torch thread count (float sums differ
+    between thread counts, and the IK carries such differences forward); the CLI's worker
+    processes run one thread each, so its output does not depend on ``--workers``.
+    """
 
     def __init__(self, width: int = 640, height: int = 480, render: bool = True) -> None:
         self.width, self.height = width, height

@@ -159,6 +159,34 @@ def _away_point(ctx: Context, xz, psi: float, distance=(1.2, 2.0)) -> np.ndarray
     return np.asarray(xz) + ctx.rng.uniform(*distance) * np.array([np.sin(a), np.cos(a)])
 
 
+def _carry_phases(ctx: Context, tl: Timeline, script: ObjectScript, n: list[int], stand, psi_o: float, floor0,
+                  low: float, hands: tuple[bool, bool], make_carry, carry_range, grasp_reach: float = 1.0,
+                  hanging: bool = False) -> Plan:
+    """The seven phases of carrying a floor object: approach, grasp (crouch ``low``, reach),
+    lift into the carry pose ``make_carry()`` (a hanging object: arms down), carry along a
+    path, put down, release, leave. ``n`` holds the phases' frame counts."""
+    def on(w: float) -> list[float]:
+        return [w * hands[0], w * hands[1]]
+
+    tl.walk(stand, n[0], "approach", face=psi_o)
+    _extend(script, n[0], floor0, (0, 0))
+    tl.hold(n[1], "grasp", crouch=low, reach=grasp_reach)
+    _extend(script, n[1], floor0, lambda i: on(float(_ramp(n[1], True)[i])))
+    carry = make_carry()
+    tl.hold(n[2], "lift", crouch=0.0, reach=0.0 if hanging else None)
+    _extend(script, n[2], None, on(1.0))
+    script.mode[-n[2]:] = [("blend", floor0, carry, w) for w in np.linspace(0, 1, n[2])]
+    tl.walk(_away_point(ctx, tl.last[0], tl.last[1], carry_range), n[3], "carry")
+    _extend(script, n[3], carry, on(1.0))
+    tl.hold(n[4], "put_down", crouch=low)
+    _extend(script, n[4], ("put", carry), on(1.0))
+    tl.hold(n[5], "release", crouch=0.0, reach=None if hanging else 0.0)
+    _extend(script, n[5], ("placed",), lambda i: on(float(_ramp(n[5], False)[i])))
+    tl.walk(_away_point(ctx, tl.last[0], tl.last[1]), n[6], "leave")
+    _extend(script, n[6], ("placed",), (0, 0))
+    return Plan(tl, script)
+
+
 # --- the programs ---------------------------------------------------------------------------
 
 def lift_and_carry(ctx: Context) -> Plan:
@@ -171,26 +199,8 @@ def lift_and_carry(ctx: Context) -> Plan:
     tl = _start(ctx, stand, psi_o)
     low = float(np.clip(1.4 - 1.2 * ctx.extent[1], 0.7, 1.3))  # deeper for low objects
     n = [ctx.seconds(f) for f in rng.dirichlet([3, 1.3, 1.3, 4, 1.3, 1, 2]) * 0.98]
-    script = ObjectScript(grip=grip)
-    floor0 = ctx.floor_pose(obj_xz, psi_o)
-    tl.walk(stand, n[0], "approach", face=psi_o)
-    _extend(script, n[0], floor0, (0, 0))
-    tl.hold(n[1], "grasp", crouch=low, reach=1.0)
-    _extend(script, n[1], floor0, lambda i: [float(_ramp(n[1], True)[i])] * 2)
-    carry = _carry_offset(ctx, rng.uniform(0.0, 0.15))
-    tl.hold(n[2], "lift", crouch=0.0)
-    _extend(script, n[2], None, (1, 1))
-    script.mode[-n[2]:] = [("blend", floor0, carry, w) for w in np.linspace(0, 1, n[2])]
-    dest = _away_point(ctx, tl.last[0], tl.last[1], (1.0, 2.2))
-    tl.walk(dest, n[3], "carry")
-    _extend(script, n[3], carry, (1, 1))
-    tl.hold(n[4], "put_down", crouch=low)
-    _extend(script, n[4], ("put", carry), (1, 1))
-    tl.hold(n[5], "release", crouch=0.0, reach=0.0)
-    _extend(script, n[5], ("placed",), lambda i: [float(_ramp(n[5], False)[i])] * 2)
-    tl.walk(_away_point(ctx, tl.last[0], tl.last[1]), n[6], "leave")
-    _extend(script, n[6], ("placed",), (0, 0))
-    return Plan(tl, script)
+    return _carry_phases(ctx, tl, ObjectScript(grip=grip), n, stand, psi_o, ctx.floor_pose(obj_xz, psi_o), low,
+                         (True, True), lambda: _carry_offset(ctx, rng.uniform(0.0, 0.15)), (1.0, 2.2))
 
 
 def push_and_pull(ctx: Context) -> Plan:
@@ -370,27 +380,12 @@ def carry_by_handle(ctx: Context) -> Plan:
     stand = _approach_point(obj_xz, psi_o, 0.1) + (0.3 + 0.5 * ctx.extent[2]) * left
     tl = _start(ctx, stand, psi_o)
     n = [ctx.seconds(f) for f in rng.dirichlet([3, 1.2, 1.2, 4, 1.2, 1, 2]) * 0.98]
-    script = ObjectScript(grip=grip)
     floor0 = ctx.floor_pose(obj_xz, psi_o + np.pi / 2)   # turned like it will hang
-    tl.walk(stand, n[0], "approach", face=psi_o)
-    _extend(script, n[0], floor0, (0, 0))
     low = float(np.clip(1.35 - 1.2 * np.ptp(v[:, 1]), 0.35, 1.2))  # the handle's height above the floor
-    tl.hold(n[1], "grasp", crouch=low, reach=0.3)
-    _extend(script, n[1], floor0, lambda i: [0.0, float(_ramp(n[1], True)[i])])
     # Hanging at the right side: the handle near the hanging hand, the object clear of the leg.
     side = ("carry", yaw_matrix(np.pi / 2), np.array([-0.3 - 0.5 * ctx.extent[2], -0.2 - top, 0.1]))
-    tl.hold(n[2], "lift", crouch=0.0, reach=0.0)
-    _extend(script, n[2], None, (0, 1))
-    script.mode[-n[2]:] = [("blend", floor0, side, w) for w in np.linspace(0, 1, n[2])]
-    tl.walk(_away_point(ctx, tl.last[0], tl.last[1], (1.2, 2.4)), n[3], "carry")
-    _extend(script, n[3], side, (0, 1))
-    tl.hold(n[4], "put_down", crouch=low)
-    _extend(script, n[4], ("put", side), (0, 1))
-    tl.hold(n[5], "release", crouch=0.0)
-    _extend(script, n[5], ("placed",), lambda i: [0.0, float(_ramp(n[5], False)[i])])
-    tl.walk(_away_point(ctx, tl.last[0], tl.last[1]), n[6], "leave")
-    _extend(script, n[6], ("placed",), (0, 0))
-    return Plan(tl, script)
+    return _carry_phases(ctx, tl, ObjectScript(grip=grip), n, stand, psi_o, floor0, low, grip.hands,
+                         lambda: side, (1.2, 2.4), grasp_reach=0.3, hanging=True)
 
 
 def carry_long(ctx: Context) -> Plan:
@@ -405,25 +400,8 @@ def carry_long(ctx: Context) -> Plan:
     stand = _approach_point(obj_xz, psi_o, 0.5 * ctx.extent[2] + 0.3)
     tl = _start(ctx, stand, psi_o)
     n = [ctx.seconds(f) for f in rng.dirichlet([3, 1.3, 1.3, 4, 1.3, 1, 2]) * 0.98]
-    script = ObjectScript(grip=grip)
-    floor0 = ctx.floor_pose(obj_xz, psi_o)
-    tl.walk(stand, n[0], "approach", face=psi_o)
-    _extend(script, n[0], floor0, (0, 0))
-    tl.hold(n[1], "grasp", crouch=0.85, reach=1.0)
-    _extend(script, n[1], floor0, lambda i: [float(_ramp(n[1], True)[i])] * 2)
-    carry = _carry_offset(ctx, rng.uniform(-0.05, 0.15), extra=0.05)
-    tl.hold(n[2], "lift", crouch=0.0)
-    _extend(script, n[2], None, (1, 1))
-    script.mode[-n[2]:] = [("blend", floor0, carry, w) for w in np.linspace(0, 1, n[2])]
-    tl.walk(_away_point(ctx, tl.last[0], tl.last[1], (1.0, 2.2)), n[3], "carry")
-    _extend(script, n[3], carry, (1, 1))
-    tl.hold(n[4], "put_down", crouch=0.85)
-    _extend(script, n[4], ("put", carry), (1, 1))
-    tl.hold(n[5], "release", crouch=0.0, reach=0.0)
-    _extend(script, n[5], ("placed",), lambda i: [float(_ramp(n[5], False)[i])] * 2)
-    tl.walk(_away_point(ctx, tl.last[0], tl.last[1]), n[6], "leave")
-    _extend(script, n[6], ("placed",), (0, 0))
-    return Plan(tl, script)
+    return _carry_phases(ctx, tl, ObjectScript(grip=grip), n, stand, psi_o, ctx.floor_pose(obj_xz, psi_o), 0.85,
+                         (True, True), lambda: _carry_offset(ctx, rng.uniform(-0.05, 0.15), extra=0.05), (1.0, 2.2))
 
 
 PROGRAMS: dict[str, Program] = {p.name: p for p in (
