@@ -41,6 +41,7 @@ class PrefitConfig:
     w_prior: float = 2.0
     w_accel: float = 2.0e4           # on metres² per frame², vertex mean
     w_init: float = 0.5
+    w_depth: float = 10.0            # per-frame fit: relative depth deviation from the PnP estimate
     init_iterations: int = 60
     sequence_iterations: int = 100
     lr: float = 0.03
@@ -173,10 +174,15 @@ def initialise(model: BodyModel, keypoints: np.ndarray, intrinsics: CameraIntrin
         shape = torch.sigmoid(torch.logit(default.clamp(1e-3, 1 - 1e-3)) + v["shape"])
         return BodyParams(v["orient"], v["pose"], torch.cat([v["xy"], v["z"]], 1), shape)
 
+    z0 = transl0[:, 2:].clone()
+
     def loss():
         p = params()
         out = model(p)
-        return (cfg.w_keypoints * problem.keypoint_loss(out) + cfg.w_prior * prior(p.body_pose)).sum()
+        # Size and distance trade off in 2D; the rigid-keypoint PnP depth anchors the distance.
+        depth = ((v["z"] - z0) / z0).pow(2)[:, 0]
+        return (cfg.w_keypoints * problem.keypoint_loss(out) + cfg.w_prior * prior(p.body_pose)
+                + cfg.w_depth * depth).sum()
 
     # Orientation and placement first, then the pose with them.
     v["pose"].requires_grad_(False)
