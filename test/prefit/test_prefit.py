@@ -45,3 +45,16 @@ def test_initialisation_fits_the_keypoints(generated, anny_fitting):
     after = _reprojection_px(anny_fitting, fitted, kp, seq.intrinsics)
     # Down to the detector's noise (a few pixels at this size) from the rest pose's error.
     assert after < 0.6 * _reprojection_px(anny_fitting, start, kp, seq.intrinsics) and after < 6.0
+
+
+def test_prefit_command_writes_results_eval_reads(generated, tmp_path):
+    from vistracker_ros.cli.main import main
+    from vistracker_ros.results import load_results
+
+    folder, _ = generated
+    assert main(["prefit", "--seq", str(folder), "--out", str(tmp_path / "smplt.json"), "--frames", "6"]) == 0
+    results = load_results(tmp_path / "smplt.json")
+    assert len(results.frames) == 6 and results.frames[0].body["body_pose"].shape == (19, 3)
+    shapes = np.stack([f.body["shape"] for f in results.frames])
+    assert np.ptp(shapes, axis=0).max() == 0.0   # one shape for the sequence
+    assert main(["eval", "--pred", str(tmp_path / "smplt.json"), "--gt", str(folder)]) == 0
