@@ -76,6 +76,7 @@ class Engine:
         self.detector = DetectorNoise()
         self._parts = self.full.vertex_parts.numpy()
         self._faces = self.full.faces.numpy()
+        self._hands = [np.flatnonzero(self._parts == PART_NAMES.index(f"{s}_forearm")) for s in ("left", "right")]
 
     def _body_colors(self, spec: SceneSpec, rng) -> np.ndarray:
         part_color = np.array([spec.colors[_CLOTHES[p]] for p in PART_NAMES])
@@ -113,11 +114,7 @@ class Engine:
         """The ground truth of a scene without rendering it (visibility unknown: None)."""
         seq = self.camera_sequence(spec, frames, fps)
         gt = Results(body_model="anny", object_category=spec.category, fps=fps)
-        for i in range(frames):
-            gt.frames.append(FrameResult(
-                name=frame_name(i / fps), stamp_ns=int(round(i / fps * 1e9)),
-                body={key: seq.params[key][i] for key in ("global_orient", "body_pose", "transl", "shape")},
-                object_rotation=seq.object_rotation[i], object_translation=seq.object_translation[i]))
+        gt.frames = [_ground_truth_frame(seq, i, fps) for i in range(frames)]
         return gt
 
     def generate(self, spec: SceneSpec, out: Path, frames: int, fps: float = 30.0) -> dict:
@@ -155,7 +152,6 @@ class Engine:
         writer = SequenceWriter(out, info)
         gt = Results(body_model="anny", object_category=spec.category, fps=fps)
         stats = {"visibility": [], "hand_contact_cm": [], "penetration_cm": [], "contact_frames": 0}
-        hands = [np.flatnonzero(self._parts == PART_NAMES.index(f"{s}_forearm")) for s in ("left", "right")]
         for i in range(frames):
             name = frame_name(i / fps)
             frame = self.renderer.render(k, [
@@ -175,19 +171,16 @@ class Engine:
             contact_parts = sorted({PART_NAMES[p] for p in np.unique(self._parts[touching])})
             stats["visibility"].append(visibility)
             stats["penetration_cm"].append(float(max(0.0, -d.min())) * 100 if np.isfinite(d).any() else 0.0)
-            for side, idx in enumerate(hands):
+            for side, idx in enumerate(self._hands):
                 if inter.hand_weight[i, side] >= 0.999:
                     # The hand's contact vertices: its 20 closest to the surface.
                     dh = np.sort(np.abs(surface.closest(local[idx])[0]))[:20]
                     stats["hand_contact_cm"].append(float(dh.max()) * 100)
             stats["contact_frames"] += int(bool(contact_parts))
-            gt.frames.append(FrameResult(
-                name=name, stamp_ns=int(round(i / fps * 1e9)),
-                body={key: params[key][i] for key in ("global_orient", "body_pose", "transl", "shape")},
-                object_rotation=obj_r[i], object_translation=obj_t[i], object_visibility=visibility,
+            gt.frames.append(_ground_truth_frame(
+                seq, i, fps, object_visibility=visibility,
                 contacts={"parts": contact_parts, "phase": inter.phase[i],
-                          "hands": [bool(inter.hand_weight[i, s] >= 0.999) for s in (0, 1)]},
-            ))
+                          "hands": [bool(inter.hand_weight[i, s] >= 0.999) for s in (0, 1)]}))
         save_results(gt, out / "gt.json")
         stats.update(frames=frames, category=spec.category, program=spec.program, split=spec.split)
         (out / "stats.json").write_text(json.dumps(stats))
@@ -196,6 +189,14 @@ class Engine:
     def close(self) -> None:
         if self.renderer is not None:
             self.renderer.release()
+
+
+def _ground_truth_frame(seq: CameraSequence, i: int, fps: float, **extra) -> FrameResult:
+    """Frame i of a camera sequence in the results format, named and stamped by its time."""
+    return FrameResult(
+        name=frame_name(i / fps), stamp_ns=int(round(i / fps * 1e9)),
+        body={key: seq.params[key][i] for key in ("global_orient", "body_pose", "transl", "shape")},
+        object_rotation=seq.object_rotation[i], object_translation=seq.object_translation[i], **extra)
 
 
 @dataclass

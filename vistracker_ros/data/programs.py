@@ -130,6 +130,13 @@ def _side_grip(ctx: Context, height: float = 0.0, depth: float = 0.0) -> Grip:
     return ctx.grip([(x, y, depth), (-x, y, depth)])
 
 
+def _top_handle_grip(ctx: Context) -> Grip:
+    """The right palm facing down onto the top of the object (its handle, in the template frame)."""
+    top = ctx.template.vertices[:, 1].max()
+    return ctx.grip([(0.0, top + 0.05, 0.0)] * 2, hands=(False, True), normals=[(0.0, -1.0, 0.0)] * 2,
+                    standoff=BAR_STANDOFF)
+
+
 def _carry_offset(ctx: Context, height: float, extra: float = 0.0) -> tuple:
     """Carried in front: template +z along the heading, clear of the chest."""
     half_depth = 0.5 * ctx.extent[2]
@@ -339,8 +346,7 @@ def drag_by_handle(ctx: Context) -> Plan:
     psi_o = rng.uniform(-np.pi, np.pi)
     obj_xz = rng.uniform(-0.3, 0.3, 2)
     top = v[:, 1].max()
-    handle = ctx.grip([(0.0, top + 0.05, 0.0)] * 2, hands=(False, True), normals=[(0.0, -1.0, 0.0)] * 2,
-                      standoff=BAR_STANDOFF)
+    handle = _top_handle_grip(ctx)
     stand = _approach_point(obj_xz, psi_o, 0.5 * ctx.extent[2] + 0.3)
     tl = _start(ctx, stand, psi_o)
     n = [ctx.seconds(f) for f in rng.dirichlet([3, 1.2, 1.2, 4, 1.2, 2]) * 0.98]
@@ -372,9 +378,7 @@ def carry_by_handle(ctx: Context) -> Plan:
     psi_o = rng.uniform(-np.pi, np.pi)
     obj_xz = rng.uniform(-0.3, 0.3, 2)
     top = v[:, 1].max()
-    # Template frame: the handle is on top; the palm faces down onto it.
-    grip = ctx.grip([(0.0, top + 0.05, 0.0)] * 2, hands=(False, True), normals=[(0.0, -1.0, 0.0)] * 2,
-                    standoff=BAR_STANDOFF)
+    grip = _top_handle_grip(ctx)
     # Stand with the object by the right foot, so that it comes up beside the leg.
     left = np.array([np.cos(psi_o), -np.sin(psi_o)])
     stand = _approach_point(obj_xz, psi_o, 0.1) + (0.3 + 0.5 * ctx.extent[2]) * left
