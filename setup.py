@@ -10,7 +10,11 @@ setup(
     version="0.1.0",
     packages=find_packages(exclude=["test", "test.*"]),
     # Learned weights that ship with the package (each with the command that reproduces it).
-    package_data={"vistracker_ros.prefit": ["data/*.npz"]},
+    package_data={
+        "vistracker_ros.prefit": ["data/*.npz"],
+        "vistracker_ros.smoothnet": ["data/*.pt"],
+        "vistracker_ros.hvop": ["data/*.pt"],
+    },
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml"]),
@@ -36,6 +40,8 @@ setup(
         "pyyaml",
         "rosbags",
         "moderngl",
+        # The HVOP-Net benchmark's error-vs-occlusion plot.
+        "matplotlib",
     ],
     extras_require={
         "smpl": ["smplx"],

@@ -5,7 +5,7 @@ import argparse
 import logging
 import sys
 
-from vistracker_ros.cli import data_cmd, demo_cmd, eval_cmd, prefit_cmd, prepare_cmd, train_cmd
+from vistracker_ros.cli import bench_cmd, data_cmd, demo_cmd, eval_cmd, prefit_cmd, prepare_cmd, train_cmd
 
 __all__ = ["main"]
 
@@ -17,6 +17,7 @@ COMMANDS = {
     "data": data_cmd,
     "train": train_cmd,
     "prefit": prefit_cmd,
+    "bench": bench_cmd,
 }
 
 # Errors a user can cause with their input; anything else is a bug and keeps its traceback.

@@ -1,0 +1,134 @@
+"""HVOP-Net: masking, infill of an occluded run from the body's motion, autoregressive joins,
+the sliding window, and the benchmark's corruption."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+from scipy.spatial.transform import Rotation
+
+from vistracker_ros.hvop import HVOPInfill, HVOPNet, ObjectTrack, SlerpInfill, load_hvop
+from vistracker_ros.hvop.corruption import corrupt_rotations
+from vistracker_ros.hvop.online import SlidingInfill
+from vistracker_ros.hvop.sequences import PoseSequence, body_features
+from vistracker_ros.objects import rotation_angle_deg
+from vistracker_ros.smoothnet import load_smoothnet
+
+
+def _yaw(deg: np.ndarray) -> np.ndarray:
+    """Rotations about the camera's vertical (y) axis."""
+    return Rotation.from_euler("y", np.radians(deg)).as_matrix()
+
+
+@pytest.fixture(scope="module")
+def turning(short_sequence):
+    """A person who turns 90° and back while holding an object, and the object turning with them."""
+    seq = PoseSequence.from_results(short_sequence, "short")
+    t = np.arange(160)
+    yaw = np.where((t >= 50) & (t < 110), 90.0 * np.sin(np.pi * (t - 50) / 60.0) ** 2, 0.0)
+    q = _yaw(yaw)
+    body_rot = np.repeat(seq.body_rot[:1], len(t), axis=0)
+    body_rot[:, 0] = q @ body_rot[:, 0]
+    body_transl = np.repeat(seq.body_transl[:1], len(t), axis=0)
+    obj = q @ Rotation.from_euler("xz", [20, 35], degrees=True).as_matrix()
+    return body_rot, body_transl, obj
+
+
+@pytest.fixture(scope="module")
+def hvop():
+    return load_hvop()
+
+
+def test_fully_visible_sequence_passes_through(turning, hvop):
+    body_rot, body_transl, obj = turning
+    track = ObjectTrack(body_rot, body_transl, obj, np.ones(len(obj)))
+    assert rotation_angle_deg(obj, HVOPInfill(hvop)(track)).max() < 1e-3
+    # Through the SmoothNet in front of it, a clean input stays within a few degrees.
+    assert rotation_angle_deg(obj, HVOPInfill(hvop, load_smoothnet())(track)).mean() < 3.0
+
+
+def test_occluded_run_follows_the_body(turning, hvop):
+    """The object is hidden while the person turns away and back: interpolating between the
+    visible ends sees no turn at all, HVOP-Net follows the body's rotation."""
+    body_rot, body_transl, obj = turning
+    vis = np.ones(len(obj))
+    vis[55:105] = 0.05
+    track = ObjectTrack(body_rot, body_transl, obj, vis)
+    hidden = vis < 0.5
+    err_hvop = rotation_angle_deg(obj, HVOPInfill(hvop)(track))[hidden].mean()
+    err_slerp = rotation_angle_deg(obj, SlerpInfill()(track))[hidden].mean()
+    assert err_slerp > 40.0
+    assert err_hvop < 0.5 * err_slerp, (err_hvop, err_slerp)
+
+
+class _Recording(HVOPInfill):
+    def __init__(self, *a, **k):
+        super().__init__(*a, **k)
+        self.calls = []
+
+    def clip_rotations(self, body_rot, body_transl, six, visible):
+        out = super().clip_rotations(body_rot, body_transl, six, visible)
+        self.calls.append((six.copy(), visible.copy(), out.copy()))
+        return out
+
+
+def test_autoregressive_clips_condition_on_committed_frames():
+    torch.manual_seed(0)
+    net = HVOPNet(body_dim=20 * 6 + 3).eval()
+    rng = np.random.default_rng(0)
+    t = 400
+    rot = Rotation.random(t, random_state=1).as_matrix()
+    vis = rng.random(t)
+    track = ObjectTrack(np.repeat(np.eye(3)[None, None], t, 0).repeat(20, 1).astype(np.float32),
+                        np.zeros((t, 3), np.float32), rot, vis)
+    infill = _Recording(net, clip=180, stride=30)
+    out = infill(track)
+    starts = [0, 30, 60, 90, 120, 150, 180, 210, 240]
+    assert len(infill.calls) == len(starts)
+    assert [len(c[0]) for c in infill.calls] == [min(180, t - s) for s in starts]
+    six_out = out[:, :, :2].reshape(t, 6)
+    for s, (six, visible, _) in zip(starts[1:], infill.calls[1:]):
+        assert visible[:30].all()
+        np.testing.assert_allclose(six[:30], six_out[s:s + 30], atol=1e-5)
+    np.testing.assert_allclose(np.linalg.det(out), 1.0, atol=1e-5)
+    # Visible frames keep their input.
+    assert rotation_angle_deg(rot[vis >= 0.5], out[vis >= 0.5]).max() < 1e-3
+
+
+def test_sliding_window_emits_every_frame_once_in_order(turning, hvop):
+    body_rot, body_transl, obj = turning
+    vis = np.ones(len(obj))
+    vis[55:105] = 0.05
+    window = SlidingInfill(HVOPInfill(hvop), lag=20, every=5)
+    out = []
+    for i in range(len(obj)):
+        ready = window.push(1000 + i, body_rot[i], body_transl[i], obj[i], np.zeros(3), vis[i])
+        assert window.pending <= 20 + 5
+        out += ready
+    out += window.flush()
+    assert [f.stamp_ns for f in out] == [1000 + i for i in range(len(obj))]
+    rot = np.stack([f.rotation for f in out])
+    hidden = vis < 0.5
+    err_online = rotation_angle_deg(obj, rot)[hidden].mean()
+    err_slerp = rotation_angle_deg(obj, SlerpInfill()(ObjectTrack(body_rot, body_transl, obj, vis)))[hidden].mean()
+    assert err_online < 0.6 * err_slerp, (err_online, err_slerp)
+
+
+def test_corruption_grows_as_visibility_falls():
+    rot = Rotation.random(3000, random_state=0).as_matrix()
+    rng = np.random.default_rng(0)
+    err_vis = rotation_angle_deg(rot, corrupt_rotations(rot, np.ones(3000), rng))
+    err_mid = rotation_angle_deg(rot, corrupt_rotations(rot, np.full(3000, 0.5), rng))
+    err_hidden = rotation_angle_deg(rot, corrupt_rotations(rot, np.zeros(3000), rng))
+    assert err_vis.mean() < 6.0 < err_mid.mean() < err_hidden.mean()
+    assert (err_hidden > 40.0).mean() > 0.5  # mostly wrong, not just noisy
+    assert (err_vis > 40.0).mean() == 0.0
+
+
+def test_body_features_are_translation_invariant():
+    rot = Rotation.random(40, random_state=0).as_matrix().reshape(2, 20, 3, 3).astype(np.float32)
+    transl = np.random.default_rng(0).normal(size=(2, 3)).astype(np.float32)
+    a = body_features(rot, transl)
+    b = body_features(rot, transl + 3.0)
+    assert a.shape == (2, 123)
+    torch.testing.assert_close(a, b)

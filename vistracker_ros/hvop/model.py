@@ -1,0 +1,82 @@
+"""HVOP-Net (paper Sec. 3.4, supplementary): object rotation from human motion and visible frames.
+
+f^s: MLP(body → 128) + 2 self-attention layers, 4 heads, over all frames.
+f^o: MLP(6 → 32) + 2 self-attention layers, 2 heads, attending only to visible frames.
+f^comb: 4 self-attention layers, 1 head, over [f^s ‖ f^o] and all frames.
+head: Linear(160 → 32), LeakyReLU, Linear(32 → 6): the object rotation in 6D.
+GELU in every attention block; sinusoidal positions, since attention alone is order-blind.
+"""
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import torch
+from torch import nn
+
+__all__ = ["HVOPNet", "HVOP_PATH", "load_hvop"]
+
+# Trained by `vistracker train hvop`.
+HVOP_PATH = Path(__file__).with_name("data") / "hvop_anny.pt"
+
+
+def _positions(length: int, dim: int, device=None) -> torch.Tensor:
+    """(length, dim) sinusoidal position codes (Vaswani et al. 2017)."""
+    pos = torch.arange(length, dtype=torch.float32, device=device)[:, None]
+    freq = torch.exp(torch.arange(0, dim, 2, dtype=torch.float32, device=device) * (-math.log(10000.0) / dim))
+    out = torch.zeros(length, dim, device=device)
+    out[:, 0::2] = torch.sin(pos * freq)
+    out[:, 1::2] = torch.cos(pos * freq[: dim // 2])
+    return out
+
+
+def _encoder(dim: int, heads: int, layers: int, dropout: float) -> nn.TransformerEncoder:
+    layer = nn.TransformerEncoderLayer(dim, heads, dim_feedforward=2 * dim, dropout=dropout,
+                                       activation="gelu", batch_first=True)
+    return nn.TransformerEncoder(layer, layers, enable_nested_tensor=False)
+
+
+class HVOPNet(nn.Module):
+    """(B, T, body_dim) body features, (B, T, 6) object rotations, (B, T) visible → (B, T, 6)."""
+
+    def __init__(self, body_dim: int, body_hidden: int = 128, object_hidden: int = 32, dropout: float = 0.1) -> None:
+        super().__init__()
+        self.config = dict(body_dim=body_dim, body_hidden=body_hidden, object_hidden=object_hidden, dropout=dropout)
+        self.body_mlp = nn.Sequential(nn.Linear(body_dim, body_hidden), nn.GELU(), nn.Linear(body_hidden, body_hidden))
+        self.body_transformer = _encoder(body_hidden, 4, 2, dropout)
+        self.object_mlp = nn.Sequential(nn.Linear(6, object_hidden), nn.GELU(), nn.Linear(object_hidden, object_hidden))
+        self.object_transformer = _encoder(object_hidden, 2, 2, dropout)
+        self.object_heads = 2
+        comb = body_hidden + object_hidden
+        self.joint_transformer = _encoder(comb, 1, 4, dropout)
+        self.head = nn.Sequential(nn.Linear(comb, 32), nn.LeakyReLU(0.1), nn.Linear(32, 6))
+
+    def forward(self, body: torch.Tensor, obj: torch.Tensor, visible: torch.Tensor) -> torch.Tensor:
+        b, t, _ = body.shape
+        hs = self.body_mlp(body)
+        hs = self.body_transformer(hs + _positions(t, hs.shape[-1], body.device))
+        obj = obj * visible[..., None]  # occluded frames carry no object pose
+        ho = self.object_mlp(obj)
+        ho = ho + _positions(t, ho.shape[-1], body.device)
+        # Every frame attends to the visible frames, and to itself so a clip with none stays defined.
+        blocked = ~visible[:, None, :].expand(b, t, t)
+        blocked = blocked & ~torch.eye(t, dtype=torch.bool, device=body.device)
+        mask = blocked.repeat_interleave(self.object_heads, dim=0)
+        ho = self.object_transformer(ho, mask=mask)
+        h = self.joint_transformer(torch.cat([hs, ho], dim=-1))
+        return self.head(h)
+
+    def save(self, path: str | Path, **meta) -> None:
+        Path(path).parent.mkdir(parents=True, exist_ok=True)
+        torch.save({"config": self.config, "state_dict": self.state_dict(), "meta": meta}, path)
+
+
+def load_hvop(path: str | Path = HVOP_PATH) -> HVOPNet:
+    """The trained HVOP-Net in eval mode."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"HVOP-Net weights {path} do not exist (train them with `vistracker train hvop`)")
+    ckpt = torch.load(path, map_location="cpu", weights_only=True)
+    net = HVOPNet(**ckpt["config"])
+    net.load_state_dict(ckpt["state_dict"])
+    return net.eval()

@@ -1,0 +1,87 @@
+"""HVOP-Net on a live stream: a sliding window with a fixed lag.
+
+Frames enter one at a time and leave ``lag`` frames later, when the network has seen
+that much of what follows. Every ``every`` new frames the last ``window`` frames go
+through the network; frames already sent out are fed back as visible inputs, as in the
+batch autoregressive scheme, so what was published conditions what comes next.
+"""
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from vistracker_ros.hvop.infill import HVOPInfill
+from vistracker_ros.hvop.sequences import from_rot6d
+
+__all__ = ["InfilledFrame", "SlidingInfill"]
+
+
+@dataclass
+class InfilledFrame:
+    """One output: rotation (3, 3) and translation (3,) template → camera, the input visibility."""
+
+    stamp_ns: int
+    rotation: np.ndarray
+    translation: np.ndarray
+    visibility: float
+    occluded: bool
+
+
+@dataclass
+class _Frame:
+    stamp_ns: int
+    body_rot: np.ndarray
+    body_transl: np.ndarray
+    object_rot: np.ndarray
+    object_transl: np.ndarray
+    visibility: float
+    out6: np.ndarray | None = None
+
+
+class SlidingInfill:
+    """``push(...)`` a frame → the frames that are ready; ``flush()`` → all the rest."""
+
+    def __init__(self, infill: HVOPInfill, lag: int = 30, every: int = 10, window: int | None = None) -> None:
+        self.infill = infill
+        self.window = window or infill.clip
+        if not 0 <= lag < self.window or every < 1:
+            raise ValueError(f"lag {lag} must lie in [0, window {self.window}) and every {every} be ≥ 1")
+        self.lag, self.every = lag, every
+        self.frames: deque[_Frame] = deque(maxlen=self.window)
+        self.pending = 0  # frames at the end of `frames` not yet sent out
+
+    def push(self, stamp_ns: int, body_rot: np.ndarray, body_transl: np.ndarray, object_rot: np.ndarray,
+             object_transl: np.ndarray, visibility: float) -> list[InfilledFrame]:
+        """body_rot (J+1, 3, 3): global orientation then joint rotations; body_transl (3,) m."""
+        self.frames.append(_Frame(stamp_ns, np.asarray(body_rot, np.float32), np.asarray(body_transl, np.float32),
+                                  np.asarray(object_rot, float), np.asarray(object_transl, float), float(visibility)))
+        self.pending += 1
+        if self.pending < self.lag + self.every:
+            return []
+        return self._run(self.pending - self.lag)
+
+    def flush(self) -> list[InfilledFrame]:
+        return self._run(self.pending) if self.pending else []
+
+    def _run(self, count: int) -> list[InfilledFrame]:
+        frames = list(self.frames)
+        six = self.infill.prepare(np.stack([f.object_rot for f in frames]))
+        visible = np.array([f.visibility >= self.infill.threshold for f in frames])
+        for k, f in enumerate(frames):
+            if f.out6 is not None:
+                six[k], visible[k] = f.out6, True
+        pred = self.infill.clip_rotations(np.stack([f.body_rot for f in frames]),
+                                          np.stack([f.body_transl for f in frames]), six, visible)
+        first = len(frames) - self.pending
+        out = []
+        rots = from_rot6d(torch.from_numpy(pred[first:first + count])).numpy().astype(np.float64)
+        for k in range(count):
+            f = frames[first + k]
+            f.out6 = pred[first + k]
+            out.append(InfilledFrame(f.stamp_ns, rots[k], f.object_transl, f.visibility,
+                                     f.visibility < self.infill.threshold))
+        self.pending -= count
+        return out

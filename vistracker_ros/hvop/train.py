@@ -1,0 +1,133 @@
+"""Training HVOP-Net on a training split's pose sequences (paper supplementary).
+
+Each sample is a clip of up to 180 frames seen from a random direction. The object pose
+is zeroed where the object is occluded (visibility < 0.5) and for 1–3 random contiguous
+runs of 10–120 frames; half the clips start with a visible 30-frame prefix, as the
+autoregressive inference gives them. Visible inputs carry predictor-like noise and half
+the clips get noisy body poses, like SMPL-T's. Loss: L1 on the 6D rotation plus
+0.1 × L1 on its acceleration.
+"""
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from scipy.spatial.transform import Rotation
+
+from vistracker_ros.hvop.corruption import corrupt_rotations
+from vistracker_ros.hvop.model import HVOPNet
+from vistracker_ros.hvop.sequences import PoseSequence, body_features, from_rot6d, rot6d
+from vistracker_ros.training import Progress, TrainState, load_checkpoint, save_checkpoint
+
+__all__ = ["HvopTrainConfig", "sample_clips", "train_hvop"]
+
+
+@dataclass
+class HvopTrainConfig:
+    iterations: int = 20000
+    batch: int = 16
+    clip: int = 180
+    prefix: int = 30
+    lr: float = 5e-4
+    w_accel: float = 0.1
+    # Visible frames keep their input at inference, so their loss counts for less.
+    w_visible: float = 0.3
+    drop_min: int = 10
+    drop_max: int = 120
+    validate_every: int = 1000
+    seed: int = 0
+
+
+def _view(rng: np.random.Generator) -> np.ndarray:
+    """A random camera direction: any yaw about the camera's y axis, ±17° of pitch."""
+    return Rotation.from_euler("xy", [rng.uniform(-0.3, 0.3), rng.uniform(-np.pi, np.pi)]).as_matrix()
+
+
+def sample_clips(seqs: list[PoseSequence], cfg: HvopTrainConfig, rng: np.random.Generator):
+    """A training batch: body (B, L, D), object input (B, L, 6), visible (B, L), target (B, L, 6)."""
+    length = cfg.clip if rng.random() < 0.75 else int(rng.integers(60, cfg.clip))
+    bodies, objs, visibles, targets = [], [], [], []
+    for _ in range(cfg.batch):
+        seq = seqs[rng.integers(len(seqs))]
+        n = min(length, len(seq))
+        s = int(rng.integers(0, len(seq) - n + 1))
+        q = _view(rng)
+        body_rot = seq.body_rot[s:s + n].copy()
+        body_rot[:, 0] = q @ body_rot[:, 0]
+        transl = seq.body_transl[s:s + n] @ q.T
+        if rng.random() < 0.5:  # SMPL-T-like body: jittered joints, scaled and noisy translation
+            jitter = Rotation.from_rotvec(rng.normal(0, rng.uniform(0.02, 0.1), (n * body_rot.shape[1], 3)))
+            body_rot = body_rot @ jitter.as_matrix().reshape(n, -1, 3, 3).astype(np.float32)
+            transl = (transl - transl[:1]) * rng.uniform(0.8, 1.2) + transl[:1] + rng.normal(0, 0.02, transl.shape)
+        gt = q @ seq.object_rot[s:s + n]
+        vis = seq.visibility[s:s + n]
+        visible = vis >= 0.5
+        for _ in range(int(rng.integers(1, 4))):
+            run = int(rng.integers(cfg.drop_min, cfg.drop_max + 1))
+            start = int(rng.integers(-run // 2, n))
+            visible[max(start, 0):max(start + run, 0)] = False
+        obj = corrupt_rotations(gt, vis, rng, scale=rng.uniform(0.0, 0.6), wrong=False)
+        if rng.random() < 0.5:
+            visible[:cfg.prefix] = True
+            obj[:cfg.prefix] = gt[:cfg.prefix]
+        bodies.append(body_features(body_rot, transl.astype(np.float32)))
+        objs.append(rot6d(obj))
+        visibles.append(visible)
+        targets.append(rot6d(gt))
+    as_t = lambda a: torch.tensor(np.stack(a), dtype=torch.float32)  # noqa: E731
+    return torch.stack(bodies), as_t(objs), torch.tensor(np.stack(visibles)), as_t(targets)
+
+
+def _loss(pred6: torch.Tensor, target: torch.Tensor, visible: torch.Tensor, cfg: HvopTrainConfig) -> torch.Tensor:
+    pred = from_rot6d(pred6)[..., :, :2].reshape(pred6.shape)
+    weight = torch.where(visible, cfg.w_visible, 1.0)[..., None]
+    pose = ((pred - target).abs() * weight).sum() / (weight.sum() * 6)
+    acc = lambda z: z[:, 2:] - 2 * z[:, 1:-1] + z[:, :-2]  # noqa: E731
+    return pose + cfg.w_accel * (acc(pred) - acc(target)).abs().mean()
+
+
+def train_hvop(seqs: list[PoseSequence], out: Path, cfg: HvopTrainConfig, checkpoint: Path | None = None,
+               validate=None) -> HVOPNet:
+    """Train, resumably through ``checkpoint``; ``validate(net) -> error`` picks the weights written
+    to ``out`` (the best seen), else the last ones are written."""
+    state = TrainState(cfg.seed)
+    body_dim = body_features(seqs[0].body_rot[:1], seqs[0].body_transl[:1]).shape[-1]
+    net = HVOPNet(body_dim)
+    opt = torch.optim.AdamW(net.parameters(), lr=cfg.lr, weight_decay=1e-4)
+    if checkpoint is not None and load_checkpoint(checkpoint, net, opt, state, asdict(cfg)):
+        print(f"resumed from {checkpoint} at step {state.step} (best validation {state.best:.3f})")
+    progress = Progress(cfg.iterations, "hvop", state.step)
+    running = []
+    while state.step < cfg.iterations:
+        net.train()
+        warm = min(1.0, (state.step + 1) / 500)
+        for group in opt.param_groups:
+            group["lr"] = cfg.lr * warm * 0.5 * (1 + np.cos(np.pi * state.step / cfg.iterations))
+        body, obj, visible, target = sample_clips(seqs, cfg, state.rng)
+        loss = _loss(net(body, obj, visible), target, visible, cfg)
+        opt.zero_grad()
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(net.parameters(), 1.0)
+        opt.step()
+        state.step += 1
+        running.append(loss.item())
+        if state.step % cfg.validate_every == 0 or state.step == cfg.iterations:
+            metrics = {"loss": float(np.mean(running))}
+            running = []
+            if validate is not None:
+                net.eval()
+                err = float(validate(net))
+                metrics["val"] = err
+                if err < state.best:
+                    state.best = err
+                    net.save(out, step=state.step, val=err, trained_on=len(seqs), **asdict(cfg))
+            progress.report(state.step, **metrics)
+            if checkpoint is not None:
+                save_checkpoint(checkpoint, net, opt, state, asdict(cfg))
+    if validate is None:
+        net.eval()
+        net.save(out, step=state.step, trained_on=len(seqs), **asdict(cfg))
+    from vistracker_ros.hvop.model import load_hvop
+    return load_hvop(out)

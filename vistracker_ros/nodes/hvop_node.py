@@ -1,0 +1,108 @@
+"""The HVOP-Net infill node: object poses under occlusion from SMPL-T bodies and visibility.
+
+Subscribes (relative names, so a namespace moves them):
+  ``body/joint_states``   sensor_msgs/JointState, the body encoding of ``messages``
+  ``object/pose_raw``     geometry_msgs/PoseStamped, per-frame object poses
+  ``object/visibility``   sensor_msgs/JointState, the object's visibility
+Publishes ``object/pose`` (PoseStamped) with each input's stamp and frame_id, ``lag``
+frames after it arrived; after ``flush_after`` seconds without input the rest follows.
+"""
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+import rclpy
+from geometry_msgs.msg import PoseStamped
+from scipy.spatial.transform import Rotation
+from sensor_msgs.msg import JointState
+
+from vistracker_ros.body import MAIN_JOINTS
+from vistracker_ros.hvop import HVOP_PATH, HVOPInfill, load_hvop
+from vistracker_ros.hvop.online import SlidingInfill
+from vistracker_ros.nodes.messages import (MessageError, body_from_msg, object_pose_from_msg, object_pose_to_msg,
+                                           stamp_ns, visibility_from_msg)
+from vistracker_ros.nodes.stage import StageNode
+from vistracker_ros.runtime import ApproximateSync, Group
+from vistracker_ros.smoothnet import load_smoothnet
+
+__all__ = ["HvopNode", "main"]
+
+
+class HvopNode(StageNode):
+    def __init__(self, **kwargs) -> None:
+        super().__init__("hvop", **kwargs)
+        lag = self.param("lag", 30, "frames an output waits for the frames after it")
+        every = self.param("every", 10, "run the network once per this many new frames")
+        window = self.param("window", 180, "frames the network sees (its clip length)")
+        threshold = self.param("occluded_below", 0.5, "visibility under which a frame is occluded")
+        weights = self.param("weights", "", "HVOP-Net weights file (empty: the packaged ones)")
+        smooth = self.param("smooth_input", True, "SmoothNet over the input rotations first (the paper's choice)")
+        slop = self.param("slop", 0.0, "seconds by which the three inputs' stamps may differ")
+        self.flush_after = self.param("flush_after", 1.0, "seconds without input after which pending frames go out")
+        infill = HVOPInfill(load_hvop(Path(weights) if weights else HVOP_PATH),
+                            load_smoothnet() if smooth else None, clip=window, threshold=threshold)
+        self.window = SlidingInfill(infill, lag=lag, every=every)
+        queue = self.param("sync_queue", 30, "messages per input waiting for their partners")
+        self.sync = ApproximateSync(["object", "visibility", "body"], int(slop * 1e9), queue,
+                                    on_drop=lambda name, stamp, reason: self.reject(self._topics[name], stamp, reason))
+        self._topics = {"object": "object/pose_raw", "visibility": "object/visibility", "body": "body/joint_states"}
+        self.create_subscription(PoseStamped, "object/pose_raw", lambda m: self._on("object", m), self.input_qos)
+        self.create_subscription(JointState, "object/visibility", lambda m: self._on("visibility", m), self.input_qos)
+        self.create_subscription(JointState, "body/joint_states", lambda m: self._on("body", m), self.input_qos)
+        self.pub = self.create_publisher(PoseStamped, "object/pose", 10)
+        self._arrival: dict[int, tuple[float, str]] = {}
+        self._last_input = self.now_s()
+        self.create_timer(max(self.flush_after / 4, 0.05), self._flush_if_idle)
+
+    def queue_depth(self) -> int:
+        return self.sync.pending() + self.window.pending
+
+    def _on(self, name: str, msg) -> None:
+        self._last_input = self.now_s()
+        stamp = stamp_ns(msg.header)
+        if name == "body":
+            self.stats.received += 1
+        try:
+            item = {"object": object_pose_from_msg, "visibility": visibility_from_msg,
+                    "body": lambda m: body_from_msg(m, MAIN_JOINTS)}[name](msg)
+        except MessageError as exc:
+            self.reject(self._topics[name], stamp, str(exc))
+            return
+        for group in self.sync.add(name, stamp, (item, msg.header.frame_id)):
+            self._process(group)
+
+    def _process(self, group: Group) -> None:
+        (rot, transl), frame_id = group.items["object"]
+        vis, _ = group.items["visibility"]
+        body, _ = group.items["body"]
+        aa = np.concatenate([body["global_orient"][None], body["body_pose"]])
+        self._arrival[group.stamp_ns] = (self.now_s(), frame_id)
+        self._publish(self.window.push(group.stamp_ns, Rotation.from_rotvec(aa).as_matrix(), body["transl"],
+                                       rot, transl, vis))
+
+    def _publish(self, frames) -> None:
+        for f in frames:
+            arrived, frame_id = self._arrival.pop(f.stamp_ns)
+            self.pub.publish(object_pose_to_msg(f.rotation, f.translation, f.stamp_ns, frame_id))
+            self.stats.processed += 1
+            self.stats.latencies.append(self.now_s() - arrived)
+
+    def _flush_if_idle(self) -> None:
+        if self.window.pending and self.now_s() - self._last_input > self.flush_after:
+            self._publish(self.window.flush())
+
+
+def main(args: list[str] | None = None) -> int:
+    rclpy.init(args=args if args is not None else sys.argv)
+    node = HvopNode()
+    try:
+        rclpy.spin(node)
+    except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
+        pass
+    finally:
+        node._publish(node.window.flush())
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0

@@ -1,0 +1,56 @@
+"""What every vistracker node shares: declared parameters, /diagnostics, bad-input reporting."""
+from __future__ import annotations
+
+import time
+from typing import Any
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+
+from vistracker_ros.runtime import StageStats
+
+__all__ = ["StageNode"]
+
+
+class StageNode(Node):
+    """A node for one pipeline stage. Subclasses declare their parameters through ``param``."""
+
+    def __init__(self, name: str, **kwargs) -> None:
+        super().__init__(name, **kwargs)
+        self.stats = StageStats(name)
+        self.diagnostics_period = self.param("diagnostics_period", 1.0, "seconds between /diagnostics reports")
+        reliable = self.param("reliable_input", False, "reliable instead of best-effort input QoS")
+        self.input_qos = (QoSProfile(depth=self.param("input_depth", 10, "input queue depth"),
+                                     reliability=ReliabilityPolicy.RELIABLE) if reliable else qos_profile_sensor_data)
+        # Diagnostics go to the absolute topic: one aggregator for the whole graph.
+        self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self.create_timer(self.diagnostics_period, self.publish_diagnostics)
+
+    def param(self, name: str, default: Any, description: str) -> Any:
+        return self.declare_parameter(name, default, ParameterDescriptor(description=description)).value
+
+    def queue_depth(self) -> int:
+        return 0
+
+    def reject(self, topic: str, stamp_ns: int | None, reason: str) -> None:
+        """A bad or unusable input: counted, logged, and the node goes on."""
+        self.stats.drop(reason)
+        when = "" if stamp_ns is None else f" at stamp {stamp_ns * 1e-9:.6f}"
+        self.get_logger().warning(f"dropped a message on {self.resolve_topic_name(topic)}{when}: {reason}")
+
+    def publish_diagnostics(self) -> None:
+        new_drops = self.stats.new_drops()
+        level = DiagnosticStatus.WARN if new_drops else DiagnosticStatus.OK
+        message = f"{new_drops} frames dropped since the last report" if new_drops else "ok"
+        values = [KeyValue(key=k, value=v) for k, v in self.stats.values(self.queue_depth()).items()]
+        status = DiagnosticStatus(level=level, name=f"vistracker/{self.get_name()}", message=message,
+                                  hardware_id=self.get_fully_qualified_name(), values=values)
+        msg = DiagnosticArray(status=[status])
+        msg.header.stamp = self.get_clock().now().to_msg()
+        self._diag_pub.publish(msg)
+
+    @staticmethod
+    def now_s() -> float:
+        return time.perf_counter()

@@ -1,0 +1,98 @@
+"""An approximate time synchroniser: groups messages from several inputs by header stamp.
+
+message_filters has no wheel here, so this is our own, ROS-free so it is tested without
+a graph. Each input has a bounded queue; a group is emitted as soon as every input holds
+a message within ``slop`` of the newest arrival; whatever a group leaves behind that is
+older than it can no longer be matched and is dropped with a reason. Within one input,
+stamps must increase: a repeated or earlier stamp is rejected.
+"""
+from __future__ import annotations
+
+from collections import Counter, deque
+from dataclasses import dataclass
+from typing import Any, Callable
+
+__all__ = ["ApproximateSync", "Group"]
+
+
+@dataclass
+class Group:
+    """One synchronised set: ``stamp_ns`` of the reference (first) input and each input's item."""
+
+    stamp_ns: int
+    items: dict[str, Any]
+
+
+class ApproximateSync:
+    """``add(name, stamp_ns, item)`` → the groups completed by that message (zero or one).
+
+    ``on_drop(name, stamp_ns, reason)`` hears about every message that will never be part
+    of a group; ``dropped`` counts them by reason.
+    """
+
+    def __init__(self, names: list[str], slop_ns: int, queue_size: int = 10,
+                 on_drop: Callable[[str, int, str], None] | None = None) -> None:
+        if not names:
+            raise ValueError("a synchroniser needs at least one input")
+        if slop_ns < 0 or queue_size < 1:
+            raise ValueError(f"slop {slop_ns} ns must be ≥ 0 and queue size {queue_size} ≥ 1")
+        self.names = list(names)
+        self.slop_ns = int(slop_ns)
+        self.queue_size = int(queue_size)
+        self.queues: dict[str, deque[tuple[int, Any]]] = {n: deque() for n in self.names}
+        self.last_stamp: dict[str, int | None] = {n: None for n in self.names}
+        self.dropped: Counter[str] = Counter()
+        self.on_drop = on_drop
+
+    def _drop(self, name: str, stamp_ns: int, reason: str) -> None:
+        self.dropped[reason] += 1
+        if self.on_drop is not None:
+            self.on_drop(name, stamp_ns, reason)
+
+    def add(self, name: str, stamp_ns: int, item: Any) -> list[Group]:
+        if name not in self.queues:
+            raise KeyError(f"unknown input {name!r}; inputs are {self.names}")
+        last = self.last_stamp[name]
+        if last is not None and stamp_ns <= last:
+            self._drop(name, stamp_ns, "repeated stamp" if stamp_ns == last else "stamp out of order")
+            return []
+        self.last_stamp[name] = stamp_ns
+        queue = self.queues[name]
+        queue.append((stamp_ns, item))
+        groups = self._match(stamp_ns)
+        while len(queue) > self.queue_size:
+            old, _ = queue.popleft()
+            self._drop(name, old, "queue full")
+        return groups
+
+    def _match(self, pivot: int) -> list[Group]:
+        chosen: dict[str, int] = {}
+        for name, queue in self.queues.items():
+            best = None
+            for k, (stamp, _) in enumerate(queue):
+                gap = abs(stamp - pivot)
+                if gap <= self.slop_ns and (best is None or gap < abs(queue[best][0] - pivot)):
+                    best = k
+            if best is None:
+                return []
+            chosen[name] = best
+        items = {}
+        for name, k in chosen.items():
+            queue = self.queues[name]
+            for _ in range(k):  # older than the match: their partners are gone
+                stamp, _ = queue.popleft()
+                self._drop(name, stamp, "no match within slop")
+            items[name] = queue.popleft()
+        ref = self.names[0]
+        return [Group(items[ref][0], {n: items[n][1] for n in self.names})]
+
+    def pending(self) -> int:
+        """Messages waiting for partners."""
+        return sum(len(q) for q in self.queues.values())
+
+    def flush(self) -> None:
+        """Drop everything still waiting (end of stream), counting it."""
+        for name, queue in self.queues.items():
+            while queue:
+                stamp, _ = queue.popleft()
+                self._drop(name, stamp, "unmatched at end of stream")

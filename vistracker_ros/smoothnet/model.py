@@ -1,0 +1,99 @@
+"""SmoothNet: window 64, Linear(64→512), one residual block, Linear(512→64), along time per channel.
+
+The network sees one channel of one window at a time, a (64,) signal, and returns its
+smoothed version; a sequence is smoothed by sliding the window and averaging the
+overlapping outputs. Because it never mixes channels, one trained network serves any
+number of channels (6D rotations, translations) and any sequence length.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import roma
+import torch
+from torch import nn
+
+__all__ = ["SMOOTHNET_OBJECT_PATH", "SmoothNet", "load_smoothnet", "smooth_rotations", "smooth_sequence"]
+
+DATA = Path(__file__).with_name("data")
+# Trained by `vistracker train smoothnet --target object`.
+SMOOTHNET_OBJECT_PATH = DATA / "smoothnet_object.pt"
+
+
+class SmoothNet(nn.Module):
+    """(B, C, window) → (B, C, window); the architecture of the SmoothNet paper with one block."""
+
+    def __init__(self, window: int = 64, hidden: int = 512, res_hidden: int = 256, blocks: int = 1,
+                 dropout: float = 0.5) -> None:
+        super().__init__()
+        self.window = window
+        self.config = dict(window=window, hidden=hidden, res_hidden=res_hidden, blocks=blocks, dropout=dropout)
+        self.encoder = nn.Sequential(nn.Linear(window, hidden), nn.LeakyReLU(0.1, inplace=True))
+        self.blocks = nn.ModuleList(
+            nn.Sequential(nn.Linear(hidden, res_hidden), nn.LeakyReLU(0.1, inplace=True), nn.Dropout(dropout),
+                          nn.Linear(res_hidden, hidden), nn.LeakyReLU(0.1, inplace=True), nn.Dropout(dropout))
+            for _ in range(blocks))
+        self.decoder = nn.Linear(hidden, window)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        h = self.encoder(x)
+        for block in self.blocks:
+            h = h + block(h)
+        return self.decoder(h)
+
+    def save(self, path: str | Path, **meta) -> None:
+        Path(path).parent.mkdir(parents=True, exist_ok=True)
+        torch.save({"config": self.config, "state_dict": self.state_dict(), "meta": meta}, path)
+
+
+def load_smoothnet(path: str | Path = SMOOTHNET_OBJECT_PATH) -> SmoothNet:
+    """A trained SmoothNet in eval mode."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"SmoothNet weights {path} do not exist (train them with `vistracker train smoothnet`)")
+    ckpt = torch.load(path, map_location="cpu", weights_only=True)
+    net = SmoothNet(**ckpt["config"])
+    net.load_state_dict(ckpt["state_dict"])
+    return net.eval()
+
+
+def _window_starts(length: int, window: int, stride: int) -> list[int]:
+    starts = list(range(0, length - window + 1, stride))
+    if starts[-1] != length - window:
+        starts.append(length - window)  # the last window ends at the last frame
+    return starts
+
+
+@torch.no_grad()
+def smooth_sequence(net: SmoothNet, x: np.ndarray, stride: int = 1, relative: bool = False) -> np.ndarray:
+    """Smooth a (T, C) sequence along time; returns (T, C).
+
+    Windows of ``net.window`` frames every ``stride`` frames are smoothed and the overlaps
+    averaged. A sequence shorter than the window is padded by repeating its last frame.
+    ``relative`` smooths each window relative to its first frame (the paper's translation
+    input), so the result does not depend on where the sequence lies in space.
+    """
+    x = np.asarray(x, np.float32)
+    length, window = len(x), net.window
+    if length == 0:
+        return x.copy()
+    padded = np.concatenate([x, np.repeat(x[-1:], max(0, window - length), axis=0)])
+    starts = _window_starts(len(padded), window, stride)
+    windows = np.stack([padded[s:s + window] for s in starts])  # (N, window, C)
+    offset = windows[:, :1] if relative else np.zeros_like(windows[:, :1])
+    out = net(torch.from_numpy((windows - offset).transpose(0, 2, 1).copy())).numpy().transpose(0, 2, 1) + offset
+    total = np.zeros_like(padded)
+    count = np.zeros((len(padded), 1), np.float32)
+    for s, w in zip(starts, out):
+        total[s:s + window] += w
+        count[s:s + window] += 1
+    return (total / count)[:length]
+
+
+def smooth_rotations(net: SmoothNet, rotations: np.ndarray, stride: int = 1) -> np.ndarray:
+    """Smooth (T, 3, 3) rotation matrices through their 6D form; returns (T, 3, 3) rotations."""
+    r = np.asarray(rotations, np.float32)
+    six = r[:, :, :2].reshape(len(r), 6)
+    smoothed = smooth_sequence(net, six, stride)
+    return roma.special_gramschmidt(torch.from_numpy(smoothed.reshape(-1, 3, 2))).numpy().astype(np.float64)

@@ -1,0 +1,75 @@
+"""Training SmoothNet for object rotation on predictor-like inputs from a training split.
+
+As in the SmoothNet paper the network learns from the noisy outputs of the stage it
+follows: here per-frame object rotations corrupted like a per-frame predictor's
+(``hvop.corruption``), against the ground truth; L1 on the 6D values plus L1 on their
+acceleration.
+"""
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from scipy.spatial.transform import Rotation
+
+from vistracker_ros.hvop.corruption import corrupt_rotations
+from vistracker_ros.hvop.sequences import PoseSequence, rot6d
+from vistracker_ros.smoothnet.model import SmoothNet
+from vistracker_ros.training import Progress, TrainState, load_checkpoint, save_checkpoint
+
+__all__ = ["SmoothNetTrainConfig", "train_object_smoothnet"]
+
+
+@dataclass
+class SmoothNetTrainConfig:
+    iterations: int = 6000
+    batch: int = 64
+    lr: float = 1e-3
+    w_accel: float = 1.0
+    seed: int = 0
+
+
+def _batch(seqs: list[PoseSequence], window: int, cfg: SmoothNetTrainConfig, rng: np.random.Generator):
+    xs, ys = [], []
+    for _ in range(cfg.batch):
+        seq = seqs[rng.integers(len(seqs))]
+        s = int(rng.integers(0, len(seq) - window + 1))
+        q = Rotation.random(random_state=rng).as_matrix()  # a view of the same motion from elsewhere
+        gt = q @ seq.object_rot[s:s + window]
+        noisy = corrupt_rotations(gt, seq.visibility[s:s + window], rng)
+        xs.append(rot6d(noisy).T)
+        ys.append(rot6d(gt).T)
+    return torch.tensor(np.stack(xs), dtype=torch.float32), torch.tensor(np.stack(ys), dtype=torch.float32)
+
+
+def train_object_smoothnet(seqs: list[PoseSequence], out: Path, cfg: SmoothNetTrainConfig,
+                           checkpoint: Path | None = None) -> SmoothNet:
+    """Train, resumably through ``checkpoint``, and write the weights to ``out``."""
+    state = TrainState(cfg.seed)
+    net = SmoothNet()
+    opt = torch.optim.AdamW(net.parameters(), lr=cfg.lr, weight_decay=1e-4)
+    sched_total = cfg.iterations
+    if checkpoint is not None and load_checkpoint(checkpoint, net, opt, state, asdict(cfg)):
+        print(f"resumed from {checkpoint} at step {state.step}")
+    progress = Progress(cfg.iterations, "smoothnet object", state.step)
+    net.train()
+    while state.step < cfg.iterations:
+        for group in opt.param_groups:  # cosine decay, a function of the step so resuming keeps it
+            group["lr"] = cfg.lr * 0.5 * (1 + np.cos(np.pi * state.step / sched_total))
+        x, y = _batch(seqs, net.window, cfg, state.rng)
+        pred = net(x)
+        acc = lambda z: z[..., 2:] - 2 * z[..., 1:-1] + z[..., :-2]  # noqa: E731
+        loss = (pred - y).abs().mean() + cfg.w_accel * (acc(pred) - acc(y)).abs().mean()
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        state.step += 1
+        if state.step % 200 == 0 or state.step == cfg.iterations:
+            progress.report(state.step, loss=loss.item())
+            if checkpoint is not None:
+                save_checkpoint(checkpoint, net, opt, state, asdict(cfg))
+    net.eval()
+    net.save(out, trained_on=len(seqs), **asdict(cfg))
+    return net
