@@ -2,6 +2,8 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
+import roma
 import torch
 
 from vistracker_ros.data.behave import BehaveSequence
@@ -58,3 +60,85 @@ def test_prefit_command_writes_results_eval_reads(generated, tmp_path):
     shapes = np.stack([f.body["shape"] for f in results.frames])
     assert np.ptp(shapes, axis=0).max() == 0.0   # one shape for the sequence
     assert main(["eval", "--pred", str(tmp_path / "smplt.json"), "--gt", str(folder)]) == 0
+
+
+def _root_drift_cm(pred, gt) -> float:
+    """RMS root error after one similarity alignment over all frames (the w=10 idea, roots only)."""
+    from vistracker_ros.geometry import umeyama
+
+    sim = umeyama(np.asarray(pred, float), np.asarray(gt, float))
+    return float(100 * np.sqrt(((sim.apply(np.asarray(pred, float)) - gt) ** 2).sum(1).mean()))
+
+
+@pytest.fixture(scope="module")
+def walking(engine):
+    """(sequence, ground-truth bodies) of a 40-frame walk towards the camera with a box."""
+    import tempfile
+    from pathlib import Path
+
+    from vistracker_ros.data.scene import sample_scene, split_pool
+
+    spec = sample_scene(11, "test", "carry_long", "boxlong", split_pool("test", 0))
+    out = Path(tempfile.mkdtemp()) / "walk"
+    engine.generate(spec, out, frames=40)
+    seq = BehaveSequence(out)
+    return seq, seq.ground_truth().stacked_body()
+
+
+def test_lifter_initialisation_beats_the_mean_pose(walking, anny_fitting):
+    from vistracker_ros.prefit.lifter import load_lifter
+
+    seq, gt = walking
+    kp = seq.keypoints()
+    prior, cfg = PosePrior.load(), PrefitConfig(init_iterations=0)
+    lifted = initialise(anny_fitting, kp, seq.intrinsics, prior, cfg, lifter=load_lifter())
+    mean = torch.as_tensor(prior.mean).reshape(-1, 3).expand(len(kp), -1, -1)
+    gt_pose = torch.as_tensor(gt["body_pose"], dtype=torch.float32)
+
+    def joint_deg(pose):
+        return torch.rad2deg(roma.rotmat_geodesic_distance(roma.rotvec_to_rotmat(pose),
+                                                           roma.rotvec_to_rotmat(gt_pose))).mean().item()
+
+    assert joint_deg(lifted.body_pose) < 0.8 * joint_deg(mean)
+    # Placed by least squares, its depth is within a fifth of the truth.
+    ratio = lifted.transl[:, 2].numpy() / gt["transl"][:, 2]
+    assert np.median(np.abs(ratio - 1)) < 0.2
+
+
+def test_sequence_fit_keeps_translation_consistent(walking, anny_fitting):
+    from vistracker_ros.prefit import fit_fixed_depth, fit_sequence
+    from vistracker_ros.prefit.lifter import load_lifter
+
+    seq, gt = walking
+    kp = seq.keypoints()
+    prior, lifter = PosePrior.load(), load_lifter()
+    cfg = PrefitConfig(init_iterations=20, sequence_iterations=40)
+    smplt, _ = fit_sequence(anny_fitting, kp, seq.intrinsics, prior, cfg, lifter=lifter)
+    fixed = fit_fixed_depth(anny_fitting, kp, seq.intrinsics, prior, cfg, lifter=lifter)
+    drift_smplt = _root_drift_cm(smplt.transl.numpy(), gt["transl"])
+    drift_fixed = _root_drift_cm(fixed.transl.numpy(), gt["transl"])
+    assert drift_smplt < 0.5 * drift_fixed, (drift_smplt, drift_fixed)
+    # It also fits the keypoints better than it started.
+    start = initialise(anny_fitting, kp, seq.intrinsics, prior, PrefitConfig(init_iterations=0), lifter=lifter)
+    assert _reprojection_px(anny_fitting, smplt, kp, seq.intrinsics) < _reprojection_px(anny_fitting, start, kp,
+                                                                                          seq.intrinsics)
+
+
+def test_windowed_fit_matches_the_batch_fit(walking, anny_fitting):
+    from vistracker_ros.prefit import fit_sequence, fit_windowed
+    from vistracker_ros.prefit.lifter import load_lifter
+
+    seq, _ = walking
+    kp = seq.keypoints()
+    prior, lifter = PosePrior.load(), load_lifter()
+    cfg = PrefitConfig(init_iterations=20, sequence_iterations=40)
+    batch, _ = fit_sequence(anny_fitting, kp, seq.intrinsics, prior, cfg, lifter=lifter)
+    online, info = fit_windowed(anny_fitting, kp, seq.intrinsics, prior, cfg, lifter, window=16, stride=4,
+                                iterations=10)
+    assert info["updates"] >= 8
+    with torch.no_grad():
+        vb, vo = anny_fitting(batch).vertices, anny_fitting(online).vertices
+    assert (vb - vo).norm(dim=-1).mean() < 0.05  # metres, before any alignment
+    steps = online.transl.diff(dim=0).norm(dim=1).numpy()
+    seams = np.arange(4 - 1, len(kp) - 1, 4)  # between the last frame of one publication and the next
+    assert steps[seams].max() <= 3 * np.median(steps) + 0.01

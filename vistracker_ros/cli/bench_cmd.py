@@ -1,14 +1,18 @@
 """`vistracker bench`: the benchmarks whose figures the issues and the README quote.
 
-  hvop   object rotation error vs visibility for HVOP-Net, SLERP, SmoothNet and the raw input
+  hvop     object rotation error vs visibility for HVOP-Net, SLERP, SmoothNet and the raw input
+  prefit   SMPL-T (batch, windowed, with SmoothNet) and the fixed-depth baseline: Chamfer, accel, speed
 """
 from __future__ import annotations
 
 import argparse
+import json
 from pathlib import Path
 
 
 def add_parser(sub) -> None:
+    from vistracker_ros.prefit.run import METHODS
+
     p = sub.add_parser("bench", help="run a benchmark over a generated split", description=__doc__,
                        formatter_class=argparse.RawDescriptionHelpFormatter)
     bsub = p.add_subparsers(dest="bench_command", metavar="WHAT", required=True)
@@ -18,6 +22,15 @@ def add_parser(sub) -> None:
     hv.add_argument("--plot", type=Path, help="error-vs-occlusion PNG (default: next to --json, else hvop_bench.png)")
     hv.add_argument("--seed", type=int, default=0, help="seed of the input corruption")
     hv.add_argument("--weights", type=Path, help="HVOP-Net weights (default: the packaged ones)")
+    pf = bsub.add_parser("prefit", help="SMPL-T and the fixed-depth baseline over a split")
+    pf.add_argument("--data", type=Path, required=True, help="a split folder of generated sequences")
+    pf.add_argument("--out", type=Path, required=True, help="folder for the results (resumes from it)")
+    pf.add_argument("--methods", nargs="+", default=["smplt", "smplt+smooth", "windowed", "fixed-depth"],
+                    choices=METHODS, metavar="METHOD", help=f"any of {', '.join(METHODS)}")
+    pf.add_argument("--sequences", type=int, help="only the first N sequences")
+    pf.add_argument("--frames", type=int, help="only the first N frames of each")
+    pf.add_argument("--workers", type=int, default=2)
+    pf.add_argument("--json", type=Path, help="write the figures here (default OUT/prefit_bench.json)")
 
 
 def _hvop(args) -> int:
@@ -47,5 +60,15 @@ def _hvop(args) -> int:
     return 0
 
 
+def _prefit(args) -> int:
+    from vistracker_ros.prefit.benchmark import format_prefit_table, run_prefit_benchmark
+    report = run_prefit_benchmark(args.data, args.out, args.methods, args.sequences, args.frames, args.workers)
+    print(format_prefit_table(report))
+    path = args.json or args.out / "prefit_bench.json"
+    path.write_text(json.dumps(report, indent=1))
+    print(f"figures written to {path}")
+    return 0
+
+
 def run(args: argparse.Namespace) -> int:
-    return {"hvop": _hvop}[args.bench_command](args)
+    return {"hvop": _hvop, "prefit": _prefit}[args.bench_command](args)

@@ -3,11 +3,11 @@
 Reads the sequence's BODY_25 keypoints and intrinsics, fits one body with one shape to all
 frames (or, with --baseline fixed-depth, each frame alone at 2.2 m as CHORE does) and
 writes the results format, which `vistracker eval` scores against the sequence's gt.json.
+--windowed runs the same fit as a live stream gets it: overlapping windows, warm-started.
 """
 from __future__ import annotations
 
 import argparse
-import time
 from pathlib import Path
 
 
@@ -17,36 +17,29 @@ def add_parser(sub) -> None:
     p.add_argument("--out", type=Path, required=True, help="results file (or folder: results.json in it)")
     p.add_argument("--baseline", choices=("fixed-depth",), help="run the per-frame fixed-depth baseline instead")
     p.add_argument("--frames", type=int, help="only the first N frames")
+    p.add_argument("--windowed", action="store_true", help="fit over overlapping windows, as online")
+    p.add_argument("--window", type=int, default=64, help="windowed: frames per window")
+    p.add_argument("--stride", type=int, default=16, help="windowed: new frames per update")
+    p.add_argument("--init", choices=("lifter", "mean-pose"), default="lifter",
+                   help="per-frame initialisation: the shipped keypoint lifter, or an optimisation from the "
+                        "prior's mean pose")
+    p.add_argument("--smooth", action="store_true", help="SmoothNet over the fitted poses and translations")
 
 
 def run(args: argparse.Namespace) -> int:
     import torch
 
-    from vistracker_ros.body import create_body_model
     from vistracker_ros.data.behave import BehaveSequence
-    from vistracker_ros.prefit import PosePrior, PrefitConfig, fit_fixed_depth, fit_sequence
-    from vistracker_ros.results import FrameResult, Results, save_results
+    from vistracker_ros.prefit.run import run_prefit
+    from vistracker_ros.results import save_results
 
-    seq = BehaveSequence(args.seq)
-    keypoints = seq.keypoints()[:args.frames]
-    names = seq.frames[:len(keypoints)]
-    model = create_body_model("anny", "fitting")
-    prior, cfg = PosePrior.load(), PrefitConfig()
-    t0 = time.perf_counter()
-    if args.baseline == "fixed-depth":
-        params = fit_fixed_depth(model, keypoints, seq.intrinsics, prior, cfg)
-    else:
-        params, _ = fit_sequence(model, keypoints, seq.intrinsics, prior, cfg)
-    seconds = time.perf_counter() - t0
-    arrays = params.numpy()
-    gt = seq.ground_truth()
-    results = Results(body_model="anny", object_category=seq.object_category,
-                      object_template=seq.object_template, fps=seq.fps)
-    stamps = {f.name: f.stamp_ns for f in gt.frames} if gt else {}
-    for i, name in enumerate(names):
-        stamp = stamps.get(name, int(round(float(name[1:]) * 1e9)))
-        results.frames.append(FrameResult(name=name, stamp_ns=stamp, body={k: arrays[k][i] for k in arrays}))
+    method = "fixed-depth" if args.baseline else ("windowed" if args.windowed else "smplt")
+    if args.smooth and not args.baseline:
+        method += "+smooth"
+    results, info = run_prefit(BehaveSequence(args.seq), method, args.frames, args.init, args.window, args.stride)
     out = save_results(results, args.out)
-    print(f"{'fixed-depth baseline' if args.baseline else 'SMPL-T'}: {len(names)} frames in {seconds:.1f} s "
-          f"({torch.get_num_threads()} threads) → {out}")
+    extra = (f", window update median {info['update_seconds_median']:.2f} s, max {info['update_seconds_max']:.2f} s"
+             if "updates" in info else "")
+    print(f"{method}: {info['frames']} frames in {info['seconds']:.1f} s ({torch.get_num_threads()} threads{extra}) "
+          f"→ {out}")
     return 0

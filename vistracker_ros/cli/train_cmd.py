@@ -3,6 +3,7 @@
   prior       the pose prior of the prefit, from a training split's ground-truth poses
   smoothnet   SmoothNet for object rotation, on predictor-like rotations of a training split
   hvop        HVOP-Net, on a training split's pose sequences, picked on a validation split
+  lifter      the prefit's per-frame initialiser, 2D keypoints → body, on a training split's detections
 
 Each writes the packaged file unless --out says otherwise. The networks resume from
 --checkpoint when it exists and are deterministic for a seed.
@@ -10,6 +11,7 @@ Each writes the packaged file unless --out says otherwise. The networks resume f
 from __future__ import annotations
 
 import argparse
+import os
 from pathlib import Path
 
 
@@ -20,8 +22,12 @@ def add_parser(sub) -> None:
     pr = tsub.add_parser("prior", help="the pose prior (Gaussian + joint limits) from ground-truth poses")
     pr.add_argument("--data", type=Path, required=True, help="a split folder of generated sequences (gt.json each)")
     pr.add_argument("--out", type=Path, help="where to write it (default: the packaged file)")
-    sn = tsub.add_parser("smoothnet", help="SmoothNet for object rotation")
+    sn = tsub.add_parser("smoothnet", help="SmoothNet for object rotation or for SMPL-T")
+    sn.add_argument("--target", choices=("object", "body"), default="object",
+                    help="object: on predictor-like object rotations; body: on prefit results (--pred)")
     sn.add_argument("--data", type=Path, required=True, help="training split folder (gt.json each)")
+    sn.add_argument("--pred", type=Path, help="body: folder of prefit results, PRED/SEQUENCE/results.json "
+                                              "(what `vistracker bench prefit --methods smplt` writes in OUT/smplt)")
     sn.add_argument("--out", type=Path, help="where to write the weights (default: the packaged file)")
     sn.add_argument("--iterations", type=int, default=6000)
     sn.add_argument("--seed", type=int, default=0)
@@ -31,9 +37,16 @@ def add_parser(sub) -> None:
     hv.add_argument("--val", type=Path, help="validation split folder; the weights with the lowest error "
                                              "on its frames with visibility < 0.3 are kept")
     hv.add_argument("--out", type=Path, help="where to write the weights (default: the packaged file)")
-    hv.add_argument("--iterations", type=int, default=7000)
+    hv.add_argument("--iterations", type=int, default=5000)
     hv.add_argument("--seed", type=int, default=0)
     hv.add_argument("--checkpoint", type=Path, help="resumable training state (default: OUT.ckpt)")
+    li = tsub.add_parser("lifter", help="the prefit's keypoint lifter")
+    li.add_argument("--data", type=Path, required=True, help="training split folder (BEHAVE layout with gt.json)")
+    li.add_argument("--val", type=Path, help="validation split folder; the best weights on it are kept")
+    li.add_argument("--out", type=Path, help="where to write the weights (default: the packaged file)")
+    li.add_argument("--iterations", type=int, default=12000)
+    li.add_argument("--seed", type=int, default=0)
+    li.add_argument("--checkpoint", type=Path, help="resumable training state (default: OUT.ckpt)")
 
 
 def _prior(args) -> int:
@@ -58,15 +71,35 @@ def _prior(args) -> int:
 
 
 def _smoothnet(args) -> int:
+    from vistracker_ros.body import BodyParams
     from vistracker_ros.hvop.sequences import load_split
-    from vistracker_ros.smoothnet import SMOOTHNET_OBJECT_PATH
-    from vistracker_ros.smoothnet.train import SmoothNetTrainConfig, train_object_smoothnet
+    from vistracker_ros.results import load_results
+    from vistracker_ros.smoothnet import SMOOTHNET_BODY_PATH, SMOOTHNET_OBJECT_PATH, body_channels
+    from vistracker_ros.smoothnet.train import SmoothNetTrainConfig, train_body_smoothnet, train_object_smoothnet
 
-    out = args.out or SMOOTHNET_OBJECT_PATH
-    seqs = load_split(args.data)
     cfg = SmoothNetTrainConfig(iterations=args.iterations, seed=args.seed)
-    train_object_smoothnet(seqs, out, cfg, checkpoint=args.checkpoint or out.with_suffix(".ckpt"))
-    print(f"SmoothNet (object rotation) from {len(seqs)} sequences written to {out}")
+    if args.target == "object":
+        out = args.out or SMOOTHNET_OBJECT_PATH
+        seqs = load_split(args.data)
+        train_object_smoothnet(seqs, out, cfg, checkpoint=args.checkpoint or out.with_suffix(".ckpt"))
+        print(f"SmoothNet (object rotation) from {len(seqs)} sequences written to {out}")
+        return 0
+    if args.pred is None:
+        raise FileNotFoundError("--target body needs --pred, the folder of prefit results on the training split")
+    out = args.out or SMOOTHNET_BODY_PATH
+    pairs = []
+    for pred_file in sorted(args.pred.glob("*/results.json")):
+        gt_file = args.data / pred_file.parent.name / "gt.json"
+        pred, gt = load_results(pred_file), load_results(gt_file)
+        by_name = {f.name: f for f in pred.frames if f.valid and f.body is not None}
+        gt_frames = [f for f in gt.frames if f.name in by_name]
+        p = BodyParams.from_numpy(pred.stacked_body([by_name[f.name] for f in gt_frames]))
+        g = BodyParams.from_numpy(gt.stacked_body(gt_frames))
+        pairs.append((*body_channels(p), *body_channels(g)))
+    if not pairs:
+        raise FileNotFoundError(f"{args.pred}: no SEQUENCE/results.json prefit results")
+    train_body_smoothnet(pairs, out, cfg, checkpoint=args.checkpoint or out.with_suffix(".ckpt"))
+    print(f"SmoothNet (SMPL-T) from {len(pairs)} prefit sequences written to {out}")
     return 0
 
 
@@ -78,7 +111,7 @@ def _hvop(args) -> int:
     from vistracker_ros.hvop.train import HvopTrainConfig, train_hvop
     from vistracker_ros.smoothnet import load_smoothnet
 
-    torch.set_num_threads(2)
+    torch.set_num_threads(int(os.environ.get("VISTRACKER_THREADS", "2")))
     out = args.out or HVOP_PATH
     seqs = load_split(args.data)
     validate = None
@@ -93,5 +126,20 @@ def _hvop(args) -> int:
     return 0
 
 
+def _lifter(args) -> int:
+    import torch
+
+    from vistracker_ros.prefit.lifter import LIFTER_PATH, LifterTrainConfig, load_lifter_data, train_lifter
+
+    torch.set_num_threads(int(os.environ.get("VISTRACKER_THREADS", "2")))
+    out = args.out or LIFTER_PATH
+    train = load_lifter_data(args.data)
+    val = load_lifter_data(args.val) if args.val else None
+    cfg = LifterTrainConfig(iterations=args.iterations, seed=args.seed)
+    train_lifter(train, val, out, cfg, checkpoint=args.checkpoint or out.with_suffix(".ckpt"))
+    print(f"keypoint lifter from {len(train[0])} frames written to {out}")
+    return 0
+
+
 def run(args: argparse.Namespace) -> int:
-    return {"prior": _prior, "smoothnet": _smoothnet, "hvop": _hvop}[args.train_command](args)
+    return {"prior": _prior, "smoothnet": _smoothnet, "hvop": _hvop, "lifter": _lifter}[args.train_command](args)

@@ -16,7 +16,7 @@ from vistracker_ros.hvop.model import HVOPNet
 from vistracker_ros.hvop.sequences import PoseSequence, body_features, from_rot6d, rot6d
 from vistracker_ros.smoothnet import SmoothNet, smooth_rotations
 
-__all__ = ["ObjectTrack", "Infiller", "RawInput", "SlerpInfill", "SmoothNetInfill", "HVOPInfill", "OCCLUDED_BELOW"]
+__all__ = ["ObjectTrack", "Infiller", "RawInput", "SlerpInfill", "BodyFrameSlerpInfill", "body_frame_fill", "SmoothNetInfill", "HVOPInfill", "OCCLUDED_BELOW"]
 
 OCCLUDED_BELOW = 0.5
 
@@ -79,6 +79,14 @@ def slerp_fill(rotations: np.ndarray, visible: np.ndarray) -> np.ndarray:
     return out
 
 
+def body_frame_fill(rotations: np.ndarray, root: np.ndarray, visible: np.ndarray) -> np.ndarray:
+    """``slerp_fill`` of the object's rotation relative to the body root (R_rootᵀ·R), turned back
+    into the camera frame: a held object that turns with the person stays held through a gap."""
+    root = np.asarray(root, float)
+    rel = np.transpose(root, (0, 2, 1)) @ np.asarray(rotations, float)
+    return root @ slerp_fill(rel, visible)
+
+
 class SlerpInfill(Infiller):
     """The paper's interpolation baseline."""
 
@@ -86,6 +94,15 @@ class SlerpInfill(Infiller):
 
     def __call__(self, track: ObjectTrack) -> np.ndarray:
         return slerp_fill(track.object_rot, self.visible(track))
+
+
+class BodyFrameSlerpInfill(Infiller):
+    """SLERP in the body root's frame (``body_frame_fill``): the base HVOP-Net corrects."""
+
+    name = "slerp_body"
+
+    def __call__(self, track: ObjectTrack) -> np.ndarray:
+        return body_frame_fill(track.object_rot, track.body_rot[:, 0], self.visible(track))
 
 
 class SmoothNetInfill(Infiller):
@@ -133,7 +150,9 @@ class HVOPInfill(Infiller):
         """One clip (at most ``clip`` frames) through the network: (L, 6) in → (L, 6) out, where
         visible frames keep their input and occluded ones take the prediction."""
         body = body_features(body_rot, body_transl)[None]
-        pred = self.net(body, torch.from_numpy(six)[None], torch.from_numpy(visible)[None])[0]
+        base = body_frame_fill(from_rot6d(torch.from_numpy(six)).numpy(), body_rot[:, 0], visible)
+        pred = self.net(body, torch.from_numpy(six)[None], torch.from_numpy(visible)[None],
+                        torch.as_tensor(base, dtype=torch.float32)[None])[0]
         return np.where(visible[:, None], six, rot6d(from_rot6d(pred).numpy()))
 
     def __call__(self, track: ObjectTrack) -> np.ndarray:

@@ -5,12 +5,20 @@ f^o: MLP(6 → 32) + 2 self-attention layers, 2 heads, attending only to visible
 f^comb: 4 self-attention layers, 1 head, over [f^s ‖ f^o] and all frames.
 head: Linear(160 → 32), LeakyReLU, Linear(32 → 6): the object rotation in 6D.
 GELU in every attention block; sinusoidal positions, since attention alone is order-blind.
+
+One change to the paper: the head's 6D output is a correction applied to the SLERP fill
+of the visible frames in the body root's frame (``base``, ``infill.body_frame_fill``), and
+starts at the identity. Predicting absolute
+rotations directly, a 6D output that starts near the opposite of its target sits on a
+saddle of Gram–Schmidt and does not turn round; with 80 training sequences the residual
+form also learns much faster. The inputs are the paper's.
 """
 from __future__ import annotations
 
 import math
 from pathlib import Path
 
+import roma
 import torch
 from torch import nn
 
@@ -50,8 +58,13 @@ class HVOPNet(nn.Module):
         comb = body_hidden + object_hidden
         self.joint_transformer = _encoder(comb, 1, 4, dropout)
         self.head = nn.Sequential(nn.Linear(comb, 32), nn.LeakyReLU(0.1), nn.Linear(32, 6))
+        with torch.no_grad():  # the correction starts at the identity
+            self.head[-1].weight.mul_(0.01)
+            self.head[-1].bias.copy_(torch.tensor([1.0, 0, 0, 1, 0, 0]))
 
-    def forward(self, body: torch.Tensor, obj: torch.Tensor, visible: torch.Tensor) -> torch.Tensor:
+    def forward(self, body: torch.Tensor, obj: torch.Tensor, visible: torch.Tensor,
+                base: torch.Tensor) -> torch.Tensor:
+        """base (B, T, 3, 3): the body-frame SLERP fill of ``obj`` over the visible frames. Returns (B, T, 6)."""
         b, t, _ = body.shape
         hs = self.body_mlp(body)
         hs = self.body_transformer(hs + _positions(t, hs.shape[-1], body.device))
@@ -64,7 +77,8 @@ class HVOPNet(nn.Module):
         mask = blocked.repeat_interleave(self.object_heads, dim=0)
         ho = self.object_transformer(ho, mask=mask)
         h = self.joint_transformer(torch.cat([hs, ho], dim=-1))
-        return self.head(h)
+        correction = roma.special_gramschmidt(self.head(h).reshape(b, t, 3, 2))
+        return (base @ correction)[..., :, :2].reshape(b, t, 6)
 
     def save(self, path: str | Path, **meta) -> None:
         Path(path).parent.mkdir(parents=True, exist_ok=True)

@@ -17,6 +17,7 @@ import torch
 from scipy.spatial.transform import Rotation
 
 from vistracker_ros.hvop.corruption import corrupt_rotations
+from vistracker_ros.hvop.infill import body_frame_fill
 from vistracker_ros.hvop.model import HVOPNet
 from vistracker_ros.hvop.sequences import PoseSequence, body_features, from_rot6d, rot6d
 from vistracker_ros.training import Progress, TrainState, load_checkpoint, save_checkpoint
@@ -26,8 +27,8 @@ __all__ = ["HvopTrainConfig", "sample_clips", "train_hvop"]
 
 @dataclass
 class HvopTrainConfig:
-    iterations: int = 20000
-    batch: int = 16
+    iterations: int = 5000
+    batch: int = 8
     clip: int = 180
     prefix: int = 30
     lr: float = 5e-4
@@ -36,7 +37,7 @@ class HvopTrainConfig:
     w_visible: float = 0.3
     drop_min: int = 10
     drop_max: int = 120
-    validate_every: int = 1000
+    validate_every: int = 500
     seed: int = 0
 
 
@@ -46,9 +47,10 @@ def _view(rng: np.random.Generator) -> np.ndarray:
 
 
 def sample_clips(seqs: list[PoseSequence], cfg: HvopTrainConfig, rng: np.random.Generator):
-    """A training batch: body (B, L, D), object input (B, L, 6), visible (B, L), target (B, L, 6)."""
+    """A training batch: body (B, L, D), object input (B, L, 6), visible (B, L), target (B, L, 6) and
+    the body-frame SLERP fill (B, L, 3, 3) the network corrects."""
     length = cfg.clip if rng.random() < 0.75 else int(rng.integers(60, cfg.clip))
-    bodies, objs, visibles, targets = [], [], [], []
+    bodies, objs, visibles, targets, bases = [], [], [], [], []
     for _ in range(cfg.batch):
         seq = seqs[rng.integers(len(seqs))]
         n = min(length, len(seq))
@@ -73,11 +75,12 @@ def sample_clips(seqs: list[PoseSequence], cfg: HvopTrainConfig, rng: np.random.
             visible[:cfg.prefix] = True
             obj[:cfg.prefix] = gt[:cfg.prefix]
         bodies.append(body_features(body_rot, transl.astype(np.float32)))
+        bases.append(body_frame_fill(obj, body_rot[:, 0], visible))
         objs.append(rot6d(obj))
         visibles.append(visible)
         targets.append(rot6d(gt))
     as_t = lambda a: torch.tensor(np.stack(a), dtype=torch.float32)  # noqa: E731
-    return torch.stack(bodies), as_t(objs), torch.tensor(np.stack(visibles)), as_t(targets)
+    return torch.stack(bodies), as_t(objs), torch.tensor(np.stack(visibles)), as_t(targets), as_t(bases)
 
 
 def _loss(pred6: torch.Tensor, target: torch.Tensor, visible: torch.Tensor, cfg: HvopTrainConfig) -> torch.Tensor:
@@ -105,8 +108,8 @@ def train_hvop(seqs: list[PoseSequence], out: Path, cfg: HvopTrainConfig, checkp
         warm = min(1.0, (state.step + 1) / 500)
         for group in opt.param_groups:
             group["lr"] = cfg.lr * warm * 0.5 * (1 + np.cos(np.pi * state.step / cfg.iterations))
-        body, obj, visible, target = sample_clips(seqs, cfg, state.rng)
-        loss = _loss(net(body, obj, visible), target, visible, cfg)
+        body, obj, visible, target, base = sample_clips(seqs, cfg, state.rng)
+        loss = _loss(net(body, obj, visible, base), target, visible, cfg)
         opt.zero_grad()
         loss.backward()
         torch.nn.utils.clip_grad_norm_(net.parameters(), 1.0)

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import asdict, dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 import roma
@@ -26,6 +27,9 @@ from vistracker_ros.body import BodyModel, BodyParams
 from vistracker_ros.body.layouts import layout_names
 from vistracker_ros.geometry import CameraIntrinsics, project
 from vistracker_ros.prefit.prior import PosePrior
+
+if TYPE_CHECKING:
+    from vistracker_ros.prefit.lifter import KeypointLifter
 
 __all__ = ["PrefitConfig", "fit_fixed_depth", "fit_sequence", "initialise"]
 
@@ -40,12 +44,14 @@ class PrefitConfig:
     w_keypoints: float = 1.0
     w_prior: float = 2.0
     w_accel: float = 2.0e4           # on metres² per frame², vertex mean
-    w_init: float = 0.5
+    w_init: float = 50.0             # keeps the lifter's pose, which is better than the 2D fit alone
     w_depth: float = 10.0            # per-frame fit: relative depth deviation from the PnP estimate
-    init_iterations: int = 60
-    sequence_iterations: int = 100
+    init_iterations: int = 60        # per-frame refinement: the mean-pose start and the fixed-depth baseline
+    lifter_iterations: int = 0       # per-frame refinement after the lifter (it overfits the 2D noise)
+    sequence_iterations: int = 150
     lr: float = 0.03
     fixed_depth: float = 2.2         # CHORE's depth, metres
+    smooth_init_frames: int = 15     # half-width of the filter over the initial translations
     refine_shape: bool = False
 
     def to_dict(self) -> dict:
@@ -148,60 +154,130 @@ def _optimise(params: dict[str, torch.Tensor], loss_fn, iterations: int, lr: flo
     return float(loss.detach())
 
 
-def initialise(model: BodyModel, keypoints: np.ndarray, intrinsics: CameraIntrinsics, prior: PosePrior,
-               cfg: PrefitConfig = PrefitConfig(), fixed_depth: float | None = None) -> BodyParams:
-    """Per-frame fit of each frame alone: (T, K, 3) keypoints → T bodies with the default shape.
+def _solve_translation(model: BodyModel, orient: torch.Tensor, pose: torch.Tensor, shape: torch.Tensor,
+                       keypoints: np.ndarray, k: CameraIntrinsics, layout: str) -> torch.Tensor:
+    """(T, 3) root translations that best reproject the posed bodies onto the keypoints.
 
+    With the rotations known, u = f·(X + t)_x / (X + t)_z + c is linear in t, so each frame
+    is a small weighted least-squares problem (no library solves this one directly).
+    """
+    with torch.no_grad():
+        posed = model(BodyParams(orient, pose, torch.zeros(len(orient), 3), shape))
+        x3 = model.keypoints(posed, layout).numpy().astype(np.float64)  # root at the origin
+    out = np.zeros((len(keypoints), 3))
+    for i, (kp, x) in enumerate(zip(keypoints, x3)):
+        w = np.where(kp[:, 2] >= 0.2, kp[:, 2], 0.0)
+        a = (kp[:, 0] - k.cx) / k.fx
+        b = (kp[:, 1] - k.cy) / k.fy
+        # t_x − a t_z = a X_z − X_x and t_y − b t_z = b X_z − X_y
+        rows = np.concatenate([np.stack([np.ones_like(a), np.zeros_like(a), -a], 1),
+                               np.stack([np.zeros_like(b), np.ones_like(b), -b], 1)])
+        rhs = np.concatenate([a * x[:, 2] - x[:, 0], b * x[:, 2] - x[:, 1]])
+        sw = np.sqrt(np.concatenate([w, w]))
+        if (w > 0).sum() >= 3:
+            out[i] = np.linalg.lstsq(rows * sw[:, None], rhs * sw, rcond=None)[0]
+        else:
+            out[i] = np.nan
+    bad = ~np.isfinite(out).all(1) | (out[:, 2] < 0.3) | (out[:, 2] > 20)
+    if bad.all():
+        out[:] = (0.0, 0.0, 3.0)
+    elif bad.any():
+        good = np.flatnonzero(~bad)
+        for c in range(3):
+            out[bad, c] = np.interp(np.flatnonzero(bad), good, out[good, c])
+    return torch.as_tensor(out, dtype=torch.float32)
+
+
+def initialise(model: BodyModel, keypoints: np.ndarray, intrinsics: CameraIntrinsics, prior: PosePrior,
+               cfg: PrefitConfig = PrefitConfig(), fixed_depth: float | None = None,
+               lifter: "KeypointLifter | None" = None) -> BodyParams:
+    """Per-frame fit of each frame alone: (T, K, 3) keypoints → T bodies.
+
+    With a ``lifter`` (the learned initialiser) each frame starts from its predicted pose and
+    the sequence's mean predicted shape, placed by least squares; without one, from the
+    prior's mean pose and the default shape, placed by PnP on the rigid keypoints.
     With ``fixed_depth`` the root stays at that depth and the shape is free per frame, which
     is CHORE's setting (the body's size stands in for its distance).
     """
     problem = _Problem(model, keypoints, intrinsics, cfg)
     t = len(keypoints)
-    orient0, transl0 = _initial_placement(model, keypoints, intrinsics, cfg.layout)
+    default = model.default_shape
+    if lifter is not None:
+        from vistracker_ros.prefit.lifter import keypoint_features
+
+        with torch.no_grad():
+            r_orient, r_pose, shapes = lifter(torch.as_tensor(keypoint_features(keypoints, intrinsics)))
+        orient0, pose0 = roma.rotmat_to_rotvec(r_orient), roma.rotmat_to_rotvec(r_pose)
+        default = shapes.mean(0).clamp(1e-3, 1 - 1e-3)
+        transl0 = _solve_translation(model, orient0, pose0, default.expand(t, -1), keypoints, intrinsics, cfg.layout)
+    else:
+        orient0, transl0 = _initial_placement(model, keypoints, intrinsics, cfg.layout)
+        pose0 = torch.as_tensor(prior.mean).reshape(1, -1, 3).expand(t, -1, -1)
     if fixed_depth is not None:
         transl0 = transl0 * (fixed_depth / transl0[:, 2:3])
-    mean = torch.as_tensor(prior.mean).reshape(1, -1, 3).expand(t, -1, -1)
     v = {
         "orient": orient0.clone().requires_grad_(True),
-        "pose": mean.clone().requires_grad_(True),
+        "pose": pose0.clone().requires_grad_(True),
         "xy": transl0[:, :2].clone().requires_grad_(True),
         "z": transl0[:, 2:].clone().requires_grad_(fixed_depth is None),
         "shape": torch.zeros(t, model.shape_dim).requires_grad_(fixed_depth is not None),
     }
-    default = model.default_shape
 
     def params() -> BodyParams:
         shape = torch.sigmoid(torch.logit(default.clamp(1e-3, 1 - 1e-3)) + v["shape"])
         return BodyParams(v["orient"], v["pose"], torch.cat([v["xy"], v["z"]], 1), shape)
 
     z0 = transl0[:, 2:].clone()
+    lifted = pose0.clone() if lifter is not None else None
 
     def loss():
         p = params()
         out = model(p)
-        # Size and distance trade off in 2D; the rigid-keypoint PnP depth anchors the distance.
+        # Size and distance trade off in 2D; the initial placement's depth anchors the distance.
         depth = ((v["z"] - z0) / z0).pow(2)[:, 0]
-        return (cfg.w_keypoints * problem.keypoint_loss(out) + cfg.w_prior * prior(p.body_pose)
-                + cfg.w_depth * depth).sum()
+        terms = (cfg.w_keypoints * problem.keypoint_loss(out) + cfg.w_prior * prior(p.body_pose)
+                 + cfg.w_depth * depth)
+        if lifted is not None:
+            terms = terms + cfg.w_init * ((p.body_pose - lifted) ** 2).sum((1, 2))
+        return terms.sum()
 
     # Orientation and placement first, then the pose with them.
+    iterations = cfg.lifter_iterations if lifter is not None and fixed_depth is None else cfg.init_iterations
     v["pose"].requires_grad_(False)
-    _optimise(v, loss, cfg.init_iterations // 3, cfg.lr)
+    _optimise(v, loss, iterations // 3, cfg.lr)
     v["pose"].requires_grad_(True)
-    _optimise(v, loss, cfg.init_iterations, cfg.lr)
+    _optimise(v, loss, iterations, cfg.lr)
     return BodyParams(*(x.detach() for x in (params().global_orient, params().body_pose, params().transl, params().shape)))
+
+
+def _smooth_track(transl: torch.Tensor, frames: int) -> torch.Tensor:
+    """(T, 3) per-frame translations → a median-filtered, then Gaussian-smoothed track: each
+    frame's depth from its keypoints alone is noisy, and a person's root moves smoothly."""
+    from scipy.ndimage import gaussian_filter1d, median_filter
+
+    x = transl.numpy().astype(np.float64)
+    if len(x) < 3:
+        return transl
+    x = median_filter(x, size=(min(2 * frames + 1, len(x) // 2 * 2 + 1), 1), mode="nearest")
+    return torch.as_tensor(gaussian_filter1d(x, frames / 2.0, axis=0, mode="nearest"), dtype=torch.float32)
 
 
 def fit_sequence(model: BodyModel, keypoints: np.ndarray, intrinsics: CameraIntrinsics, prior: PosePrior,
                  cfg: PrefitConfig = PrefitConfig(), init: BodyParams | None = None,
-                 log=None) -> tuple[BodyParams, dict]:
+                 log=None, lifter: "KeypointLifter | None" = None, context: BodyParams | None = None,
+                 iterations: int | None = None) -> tuple[BodyParams, dict]:
     """Eq. 1 over a whole sequence (or window): (T, K, 3) keypoints → T bodies sharing one shape.
 
     Returns the parameters and timings/losses. ``init`` warm-starts (e.g. the previous window).
+    ``context``: frames just before these, already fixed (published), that the acceleration
+    term continues from, so a window joins its predecessor without a kink.
     """
     t0 = time.perf_counter()
     if init is None:
-        init = initialise(model, keypoints, intrinsics, prior, cfg)
+        init = initialise(model, keypoints, intrinsics, prior, cfg, lifter=lifter)
+        if cfg.smooth_init_frames > 0:
+            init = BodyParams(init.global_orient, init.body_pose, _smooth_track(init.transl, cfg.smooth_init_frames),
+                              init.shape)
     t_init = time.perf_counter() - t0
     problem = _Problem(model, keypoints, intrinsics, cfg)
     shape0 = init.shape.mean(0).clamp(1e-3, 1 - 1e-3)
@@ -213,6 +289,10 @@ def fit_sequence(model: BodyModel, keypoints: np.ndarray, intrinsics: CameraIntr
         "shape": torch.logit(shape0).clone().requires_grad_(cfg.refine_shape),
     }
     pose0 = init.body_pose.clone()
+    before = None
+    if context is not None:
+        with torch.no_grad():
+            before = model(context).vertices
 
     def params() -> BodyParams:
         shape = torch.sigmoid(v["shape"]).expand(len(keypoints), -1)
@@ -223,13 +303,13 @@ def fit_sequence(model: BodyModel, keypoints: np.ndarray, intrinsics: CameraIntr
         out = model(p)
         terms = cfg.w_keypoints * problem.keypoint_loss(out).sum() + cfg.w_prior * prior(p.body_pose).sum()
         terms = terms + cfg.w_init * ((p.body_pose - pose0) ** 2).sum((1, 2)).sum()
-        if len(keypoints) > 2:
-            h = out.vertices
+        h = out.vertices if before is None else torch.cat([before, out.vertices])
+        if len(h) > 2:
             accel = h[:-2] - 2 * h[1:-1] + h[2:]
             terms = terms + cfg.w_accel * (accel ** 2).sum(-1).mean(-1).sum()
         return terms
 
-    final = _optimise(v, loss, cfg.sequence_iterations, cfg.lr)
+    final = _optimise(v, loss, cfg.sequence_iterations if iterations is None else iterations, cfg.lr)
     p = params()
     out = BodyParams(*(x.detach() for x in (p.global_orient, p.body_pose, p.transl, p.shape)))
     info = {"seconds_init": t_init, "seconds_total": time.perf_counter() - t0, "final_loss": final}
@@ -239,6 +319,7 @@ def fit_sequence(model: BodyModel, keypoints: np.ndarray, intrinsics: CameraIntr
 
 
 def fit_fixed_depth(model: BodyModel, keypoints: np.ndarray, intrinsics: CameraIntrinsics, prior: PosePrior,
-                    cfg: PrefitConfig = PrefitConfig()) -> BodyParams:
-    """The CHORE-style baseline: every frame alone, root depth fixed, body size free."""
-    return initialise(model, keypoints, intrinsics, prior, cfg, fixed_depth=cfg.fixed_depth)
+                    cfg: PrefitConfig = PrefitConfig(), lifter: "KeypointLifter | None" = None) -> BodyParams:
+    """The CHORE-style baseline: every frame alone, root depth fixed, body size free; from the
+    same per-frame initialisation as SMPL-T, so the comparison is about translation alone."""
+    return initialise(model, keypoints, intrinsics, prior, cfg, fixed_depth=cfg.fixed_depth, lifter=lifter)

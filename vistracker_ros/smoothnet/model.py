@@ -14,11 +14,13 @@ import roma
 import torch
 from torch import nn
 
-__all__ = ["SMOOTHNET_OBJECT_PATH", "SmoothNet", "load_smoothnet", "smooth_rotations", "smooth_sequence"]
+__all__ = ["SMOOTHNET_BODY_PATH", "SMOOTHNET_OBJECT_PATH", "SmoothNet", "body_channels", "load_smoothnet",
+           "smooth_body", "smooth_rotations", "smooth_sequence"]
 
 DATA = Path(__file__).with_name("data")
-# Trained by `vistracker train smoothnet --target object`.
+# Trained by `vistracker train smoothnet --target object` and `--target body`.
 SMOOTHNET_OBJECT_PATH = DATA / "smoothnet_object.pt"
+SMOOTHNET_BODY_PATH = DATA / "smoothnet_body.pt"
 
 
 class SmoothNet(nn.Module):
@@ -97,3 +99,22 @@ def smooth_rotations(net: SmoothNet, rotations: np.ndarray, stride: int = 1) -> 
     six = r[:, :, :2].reshape(len(r), 6)
     smoothed = smooth_sequence(net, six, stride)
     return roma.special_gramschmidt(torch.from_numpy(smoothed.reshape(-1, 3, 2))).numpy().astype(np.float64)
+
+
+def body_channels(params) -> tuple[np.ndarray, np.ndarray]:
+    """BodyParams of T frames → (T, (J+1)·6) rotations in 6D and (T, 3) translations (m)."""
+    aa = torch.cat([params.global_orient[:, None], params.body_pose], 1)
+    rot = roma.rotvec_to_rotmat(aa.double())
+    return rot[..., :2].reshape(len(aa), -1).numpy().astype(np.float32), params.transl.numpy().astype(np.float32)
+
+
+def smooth_body(net: SmoothNet, params, stride: int = 1):
+    """SMPL-T smoothing (paper supplementary): body rotations in 6D, and the translation relative
+    to each window's first frame; the shape passes through. BodyParams of T frames → the same."""
+    from vistracker_ros.body import BodyParams
+
+    six, transl = body_channels(params)
+    six = smooth_sequence(net, six, stride)
+    transl = smooth_sequence(net, transl, stride, relative=True)
+    aa = roma.rotmat_to_rotvec(roma.special_gramschmidt(torch.from_numpy(six).reshape(len(six), -1, 3, 2)))
+    return BodyParams(aa[:, 0].float(), aa[:, 1:].float(), torch.from_numpy(transl), params.shape)

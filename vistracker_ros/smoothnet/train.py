@@ -19,7 +19,7 @@ from vistracker_ros.hvop.sequences import PoseSequence, rot6d
 from vistracker_ros.smoothnet.model import SmoothNet
 from vistracker_ros.training import Progress, TrainState, load_checkpoint, save_checkpoint
 
-__all__ = ["SmoothNetTrainConfig", "train_object_smoothnet"]
+__all__ = ["SmoothNetTrainConfig", "train_body_smoothnet", "train_object_smoothnet"]
 
 
 @dataclass
@@ -72,4 +72,48 @@ def train_object_smoothnet(seqs: list[PoseSequence], out: Path, cfg: SmoothNetTr
                 save_checkpoint(checkpoint, net, opt, state, asdict(cfg))
     net.eval()
     net.save(out, trained_on=len(seqs), **asdict(cfg))
+    return net
+
+
+def _body_batch(pairs, window: int, batch: int, rng: np.random.Generator):
+    xs, ys = [], []
+    for _ in range(batch):
+        pred_six, pred_t, gt_six, gt_t = pairs[rng.integers(len(pairs))]
+        s = int(rng.integers(0, len(pred_six) - window + 1))
+        off = pred_t[s:s + 1]  # translation relative to the window's first (predicted) frame
+        xs.append(np.concatenate([pred_six[s:s + window], pred_t[s:s + window] - off], 1).T)
+        ys.append(np.concatenate([gt_six[s:s + window], gt_t[s:s + window] - off], 1).T)
+    x = torch.tensor(np.concatenate(xs), dtype=torch.float32)
+    y = torch.tensor(np.concatenate(ys), dtype=torch.float32)
+    return x, y
+
+
+def train_body_smoothnet(pairs: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]], out: Path,
+                         cfg: SmoothNetTrainConfig, checkpoint: Path | None = None) -> SmoothNet:
+    """SmoothNet for SMPL-T: ``pairs`` of (predicted 6D (T, C), predicted translation (T, 3),
+    ground-truth 6D, ground-truth translation) per sequence, from the prefit on a training split."""
+    state = TrainState(cfg.seed)
+    net = SmoothNet()
+    opt = torch.optim.AdamW(net.parameters(), lr=cfg.lr, weight_decay=1e-4)
+    if checkpoint is not None and load_checkpoint(checkpoint, net, opt, state, asdict(cfg)):
+        print(f"resumed from {checkpoint} at step {state.step}")
+    progress = Progress(cfg.iterations, "smoothnet body", state.step)
+    net.train()
+    acc = lambda z: z[..., 2:] - 2 * z[..., 1:-1] + z[..., :-2]  # noqa: E731
+    while state.step < cfg.iterations:
+        for group in opt.param_groups:
+            group["lr"] = cfg.lr * 0.5 * (1 + np.cos(np.pi * state.step / cfg.iterations))
+        x, y = _body_batch(pairs, net.window, max(1, cfg.batch // 8), state.rng)
+        pred = net(x)
+        loss = (pred - y).abs().mean() + cfg.w_accel * (acc(pred) - acc(y)).abs().mean()
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        state.step += 1
+        if state.step % 200 == 0 or state.step == cfg.iterations:
+            progress.report(state.step, loss=loss.item())
+            if checkpoint is not None:
+                save_checkpoint(checkpoint, net, opt, state, asdict(cfg))
+    net.eval()
+    net.save(out, trained_on=len(pairs), **asdict(cfg))
     return net

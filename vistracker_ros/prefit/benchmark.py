@@ -1,0 +1,85 @@
+"""`vistracker bench prefit`: SMPL-T and its baselines over a split, scored by the paper's protocol.
+
+Each method's results go to OUT/METHOD/SEQUENCE/results.json (a finished one is not run
+again, so the benchmark resumes); one worker process per core, one thread each, so the
+reported seconds are single-core seconds per sequence.
+"""
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["run_prefit_benchmark", "format_prefit_table"]
+
+KEYS = ("smpl_cd_w1", "smpl_cd_w10", "accel", "smpl_v2v_w1", "smpl_v2v_w10")
+
+
+def _work(args: tuple[str, str, str, int | None]) -> dict:
+    import torch
+
+    from vistracker_ros.data.behave import BehaveSequence
+    from vistracker_ros.evaluation import evaluate
+    from vistracker_ros.prefit.run import run_prefit
+    from vistracker_ros.results import save_results
+
+    torch.set_num_threads(1)
+    seq_dir, method, out_dir, frames = args
+    out = Path(out_dir)
+    done = out / "metrics.json"
+    if done.exists():
+        return json.loads(done.read_text())
+    seq = BehaveSequence(Path(seq_dir))
+    results, info = run_prefit(seq, method, frames)
+    save_results(results, out / "results.json")
+    report = evaluate(results, seq.ground_truth())
+    doc = {k: report.metrics[k] for k in KEYS} | {k: v for k, v in info.items() if isinstance(v, (int, float))}
+    done.write_text(json.dumps(doc, indent=1))
+    return doc
+
+
+def run_prefit_benchmark(split: Path, out: Path, methods: list[str], sequences: int | None = None,
+                         frames: int | None = None, workers: int = 2, progress=print) -> dict:
+    """Run and score every method on the first ``sequences`` sequences of ``split``."""
+    import multiprocessing
+
+    seqs = sorted(p.parent for p in Path(split).glob("*/gt.json"))[:sequences]
+    if not seqs:
+        raise FileNotFoundError(f"{split}: no sequence folders with gt.json")
+    jobs = [(str(s), m, str(out / m / s.name), frames) for m in methods for s in seqs]
+    report: dict = {"split": str(split), "sequences": [s.name for s in seqs], "methods": {}}
+    per: dict[str, dict] = {m: {} for m in methods}
+    t0 = time.perf_counter()
+    with multiprocessing.get_context("spawn").Pool(workers) as pool:
+        for n, ((seq_dir, m, _, _), doc) in enumerate(zip(jobs, pool.imap(_work, jobs)), 1):
+            per[m][Path(seq_dir).name] = doc
+            progress(f"[{n}/{len(jobs)}] {m} {Path(seq_dir).name}: CD w=1 {doc['smpl_cd_w1']:.2f} cm, "
+                     f"w=10 {doc['smpl_cd_w10']:.2f} cm, accel {doc['accel']:.2f}, {doc.get('seconds', 0):.1f} s "
+                     f"({time.perf_counter() - t0:.0f} s elapsed)")
+    for m in methods:
+        docs = list(per[m].values())
+        summary = {k: float(np.mean([d[k] for d in docs])) for k in KEYS}
+        secs = [d["seconds"] for d in docs if "seconds" in d]
+        frames_done = [d["frames"] for d in docs if "frames" in d]
+        summary["seconds_per_sequence"] = float(np.mean(secs)) if secs else float("nan")
+        summary["seconds_per_300_frames"] = (float(np.sum(secs) / np.sum(frames_done) * 300)
+                                             if secs else float("nan"))
+        ups = [d["update_seconds_max"] for d in docs if "update_seconds_max" in d]
+        if ups:
+            summary["window_update_seconds_max"] = float(np.max(ups))
+            summary["window_update_seconds_median"] = float(np.median([d["update_seconds_median"] for d in docs]))
+        report["methods"][m] = {"mean": summary, "per_sequence": per[m]}
+    return report
+
+
+def format_prefit_table(report: dict) -> str:
+    lines = [f"SMPL-T benchmark on {len(report['sequences'])} sequences of {report['split']}",
+             f"{'method':18s} {'CD w=1':>8s} {'CD w=10':>8s} {'accel':>7s} {'s/300 fr':>9s} {'update max':>10s}"]
+    for m, v in report["methods"].items():
+        s = v["mean"]
+        up = s.get("window_update_seconds_max")
+        lines.append(f"{m:18s} {s['smpl_cd_w1']:8.2f} {s['smpl_cd_w10']:8.2f} {s['accel']:7.3f} "
+                     f"{s['seconds_per_300_frames']:9.1f} {'' if up is None else f'{up:10.2f}'}")
+    return "\n".join(lines)

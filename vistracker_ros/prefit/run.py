@@ -1,0 +1,53 @@
+"""One prefit run on a BEHAVE-layout sequence, as `vistracker prefit` and `vistracker bench prefit` do it."""
+from __future__ import annotations
+
+import time
+
+from vistracker_ros.results import FrameResult, Results
+
+__all__ = ["METHODS", "run_prefit"]
+
+# smplt: Eq. 1 over the whole sequence; windowed: the same over overlapping windows, as
+# online; fixed-depth: CHORE's per-frame baseline. "+smooth" adds SmoothNet to the first two.
+METHODS = ("smplt", "smplt+smooth", "windowed", "windowed+smooth", "fixed-depth")
+
+
+def run_prefit(seq, method: str = "smplt", frames: int | None = None, init: str = "lifter", window: int = 64,
+               stride: int = 16, model=None) -> tuple[Results, dict]:
+    """``seq``: a BehaveSequence. Returns its results (bodies only) and timings."""
+    from vistracker_ros.body import create_body_model
+    from vistracker_ros.prefit.fit import PrefitConfig, fit_fixed_depth, fit_sequence
+    from vistracker_ros.prefit.lifter import load_lifter
+    from vistracker_ros.prefit.prior import PosePrior
+    from vistracker_ros.prefit.windowed import fit_windowed
+    from vistracker_ros.smoothnet import SMOOTHNET_BODY_PATH, load_smoothnet, smooth_body
+
+    base, _, smooth = method.partition("+")
+    if method not in METHODS:
+        raise ValueError(f"unknown prefit method {method!r}; choose from {', '.join(METHODS)}")
+    keypoints = seq.keypoints()[:frames]
+    names = seq.frames[:len(keypoints)]
+    model = model or create_body_model("anny", "fitting")
+    prior, cfg = PosePrior.load(), PrefitConfig()
+    lifter = load_lifter() if init == "lifter" else None
+    t0 = time.perf_counter()
+    info: dict = {}
+    if base == "fixed-depth":
+        params = fit_fixed_depth(model, keypoints, seq.intrinsics, prior, cfg, lifter)
+    elif base == "windowed":
+        params, info = fit_windowed(model, keypoints, seq.intrinsics, prior, cfg, lifter, window, stride)
+    else:
+        params, info = fit_sequence(model, keypoints, seq.intrinsics, prior, cfg, lifter=lifter)
+    if smooth:
+        params = smooth_body(load_smoothnet(SMOOTHNET_BODY_PATH), params)
+    info["seconds"] = time.perf_counter() - t0
+    info["frames"] = len(names)
+    arrays = params.numpy()
+    gt = seq.ground_truth()
+    results = Results(body_model="anny", object_category=seq.object_category,
+                      object_template=seq.object_template, fps=seq.fps)
+    stamps = {f.name: f.stamp_ns for f in gt.frames} if gt else {}
+    for i, name in enumerate(names):
+        stamp = stamps.get(name, int(round(float(name[1:]) * 1e9)))
+        results.frames.append(FrameResult(name=name, stamp_ns=stamp, body={k: arrays[k][i] for k in arrays}))
+    return results, info

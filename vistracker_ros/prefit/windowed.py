@@ -1,0 +1,109 @@
+"""SMPL-T on a stream: Eq. 1 over overlapping windows, warm-started from the previous one.
+
+Every ``stride`` new frames the latest ``window`` frames are fitted: frames seen before
+start from the previous window's solution, new frames from the per-frame initialisation,
+and the two frames published just before the window enter the acceleration term as
+fixed context, so consecutive windows join without a kink. A frame is published when it
+leaves the window, ``window`` frames after it arrived; one shape, the first window's, is
+kept for the whole stream.
+"""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import torch
+
+from vistracker_ros.body import BodyModel, BodyParams
+from vistracker_ros.geometry import CameraIntrinsics
+from vistracker_ros.prefit.fit import PrefitConfig, _smooth_track, fit_sequence, initialise
+from vistracker_ros.prefit.prior import PosePrior
+
+__all__ = ["PrefitWindower", "fit_windowed"]
+
+
+def _cat(parts: list[BodyParams]) -> BodyParams:
+    return BodyParams(*(torch.cat([getattr(p, k) for p in parts]) for k in ("global_orient", "body_pose", "transl",
+                                                                           "shape")))
+
+
+def _rows(p: BodyParams, sl: slice) -> BodyParams:
+    return BodyParams(p.global_orient[sl], p.body_pose[sl], p.transl[sl], p.shape[sl])
+
+
+class PrefitWindower:
+    """``push(keypoints (K, 3))`` → the frames published by it, as (index, BodyParams of one row)."""
+
+    def __init__(self, model: BodyModel, intrinsics: CameraIntrinsics, prior: PosePrior,
+                 cfg: PrefitConfig = PrefitConfig(), lifter=None, window: int = 64, stride: int = 16,
+                 iterations: int = 20) -> None:
+        if not 0 < stride <= window:
+            raise ValueError(f"prefit stride {stride} must lie in (0, window {window}]")
+        self.model, self.k, self.prior, self.cfg, self.lifter = model, intrinsics, prior, cfg, lifter
+        self.window, self.stride, self.iterations = window, stride, iterations
+        self.keypoints: list[np.ndarray] = []    # frames not yet published
+        self.solution: BodyParams | None = None  # for the leading frames of `keypoints`
+        self.context: BodyParams | None = None   # the last two published frames
+        self.shape: torch.Tensor | None = None
+        self.published = 0
+        self.update_seconds: list[float] = []
+
+    def push(self, keypoints: np.ndarray) -> list[tuple[int, BodyParams]]:
+        self.keypoints.append(np.asarray(keypoints, np.float64))
+        fitted = 0 if self.solution is None else len(self.solution.transl)
+        if len(self.keypoints) - fitted < self.stride:
+            return []
+        self._update()
+        if len(self.keypoints) < self.window:
+            return []
+        return self._publish(self.stride)
+
+    def flush(self) -> list[tuple[int, BodyParams]]:
+        """Fit what is left and publish all of it (end of stream)."""
+        fitted = 0 if self.solution is None else len(self.solution.transl)
+        if len(self.keypoints) > fitted:
+            self._update()
+        return self._publish(len(self.keypoints))
+
+    def _update(self) -> None:
+        t0 = time.perf_counter()
+        kp = np.stack(self.keypoints)
+        fitted = 0 if self.solution is None else len(self.solution.transl)
+        new = initialise(self.model, kp[fitted:], self.k, self.prior, self.cfg, lifter=self.lifter)
+        if self.shape is None:
+            self.shape = new.shape.mean(0, keepdim=True)
+        # New frames' depths from their keypoints alone are noisy: filter them with the frames before.
+        track = new.transl if self.solution is None else torch.cat([self.solution.transl, new.transl])
+        transl = _smooth_track(track, self.cfg.smooth_init_frames)[-len(new.transl):]
+        new = BodyParams(new.global_orient, new.body_pose, transl, self.shape.expand(len(new.transl), -1))
+        init = new if self.solution is None else _cat([self.solution, new])
+        self.solution, _ = fit_sequence(self.model, kp, self.k, self.prior, self.cfg, init=init,
+                                        context=self.context, iterations=self.iterations)
+        self.update_seconds.append(time.perf_counter() - t0)
+
+    def _publish(self, count: int) -> list[tuple[int, BodyParams]]:
+        count = min(count, len(self.keypoints))
+        if count == 0:
+            return []
+        out = [(self.published + i, _rows(self.solution, slice(i, i + 1))) for i in range(count)]
+        done = _rows(self.solution, slice(0, count))
+        self.context = _rows(done if self.context is None else _cat([self.context, done]), slice(-2, None))
+        self.solution = _rows(self.solution, slice(count, None))
+        self.keypoints = self.keypoints[count:]
+        self.published += count
+        return out
+
+
+def fit_windowed(model: BodyModel, keypoints: np.ndarray, intrinsics: CameraIntrinsics, prior: PosePrior,
+                 cfg: PrefitConfig = PrefitConfig(), lifter=None, window: int = 64, stride: int = 16,
+                 iterations: int = 20) -> tuple[BodyParams, dict]:
+    """A whole sequence through the windower, as a live stream would go: (T, K, 3) → T bodies."""
+    w = PrefitWindower(model, intrinsics, prior, cfg, lifter, window, stride, iterations)
+    frames = []
+    for kp in keypoints:
+        frames += w.push(kp)
+    frames += w.flush()
+    assert [i for i, _ in frames] == list(range(len(keypoints)))
+    secs = np.asarray(w.update_seconds)
+    return _cat([p for _, p in frames]), {"updates": len(secs), "update_seconds_median": float(np.median(secs)),
+                                          "update_seconds_max": float(secs.max())}
