@@ -66,3 +66,27 @@ class Progress:
         vals = "  ".join(f"{k} {v:.4g}" for k, v in metrics.items())
         print(f"[{self.what}] {step}/{self.total}  {rate:.1f} it/s  eta {eta / 60:.1f} min  {vals}", flush=True,
               file=sys.stdout)
+
+
+def save_network(net: torch.nn.Module, path: str | Path, **meta) -> None:
+    """Write a network that keeps its constructor arguments in ``net.config``, with ``meta``."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    torch.save({"config": net.config, "state_dict": net.state_dict(), "meta": meta}, path)
+
+
+def load_network(cls, path: str | Path, train_command: str):
+    """The network of class ``cls`` written by ``save_network``, in eval mode."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"{cls.__name__} weights {path} do not exist (train them with `{train_command}`)")
+    ckpt = torch.load(path, map_location="cpu", weights_only=True)
+    net = cls(**ckpt["config"])
+    net.load_state_dict(ckpt["state_dict"])
+    return net.eval()
+
+
+def second_difference(x: torch.Tensor, dim: int = -1) -> torch.Tensor:
+    """x[i] − 2·x[i+1] + x[i+2] along ``dim``: the acceleration the paper's smoothness terms use."""
+    n = x.shape[dim]
+    return x.narrow(dim, 0, n - 2) - 2 * x.narrow(dim, 1, n - 2) + x.narrow(dim, 2, n - 2)

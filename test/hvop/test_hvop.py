@@ -17,7 +17,8 @@ from vistracker_ros.smoothnet import load_smoothnet
 
 def _yaw(deg: np.ndarray) -> np.ndarray:
     """Rotations about the camera's vertical (y) axis."""
-    return Rotation.from_euler("y", np.radians(deg)).as_matrix()
+    deg = np.asarray(deg, float)
+    return Rotation.from_rotvec(np.stack([np.zeros_like(deg), np.radians(deg), np.zeros_like(deg)], -1)).as_matrix()
 
 
 @pytest.fixture(scope="module")

@@ -29,7 +29,7 @@ def test_hvop_node_keeps_stamps_and_survives_bad_messages(ros_context, spin_unti
     HVOPNet(body_dim=(1 + len(MAIN_JOINTS)) * 6 + 3).save(weights)
     node = HvopNode(context=ros_context, parameter_overrides=[
         Parameter("weights", value=str(weights)), Parameter("lag", value=6), Parameter("every", value=3),
-        Parameter("flush_after", value=0.3), Parameter("reliable_input", value=True),
+        Parameter("flush_after", value=0.3), Parameter("reliable_input", value=True), Parameter("input_depth", value=100),
         Parameter("diagnostics_period", value=0.2)])
     peer = Node("peer", context=ros_context)
     pubs = {"pose": peer.create_publisher(PoseStamped, "object/pose_raw", RELIABLE),
@@ -64,7 +64,7 @@ def test_hvop_node_keeps_stamps_and_survives_bad_messages(ros_context, spin_unti
         if not bad:
             good.append(stamp)
 
-    assert spin_until(executor, lambda: len(got) == len(good), timeout=15.0), (len(got), len(good))
+    assert spin_until(executor, lambda: len(got) == len(good), timeout=15.0), (len(got), len(good), node.stats.dropped)
     assert [m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for m in got] == good
     assert all(m.header.frame_id == "camera" for m in got)
     assert any(s.level == DiagnosticStatus.WARN for d in diags for s in d.status)

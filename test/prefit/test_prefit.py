@@ -106,20 +106,24 @@ def test_lifter_initialisation_beats_the_mean_pose(walking, anny_fitting):
 
 
 def test_sequence_fit_keeps_translation_consistent(walking, anny_fitting):
+    from vistracker_ros.body import BodyParams
     from vistracker_ros.prefit import fit_fixed_depth, fit_sequence
+    from vistracker_ros.prefit.fit import _smooth_track
     from vistracker_ros.prefit.lifter import load_lifter
 
     seq, gt = walking
     kp = seq.keypoints()
     prior, lifter = PosePrior.load(), load_lifter()
-    cfg = PrefitConfig(init_iterations=20, sequence_iterations=40)
-    smplt, _ = fit_sequence(anny_fitting, kp, seq.intrinsics, prior, cfg, lifter=lifter)
+    cfg = PrefitConfig(init_iterations=20, sequence_iterations=60)
+    start = initialise(anny_fitting, kp, seq.intrinsics, prior, cfg, lifter=lifter)
+    start = BodyParams(start.global_orient, start.body_pose, _smooth_track(start.transl, cfg.smooth_init_frames),
+                       start.shape)
+    smplt, _ = fit_sequence(anny_fitting, kp, seq.intrinsics, prior, cfg, init=start)
     fixed = fit_fixed_depth(anny_fitting, kp, seq.intrinsics, prior, cfg, lifter=lifter)
     drift_smplt = _root_drift_cm(smplt.transl.numpy(), gt["transl"])
     drift_fixed = _root_drift_cm(fixed.transl.numpy(), gt["transl"])
     assert drift_smplt < 0.5 * drift_fixed, (drift_smplt, drift_fixed)
-    # It also fits the keypoints better than it started.
-    start = initialise(anny_fitting, kp, seq.intrinsics, prior, PrefitConfig(init_iterations=0), lifter=lifter)
+    # Eq. 1 lowers the keypoint error from where it starts.
     assert _reprojection_px(anny_fitting, smplt, kp, seq.intrinsics) < _reprojection_px(anny_fitting, start, kp,
                                                                                           seq.intrinsics)
 
@@ -131,7 +135,7 @@ def test_windowed_fit_matches_the_batch_fit(walking, anny_fitting):
     seq, _ = walking
     kp = seq.keypoints()
     prior, lifter = PosePrior.load(), load_lifter()
-    cfg = PrefitConfig(init_iterations=20, sequence_iterations=40)
+    cfg = PrefitConfig(init_iterations=20, sequence_iterations=60)
     batch, _ = fit_sequence(anny_fitting, kp, seq.intrinsics, prior, cfg, lifter=lifter)
     online, info = fit_windowed(anny_fitting, kp, seq.intrinsics, prior, cfg, lifter, window=16, stride=4,
                                 iterations=10)

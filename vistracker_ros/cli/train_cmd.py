@@ -38,6 +38,7 @@ def add_parser(sub) -> None:
                                              "on its frames with visibility < 0.3 are kept")
     hv.add_argument("--out", type=Path, help="where to write the weights (default: the packaged file)")
     hv.add_argument("--iterations", type=int, default=5000)
+    hv.add_argument("--lr", type=float, default=5e-4)
     hv.add_argument("--seed", type=int, default=0)
     hv.add_argument("--checkpoint", type=Path, help="resumable training state (default: OUT.ckpt)")
     li = tsub.add_parser("lifter", help="the prefit's keypoint lifter")
@@ -120,7 +121,7 @@ def _hvop(args) -> int:
         tracks = corrupted_tracks(val, seed=1)
         smoother = load_smoothnet()
         validate = lambda net: occluded_error(val, tracks, HVOPInfill(net, smoother))  # noqa: E731
-    cfg = HvopTrainConfig(iterations=args.iterations, seed=args.seed)
+    cfg = HvopTrainConfig(iterations=args.iterations, seed=args.seed, lr=args.lr)
     train_hvop(seqs, out, cfg, checkpoint=args.checkpoint or out.with_suffix(".ckpt"), validate=validate)
     print(f"HVOP-Net from {len(seqs)} sequences written to {out}")
     return 0

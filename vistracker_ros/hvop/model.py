@@ -22,6 +22,8 @@ import roma
 import torch
 from torch import nn
 
+from vistracker_ros.training import load_network, save_network
+
 __all__ = ["HVOPNet", "HVOP_PATH", "load_hvop"]
 
 # Trained by `vistracker train hvop`.
@@ -81,16 +83,9 @@ class HVOPNet(nn.Module):
         return (base @ correction)[..., :, :2].reshape(b, t, 6)
 
     def save(self, path: str | Path, **meta) -> None:
-        Path(path).parent.mkdir(parents=True, exist_ok=True)
-        torch.save({"config": self.config, "state_dict": self.state_dict(), "meta": meta}, path)
+        save_network(self, path, **meta)
 
 
 def load_hvop(path: str | Path = HVOP_PATH) -> HVOPNet:
     """The trained HVOP-Net in eval mode."""
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"HVOP-Net weights {path} do not exist (train them with `vistracker train hvop`)")
-    ckpt = torch.load(path, map_location="cpu", weights_only=True)
-    net = HVOPNet(**ckpt["config"])
-    net.load_state_dict(ckpt["state_dict"])
-    return net.eval()
+    return load_network(HVOPNet, path, "vistracker train hvop")

@@ -20,7 +20,7 @@ from vistracker_ros.hvop.corruption import corrupt_rotations
 from vistracker_ros.hvop.infill import body_frame_fill
 from vistracker_ros.hvop.model import HVOPNet
 from vistracker_ros.hvop.sequences import PoseSequence, body_features, from_rot6d, rot6d
-from vistracker_ros.training import Progress, TrainState, load_checkpoint, save_checkpoint
+from vistracker_ros.training import Progress, TrainState, load_checkpoint, save_checkpoint, second_difference
 
 __all__ = ["HvopTrainConfig", "sample_clips", "train_hvop"]
 
@@ -87,8 +87,7 @@ def _loss(pred6: torch.Tensor, target: torch.Tensor, visible: torch.Tensor, cfg:
     pred = from_rot6d(pred6)[..., :, :2].reshape(pred6.shape)
     weight = torch.where(visible, cfg.w_visible, 1.0)[..., None]
     pose = ((pred - target).abs() * weight).sum() / (weight.sum() * 6)
-    acc = lambda z: z[:, 2:] - 2 * z[:, 1:-1] + z[:, :-2]  # noqa: E731
-    return pose + cfg.w_accel * (acc(pred) - acc(target)).abs().mean()
+    return pose + cfg.w_accel * (second_difference(pred, 1) - second_difference(target, 1)).abs().mean()
 
 
 def train_hvop(seqs: list[PoseSequence], out: Path, cfg: HvopTrainConfig, checkpoint: Path | None = None,

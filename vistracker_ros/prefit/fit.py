@@ -27,6 +27,7 @@ from vistracker_ros.body import BodyModel, BodyParams
 from vistracker_ros.body.layouts import layout_names
 from vistracker_ros.geometry import CameraIntrinsics, project
 from vistracker_ros.prefit.prior import PosePrior
+from vistracker_ros.training import second_difference
 
 if TYPE_CHECKING:
     from vistracker_ros.prefit.lifter import KeypointLifter
@@ -251,15 +252,18 @@ def initialise(model: BodyModel, keypoints: np.ndarray, intrinsics: CameraIntrin
 
 
 def _smooth_track(transl: torch.Tensor, frames: int) -> torch.Tensor:
-    """(T, 3) per-frame translations → a median-filtered, then Gaussian-smoothed track: each
-    frame's depth from its keypoints alone is noisy, and a person's root moves smoothly."""
+    """(T, 3) per-frame translations → the same with their depths median-filtered, then
+    Gaussian-smoothed, each moved along its own viewing ray. Each frame's depth from its
+    keypoints alone is noisy, and a person's distance changes smoothly; where the body
+    appears in the image is measured well and stays."""
     from scipy.ndimage import gaussian_filter1d, median_filter
 
     x = transl.numpy().astype(np.float64)
     if len(x) < 3:
         return transl
-    x = median_filter(x, size=(min(2 * frames + 1, len(x) // 2 * 2 + 1), 1), mode="nearest")
-    return torch.as_tensor(gaussian_filter1d(x, frames / 2.0, axis=0, mode="nearest"), dtype=torch.float32)
+    z = median_filter(x[:, 2], size=min(2 * frames + 1, (len(x) - 1) // 2 * 2 + 1), mode="nearest")
+    z = gaussian_filter1d(z, frames / 2.0, mode="nearest")
+    return torch.as_tensor(x * (z / x[:, 2])[:, None], dtype=torch.float32)
 
 
 def fit_sequence(model: BodyModel, keypoints: np.ndarray, intrinsics: CameraIntrinsics, prior: PosePrior,
@@ -305,7 +309,7 @@ def fit_sequence(model: BodyModel, keypoints: np.ndarray, intrinsics: CameraIntr
         terms = terms + cfg.w_init * ((p.body_pose - pose0) ** 2).sum((1, 2)).sum()
         h = out.vertices if before is None else torch.cat([before, out.vertices])
         if len(h) > 2:
-            accel = h[:-2] - 2 * h[1:-1] + h[2:]
+            accel = second_difference(h, 0)
             terms = terms + cfg.w_accel * (accel ** 2).sum(-1).mean(-1).sum()
         return terms
 

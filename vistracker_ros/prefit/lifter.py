@@ -17,7 +17,8 @@ import torch
 from torch import nn
 
 from vistracker_ros.geometry import CameraIntrinsics
-from vistracker_ros.training import Progress, TrainState, load_checkpoint, save_checkpoint
+from vistracker_ros.training import (Progress, TrainState, load_checkpoint, load_network, save_checkpoint,
+                                     save_network)
 
 __all__ = ["LIFTER_PATH", "KeypointLifter", "LifterTrainConfig", "keypoint_features", "load_lifter", "train_lifter"]
 
@@ -79,18 +80,12 @@ class KeypointLifter(nn.Module):
         return rot[:, 0], rot[:, 1:], torch.sigmoid(y[:, (self.joints + 1) * 6:])
 
     def save(self, path: str | Path, **meta) -> None:
-        Path(path).parent.mkdir(parents=True, exist_ok=True)
-        torch.save({"config": self.config, "state_dict": self.state_dict(), "meta": meta}, path)
+        save_network(self, path, **meta)
 
 
 def load_lifter(path: str | Path = LIFTER_PATH) -> KeypointLifter:
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"lifter weights {path} do not exist (train them with `vistracker train lifter`)")
-    ckpt = torch.load(path, map_location="cpu", weights_only=True)
-    net = KeypointLifter(**ckpt["config"])
-    net.load_state_dict(ckpt["state_dict"])
-    return net.eval()
+    """The trained keypoint lifter in eval mode."""
+    return load_network(KeypointLifter, path, "vistracker train lifter")
 
 
 @dataclass

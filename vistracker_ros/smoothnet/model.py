@@ -14,6 +14,8 @@ import roma
 import torch
 from torch import nn
 
+from vistracker_ros.training import load_network, save_network
+
 __all__ = ["SMOOTHNET_BODY_PATH", "SMOOTHNET_OBJECT_PATH", "SmoothNet", "body_channels", "load_smoothnet",
            "smooth_body", "smooth_rotations", "smooth_sequence"]
 
@@ -45,19 +47,12 @@ class SmoothNet(nn.Module):
         return self.decoder(h)
 
     def save(self, path: str | Path, **meta) -> None:
-        Path(path).parent.mkdir(parents=True, exist_ok=True)
-        torch.save({"config": self.config, "state_dict": self.state_dict(), "meta": meta}, path)
+        save_network(self, path, **meta)
 
 
 def load_smoothnet(path: str | Path = SMOOTHNET_OBJECT_PATH) -> SmoothNet:
     """A trained SmoothNet in eval mode."""
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"SmoothNet weights {path} do not exist (train them with `vistracker train smoothnet`)")
-    ckpt = torch.load(path, map_location="cpu", weights_only=True)
-    net = SmoothNet(**ckpt["config"])
-    net.load_state_dict(ckpt["state_dict"])
-    return net.eval()
+    return load_network(SmoothNet, path, "vistracker train smoothnet")
 
 
 def _window_starts(length: int, window: int, stride: int) -> list[int]:

@@ -17,7 +17,7 @@ from scipy.spatial.transform import Rotation
 from vistracker_ros.hvop.corruption import corrupt_rotations
 from vistracker_ros.hvop.sequences import PoseSequence, rot6d
 from vistracker_ros.smoothnet.model import SmoothNet
-from vistracker_ros.training import Progress, TrainState, load_checkpoint, save_checkpoint
+from vistracker_ros.training import Progress, TrainState, load_checkpoint, save_checkpoint, second_difference
 
 __all__ = ["SmoothNetTrainConfig", "train_body_smoothnet", "train_object_smoothnet"]
 
@@ -60,8 +60,7 @@ def train_object_smoothnet(seqs: list[PoseSequence], out: Path, cfg: SmoothNetTr
             group["lr"] = cfg.lr * 0.5 * (1 + np.cos(np.pi * state.step / sched_total))
         x, y = _batch(seqs, net.window, cfg, state.rng)
         pred = net(x)
-        acc = lambda z: z[..., 2:] - 2 * z[..., 1:-1] + z[..., :-2]  # noqa: E731
-        loss = (pred - y).abs().mean() + cfg.w_accel * (acc(pred) - acc(y)).abs().mean()
+        loss = (pred - y).abs().mean() + cfg.w_accel * (second_difference(pred) - second_difference(y)).abs().mean()
         opt.zero_grad()
         loss.backward()
         opt.step()
@@ -99,13 +98,12 @@ def train_body_smoothnet(pairs: list[tuple[np.ndarray, np.ndarray, np.ndarray, n
         print(f"resumed from {checkpoint} at step {state.step}")
     progress = Progress(cfg.iterations, "smoothnet body", state.step)
     net.train()
-    acc = lambda z: z[..., 2:] - 2 * z[..., 1:-1] + z[..., :-2]  # noqa: E731
     while state.step < cfg.iterations:
         for group in opt.param_groups:
             group["lr"] = cfg.lr * 0.5 * (1 + np.cos(np.pi * state.step / cfg.iterations))
         x, y = _body_batch(pairs, net.window, max(1, cfg.batch // 8), state.rng)
         pred = net(x)
-        loss = (pred - y).abs().mean() + cfg.w_accel * (acc(pred) - acc(y)).abs().mean()
+        loss = (pred - y).abs().mean() + cfg.w_accel * (second_difference(pred) - second_difference(y)).abs().mean()
         opt.zero_grad()
         loss.backward()
         opt.step()
