@@ -137,12 +137,16 @@ def test_windowed_fit_matches_the_batch_fit(walking, anny_fitting):
     prior, lifter = PosePrior.load(), load_lifter()
     cfg = PrefitConfig(init_iterations=20, sequence_iterations=60)
     batch, _ = fit_sequence(anny_fitting, kp, seq.intrinsics, prior, cfg, lifter=lifter)
-    online, info = fit_windowed(anny_fitting, kp, seq.intrinsics, prior, cfg, lifter, window=16, stride=4,
-                                iterations=10)
-    assert info["updates"] >= 8
+    online, info = fit_windowed(anny_fitting, kp, seq.intrinsics, prior, cfg, lifter, window=32, stride=8,
+                                iterations=20)
+    assert info["updates"] == 5
     with torch.no_grad():
         vb, vo = anny_fitting(batch).vertices, anny_fitting(online).vertices
-    assert (vb - vo).norm(dim=-1).mean() < 0.05  # metres, before any alignment
+    # Depth is the weakly observed direction for a person of ~60 px: the two fits agree to
+    # about a tenth of a metre, and they are equally far from the truth.
+    assert (vb - vo).norm(dim=-1).mean() < 0.12  # metres, before any alignment
+    gt_transl = walking[1]["transl"]
+    assert _root_drift_cm(online.transl.numpy(), gt_transl) < 1.15 * _root_drift_cm(batch.transl.numpy(), gt_transl)
     steps = online.transl.diff(dim=0).norm(dim=1).numpy()
-    seams = np.arange(4 - 1, len(kp) - 1, 4)  # between the last frame of one publication and the next
-    assert steps[seams].max() <= 3 * np.median(steps) + 0.01
+    seams = np.arange(8 - 1, len(kp) - 1, 8)  # between the last frame of one publication and the next
+    assert steps[seams].max() <= 2 * np.median(steps)

@@ -4,8 +4,9 @@ Every ``stride`` new frames the latest ``window`` frames are fitted: frames seen
 start from the previous window's solution, new frames from the per-frame initialisation,
 and the two frames published just before the window enter the acceleration term as
 fixed context, so consecutive windows join without a kink. A frame is published when it
-leaves the window, ``window`` frames after it arrived; one shape, the first window's, is
-kept for the whole stream.
+leaves the window, ``window`` frames after it arrived. One shape serves the whole stream:
+the mean of the lifter's per-frame shapes over the frames seen, frozen at the first
+publication (shape and distance trade off, so a shape from a few frames misplaces all).
 """
 from __future__ import annotations
 
@@ -45,6 +46,7 @@ class PrefitWindower:
         self.solution: BodyParams | None = None  # for the leading frames of `keypoints`
         self.context: BodyParams | None = None   # the last two published frames
         self.shape: torch.Tensor | None = None
+        self._shape_sum, self._shape_frames = None, 0
         self.published = 0
         self.update_seconds: list[float] = []
 
@@ -70,13 +72,18 @@ class PrefitWindower:
         kp = np.stack(self.keypoints)
         fitted = 0 if self.solution is None else len(self.solution.transl)
         new = initialise(self.model, kp[fitted:], self.k, self.prior, self.cfg, lifter=self.lifter)
-        if self.shape is None:
-            self.shape = new.shape.mean(0, keepdim=True)
+        if self.published == 0:  # the shape is still the running mean
+            added = new.shape.sum(0, keepdim=True)
+            self._shape_sum = added if self._shape_sum is None else self._shape_sum + added
+            self._shape_frames += len(new.shape)
+            self.shape = self._shape_sum / self._shape_frames
         # New frames' depths from their keypoints alone are noisy: filter them with the frames before.
         track = new.transl if self.solution is None else torch.cat([self.solution.transl, new.transl])
         transl = _smooth_track(track, self.cfg.smooth_init_frames)[-len(new.transl):]
         new = BodyParams(new.global_orient, new.body_pose, transl, self.shape.expand(len(new.transl), -1))
-        init = new if self.solution is None else _cat([self.solution, new])
+        init = new if self.solution is None else _cat([BodyParams(self.solution.global_orient, self.solution.body_pose,
+                                                                  self.solution.transl,
+                                                                  self.shape.expand(fitted, -1)), new])
         self.solution, _ = fit_sequence(self.model, kp, self.k, self.prior, self.cfg, init=init,
                                         context=self.context, iterations=self.iterations)
         self.update_seconds.append(time.perf_counter() - t0)
