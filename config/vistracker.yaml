@@ -6,3 +6,29 @@ body:
 evaluation:
   window_seconds: 10.0   # the paper's w=10 sliding-window Procrustes
   samples: 10000         # area samples per mesh for the Chamfer distance
+# --- the runtime graph: one section per node (`vistracker node NAME` and `vistracker run`) ---
+ingest:
+  ros__parameters:
+    image: camera/image_raw      # masks, keypoints and camera_info default to its siblings
+    slop: 0.01                   # seconds
+    sync_queue: 10
+    intrinsics: [0.0]            # fx fy cx cy without camera_info ([0]: Kinect k1 scaled)
+    min_person_pixels: 16
+    reliable_input: false        # false: the sensor-data QoS profile
+prefit:
+  ros__parameters:
+    window: 64
+    stride: 16
+    iterations: 20
+    flush_after: 1.0
+    max_queue: 256
+    drop_policy: drop_oldest     # or drop_newest
+markers:
+  ros__parameters:
+    object: ""                   # category or mesh file; `run` sets it from a sequence
+hvop:
+  ros__parameters:
+    lag: 30
+    every: 10
+    window: 180
+    occluded_below: 0.5

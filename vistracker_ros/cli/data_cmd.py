@@ -43,6 +43,10 @@ def add_parser(sub) -> None:
     b.add_argument("--size", type=_size, default=(640, 480))
     b.add_argument("--splits", nargs="+", choices=("train", "val", "test"), default=["train", "val", "test"])
     b.add_argument("--workers", type=int, default=2)
+    t = dsub.add_parser("to-bag", help="write a sequence's camera topics to a rosbag2 bag (.mcap: MCAP)")
+    t.add_argument("seq", type=Path, help="a BEHAVE-layout sequence folder")
+    t.add_argument("bag", type=Path, help="the bag to write (a rosbag2 folder; MCAP storage for a .mcap name)")
+    t.add_argument("--frames", type=int, help="only the first N frames")
     m = dsub.add_parser("summary", help="statistics of generated sequences (a benchmark or a synth folder)")
     m.add_argument("root", type=Path)
     m.add_argument("--json", type=Path, help="also write the summary here")
@@ -107,6 +111,13 @@ def run(args: argparse.Namespace) -> int:
         for split, s in summary.items():
             _print_summary(split, s)
         print(f"benchmark written to {args.out} in {time.perf_counter() - t0:.0f} s (summary in {args.out}/summary.json)")
+        return 0
+    if args.data_command == "to-bag":
+        from vistracker_ros.data.behave import BehaveSequence
+        from vistracker_ros.nodes.sources import CAMERA_TOPICS, sequence_to_bag
+
+        n = sequence_to_bag(BehaveSequence(args.seq), args.bag, args.frames)
+        print(f"{n} frames of {args.seq} → {args.bag} (topics {', '.join('/' + t for t in CAMERA_TOPICS)})")
         return 0
     groups = _collect(args.root)
     summary = {g: summarise(stats) for g, stats in groups.items()}

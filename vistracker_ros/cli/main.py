@@ -5,7 +5,8 @@ import argparse
 import logging
 import sys
 
-from vistracker_ros.cli import bench_cmd, data_cmd, demo_cmd, eval_cmd, prefit_cmd, prepare_cmd, train_cmd
+from vistracker_ros.cli import (bench_cmd, data_cmd, demo_cmd, eval_cmd, node_cmd, prefit_cmd, prepare_cmd, run_cmd,
+                                train_cmd)
 
 __all__ = ["main"]
 
@@ -18,6 +19,8 @@ COMMANDS = {
     "train": train_cmd,
     "prefit": prefit_cmd,
     "bench": bench_cmd,
+    "run": run_cmd,
+    "node": node_cmd,
 }
 
 # Errors a user can cause with their input; anything else is a bug and keeps its traceback.
@@ -27,11 +30,13 @@ def _user_errors() -> tuple[type[Exception], ...]:
     from vistracker_ros.data.behave import SequenceError
     from vistracker_ros.data.render import RenderError
     from vistracker_ros.evaluation import EvaluationError
+    from vistracker_ros.nodes.bags import BagError
+    from vistracker_ros.nodes.graph import GraphError
     from vistracker_ros.objects import ObjectTemplateError
     from vistracker_ros.results import ResultsError
 
     return (BodyModelError, ConfigError, EvaluationError, ObjectTemplateError, ResultsError, SequenceError,
-            RenderError, FileNotFoundError)
+            RenderError, FileNotFoundError, BagError, GraphError)
 
 
 def build_parser() -> argparse.ArgumentParser:

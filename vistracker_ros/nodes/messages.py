@@ -7,21 +7,33 @@ holds the value —
                                     ``root``) and of each body joint, in the model's order;
   ``transl/x``, ``/y``, ``/z``      camera-frame root position (m);
   ``shape/<i>``                     the shape parameters.
+Body root: ``geometry_msgs/PoseStamped``, the root joint's rotation and position (camera frame).
 Object pose: ``geometry_msgs/PoseStamped``, template → camera frame.
 Object visibility: ``sensor_msgs/JointState`` with the single name ``visibility`` in [0, 1].
+2D keypoints (``sensor_msgs/JointState``; no standard message exists): one entry per
+keypoint, ``name`` the keypoint's name in its layout (BODY_25, COCO-17 or MediaPipe-33
+spelling of ``body.layouts``, all of a layout in its order), ``position`` its x pixel,
+``velocity`` its y pixel, ``effort`` its confidence in [0, 1] (0: not detected).
+Images: ``sensor_msgs/Image`` rgb8, bgr8 or mono8; masks mono8, nonzero inside.
 Every message keeps the stamp and ``frame_id`` of the image it came from.
 """
 from __future__ import annotations
 
 import numpy as np
 from builtin_interfaces.msg import Time
-from geometry_msgs.msg import PoseStamped
+from geometry_msgs.msg import Point, PoseStamped
 from scipy.spatial.transform import Rotation
-from sensor_msgs.msg import JointState
-from std_msgs.msg import Header
+from sensor_msgs.msg import CameraInfo, Image, JointState
+from std_msgs.msg import ColorRGBA, Header
+from visualization_msgs.msg import Marker, MarkerArray
 
-__all__ = ["MessageError", "stamp_ns", "header", "body_to_msg", "body_from_msg", "object_pose_to_msg",
-           "object_pose_from_msg", "visibility_to_msg", "visibility_from_msg"]
+from vistracker_ros.body.layouts import LAYOUTS, layout_names
+from vistracker_ros.geometry import CameraIntrinsics
+
+__all__ = ["MessageError", "stamp_ns", "header", "body_to_msg", "body_from_msg", "body_root_to_msg",
+           "object_pose_to_msg", "object_pose_from_msg", "visibility_to_msg", "visibility_from_msg",
+           "image_to_msg", "image_from_msg", "mask_to_msg", "mask_from_msg", "camera_info_to_msg",
+           "camera_info_from_msg", "keypoints_to_msg", "keypoints_from_msg", "markers_to_msg"]
 
 
 class MessageError(ValueError):
@@ -67,12 +79,22 @@ def body_from_msg(msg: JointState, joint_names: tuple[str, ...]) -> dict[str, np
             "shape": v[n_rot + 3:]}
 
 
-def object_pose_to_msg(rotation: np.ndarray, translation: np.ndarray, stamp: int, frame_id: str) -> PoseStamped:
+def _pose_msg(rotation: np.ndarray, translation: np.ndarray, stamp: int, frame_id: str) -> PoseStamped:
     msg = PoseStamped(header=header(stamp, frame_id))
     x, y, z, w = Rotation.from_matrix(np.asarray(rotation, float)).as_quat()
     msg.pose.orientation.x, msg.pose.orientation.y, msg.pose.orientation.z, msg.pose.orientation.w = x, y, z, w
     msg.pose.position.x, msg.pose.position.y, msg.pose.position.z = (float(c) for c in translation)
     return msg
+
+
+def body_root_to_msg(body: dict[str, np.ndarray], stamp: int, frame_id: str) -> PoseStamped:
+    """The root joint's pose: rotation ``global_orient``, position ``transl`` (the root sits at it)."""
+    return _pose_msg(Rotation.from_rotvec(np.asarray(body["global_orient"], float)).as_matrix(), body["transl"],
+                     stamp, frame_id)
+
+
+def object_pose_to_msg(rotation: np.ndarray, translation: np.ndarray, stamp: int, frame_id: str) -> PoseStamped:
+    return _pose_msg(rotation, translation, stamp, frame_id)
 
 
 def object_pose_from_msg(msg: PoseStamped) -> tuple[np.ndarray, np.ndarray]:
@@ -98,3 +120,134 @@ def visibility_from_msg(msg: JointState) -> float:
     if not 0.0 <= v <= 1.0:
         raise MessageError(f"visibility {v} lies outside [0, 1]")
     return v
+
+
+_CHANNELS = {"rgb8": 3, "bgr8": 3, "mono8": 1, "8UC1": 1, "8UC3": 3}
+
+
+def _pixels(msg: Image, what: str) -> np.ndarray:
+    """(H, W, C) uint8 view of an image message; MessageError on a bad encoding or size."""
+    if msg.encoding not in _CHANNELS:
+        raise MessageError(f"{what} has encoding {msg.encoding!r}; supported: {', '.join(_CHANNELS)}")
+    c = _CHANNELS[msg.encoding]
+    h, w, step = int(msg.height), int(msg.width), int(msg.step)
+    if h == 0 or w == 0:
+        raise MessageError(f"{what} is empty ({w}x{h})")
+    if step < w * c or len(msg.data) != h * step:
+        raise MessageError(f"{what} is {w}x{h} {msg.encoding} with step {step}, but holds {len(msg.data)} bytes "
+                           f"(needs {h * max(step, w * c)})")
+    data = np.frombuffer(bytes(msg.data) if not isinstance(msg.data, (bytes, bytearray)) else msg.data, np.uint8)
+    return data.reshape(h, step)[:, :w * c].reshape(h, w, c)
+
+
+def image_to_msg(image: np.ndarray, stamp: int, frame_id: str) -> Image:
+    """(H, W, 3) RGB uint8 → rgb8."""
+    image = np.ascontiguousarray(image, np.uint8)
+    h, w = image.shape[:2]
+    return Image(header=header(stamp, frame_id), height=h, width=w, encoding="rgb8", is_bigendian=0, step=3 * w,
+                 data=image.tobytes())
+
+
+def image_from_msg(msg: Image) -> np.ndarray:
+    """(H, W, 3) RGB uint8 from rgb8, bgr8 or mono8."""
+    px = _pixels(msg, "image")
+    if px.shape[2] == 1:
+        return np.repeat(px, 3, axis=2)
+    return px[..., ::-1].copy() if msg.encoding == "bgr8" else px.copy()
+
+
+def mask_to_msg(mask: np.ndarray, stamp: int, frame_id: str) -> Image:
+    m = np.ascontiguousarray(np.asarray(mask, bool).astype(np.uint8) * 255)
+    return Image(header=header(stamp, frame_id), height=m.shape[0], width=m.shape[1], encoding="mono8",
+                 is_bigendian=0, step=m.shape[1], data=m.tobytes())
+
+
+def mask_from_msg(msg: Image, what: str = "mask") -> np.ndarray:
+    """(H, W) bool from mono8 (nonzero inside; BEHAVE's JPEG masks: above 127)."""
+    px = _pixels(msg, what)
+    if px.shape[2] != 1:
+        raise MessageError(f"{what} has encoding {msg.encoding!r}; masks are mono8")
+    return px[..., 0] > 127
+
+
+def camera_info_to_msg(k: CameraIntrinsics, stamp: int, frame_id: str) -> CameraInfo:
+    msg = CameraInfo(header=header(stamp, frame_id), height=k.height, width=k.width, distortion_model="plumb_bob")
+    msg.k = [k.fx, 0.0, k.cx, 0.0, k.fy, k.cy, 0.0, 0.0, 1.0]
+    msg.p = [k.fx, 0.0, k.cx, 0.0, 0.0, k.fy, k.cy, 0.0, 0.0, 0.0, 1.0, 0.0]
+    msg.r = [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0]
+    msg.d = [0.0] * 5
+    return msg
+
+
+def camera_info_from_msg(msg: CameraInfo) -> CameraIntrinsics:
+    """Intrinsics from K (the images are taken as rectified: D is not applied)."""
+    fx, _, cx, _, fy, cy = (float(v) for v in list(msg.k)[:6])
+    if not (fx > 0 and fy > 0 and msg.width > 0 and msg.height > 0 and np.isfinite([fx, fy, cx, cy]).all()):
+        raise MessageError(f"camera_info has no usable K (fx {fx}, fy {fy}) or size {msg.width}x{msg.height}")
+    return CameraIntrinsics(fx, fy, cx, cy, int(msg.width), int(msg.height))
+
+
+def keypoints_to_msg(keypoints: np.ndarray, layout: str, stamp: int, frame_id: str) -> JointState:
+    """(K, 3) x, y, confidence in the layout's order → the keypoint encoding."""
+    kp = np.asarray(keypoints, float)
+    return JointState(header=header(stamp, frame_id), name=list(layout_names(layout)), position=kp[:, 0].tolist(),
+                      velocity=kp[:, 1].tolist(), effort=kp[:, 2].tolist())
+
+
+def keypoints_from_msg(msg: JointState) -> tuple[np.ndarray, str]:
+    """((K, 3) x, y, confidence; layout name); MessageError on unknown names, lengths or values."""
+    names = tuple(msg.name)
+    layout = next((lay for lay in LAYOUTS if layout_names(lay) == names), None)
+    if layout is None:
+        raise MessageError(f"keypoints: {len(names)} names starting {list(names[:3])} match no layout "
+                           f"({', '.join(LAYOUTS)}, each complete and in order)")
+    if not len(msg.position) == len(msg.velocity) == len(msg.effort) == len(names):
+        raise MessageError(f"keypoints: {len(names)} names but {len(msg.position)} x, {len(msg.velocity)} y and "
+                           f"{len(msg.effort)} confidences")
+    kp = np.stack([np.asarray(msg.position, float), np.asarray(msg.velocity, float), np.asarray(msg.effort, float)], 1)
+    if not np.isfinite(kp).all():
+        bad = [names[i] for i in np.flatnonzero(~np.isfinite(kp).all(1))]
+        raise MessageError(f"keypoints hold NaN or infinite values at {', '.join(bad[:4])}")
+    if (kp[:, 2] < 0).any() or (kp[:, 2] > 1).any():
+        raise MessageError("keypoint confidences lie outside [0, 1]")
+    return kp, layout
+
+
+def _colour(rgba) -> ColorRGBA:
+    return ColorRGBA(r=float(rgba[0]), g=float(rgba[1]), b=float(rgba[2]), a=float(rgba[3]))
+
+
+def markers_to_msg(stamp: int, frame_id: str, body: tuple[np.ndarray, np.ndarray] | None = None,
+                   obj: tuple[np.ndarray, np.ndarray] | None = None,
+                   contacts: np.ndarray | None = None) -> MarkerArray:
+    """Meshes as TRIANGLE_LIST markers in the camera frame (no TF needed) and contacts as spheres.
+
+    ``body``/``obj``: (vertices (V, 3) m, faces (F, 3)); ``contacts``: (N, 3) m. A marker
+    that has nothing this frame is deleted, so a viewer never shows a stale one.
+    """
+    out = MarkerArray()
+    parts = (("body", body, (0.55, 0.75, 0.95, 1.0)), ("object", obj, (0.95, 0.65, 0.3, 1.0)))
+    for i, (ns, mesh, rgba) in enumerate(parts):
+        m = Marker(header=header(stamp, frame_id), ns=ns, id=i)
+        if mesh is None:
+            m.action = Marker.DELETE
+        else:
+            verts, faces = mesh
+            tri = np.asarray(verts, float)[np.asarray(faces).reshape(-1)]
+            m.type, m.action = Marker.TRIANGLE_LIST, Marker.ADD
+            m.pose.orientation.w = 1.0
+            m.scale.x = m.scale.y = m.scale.z = 1.0
+            m.color = _colour(rgba)
+            m.points = [Point(x=float(x), y=float(y), z=float(z)) for x, y, z in tri]
+        out.markers.append(m)
+    m = Marker(header=header(stamp, frame_id), ns="contacts", id=2)
+    if contacts is None or len(contacts) == 0:
+        m.action = Marker.DELETE
+    else:
+        m.type, m.action = Marker.SPHERE_LIST, Marker.ADD
+        m.pose.orientation.w = 1.0
+        m.scale.x = m.scale.y = m.scale.z = 0.03
+        m.color = _colour((0.9, 0.1, 0.1, 1.0))
+        m.points = [Point(x=float(x), y=float(y), z=float(z)) for x, y, z in np.asarray(contacts, float)]
+    out.markers.append(m)
+    return out

@@ -1,0 +1,88 @@
+"""What `vistracker run` keeps of the outputs: the results format (--out) and an MCAP bag (--record)."""
+from __future__ import annotations
+
+import threading
+from pathlib import Path
+
+from geometry_msgs.msg import PoseStamped
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import JointState
+
+from vistracker_ros.body import MAIN_JOINTS
+from vistracker_ros.nodes.bags import BagWriter
+from vistracker_ros.nodes.messages import body_from_msg, object_pose_from_msg, stamp_ns, visibility_from_msg
+
+__all__ = ["OUTPUT_TOPICS", "BagRecorder", "ResultsRecorder"]
+
+# (topic, message type) of every output of the graph.
+OUTPUT_TOPICS = (("body/joint_states", "sensor_msgs/msg/JointState"), ("body/pose", "geometry_msgs/msg/PoseStamped"),
+                 ("object/pose", "geometry_msgs/msg/PoseStamped"), ("object/visibility", "sensor_msgs/msg/JointState"),
+                 ("markers", "visualization_msgs/msg/MarkerArray"),
+                 ("/diagnostics", "diagnostic_msgs/msg/DiagnosticArray"))
+RELIABLE = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+
+
+class ResultsRecorder(Node):
+    """Collects body and object outputs by stamp; ``results()`` gives them in the results format."""
+
+    def __init__(self, **kwargs) -> None:
+        super().__init__("results_recorder", **kwargs)
+        self.bodies: dict[int, dict] = {}
+        self.objects: dict[int, tuple] = {}
+        self.visibility: dict[int, float] = {}
+        self.arrival: dict[int, float] = {}
+        self.create_subscription(JointState, "body/joint_states", self._on_body, RELIABLE)
+        self.create_subscription(PoseStamped, "object/pose", self._on_object, RELIABLE)
+        self.create_subscription(JointState, "object/visibility", self._on_visibility, RELIABLE)
+
+    def _on_body(self, msg: JointState) -> None:
+        import time
+
+        stamp = stamp_ns(msg.header)
+        self.bodies[stamp] = body_from_msg(msg, MAIN_JOINTS)
+        self.arrival[stamp] = time.perf_counter()
+
+    def _on_object(self, msg: PoseStamped) -> None:
+        self.objects[stamp_ns(msg.header)] = object_pose_from_msg(msg)
+
+    def _on_visibility(self, msg: JointState) -> None:
+        self.visibility[stamp_ns(msg.header)] = visibility_from_msg(msg)
+
+    def results(self, names: dict[int, str], body_model: str, category: str | None, fps: float | None):
+        """``names``: stamp → frame name of every input frame; frames without output are invalid."""
+        from vistracker_ros.results import FrameResult, Results
+
+        out = Results(body_model=body_model, object_category=category, fps=fps)
+        for stamp, name in sorted(names.items()):
+            body = self.bodies.get(stamp)
+            rot, transl = self.objects.get(stamp, (None, None))
+            out.frames.append(FrameResult(name=name, stamp_ns=stamp, valid=body is not None, body=body,
+                                          object_rotation=rot, object_translation=transl,
+                                          object_visibility=self.visibility.get(stamp)))
+        return out
+
+
+class BagRecorder(Node):
+    """Writes the output topics, as published, to a bag (MCAP for a ``.mcap`` name)."""
+
+    def __init__(self, path: str | Path, **kwargs) -> None:
+        super().__init__("bag_recorder", **kwargs)
+        from vistracker_ros.nodes.bags import message_class
+
+        self.writer = BagWriter(path)
+        self.lock = threading.Lock()
+        self.count = 0
+        for topic, msgtype in OUTPUT_TOPICS:
+            name = self.resolve_topic_name(topic)
+            self.create_subscription(message_class(msgtype), topic,
+                                     lambda data, n=name, t=msgtype: self._write(n, t, data), RELIABLE, raw=True)
+
+    def _write(self, topic: str, msgtype: str, data: bytes) -> None:
+        with self.lock:
+            self.writer.write(topic, data, self.get_clock().now().nanoseconds, msgtype)
+            self.count += 1
+
+    def close(self) -> None:
+        with self.lock:
+            self.writer.close()
