@@ -1,0 +1,106 @@
+"""The runtime graph replaying a short generated sequence: in one process and one process
+per node, from the folder and from a bag written by `data to-bag`; a separate subscriber
+gets one body per frame with the frame's stamp."""
+from __future__ import annotations
+
+import threading
+
+import numpy as np
+import pytest
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import JointState
+
+from vistracker_ros.data.behave import BehaveSequence
+from vistracker_ros.nodes.graph import run_graph
+from vistracker_ros.results import load_results
+
+SMALL = {"prefit": {"window": 8, "stride": 4, "iterations": 5, "flush_after": 0.5}}
+
+
+class _Listener:
+    """A subscriber in a context of its own, spinning on a thread while the graph runs."""
+
+    def __init__(self, namespace: str) -> None:
+        import rclpy
+        from rclpy.context import Context
+        from rclpy.executors import SingleThreadedExecutor
+
+        self.ctx = Context()
+        rclpy.init(context=self.ctx)
+        self.node = rclpy.create_node("listener", namespace=namespace, context=self.ctx)
+        self.got: list[JointState] = []
+        self.node.create_subscription(JointState, "body/joint_states", self.got.append,
+                                      QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE))
+        self.executor = SingleThreadedExecutor(context=self.ctx)
+        self.executor.add_node(self.node)
+        self.done = threading.Event()
+        self.thread = threading.Thread(target=self._spin, daemon=True)
+        self.thread.start()
+
+    def _spin(self) -> None:
+        while not self.done.is_set():
+            self.executor.spin_once(timeout_sec=0.02)
+
+    def close(self) -> None:
+        import rclpy
+
+        self.done.set()
+        self.thread.join()
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.ctx)
+
+
+@pytest.fixture(scope="module")
+def replays(generated, tmp_path_factory):
+    """Results of the folder in one process, the folder with --processes, and its bag."""
+    from vistracker_ros.nodes.sources import sequence_to_bag
+
+    folder, _ = generated
+    tmp = tmp_path_factory.mktemp("graph")
+    out, heard = {}, {}
+    bag = tmp / "seq_bag"
+    assert sequence_to_bag(BehaveSequence(folder), bag) == 16
+    for name, source, processes in (("folder", f"behave:{folder}", False), ("processes", f"behave:{folder}", True),
+                                    ("bag", f"bag:{bag}", False)):
+        listener = _Listener(f"/{name}")
+        try:
+            summary = run_graph(source, out=tmp / f"{name}.json", processes=processes, namespace=f"/{name}",
+                                parameters=SMALL, drain_timeout=10.0, log=lambda *_: None)
+        finally:
+            listener.close()
+        out[name], heard[name] = (load_results(tmp / f"{name}.json"), summary), listener.got
+    return folder, out, heard, tmp
+
+
+@pytest.mark.parametrize("name", ["folder", "processes", "bag"])
+def test_one_output_per_frame_with_its_stamp(replays, name):
+    folder, out, heard, _ = replays
+    seq = BehaveSequence(folder)
+    stamps = [seq.frame(i).stamp_ns for i in range(len(seq))]
+    got = heard[name]
+    assert [m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for m in got] == stamps
+    assert all(m.header.frame_id == "camera" for m in got)
+    results, summary = out[name]
+    assert summary.frames_in == summary.frames_out == 16 and summary.fps > 0
+    assert [f.name for f in results.frames] == seq.frames and all(f.valid for f in results.frames)
+
+
+def test_replays_give_the_same_results(replays):
+    _, out, _, _ = replays
+    ref = out["folder"][0]
+    for name in ("processes", "bag"):
+        for a, b in zip(ref.frames, out[name][0].frames):
+            for key in ("global_orient", "body_pose", "transl", "shape"):
+                np.testing.assert_allclose(a.body[key], b.body[key], atol=1e-6, err_msg=f"{name} {a.name} {key}")
+
+
+def test_results_score_against_the_ground_truth(replays, tmp_path):
+    import json
+
+    from vistracker_ros.cli.main import main
+
+    folder, _, _, tmp = replays
+    assert main(["eval", "--pred", str(tmp / "folder.json"), "--gt", str(folder), "--json",
+                 str(tmp_path / "m.json")]) == 0
+    text = json.dumps(json.loads((tmp_path / "m.json").read_text()))
+    assert "smpl" in text.lower() or "human" in text.lower()

@@ -1,0 +1,83 @@
+"""The ingest node fed bad messages: each is reported on /diagnostics, the node goes on,
+and every good frame is handed on with the image's stamp."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import CameraInfo, Image, JointState
+
+from vistracker_ros.geometry import CameraIntrinsics
+from vistracker_ros.nodes.ingest_node import IngestNode
+from vistracker_ros.nodes.messages import camera_info_to_msg, image_to_msg, keypoints_to_msg, mask_to_msg
+
+RELIABLE = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+W, H = 64, 48
+
+
+def _frame(i: int, stamp: int, fault: str | None):
+    rng = np.random.default_rng(i)
+    image = image_to_msg(rng.integers(0, 255, (H, W, 3), dtype=np.uint8), stamp, "camera")
+    person = np.zeros((H, W), bool)
+    person[10:40, 20:40] = True
+    kp = np.column_stack([rng.uniform(20, 40, 25), rng.uniform(10, 40, 25), np.full(25, 0.9)])
+    if fault == "encoding":
+        image.encoding = "32FC1"
+    if fault == "empty mask":
+        person[:] = False
+    if fault == "nan":
+        kp[5, 1] = math.nan
+    person_msg = mask_to_msg(person, stamp, "camera")
+    if fault == "size":
+        person_msg = mask_to_msg(np.ones((H // 2, W // 2), bool), stamp, "camera")
+    return [("image", image), ("info", camera_info_to_msg(CameraIntrinsics(80, 80, W / 2, H / 2, W, H), stamp,
+                                                          "camera")),
+            ("person", person_msg), ("object", mask_to_msg(np.zeros((H, W), bool), stamp, "camera")),
+            ("kp", keypoints_to_msg(kp, "body25", stamp, "camera"))]
+
+
+def test_bad_messages_are_reported_and_good_frames_go_on(ros_context, spin_until):
+    node = IngestNode(context=ros_context, parameter_overrides=[
+        Parameter("reliable_input", value=True), Parameter("input_depth", value=100),
+        Parameter("diagnostics_period", value=0.2), Parameter("slop", value=0.0)])
+    peer = Node("peer", context=ros_context)
+    kinds = {"image": (Image, "camera/image_raw"), "info": (CameraInfo, "camera/camera_info"),
+             "person": (Image, "camera/person_mask"), "object": (Image, "camera/object_mask"),
+             "kp": (JointState, "camera/keypoints")}
+    pubs = {k: peer.create_publisher(c, t, RELIABLE) for k, (c, t) in kinds.items()}
+    out, diags = [], []
+    peer.create_subscription(JointState, "frame/keypoints", out.append, RELIABLE)
+    peer.create_subscription(DiagnosticArray, "/diagnostics", diags.append, 10)
+    executor = SingleThreadedExecutor(context=ros_context)
+    executor.add_node(node)
+    executor.add_node(peer)
+    assert spin_until(executor, lambda: all(p.get_subscription_count() for p in pubs.values()))
+
+    faults = {3: "encoding", 6: "size", 9: "empty mask", 12: "nan"}
+    stamps = [10**9 + i * 33_000_000 for i in range(18)]
+    stamps[15] = stamps[14]         # repeated
+    stamps[16] = stamps[13] - 1000  # out of order
+    good = []
+    for i, stamp in enumerate(stamps):
+        for key, msg in _frame(i, stamp, faults.get(i)):
+            pubs[key].publish(msg)
+            executor.spin_once(timeout_sec=0.002)
+        if i not in faults and i not in (15, 16):
+            good.append(stamp)
+
+    assert spin_until(executor, lambda: len(out) == len(good), timeout=10.0), (len(out), node.stats.dropped)
+    assert [m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for m in out] == good
+    latest = lambda: {kv.key: kv.value for kv in diags[-1].status[0].values} if diags else {}  # noqa: E731
+    assert spin_until(executor, lambda: latest().get("processed") == str(len(good)), timeout=5.0)
+    keys = " | ".join(latest())
+    for reason in ("encoding '32FC1'", "mask is 32x24", "person mask is empty", "NaN", "repeated stamp",
+                   "stamp out of order"):
+        assert reason in keys, (reason, keys)
+    assert latest()["received"] == str(len(stamps))
+    node.destroy_node()
+    peer.destroy_node()

@@ -1,0 +1,63 @@
+"""Our encodings in standard messages: round trips, and bad messages named for what is wrong."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from vistracker_ros.geometry import CameraIntrinsics
+from vistracker_ros.nodes.messages import (MessageError, camera_info_from_msg, camera_info_to_msg, image_from_msg,
+                                           image_to_msg, keypoints_from_msg, keypoints_to_msg, mask_from_msg,
+                                           mask_to_msg, markers_to_msg)
+
+
+def test_image_mask_and_camera_info_round_trip():
+    rng = np.random.default_rng(0)
+    image = rng.integers(0, 255, (48, 64, 3), dtype=np.uint8)
+    msg = image_to_msg(image, 5, "cam")
+    np.testing.assert_array_equal(image_from_msg(msg), image)
+    msg.encoding, msg.data = "bgr8", image[..., ::-1].tobytes()
+    np.testing.assert_array_equal(image_from_msg(msg), image)
+    mask = rng.random((48, 64)) > 0.5
+    np.testing.assert_array_equal(mask_from_msg(mask_to_msg(mask, 5, "cam")), mask)
+    k = CameraIntrinsics(500.0, 510.0, 31.5, 24.0, 64, 48)
+    assert camera_info_from_msg(camera_info_to_msg(k, 5, "cam")) == k
+
+
+def test_keypoints_round_trip_in_every_layout():
+    rng = np.random.default_rng(1)
+    for layout, n in (("body25", 25), ("coco17", 17), ("mediapipe33", 33)):
+        kp = np.column_stack([rng.uniform(0, 640, n), rng.uniform(0, 480, n), rng.uniform(0, 1, n)])
+        back, found = keypoints_from_msg(keypoints_to_msg(kp, layout, 7, "cam"))
+        assert found == layout
+        np.testing.assert_allclose(back, kp)
+
+
+def test_bad_messages_say_what_is_wrong():
+    msg = image_to_msg(np.zeros((4, 6, 3), np.uint8), 0, "cam")
+    msg.encoding = "16UC1"
+    with pytest.raises(MessageError, match="encoding '16UC1'"):
+        image_from_msg(msg)
+    short = image_to_msg(np.zeros((4, 6, 3), np.uint8), 0, "cam")
+    short.data = bytes(10)
+    with pytest.raises(MessageError, match="holds 10 bytes"):
+        image_from_msg(short)
+    with pytest.raises(MessageError, match="masks are mono8"):
+        mask_from_msg(image_to_msg(np.zeros((4, 6, 3), np.uint8), 0, "cam"))
+    kp = np.ones((25, 3)) * 0.5
+    kp[3, 0] = np.nan
+    with pytest.raises(MessageError, match="NaN .* right_elbow"):
+        keypoints_from_msg(keypoints_to_msg(kp, "body25", 0, "cam"))
+    odd = keypoints_to_msg(np.ones((25, 3)) * 0.5, "body25", 0, "cam")
+    odd.name[0] = "snout"
+    with pytest.raises(MessageError, match="match no layout"):
+        keypoints_from_msg(odd)
+
+
+def test_markers_carry_the_meshes_in_the_camera_frame():
+    verts = np.array([[0, 0, 2.0], [1, 0, 2.0], [0, 1, 2.0], [1, 1, 2.0]])
+    faces = np.array([[0, 1, 2], [1, 3, 2]])
+    msg = markers_to_msg(9, "cam", body=(verts, faces), contacts=np.array([[0.5, 0.5, 2.0]]))
+    body, obj, contacts = msg.markers
+    assert body.ns == "body" and body.type == body.TRIANGLE_LIST and len(body.points) == 6
+    assert body.points[4].x == 1.0 and body.header.frame_id == "cam" and body.header.stamp.nanosec == 9
+    assert obj.action == obj.DELETE and len(contacts.points) == 1
