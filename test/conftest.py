@@ -1,7 +1,14 @@
 """Shared fixtures: body models are built once per session (Anny loads from its cache)."""
 from __future__ import annotations
 
+import os
+
 import pytest
+
+# Every test that starts ROS nodes (the graph, `demo`) does so on a DDS domain of this
+# session's own, on localhost only, so a second run or another ROS graph cannot cross-talk.
+os.environ.setdefault("ROS_DOMAIN_ID", str(100 + os.getpid() % 100))
+os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 
 from vistracker_ros.body import create_body_model
 from vistracker_ros.data.engine import Engine

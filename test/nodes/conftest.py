@@ -1,12 +1,7 @@
-"""rclpy fixtures: each test gets its own context, on a DDS domain of its own, localhost only."""
+"""rclpy fixtures: each test gets its own context (the DDS domain is set in test/conftest.py)."""
 from __future__ import annotations
 
-import os
-
 import pytest
-
-os.environ.setdefault("ROS_DOMAIN_ID", str(100 + os.getpid() % 100))
-os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 
 
 @pytest.fixture

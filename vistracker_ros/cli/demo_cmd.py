@@ -1,10 +1,11 @@
 """`vistracker demo`: the main job end to end on a small sequence.
 
-Today the tracking stages are still being built, so the demo generates a short
-interaction sequence with the data engine (BEHAVE layout, rendered), draws the meshes
-over its frames and scores with the paper's protocol (a) the ground truth against itself
-and (b) a copy corrupted with known noise and depth drift, whose errors are what the
-protocol must expose. It grows into the full pipeline as the stages land.
+It generates a short interaction sequence with the data engine (BEHAVE layout,
+rendered at 640x480), replays it through the runtime graph (`vistracker run`: ingest,
+SMPL-T prefit over sliding windows, markers), scores the tracked bodies with the paper's
+protocol next to a copy of the ground truth corrupted with known noise and depth drift,
+and draws the tracked body over a frame. The object is not tracked yet (SIF-Net and the
+joint optimisation are still being built): the overlay shows its ground-truth pose.
 """
 from __future__ import annotations
 
@@ -23,7 +24,7 @@ from vistracker_ros.data.programs import programs_for
 from vistracker_ros.data.scene import sample_scene, split_pool
 from vistracker_ros.evaluation import evaluate, format_table
 from vistracker_ros.objects import CATEGORIES, build_category
-from vistracker_ros.results import FrameResult, Results, save_results
+from vistracker_ros.results import FrameResult, Results, load_results, save_results
 from vistracker_ros.visualization import MeshLayer, draw_meshes
 
 
@@ -53,14 +54,15 @@ def corrupt(gt: Results, seed: int, noise_m: float = 0.02, drift_m_per_s: float 
     return out
 
 
-def _overlay(seq: BehaveSequence, results: Results, model, template, index: int) -> np.ndarray:
+def _overlay(seq: BehaveSequence, results: Results, model, template, index: int, gt: Results) -> np.ndarray:
     frame = seq.frame(index)
     f = results.frames[index]
     params = BodyParams.from_numpy({k: v[None] for k, v in f.body.items()})
     verts = model(params).vertices[0].detach().numpy()
+    obj = f if f.object_rotation is not None else gt.frames[index]
     layers = [
         MeshLayer(verts, model.faces.numpy(), (200, 170, 140)),
-        MeshLayer(template.posed(f.object_rotation, f.object_translation), template.faces, (40, 120, 230)),
+        MeshLayer(template.posed(obj.object_rotation, obj.object_translation), template.faces, (40, 120, 230)),
     ]
     return draw_meshes(frame.image[..., ::-1].copy(), layers, seq.intrinsics)
 
@@ -78,18 +80,32 @@ def run(args: argparse.Namespace) -> int:
     noisy = corrupt(gt, seed=args.seed + 1)
     save_results(gt, args.out / "gt.json")
     save_results(noisy, args.out / "corrupted.json")
-    print("The tracking stages are not built yet: scoring the ground truth against itself and a copy\n"
-          "with 2 cm noise, 10 cm/s depth drift and 5 deg object-rotation noise.\n")
-    metrics = {}
-    for label, pred in (("ground truth", gt), ("corrupted", noisy)):
-        report = evaluate(pred, gt, window_seconds=10.0, body_model=engine.full)
-        print(format_table(report, method=label) + "\n")
+    from vistracker_ros.nodes.graph import run_graph
+
+    window = min(32, max(4, args.frames // 2))
+    print(f"tracking it through the runtime graph (prefit window {window}, stride {window // 4}) ...")
+    summary = run_graph(f"behave:{args.out / 'sequence'}", out=args.out / "results.json", log=lambda *_: None,
+                        parameters={"prefit": {"window": window, "stride": max(1, window // 4), "flush_after": 0.5}})
+    print(summary.text() + "\n")
+    tracked = load_results(args.out / "results.json")
+    metrics = {"runtime": summary.to_dict()}
+    model = engine_model()
+    for label, pred in (("tracked", tracked), ("corrupted", noisy)):
+        report = evaluate(pred, gt, window_seconds=10.0, body_model=model)
+        print(format_table(report, method={"tracked": "tracked (SMPL-T)", "corrupted": "ground truth + 2 cm noise, "
+                                           "10 cm/s drift, 5 deg"}[label]) + "\n")
         metrics[label] = report.metrics
     (args.out / "metrics.json").write_text(json.dumps(metrics, indent=1))
     mid = len(gt.frames) // 2
-    panel = np.concatenate([_overlay(seq, gt, engine.full, template, mid),
-                            _overlay(seq, noisy, engine.full, template, mid)], axis=1)
+    panel = np.concatenate([_overlay(seq, tracked, model, template, mid, gt),
+                            _overlay(seq, gt, model, template, mid, gt)], axis=1)
     cv2.imwrite(str(args.out / "overlay.png"), panel)
-    print(f"wrote {args.out}/sequence (BEHAVE layout), gt.json, corrupted.json, metrics.json and overlay.png "
-          "(left: ground truth, right: corrupted)")
+    print(f"wrote {args.out}/sequence (BEHAVE layout), results.json (tracked), gt.json, corrupted.json, "
+          "metrics.json and overlay.png (left: tracked body, right: ground truth)")
     return 0
+
+
+def engine_model():
+    from vistracker_ros.body import create_body_model
+
+    return create_body_model("anny", "full")
