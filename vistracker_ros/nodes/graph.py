@@ -222,16 +222,16 @@ def run_graph(source: str, out: Path | None = None, record: Path | None = None, 
     sent: dict[int, float] = {}
     names: dict[int, str] = {}
     try:
-        topic = recorder.resolve_topic_name
+        full = [f"{namespace.rstrip('/')}/{name}" if namespace else f"/{name}" for name in STAGES]
+        full = ["/" + f.lstrip("/") for f in full]
 
-        def ready() -> bool:  # every link of the chain matched, not only its ends
-            return ((src is None or src.subscribed()) and recorder.count_subscribers(topic("frame/keypoints")) > 0
-                    and recorder.count_publishers(topic("body/joint_states")) > 0
-                    and recorder.count_subscribers(topic("body/joint_states")) >= 2)
+        def ready() -> bool:  # every stage reports its links up, and the source's topics are heard
+            return (src is None or src.subscribed()) and all(recorder.connected.get(f) for f in full) and \
+                recorder.count_publishers(recorder.resolve_topic_name("body/joint_states")) > 0
 
-        if not spin_until(ready, 60.0) and not stop:
-            raise GraphError("the graph's nodes did not come up within 60 s")
-        spin_until(lambda: False, 0.5)  # discovery completes on the far side a little later
+        if not spin_until(ready, 90.0) and not stop:
+            raise GraphError("the graph's nodes did not come up within 90 s (no 'connected' on /diagnostics from "
+                             + ", ".join(f for f in full if not recorder.connected.get(f)) + ")")
         if kind == "topic":
             log(f"listening on {where}; SIGINT or SIGTERM stops")
             while not stop:

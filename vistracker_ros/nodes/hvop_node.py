@@ -52,6 +52,7 @@ class HvopNode(StageNode):
         self.create_subscription(JointState, "object/visibility", lambda m: self._on("visibility", m), self.input_qos)
         self.create_subscription(JointState, "body/joint_states", lambda m: self._on("body", m), self.input_qos)
         self.pub = self.create_publisher(PoseStamped, "object/pose", 10)
+        self.required_inputs = list(self._topics.values())
         self._arrival: dict[int, tuple[float, str]] = {}
         self._last_input = self.now_s()
         self.create_timer(max(self.flush_after / 4, 0.05), self._flush_if_idle)

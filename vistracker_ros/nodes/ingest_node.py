@@ -63,6 +63,8 @@ class IngestNode(StageNode):
         self.pubs = {name: self.create_publisher(CameraInfo if name == "camera_info" else
                                                  JointState if name == "keypoints" else Image, topic, 10)
                      for name, topic in FRAME_TOPICS.items()}
+        self.required_inputs = [self.topics[n] for n in ("image", "person_mask", "object_mask", "keypoints")]
+        self.required_outputs = [FRAME_TOPICS["keypoints"], FRAME_TOPICS["camera_info"]]
 
     def queue_depth(self) -> int:
         return self.sync.pending() + (self._waiting is not None)

@@ -36,6 +36,7 @@ class MarkersNode(StageNode):
         self.create_subscription(JointState, "body/joint_states", self._on_body, self.input_qos)
         self.create_subscription(PoseStamped, "object/pose", self._on_object, self.input_qos)
         self.pub = self.create_publisher(MarkerArray, "markers", 10)
+        self.required_inputs = ["body/joint_states"]
 
     def _on_object(self, msg: PoseStamped) -> None:
         try:

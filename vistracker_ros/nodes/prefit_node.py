@@ -58,6 +58,7 @@ class PrefitNode(StageNode):
                                  self.input_qos)
         self.pub_joints = self.create_publisher(JointState, "body/joint_states", 10)
         self.pub_root = self.create_publisher(PoseStamped, "body/pose", 10)
+        self.required_inputs, self.required_outputs = ["frame/keypoints", "frame/camera_info"], ["body/joint_states"]
         self.worker = threading.Thread(target=self._work, name="prefit", daemon=True)
         self.worker.start()
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 import threading
 from pathlib import Path
 
+from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -35,6 +36,14 @@ class ResultsRecorder(Node):
         self.create_subscription(JointState, "body/joint_states", self._on_body, RELIABLE)
         self.create_subscription(PoseStamped, "object/pose", self._on_object, RELIABLE)
         self.create_subscription(JointState, "object/visibility", self._on_visibility, RELIABLE)
+        self.connected: dict[str, bool] = {}  # stage node's full name → its last "connected" report
+        self.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, 50)
+
+    def _on_diagnostics(self, msg: DiagnosticArray) -> None:
+        for status in msg.status:
+            values = {kv.key: kv.value for kv in status.values}
+            if "connected" in values:
+                self.connected[status.hardware_id] = values["connected"] == "true"
 
     def _on_body(self, msg: JointState) -> None:
         import time

@@ -24,6 +24,9 @@ class StageNode(Node):
         reliable = self.param("reliable_input", False, "reliable instead of best-effort input QoS")
         self.input_qos = (QoSProfile(depth=self.param("input_depth", 10, "input queue depth"),
                                      reliability=ReliabilityPolicy.RELIABLE) if reliable else qos_profile_sensor_data)
+        # Topics that must be linked before frames can flow (see connected()).
+        self.required_inputs: list[str] = []
+        self.required_outputs: list[str] = []
         # Diagnostics go to the absolute topic: one aggregator for the whole graph.
         self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.create_timer(self.diagnostics_period, self.publish_diagnostics)
@@ -33,6 +36,12 @@ class StageNode(Node):
 
     def queue_depth(self) -> int:
         return 0
+
+    def connected(self) -> bool:
+        """Whether this node's participant has discovered a publisher for every required input
+        and a subscriber for every required output (a replay waits for it, or loses its first frames)."""
+        return (all(self.count_publishers(self.resolve_topic_name(t)) > 0 for t in self.required_inputs)
+                and all(self.count_subscribers(self.resolve_topic_name(t)) > 0 for t in self.required_outputs))
 
     def reject(self, topic: str, stamp_ns: int | None, reason: str) -> None:
         """A bad or unusable input: counted, logged, and the node goes on."""
@@ -45,6 +54,7 @@ class StageNode(Node):
         level = DiagnosticStatus.WARN if new_drops else DiagnosticStatus.OK
         message = f"{new_drops} frames dropped since the last report" if new_drops else "ok"
         values = [KeyValue(key=k, value=v) for k, v in self.stats.values(self.queue_depth()).items()]
+        values.append(KeyValue(key="connected", value=str(self.connected()).lower()))
         status = DiagnosticStatus(level=level, name=f"vistracker/{self.get_name()}", message=message,
                                   hardware_id=self.get_fully_qualified_name(), values=values)
         msg = DiagnosticArray(status=[status])
