@@ -32,11 +32,12 @@ def _user_errors() -> tuple[type[Exception], ...]:
     from vistracker_ros.evaluation import EvaluationError
     from vistracker_ros.nodes.bags import BagError
     from vistracker_ros.nodes.graph import GraphError
+    from vistracker_ros.nodes.stage import ParameterError
     from vistracker_ros.objects import ObjectTemplateError
     from vistracker_ros.results import ResultsError
 
     return (BodyModelError, ConfigError, EvaluationError, ObjectTemplateError, ResultsError, SequenceError,
-            RenderError, FileNotFoundError, BagError, GraphError)
+            RenderError, FileNotFoundError, BagError, GraphError, ParameterError)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -202,7 +202,7 @@ def run_graph(source: str, out: Path | None = None, record: Path | None = None, 
         children = [_spawn(name, namespace, params[name]) for name in STAGES]
     else:
         stages = [create_stage(name, ctx, namespace, params[name]) for name in STAGES]
-    recorder = ResultsRecorder(context=ctx, namespace=namespace)
+    recorder = ResultsRecorder(keep=out is not None or kind != "topic", context=ctx, namespace=namespace)
     bag = BagRecorder(record, context=ctx, namespace=namespace) if record else None
     src = SourceNode(clock=kind == "bag", context=ctx, namespace=namespace) if kind != "topic" else None
     executor = SingleThreadedExecutor(context=ctx)
@@ -210,9 +210,9 @@ def run_graph(source: str, out: Path | None = None, record: Path | None = None, 
         if node is not None:
             executor.add_node(node)
 
-    def spin_until(condition, timeout: float) -> bool:
+    def spin_until(condition, timeout: float, stoppable: bool = True) -> bool:
         end = time.monotonic() + timeout
-        while time.monotonic() < end and not stop:
+        while time.monotonic() < end and not (stoppable and stop):
             if condition():
                 return True
             executor.spin_once(timeout_sec=0.01)
@@ -249,7 +249,7 @@ def run_graph(source: str, out: Path | None = None, record: Path | None = None, 
                 if rate > 0:
                     spin_until(lambda: time.perf_counter() - t_start >= (stamp - first) * 1e-9 / rate, 3600)
                 else:
-                    spin_until(lambda: len(sent) - len(recorder.bodies) < max_in_flight, 3600)
+                    spin_until(lambda: len(sent) - recorder.count < max_in_flight, 3600)
                 if summary.image_size is None:
                     img = next((m for t, _, m in frame[1] if t == "camera/image_raw"), None)
                     if img is not None and not isinstance(img, bytes):
@@ -259,11 +259,11 @@ def run_graph(source: str, out: Path | None = None, record: Path | None = None, 
                 names[stamp] = frame_name(stamp * 1e-9)
                 executor.spin_once(timeout_sec=0)
             # Drain: every frame out, or no new output for drain_timeout seconds.
-            last = (len(recorder.bodies), time.monotonic())
-            while not stop and len(recorder.bodies) < len(sent):
+            last = (recorder.count, time.monotonic())
+            while not stop and recorder.count < len(sent):
                 executor.spin_once(timeout_sec=0.05)
-                if len(recorder.bodies) != last[0]:
-                    last = (len(recorder.bodies), time.monotonic())
+                if recorder.count != last[0]:
+                    last = (recorder.count, time.monotonic())
                 elif time.monotonic() - last[1] > drain_timeout:
                     break
     finally:
@@ -271,7 +271,7 @@ def run_graph(source: str, out: Path | None = None, record: Path | None = None, 
             child.send_signal(signal.SIGINT)
         for node in stages:
             _flush(node)
-        spin_until(lambda: False, 1.0 if (children or kind == "topic") else 0.2)
+        spin_until(lambda: False, 1.0 if (children or kind == "topic") else 0.2, stoppable=False)
         for child in children:
             try:
                 child.wait(timeout=30)
@@ -279,8 +279,8 @@ def run_graph(source: str, out: Path | None = None, record: Path | None = None, 
                 child.kill()
         if kind == "topic":
             names = {s: f"t{s * 1e-9:08.3f}" for s in recorder.bodies}
-        summary.frames_in = len(sent) if kind != "topic" else len(recorder.bodies)
-        summary.frames_out = len(recorder.bodies)
+        summary.frames_in = len(sent) if kind != "topic" else recorder.count
+        summary.frames_out = recorder.count
         summary.stages = {node.get_name(): node.stats.values(node.queue_depth()) for node in stages}
         arrivals = [recorder.arrival[s] for s in recorder.bodies]
         if sent and arrivals:

@@ -25,10 +25,15 @@ RELIABLE = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
 
 
 class ResultsRecorder(Node):
-    """Collects body and object outputs by stamp; ``results()`` gives them in the results format."""
+    """Collects body and object outputs by stamp; ``results()`` gives them in the results format.
 
-    def __init__(self, **kwargs) -> None:
+    ``keep=False`` (no --out on an endless stream) keeps only the latest ``window`` outputs,
+    for the latency figures, so memory stays bounded; ``count`` counts them all.
+    """
+
+    def __init__(self, keep: bool = True, window: int = 2000, **kwargs) -> None:
         super().__init__("results_recorder", **kwargs)
+        self.keep, self.window, self.count = keep, window, 0
         self.bodies: dict[int, dict] = {}
         self.objects: dict[int, tuple] = {}
         self.visibility: dict[int, float] = {}
@@ -51,6 +56,11 @@ class ResultsRecorder(Node):
         stamp = stamp_ns(msg.header)
         self.bodies[stamp] = body_from_msg(msg, MAIN_JOINTS)
         self.arrival[stamp] = time.perf_counter()
+        self.count += 1
+        if not self.keep:
+            for store in (self.bodies, self.arrival, self.objects, self.visibility):
+                while len(store) > self.window:
+                    store.pop(next(iter(store)))
 
     def _on_object(self, msg: PoseStamped) -> None:
         self.objects[stamp_ns(msg.header)] = object_pose_from_msg(msg)

@@ -11,7 +11,11 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 
 from vistracker_ros.runtime import StageStats
 
-__all__ = ["StageNode"]
+__all__ = ["ParameterError", "StageNode"]
+
+
+class ParameterError(ValueError):
+    """A node parameter of the wrong type; the text names the node and the parameter."""
 
 
 class StageNode(Node):
@@ -32,7 +36,15 @@ class StageNode(Node):
         self.create_timer(self.diagnostics_period, self.publish_diagnostics)
 
     def param(self, name: str, default: Any, description: str) -> Any:
-        return self.declare_parameter(name, default, ParameterDescriptor(description=description)).value
+        """Declares a parameter; an integer given for a float one is taken as that float."""
+        value = self.declare_parameter(name, default, ParameterDescriptor(description=description,
+                                                                          dynamic_typing=True)).value
+        if isinstance(default, float) and isinstance(value, int) and not isinstance(value, bool):
+            value = float(value)
+        if type(value) is not type(default):
+            raise ParameterError(f"node {self.get_name()}: parameter {name} = {value!r} is not a "
+                                 f"{type(default).__name__} ({description})")
+        return value
 
     def queue_depth(self) -> int:
         return 0

@@ -32,7 +32,19 @@ def _work(args: tuple[str, str, str, int | None]) -> dict:
     if done.exists():
         return json.loads(done.read_text())
     seq = BehaveSequence(Path(seq_dir))
-    results, info = run_prefit(seq, method, frames)
+    base, _, smooth = method.partition("+")
+    unsmoothed = out.parent.parent / base / out.name
+    if smooth and (unsmoothed / "metrics.json").exists():
+        # SmoothNet over the base method's finished results: the same numbers as refitting, without the refit.
+        from vistracker_ros.prefit.run import smooth_results
+        from vistracker_ros.results import load_results
+
+        t0 = time.perf_counter()
+        results = smooth_results(load_results(unsmoothed / "results.json"))
+        before = json.loads((unsmoothed / "metrics.json").read_text())
+        info = {"seconds": before.get("seconds", 0.0) + time.perf_counter() - t0, "frames": before.get("frames", 0)}
+    else:
+        results, info = run_prefit(seq, method, frames)
     save_results(results, out / "results.json")
     report = evaluate(results, seq.ground_truth())
     doc = {k: report.metrics[k] for k in KEYS} | {k: v for k, v in info.items() if isinstance(v, (int, float))}

@@ -5,7 +5,7 @@ import time
 
 from vistracker_ros.results import FrameResult, Results
 
-__all__ = ["METHODS", "run_prefit"]
+__all__ = ["METHODS", "run_prefit", "smooth_results"]
 
 # smplt: Eq. 1 over the whole sequence; windowed: the same over overlapping windows, as
 # online; fixed-depth: CHORE's per-frame baseline. "+smooth" adds SmoothNet to the first two.
@@ -51,3 +51,19 @@ def run_prefit(seq, method: str = "smplt", frames: int | None = None, init: str 
         stamp = stamps.get(name, int(round(float(name[1:]) * 1e9)))
         results.frames.append(FrameResult(name=name, stamp_ns=stamp, body={k: arrays[k][i] for k in arrays}))
     return results, info
+
+
+def smooth_results(results: Results) -> Results:
+    """The same results with SmoothNet (the shipped body weights) over their bodies."""
+    from vistracker_ros.body import BodyParams
+    from vistracker_ros.smoothnet import SMOOTHNET_BODY_PATH, load_smoothnet, smooth_body
+
+    params = smooth_body(load_smoothnet(SMOOTHNET_BODY_PATH), BodyParams.from_numpy(results.stacked_body()))
+    arrays = params.numpy()
+    out = Results(body_model=results.body_model, object_category=results.object_category,
+                  object_template=results.object_template, fps=results.fps)
+    for i, f in enumerate(results.frames):
+        out.frames.append(FrameResult(name=f.name, stamp_ns=f.stamp_ns, body={k: arrays[k][i] for k in arrays},
+                                      object_rotation=f.object_rotation, object_translation=f.object_translation,
+                                      object_visibility=f.object_visibility))
+    return out
