@@ -83,13 +83,6 @@ class _StopFlag:
         return self.event.is_set()
 
 
-def _flush(node) -> None:
-    if hasattr(node, "drain"):
-        node.drain()
-    elif hasattr(node, "window") and hasattr(node.window, "flush"):  # the HVOP node's sliding window
-        node._publish(node.window.flush())
-
-
 def run_node(name: str, namespace: str = "", parameters: dict | None = None, ros_args: list[str] | None = None) -> int:
     """One stage alone in this process (``vistracker node NAME``), until SIGINT or SIGTERM."""
     import rclpy
@@ -106,7 +99,7 @@ def run_node(name: str, namespace: str = "", parameters: dict | None = None, ros
     try:
         while not stop:
             executor.spin_once(timeout_sec=0.1)
-        _flush(node)
+        node.finish()
         end = time.monotonic() + 0.5  # let the last publications leave
         while time.monotonic() < end:
             executor.spin_once(timeout_sec=0.05)
@@ -185,10 +178,11 @@ def run_graph(source: str, out: Path | None = None, record: Path | None = None, 
             params["markers"]["object"] = seq.object_template or seq.object_category
     if kind == "topic":
         params["ingest"]["image"] = where
-    else:  # a replay must not lose frames to best-effort delivery
+    else:  # a replay must not lose frames to best-effort delivery, nor flush on a pause
         for name in STAGES:
             params[name]["reliable_input"] = (parameters or {}).get(name, {}).get("reliable_input", True)
             params[name].setdefault("input_depth", 100)
+        params["prefit"]["flush_after"] = 1e9
     if max_in_flight is None:
         max_in_flight = int(params["prefit"].get("window", 64)) + 2 * int(params["prefit"].get("stride", 16)) + 8
 
@@ -222,16 +216,15 @@ def run_graph(source: str, out: Path | None = None, record: Path | None = None, 
     sent: dict[int, float] = {}
     names: dict[int, str] = {}
     try:
-        full = [f"{namespace.rstrip('/')}/{name}" if namespace else f"/{name}" for name in STAGES]
-        full = ["/" + f.lstrip("/") for f in full]
+        full = ["/" + f"{namespace.strip('/')}/{name}".lstrip("/") for name in STAGES]  # the stages' full names
 
         def ready() -> bool:  # every stage reports its links up, and the source's topics are heard
-            return (src is None or src.subscribed()) and all(recorder.connected.get(f) for f in full) and \
+            return (src is None or src.subscribed()) and all(recorder.connected(f) for f in full) and \
                 recorder.count_publishers(recorder.resolve_topic_name("body/joint_states")) > 0
 
         if not spin_until(ready, 90.0) and not stop:
             raise GraphError("the graph's nodes did not come up within 90 s (no 'connected' on /diagnostics from "
-                             + ", ".join(f for f in full if not recorder.connected.get(f)) + ")")
+                             + ", ".join(f for f in full if not recorder.connected(f)) + ")")
         if kind == "topic":
             log(f"listening on {where}; SIGINT or SIGTERM stops")
             while not stop:
@@ -258,20 +251,44 @@ def run_graph(source: str, out: Path | None = None, record: Path | None = None, 
                 sent[stamp] = time.perf_counter()
                 names[stamp] = frame_name(stamp * 1e-9)
                 executor.spin_once(timeout_sec=0)
-            # Drain: every frame out, or no new output for drain_timeout seconds.
-            last = (recorder.count, time.monotonic())
-            while not stop and recorder.count < len(sent):
-                executor.spin_once(timeout_sec=0.05)
-                if recorder.count != last[0]:
-                    last = (recorder.count, time.monotonic())
-                elif time.monotonic() - last[1] > drain_timeout:
-                    break
+            # End of stream. Once every frame has reached the prefit (the stages' /diagnostics say so),
+            # the stages finish: they fit what they still hold and publish it. Flushing at the end of
+            # the stream, not after an idle time, keeps a replay's results independent of timing.
+            last_sent = time.perf_counter()
+            ingest, prefit = full[0], full[1]
+
+            settled: list[tuple[float, str]] = []  # the ingest's reports after the last frame: (when, processed)
+
+            def delivered() -> bool:
+                """The ingest got every image and forwarded all it will (two reports agree), the prefit got those."""
+                got, fwd = recorder.stage_values.get(ingest, {}), recorder.stage_values.get(prefit, {})
+                heard = recorder.stage_heard.get(ingest, 0.0)
+                if heard > last_sent + 0.5 and (not settled or settled[-1][0] != heard):
+                    settled.append((heard, got.get("processed", "")))
+                return (len(settled) >= 2 and settled[-1][1] == settled[-2][1]
+                        and int(got.get("received", -1)) >= len(sent)
+                        and recorder.stage_heard.get(prefit, 0.0) > heard - 1.0
+                        and int(fwd.get("received", -1)) >= int(settled[-1][1]))
+
+            spin_until(lambda: recorder.count >= len(sent) or delivered(), drain_timeout)
     finally:
         for child in children:
             child.send_signal(signal.SIGINT)
         for node in stages:
-            _flush(node)
-        spin_until(lambda: False, 1.0 if (children or kind == "topic") else 0.2, stoppable=False)
+            node.finish()
+        # The flushed frames come out after the stages' last fit: wait until every frame is out, or
+        # the children have exited and the outputs have gone quiet.
+        t_finish = time.perf_counter()
+
+        def flushed() -> bool:
+            if kind != "topic" and recorder.count >= len(sent):
+                return True
+            if stages:  # in this process the prefit's own count says how many bodies are on their way
+                return recorder.count >= stages[STAGES.index("prefit")].stats.processed
+            last = max([t_finish, *recorder.arrival.values()])
+            return all(c.poll() is not None for c in children) and time.perf_counter() - last > 2.0
+
+        spin_until(flushed, drain_timeout, stoppable=False)
         for child in children:
             try:
                 child.wait(timeout=30)
@@ -281,7 +298,7 @@ def run_graph(source: str, out: Path | None = None, record: Path | None = None, 
             names = {s: f"t{s * 1e-9:08.3f}" for s in recorder.bodies}
         summary.frames_in = len(sent) if kind != "topic" else recorder.count
         summary.frames_out = recorder.count
-        summary.stages = {node.get_name(): node.stats.values(node.queue_depth()) for node in stages}
+        summary.stages = {name: recorder.stage_values.get(f, {}) for name, f in zip(STAGES, full)}
         arrivals = [recorder.arrival[s] for s in recorder.bodies]
         if sent and arrivals:
             summary.seconds = max(arrivals) - min(sent.values())

@@ -6,14 +6,13 @@ Subscribes (relative names, so a namespace moves them):
   ``object/visibility``   sensor_msgs/JointState, the object's visibility
 Publishes ``object/pose`` (PoseStamped) with each input's stamp and frame_id, ``lag``
 frames after it arrived; after ``flush_after`` seconds without input the rest follows.
+Run it alone with ``vistracker node hvop``.
 """
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 
 import numpy as np
-import rclpy
 from geometry_msgs.msg import PoseStamped
 from scipy.spatial.transform import Rotation
 from sensor_msgs.msg import JointState
@@ -27,7 +26,7 @@ from vistracker_ros.nodes.stage import StageNode
 from vistracker_ros.runtime import ApproximateSync, Group
 from vistracker_ros.smoothnet import load_smoothnet
 
-__all__ = ["HvopNode", "main"]
+__all__ = ["HvopNode"]
 
 
 class HvopNode(StageNode):
@@ -51,7 +50,7 @@ class HvopNode(StageNode):
         self.create_subscription(PoseStamped, "object/pose_raw", lambda m: self._on("object", m), self.input_qos)
         self.create_subscription(JointState, "object/visibility", lambda m: self._on("visibility", m), self.input_qos)
         self.create_subscription(JointState, "body/joint_states", lambda m: self._on("body", m), self.input_qos)
-        self.pub = self.create_publisher(PoseStamped, "object/pose", 10)
+        self.pub = self.create_publisher(PoseStamped, "object/pose", self.output_qos)
         self.required_inputs = list(self._topics.values())
         self._arrival: dict[int, tuple[float, str]] = {}
         self._last_input = self.now_s()
@@ -94,16 +93,6 @@ class HvopNode(StageNode):
         if self.window.pending and self.now_s() - self._last_input > self.flush_after:
             self._publish(self.window.flush())
 
+    def finish(self) -> None:
+        self._publish(self.window.flush())
 
-def main(args: list[str] | None = None) -> int:
-    rclpy.init(args=args if args is not None else sys.argv)
-    node = HvopNode()
-    try:
-        rclpy.spin(node)
-    except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
-        pass
-    finally:
-        node._publish(node.window.flush())
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return 0

@@ -61,7 +61,8 @@ class IngestNode(StageNode):
                                      self.input_qos)
         self.create_subscription(CameraInfo, self.topics["camera_info"], self._on_info, self.input_qos)
         self.pubs = {name: self.create_publisher(CameraInfo if name == "camera_info" else
-                                                 JointState if name == "keypoints" else Image, topic, 10)
+                                                 JointState if name == "keypoints" else Image, topic,
+                                                 self.output_qos)
                      for name, topic in FRAME_TOPICS.items()}
         self.required_inputs = [self.topics[n] for n in ("image", "person_mask", "object_mask", "keypoints")]
         self.required_outputs = [FRAME_TOPICS["keypoints"], FRAME_TOPICS["camera_info"]]

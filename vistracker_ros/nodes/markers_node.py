@@ -35,7 +35,7 @@ class MarkersNode(StageNode):
         self.object_pose: dict[int, tuple[np.ndarray, np.ndarray]] = {}
         self.create_subscription(JointState, "body/joint_states", self._on_body, self.input_qos)
         self.create_subscription(PoseStamped, "object/pose", self._on_object, self.input_qos)
-        self.pub = self.create_publisher(MarkerArray, "markers", 10)
+        self.pub = self.create_publisher(MarkerArray, "markers", self.output_qos)
         self.required_inputs = ["body/joint_states"]
 
     def _on_object(self, msg: PoseStamped) -> None:

@@ -56,8 +56,8 @@ class PrefitNode(StageNode):
         self.create_subscription(JointState, "frame/keypoints", lambda m: self._on("keypoints", m), self.input_qos)
         self.create_subscription(CameraInfo, "frame/camera_info", lambda m: self._on("camera_info", m),
                                  self.input_qos)
-        self.pub_joints = self.create_publisher(JointState, "body/joint_states", 10)
-        self.pub_root = self.create_publisher(PoseStamped, "body/pose", 10)
+        self.pub_joints = self.create_publisher(JointState, "body/joint_states", self.output_qos)
+        self.pub_root = self.create_publisher(PoseStamped, "body/pose", self.output_qos)
         self.required_inputs, self.required_outputs = ["frame/keypoints", "frame/camera_info"], ["body/joint_states"]
         self.worker = threading.Thread(target=self._work, name="prefit", daemon=True)
         self.worker.start()
@@ -128,7 +128,7 @@ class PrefitNode(StageNode):
             self.stats.processed += 1
             self.stats.latencies.append(self.now_s() - arrival)
 
-    def drain(self, timeout: float = 600.0) -> None:
+    def finish(self, timeout: float = 600.0) -> None:
         """Process everything queued, then flush (end of stream), from the caller's thread."""
         end = self.now_s() + timeout
         while self.now_s() < end:

@@ -41,14 +41,20 @@ class ResultsRecorder(Node):
         self.create_subscription(JointState, "body/joint_states", self._on_body, RELIABLE)
         self.create_subscription(PoseStamped, "object/pose", self._on_object, RELIABLE)
         self.create_subscription(JointState, "object/visibility", self._on_visibility, RELIABLE)
-        self.connected: dict[str, bool] = {}  # stage node's full name → its last "connected" report
+        # Each stage's last /diagnostics values and when they came (perf_counter s), by its full name.
+        self.stage_values: dict[str, dict[str, str]] = {}
+        self.stage_heard: dict[str, float] = {}
         self.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, 50)
 
     def _on_diagnostics(self, msg: DiagnosticArray) -> None:
+        import time
+
         for status in msg.status:
-            values = {kv.key: kv.value for kv in status.values}
-            if "connected" in values:
-                self.connected[status.hardware_id] = values["connected"] == "true"
+            self.stage_values[status.hardware_id] = {kv.key: kv.value for kv in status.values}
+            self.stage_heard[status.hardware_id] = time.perf_counter()
+
+    def connected(self, node: str) -> bool:
+        return self.stage_values.get(node, {}).get("connected") == "true"
 
     def _on_body(self, msg: JointState) -> None:
         import time

@@ -22,10 +22,10 @@ __all__ = ["CAMERA_TOPICS", "SourceNode", "bag_frames", "sequence_frames", "sequ
 CAMERA_TOPICS = ("camera/image_raw", "camera/camera_info", "camera/person_mask", "camera/object_mask",
                  "camera/keypoints")
 
-Frame = tuple[int, list[tuple[str, type, object]]]
+SourceFrame = tuple[int, list[tuple[str, type, object]]]
 
 
-def sequence_frames(seq, frame_id: str = "camera", frames: int | None = None) -> Iterator[Frame]:
+def sequence_frames(seq, frame_id: str = "camera", frames: int | None = None) -> Iterator[SourceFrame]:
     """The frames of a BehaveSequence as messages, each stamped with its frame time."""
     from sensor_msgs.msg import CameraInfo, Image, JointState
 
@@ -40,9 +40,9 @@ def sequence_frames(seq, frame_id: str = "camera", frames: int | None = None) ->
         ]
 
 
-def bag_frames(path: str | Path, image_topic: str = "/camera/image_raw") -> Iterator[Frame]:
+def bag_frames(path: str | Path, image_topic: str = "/camera/image_raw") -> Iterator[SourceFrame]:
     """A bag's messages grouped into frames: each image with what follows it up to the next image."""
-    current: Frame | None = None
+    current: SourceFrame | None = None
     for topic, msgtype, stamp, data in read_bag(path):
         relative = topic.lstrip("/")
         if topic == image_topic:
@@ -81,7 +81,7 @@ class SourceNode(Node):
         self._pubs = {t: self.create_publisher(c, t, self._qos) for t, c in zip(CAMERA_TOPICS, kinds)}
         self._clock = self.create_publisher(Clock, "/clock", 10) if clock else None
 
-    def publish_frame(self, frame: Frame) -> None:
+    def publish_frame(self, frame: SourceFrame) -> None:
         stamp, messages = frame
         if self._clock is not None:
             self._clock.publish(Clock(clock=header(stamp, "").stamp))

@@ -28,6 +28,9 @@ class StageNode(Node):
         reliable = self.param("reliable_input", False, "reliable instead of best-effort input QoS")
         self.input_qos = (QoSProfile(depth=self.param("input_depth", 10, "input queue depth"),
                                      reliability=ReliabilityPolicy.RELIABLE) if reliable else qos_profile_sensor_data)
+        # Reliable outputs with room for a whole window published at once (a prefit flush).
+        self.output_qos = QoSProfile(depth=self.param("output_depth", 100, "output queue depth"),
+                                     reliability=ReliabilityPolicy.RELIABLE)
         # Topics that must be linked before frames can flow (see connected()).
         self.required_inputs: list[str] = []
         self.required_outputs: list[str] = []
@@ -48,6 +51,9 @@ class StageNode(Node):
 
     def queue_depth(self) -> int:
         return 0
+
+    def finish(self) -> None:
+        """End of stream: process what is queued and publish what the stage still holds."""
 
     def connected(self) -> bool:
         """Whether this node's participant has discovered a publisher for every required input
