@@ -65,6 +65,7 @@ def replays(generated, tmp_path_factory):
         listener = _Listener(f"/{name}")
         try:
             summary = run_graph(source, out=tmp / f"{name}.json", processes=processes, namespace=f"/{name}",
+                                record=tmp / f"{name}.mcap" if name == "folder" else None,
                                 parameters=SMALL, drain_timeout=10.0, log=lambda *_: None)
         finally:
             listener.close()
@@ -104,3 +105,19 @@ def test_results_score_against_the_ground_truth(replays, tmp_path):
                  str(tmp_path / "m.json")]) == 0
     text = json.dumps(json.loads((tmp_path / "m.json").read_text()))
     assert "smpl" in text.lower() or "human" in text.lower()
+
+
+def test_record_writes_the_outputs_to_an_mcap_bag(replays):
+    from rclpy.serialization import deserialize_message
+
+    from vistracker_ros.nodes.bags import read_bag
+
+    _, out, _, tmp = replays
+    files = list((tmp / "folder.mcap").glob("*.mcap"))
+    assert len(files) == 1 and files[0].read_bytes()[:8] == b"\x89MCAP0\r\n"
+    bodies = [(t, d) for t, _, _, d in read_bag(tmp / "folder.mcap") if t == "/folder/body/joint_states"]
+    stamps = [f.stamp_ns for f in out["folder"][0].frames]
+    decoded = [deserialize_message(d, JointState) for _, d in bodies]
+    assert [m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for m in decoded] == stamps
+    topics = {t for t, _, _, _ in read_bag(tmp / "folder.mcap")}
+    assert {"/folder/body/pose", "/folder/markers", "/diagnostics"} <= topics

@@ -281,6 +281,9 @@ def run_graph(source: str, out: Path | None = None, record: Path | None = None, 
         t_finish = time.perf_counter()
 
         def flushed() -> bool:
+            if bag is not None and bag.per_topic.get(recorder.resolve_topic_name("body/joint_states"), 0) \
+                    < recorder.count:
+                return False  # the bag has not written what the results have
             if kind != "topic" and recorder.count >= len(sent):
                 return True
             if stages:  # in this process the prefit's own count says how many bodies are on their way

@@ -98,6 +98,7 @@ class BagRecorder(Node):
         self.writer = BagWriter(path)
         self.lock = threading.Lock()
         self.count = 0
+        self.per_topic: dict[str, int] = {}
         for topic, msgtype in OUTPUT_TOPICS:
             name = self.resolve_topic_name(topic)
             self.create_subscription(message_class(msgtype), topic,
@@ -107,6 +108,7 @@ class BagRecorder(Node):
         with self.lock:
             self.writer.write(topic, data, self.get_clock().now().nanoseconds, msgtype)
             self.count += 1
+            self.per_topic[topic] = self.per_topic.get(topic, 0) + 1
 
     def close(self) -> None:
         with self.lock:

@@ -79,9 +79,10 @@ def _body_batch(pairs, window: int, batch: int, rng: np.random.Generator):
     for _ in range(batch):
         pred_six, pred_t, gt_six, gt_t = pairs[rng.integers(len(pairs))]
         s = int(rng.integers(0, len(pred_six) - window + 1))
-        off = pred_t[s:s + 1]  # translation relative to the window's first (predicted) frame
-        xs.append(np.concatenate([pred_six[s:s + window], pred_t[s:s + window] - off], 1).T)
-        ys.append(np.concatenate([gt_six[s:s + window], gt_t[s:s + window] - off], 1).T)
+        # Translation relative to each track's own first frame of the window, as smooth_sequence
+        # applies it: the net smooths the motion; an offset it cannot see stays out of its target.
+        xs.append(np.concatenate([pred_six[s:s + window], pred_t[s:s + window] - pred_t[s:s + 1]], 1).T)
+        ys.append(np.concatenate([gt_six[s:s + window], gt_t[s:s + window] - gt_t[s:s + 1]], 1).T)
     x = torch.tensor(np.concatenate(xs), dtype=torch.float32)
     y = torch.tensor(np.concatenate(ys), dtype=torch.float32)
     return x, y
