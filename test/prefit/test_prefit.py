@@ -150,3 +150,21 @@ def test_windowed_fit_matches_the_batch_fit(walking, anny_fitting):
     steps = online.transl.diff(dim=0).norm(dim=1).numpy()
     seams = np.arange(8 - 1, len(kp) - 1, 8)  # between the last frame of one publication and the next
     assert steps[seams].max() <= 2 * np.median(steps)
+
+
+def test_ground_plane_is_found_among_feet_with_wrong_depths():
+    from vistracker_ros.prefit.ground import fit_ground_plane
+
+    rng = np.random.default_rng(0)
+    normal = np.array([0.0, -np.cos(0.4), -np.sin(0.4)])  # a camera pitched down by 23 degrees
+    offset = -1.2
+    t = 200
+    on_floor = rng.uniform([-1.5, 0, 2.0], [1.5, 0, 6.0], (t, 3))
+    on_floor -= (on_floor @ normal - offset)[:, None] * normal  # project onto the plane
+    feet = np.repeat(on_floor[:, None], 6, axis=1) + normal * rng.uniform(0.0, 0.25, (t, 6, 1))
+    feet[:, 0] = on_floor  # one foot point per frame on the floor, the others above it
+    wrong = rng.random(t) < 0.3  # these frames' depths are off by 10-20 %: along their rays
+    feet[wrong] *= rng.uniform(1.1, 1.2, (wrong.sum(), 1, 1))
+    n, c, inliers = fit_ground_plane(feet)
+    assert np.degrees(np.arccos(n @ normal)) < 1.0 and abs(c - offset) < 0.01
+    assert inliers[~wrong].mean() > 0.95 and inliers[wrong].mean() < 0.2

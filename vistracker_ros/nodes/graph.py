@@ -159,167 +159,203 @@ def run_graph(source: str, out: Path | None = None, record: Path | None = None, 
     takes frames, with at most ``max_in_flight`` frames between the source and the outputs).
     ``parameters``: per-node overrides on top of the configuration file.
     """
-    import rclpy
-    from rclpy.context import Context
-    from rclpy.executors import SingleThreadedExecutor
-    from rclpy.signals import SignalHandlerOptions
+    run = _GraphRun(source, out, record, processes, namespace, parameters, drain_timeout, log)
+    try:
+        run.wait_until_connected()
+        if run.kind == "topic":
+            log(f"listening on {run.where}; SIGINT or SIGTERM stops")
+            run.listen()
+        else:
+            run.replay(rate, frames, max_in_flight)
+    finally:
+        run.finish()
+        summary = run.summarise()
+        run.close()
+    return summary
 
-    from vistracker_ros.nodes.recorder import BagRecorder, ResultsRecorder
-    from vistracker_ros.nodes.sources import SourceNode, bag_frames, sequence_frames
 
-    kind, where = _parse_source(source)
-    params = {name: node_parameters(name, overrides=(parameters or {}).get(name)) for name in STAGES}
-    seq = None
-    if kind == "behave":
-        from vistracker_ros.data.behave import BehaveSequence
+class _GraphRun:
+    """One run: the stages (here or in child processes), the source, the recorders and their executor."""
 
-        seq = BehaveSequence(where)
-        if seq.object_category and not params["markers"].get("object"):
-            params["markers"]["object"] = seq.object_template or seq.object_category
-    if kind == "topic":
-        params["ingest"]["image"] = where
-    else:  # a replay must not lose frames to best-effort delivery, nor flush on a pause
-        for name in STAGES:
-            params[name]["reliable_input"] = (parameters or {}).get(name, {}).get("reliable_input", True)
-            params[name].setdefault("input_depth", 100)
-        params["prefit"]["flush_after"] = 1e9
-    if max_in_flight is None:
-        max_in_flight = int(params["prefit"].get("window", 64)) + 2 * int(params["prefit"].get("stride", 16)) + 8
+    def __init__(self, source: str, out: Path | None, record: Path | None, processes: bool, namespace: str,
+                 parameters: dict[str, dict] | None, drain_timeout: float, log) -> None:
+        import rclpy
+        from rclpy.context import Context
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.signals import SignalHandlerOptions
 
-    configure_dds()
-    ctx = Context()
-    rclpy.init(context=ctx, signal_handler_options=SignalHandlerOptions.NO)
-    stop = _StopFlag()
-    children: list[subprocess.Popen] = []
-    stages = []
-    if processes:
-        children = [_spawn(name, namespace, params[name]) for name in STAGES]
-    else:
-        stages = [create_stage(name, ctx, namespace, params[name]) for name in STAGES]
-    recorder = ResultsRecorder(keep=out is not None or kind != "topic", context=ctx, namespace=namespace)
-    bag = BagRecorder(record, context=ctx, namespace=namespace) if record else None
-    src = SourceNode(clock=kind == "bag", context=ctx, namespace=namespace) if kind != "topic" else None
-    executor = SingleThreadedExecutor(context=ctx)
-    for node in (*stages, recorder, bag, src):
-        if node is not None:
-            executor.add_node(node)
+        from vistracker_ros.nodes.recorder import BagRecorder, ResultsRecorder
+        from vistracker_ros.nodes.sources import SourceNode
 
-    def spin_until(condition, timeout: float, stoppable: bool = True) -> bool:
+        self.kind, self.where = _parse_source(source)
+        self.out, self.record, self.drain_timeout, self.log = out, record, drain_timeout, log
+        self.params = self._parameters(parameters or {})
+        self.summary = RunSummary(source=source, processes=processes)
+        self.sent: dict[int, float] = {}   # stamp → when the source published it (perf_counter s)
+        self.names: dict[int, str] = {}    # stamp → frame name
+        # The stages' full names, as their /diagnostics report them.
+        self.full = {name: "/" + f"{namespace.strip('/')}/{name}".lstrip("/") for name in STAGES}
+
+        configure_dds()
+        self.ctx = Context()
+        rclpy.init(context=self.ctx, signal_handler_options=SignalHandlerOptions.NO)
+        self.stop = _StopFlag()
+        self.children = [_spawn(n, namespace, self.params[n]) for n in STAGES] if processes else []
+        self.stages = {} if processes else {n: create_stage(n, self.ctx, namespace, self.params[n]) for n in STAGES}
+        keep = out is not None or self.kind != "topic"
+        self.recorder = ResultsRecorder(keep=keep, context=self.ctx, namespace=namespace)
+        self.bag = BagRecorder(record, context=self.ctx, namespace=namespace) if record else None
+        self.src = (SourceNode(clock=self.kind == "bag", context=self.ctx, namespace=namespace)
+                    if self.kind != "topic" else None)
+        self.executor = SingleThreadedExecutor(context=self.ctx)
+        for node in self._nodes():
+            self.executor.add_node(node)
+
+    def _parameters(self, overrides: dict[str, dict]) -> dict[str, dict]:
+        params = {name: node_parameters(name, overrides=overrides.get(name)) for name in STAGES}
+        self.seq = None
+        if self.kind == "behave":
+            from vistracker_ros.data.behave import BehaveSequence
+
+            self.seq = BehaveSequence(self.where)
+            if self.seq.object_category and not params["markers"].get("object"):
+                params["markers"]["object"] = self.seq.object_template or self.seq.object_category
+        if self.kind == "topic":
+            params["ingest"]["image"] = self.where
+        else:  # a replay must not lose frames to best-effort delivery, nor flush on a pause
+            for name in STAGES:
+                params[name]["reliable_input"] = overrides.get(name, {}).get("reliable_input", True)
+                params[name].setdefault("input_depth", 100)
+            params["prefit"]["flush_after"] = 1e9
+        return params
+
+    def _nodes(self) -> list:
+        return [n for n in (*self.stages.values(), self.recorder, self.bag, self.src) if n is not None]
+
+    def spin_until(self, condition, timeout: float, stoppable: bool = True) -> bool:
         end = time.monotonic() + timeout
-        while time.monotonic() < end and not (stoppable and stop):
+        while time.monotonic() < end and not (stoppable and self.stop):
             if condition():
                 return True
-            executor.spin_once(timeout_sec=0.01)
+            self.executor.spin_once(timeout_sec=0.01)
         return condition()
 
-    summary = RunSummary(source=source, processes=processes)
-    sent: dict[int, float] = {}
-    names: dict[int, str] = {}
-    try:
-        full = ["/" + f"{namespace.strip('/')}/{name}".lstrip("/") for name in STAGES]  # the stages' full names
+    def wait_until_connected(self, timeout: float = 90.0) -> None:
+        """Every stage reports its links up on /diagnostics, and the source's topics are heard;
+        frames sent before that would be lost."""
+        rec = self.recorder
 
-        def ready() -> bool:  # every stage reports its links up, and the source's topics are heard
-            return (src is None or src.subscribed()) and all(recorder.connected(f) for f in full) and \
-                recorder.count_publishers(recorder.resolve_topic_name("body/joint_states")) > 0
+        def ready() -> bool:
+            return ((self.src is None or self.src.subscribed()) and all(rec.connected(f) for f in self.full.values())
+                    and rec.count_publishers(rec.resolve_topic_name("body/joint_states")) > 0)
 
-        if not spin_until(ready, 90.0) and not stop:
-            raise GraphError("the graph's nodes did not come up within 90 s (no 'connected' on /diagnostics from "
-                             + ", ".join(f for f in full if not recorder.connected(f)) + ")")
-        if kind == "topic":
-            log(f"listening on {where}; SIGINT or SIGTERM stops")
-            while not stop:
-                executor.spin_once(timeout_sec=0.1)
-        else:
-            from vistracker_ros.data.behave import frame_name
+        if not self.spin_until(ready, timeout) and not self.stop:
+            missing = ", ".join(f for f in self.full.values() if not rec.connected(f))
+            raise GraphError(f"the graph's nodes did not come up within {timeout:.0f} s (no 'connected' on "
+                             f"/diagnostics from {missing})")
 
-            stream = sequence_frames(seq, frames=frames) if seq is not None else bag_frames(where)
-            t_start, first = time.perf_counter(), None
-            for n, frame in enumerate(stream):
-                if stop or (frames is not None and n >= frames):
-                    break
-                stamp = frame[0]
-                first = stamp if first is None else first
-                if rate > 0:
-                    spin_until(lambda: time.perf_counter() - t_start >= (stamp - first) * 1e-9 / rate, 3600)
-                else:
-                    spin_until(lambda: len(sent) - recorder.count < max_in_flight, 3600)
-                if summary.image_size is None:
-                    img = next((m for t, _, m in frame[1] if t == "camera/image_raw"), None)
-                    if img is not None and not isinstance(img, bytes):
-                        summary.image_size = (img.width, img.height)
-                src.publish_frame(frame)
-                sent[stamp] = time.perf_counter()
-                names[stamp] = frame_name(stamp * 1e-9)
-                executor.spin_once(timeout_sec=0)
-            # End of stream. Once every frame has reached the prefit (the stages' /diagnostics say so),
-            # the stages finish: they fit what they still hold and publish it. Flushing at the end of
-            # the stream, not after an idle time, keeps a replay's results independent of timing.
-            last_sent = time.perf_counter()
-            ingest, prefit = full[0], full[1]
+    def listen(self) -> None:
+        while not self.stop:
+            self.executor.spin_once(timeout_sec=0.1)
 
-            settled: list[tuple[float, str]] = []  # the ingest's reports after the last frame: (when, processed)
+    def replay(self, rate: float, frames: int | None, max_in_flight: int | None) -> None:
+        from vistracker_ros.data.behave import frame_name
+        from vistracker_ros.nodes.sources import bag_frames, sequence_frames
 
-            def delivered() -> bool:
-                """The ingest got every image and forwarded all it will (two reports agree), the prefit got those."""
-                got, fwd = recorder.stage_values.get(ingest, {}), recorder.stage_values.get(prefit, {})
-                heard = recorder.stage_heard.get(ingest, 0.0)
-                if heard > last_sent + 0.5 and (not settled or settled[-1][0] != heard):
-                    settled.append((heard, got.get("processed", "")))
-                return (len(settled) >= 2 and settled[-1][1] == settled[-2][1]
-                        and int(got.get("received", -1)) >= len(sent)
-                        and recorder.stage_heard.get(prefit, 0.0) > heard - 1.0
-                        and int(fwd.get("received", -1)) >= int(settled[-1][1]))
+        if max_in_flight is None:  # more than the prefit holds, so the source never waits on its window
+            prefit = self.params["prefit"]
+            max_in_flight = int(prefit.get("window", 64)) + 2 * int(prefit.get("stride", 16)) + 8
+        stream = sequence_frames(self.seq, frames=frames) if self.seq is not None else bag_frames(self.where)
+        t_start, first = time.perf_counter(), None
+        for n, frame in enumerate(stream):
+            if self.stop or (frames is not None and n >= frames):
+                break
+            stamp = frame[0]
+            first = stamp if first is None else first
+            if rate > 0:
+                self.spin_until(lambda: time.perf_counter() - t_start >= (stamp - first) * 1e-9 / rate, 3600)
+            else:
+                self.spin_until(lambda: len(self.sent) - self.recorder.count < max_in_flight, 3600)
+            if self.summary.image_size is None:
+                img = next((m for t, _, m in frame[1] if t == "camera/image_raw"), None)
+                if img is not None and not isinstance(img, bytes):
+                    self.summary.image_size = (img.width, img.height)
+            self.src.publish_frame(frame)
+            self.sent[stamp] = time.perf_counter()
+            self.names[stamp] = frame_name(stamp * 1e-9)
+            self.executor.spin_once(timeout_sec=0)
+        # The stages finish (fit what they hold and publish it) at the end of the stream, once every
+        # frame has reached the prefit, not after an idle time: a replay's results do not depend on timing.
+        self._last_sent = time.perf_counter()
+        self._ingest_reports: list[tuple[float, str]] = []
+        self.spin_until(lambda: self.recorder.count >= len(self.sent) or self._delivered(), self.drain_timeout)
 
-            spin_until(lambda: recorder.count >= len(sent) or delivered(), drain_timeout)
-    finally:
-        for child in children:
+    def _delivered(self) -> bool:
+        """The ingest got every image and forwarded all it will (two reports agree), the prefit got those."""
+        rec, ingest, prefit = self.recorder, self.full["ingest"], self.full["prefit"]
+        got, fwd = rec.stage_values.get(ingest, {}), rec.stage_values.get(prefit, {})
+        heard, reports = rec.stage_heard.get(ingest, 0.0), self._ingest_reports
+        if heard > self._last_sent + 0.5 and (not reports or reports[-1][0] != heard):
+            reports.append((heard, got.get("processed", "")))
+        return (len(reports) >= 2 and reports[-1][1] == reports[-2][1] and int(got.get("received", -1)) >= len(self.sent)
+                and rec.stage_heard.get(prefit, 0.0) > heard - 1.0 and int(fwd.get("received", -1)) >= int(reports[-1][1]))
+
+    def finish(self) -> None:
+        """Every stage publishes what it holds; wait until it is all recorded."""
+        for child in self.children:
             child.send_signal(signal.SIGINT)
-        for node in stages:
+        for node in self.stages.values():
             node.finish()
-        # The flushed frames come out after the stages' last fit: wait until every frame is out, or
-        # the children have exited and the outputs have gone quiet.
-        t_finish = time.perf_counter()
+        t_finish, rec = time.perf_counter(), self.recorder
 
         def flushed() -> bool:
-            if bag is not None and bag.per_topic.get(recorder.resolve_topic_name("body/joint_states"), 0) \
-                    < recorder.count:
+            if self.bag is not None and self.bag.per_topic.get(rec.resolve_topic_name("body/joint_states"), 0) \
+                    < rec.count:
                 return False  # the bag has not written what the results have
-            if kind != "topic" and recorder.count >= len(sent):
+            if self.kind != "topic" and rec.count >= len(self.sent):
                 return True
-            if stages:  # in this process the prefit's own count says how many bodies are on their way
-                return recorder.count >= stages[STAGES.index("prefit")].stats.processed
-            last = max([t_finish, *recorder.arrival.values()])
-            return all(c.poll() is not None for c in children) and time.perf_counter() - last > 2.0
+            if self.stages:  # in this process the prefit's own count says how many bodies are on their way
+                return rec.count >= self.stages["prefit"].stats.processed
+            last = max([t_finish, *rec.arrival.values()])
+            return all(c.poll() is not None for c in self.children) and time.perf_counter() - last > 2.0
 
-        spin_until(flushed, drain_timeout, stoppable=False)
-        for child in children:
+        self.spin_until(flushed, self.drain_timeout, stoppable=False)
+        for child in self.children:
             try:
                 child.wait(timeout=30)
             except subprocess.TimeoutExpired:
                 child.kill()
-        if kind == "topic":
-            names = {s: f"t{s * 1e-9:08.3f}" for s in recorder.bodies}
-        summary.frames_in = len(sent) if kind != "topic" else recorder.count
-        summary.frames_out = recorder.count
-        summary.stages = {name: recorder.stage_values.get(f, {}) for name, f in zip(STAGES, full)}
-        arrivals = [recorder.arrival[s] for s in recorder.bodies]
-        if sent and arrivals:
-            summary.seconds = max(arrivals) - min(sent.values())
-            summary.fps = summary.frames_out / summary.seconds if summary.seconds > 0 else 0.0
-            lat = 1000 * np.array([recorder.arrival[s] - sent[s] for s in recorder.bodies if s in sent])
+
+    def summarise(self) -> RunSummary:
+        """The summary, and the results (--out) and the bag (--record) written."""
+        s, rec = self.summary, self.recorder
+        if self.kind == "topic":
+            self.names = {stamp: f"t{stamp * 1e-9:08.3f}" for stamp in rec.bodies}
+        s.frames_in = len(self.sent) if self.kind != "topic" else rec.count
+        s.frames_out = rec.count
+        s.stages = {name: rec.stage_values.get(f, {}) for name, f in self.full.items()}
+        arrivals = [rec.arrival[stamp] for stamp in rec.bodies]
+        if self.sent and arrivals:
+            s.seconds = max(arrivals) - min(self.sent.values())
+            s.fps = s.frames_out / s.seconds if s.seconds > 0 else 0.0
+            lat = 1000 * np.array([rec.arrival[t] - self.sent[t] for t in rec.bodies if t in self.sent])
             if len(lat):
-                summary.latency_ms = {"p50": float(np.percentile(lat, 50)), "p90": float(np.percentile(lat, 90)),
-                                      "max": float(lat.max())}
-        if out is not None:
+                s.latency_ms = {"p50": float(np.percentile(lat, 50)), "p90": float(np.percentile(lat, 90)),
+                                "max": float(lat.max())}
+        if self.out is not None:
             from vistracker_ros.results import save_results
 
-            results = recorder.results(names, "anny", seq.object_category if seq else None, seq.fps if seq else None)
-            log(f"results → {save_results(results, out)}")
-        if bag is not None:
-            bag.close()
-            log(f"recorded {bag.count} messages → {record}")
-        for node in (*stages, recorder, bag, src):
-            if node is not None:
-                node.destroy_node()
-        rclpy.try_shutdown(context=ctx)
-    return summary
+            seq = self.seq
+            results = rec.results(self.names, "anny", seq.object_category if seq else None, seq.fps if seq else None)
+            self.log(f"results → {save_results(results, self.out)}")
+        if self.bag is not None:
+            self.bag.close()
+            self.log(f"recorded {self.bag.count} messages → {self.record}")
+        return s
+
+    def close(self) -> None:
+        import rclpy
+
+        for node in self._nodes():
+            node.destroy_node()
+        rclpy.try_shutdown(context=self.ctx)

@@ -14,6 +14,7 @@ Publishes ``frame/image``, ``frame/camera_info``, ``frame/person_mask``,
 from __future__ import annotations
 
 import posixpath
+from collections import deque
 
 from sensor_msgs.msg import CameraInfo, Image, JointState
 
@@ -47,10 +48,12 @@ class IngestNode(StageNode):
         self.min_person_pixels = self.param("min_person_pixels", 16, "a person mask with fewer pixels is empty")
         self.intrinsics: CameraIntrinsics | None = None
         self._info_stamps: dict[int, CameraIntrinsics] = {}
-        # A complete frame whose camera_info has not come yet waits for it, at most until the next frame.
-        self._waiting: tuple[Group, float] | None = None
+        # Complete frames whose camera_info (same stamp) has not come yet wait for it, in order, at
+        # most camera_info_wait seconds; then the latest camera_info (or the fallback) serves.
+        self.info_wait = self.param("camera_info_wait", 1.0, "seconds a frame waits for its camera_info")
+        self._waiting: deque[tuple[Group, float]] = deque()
         self._warned_fallback = False
-        self.create_timer(0.1, self._release_waiting)
+        self.create_timer(0.05, self._release_waiting)
         self.sync = ApproximateSync(["image", "person_mask", "object_mask", "keypoints"], int(slop * 1e9), queue,
                                     on_drop=lambda name, stamp, reason: self.reject(self.topics[name], stamp, reason))
         for name, decode in (("image", image_from_msg), ("person_mask", lambda m: mask_from_msg(m, "person mask")),
@@ -68,7 +71,7 @@ class IngestNode(StageNode):
         self.required_outputs = [FRAME_TOPICS["keypoints"], FRAME_TOPICS["camera_info"]]
 
     def queue_depth(self) -> int:
-        return self.sync.pending() + (self._waiting is not None)
+        return self.sync.pending() + len(self._waiting)
 
     def _on_info(self, msg: CameraInfo) -> None:
         try:
@@ -81,22 +84,20 @@ class IngestNode(StageNode):
         self._info_stamps[stamp] = self.intrinsics
         while len(self._info_stamps) > 64:
             self._info_stamps.pop(next(iter(self._info_stamps)))
-        if self._waiting is not None and self._waiting[0].stamp_ns == stamp:
-            group, self._waiting = self._waiting[0], None
-            self._process(group)
+        self._release_waiting()
 
     def _complete(self, group: Group) -> None:
-        if self._waiting is not None:
-            self._process(self._waiting[0])
-            self._waiting = None
-        if group.stamp_ns in self._info_stamps:
-            self._process(group)
-        else:
-            self._waiting = (group, self.now_s())
+        self._waiting.append((group, self.now_s()))
+        self._release_waiting()
 
     def _release_waiting(self) -> None:
-        if self._waiting is not None and self.now_s() - self._waiting[1] > 0.1:
-            group, self._waiting = self._waiting[0], None
+        # Without any camera_info publisher there is nothing to wait for: the fallback serves at once.
+        wait = self.info_wait if self.count_publishers(self.resolve_topic_name(self.topics["camera_info"])) else 0.0
+        while self._waiting:
+            group, since = self._waiting[0]
+            if self._info_for(group.stamp_ns) is None and self.now_s() - since < wait and len(self._waiting) < 30:
+                break
+            self._waiting.popleft()
             self._process(group)
 
     def _on(self, name: str, decode, msg) -> None:
@@ -111,9 +112,17 @@ class IngestNode(StageNode):
         for group in self.sync.add(name, stamp, (item, msg)):
             self._complete(group)
 
-    def _camera(self, stamp: int, width: int, height: int) -> CameraIntrinsics:
+    def _info_for(self, stamp: int) -> CameraIntrinsics | None:
+        """The camera_info stamped within the slop of ``stamp``, if one came."""
         if stamp in self._info_stamps:
             return self._info_stamps[stamp]
+        near = [t for t in self._info_stamps if abs(t - stamp) <= self.sync.slop_ns]
+        return self._info_stamps[min(near, key=lambda t: abs(t - stamp))] if near else None
+
+    def _camera(self, stamp: int, width: int, height: int) -> CameraIntrinsics:
+        info = self._info_for(stamp)
+        if info is not None:
+            return info
         if self.intrinsics is not None:
             return self.intrinsics
         if not self._warned_fallback:

@@ -54,6 +54,9 @@ class PrefitConfig:
     fixed_depth: float = 2.2         # CHORE's depth, metres
     smooth_init_frames: int = 15     # half-width of the filter over the initial translations
     refine_shape: bool = False
+    w_ground: float = 0.0            # the floor term (ground.py), on metres² after Geman–McClure; 0: off
+    ground_sigma: float = 0.3        # metres: a foot this far off the floor counts only half
+    ground_iterations: int = 60      # steps with the floor term after the plain fit
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -302,9 +305,7 @@ def fit_sequence(model: BodyModel, keypoints: np.ndarray, intrinsics: CameraIntr
         shape = torch.sigmoid(v["shape"]).expand(len(keypoints), -1)
         return BodyParams(v["orient"], v["pose"], v["transl"], shape)
 
-    def loss():
-        p = params()
-        out = model(p)
+    def eq1(p: BodyParams, out) -> torch.Tensor:
         terms = cfg.w_keypoints * problem.keypoint_loss(out).sum() + cfg.w_prior * prior(p.body_pose).sum()
         terms = terms + cfg.w_init * ((p.body_pose - pose0) ** 2).sum((1, 2)).sum()
         h = out.vertices if before is None else torch.cat([before, out.vertices])
@@ -313,13 +314,46 @@ def fit_sequence(model: BodyModel, keypoints: np.ndarray, intrinsics: CameraIntr
             terms = terms + cfg.w_accel * (accel ** 2).sum(-1).mean(-1).sum()
         return terms
 
+    def loss():
+        p = params()
+        return eq1(p, model(p))
+
     final = _optimise(v, loss, cfg.sequence_iterations if iterations is None else iterations, cfg.lr)
+    info = {"seconds_init": t_init}
+    if cfg.w_ground > 0 and context is None and len(keypoints) >= 10:
+        final = _fit_with_ground(model, v, params, eq1, cfg, info, final)
     p = params()
     out = BodyParams(*(x.detach() for x in (p.global_orient, p.body_pose, p.transl, p.shape)))
-    info = {"seconds_init": t_init, "seconds_total": time.perf_counter() - t0, "final_loss": final}
+    info.update({"seconds_total": time.perf_counter() - t0, "final_loss": final})
     if log:
         log(f"prefit: {len(keypoints)} frames in {info['seconds_total']:.1f} s (initialisation {t_init:.1f} s)")
     return out, info
+
+
+def _fit_with_ground(model: BodyModel, v: dict, params, eq1, cfg: PrefitConfig, info: dict, final: float) -> float:
+    """More steps of Eq. 1 with the floor term: each frame's lowest foot on one plane fitted
+    to the plain fit's feet (ground.py)."""
+    from vistracker_ros.prefit.ground import fit_ground_plane, foot_indices
+
+    feet = foot_indices(cfg.layout)
+    with torch.no_grad():
+        points = model.keypoints(model(params()), cfg.layout)[:, feet].numpy().astype(np.float64)
+    try:
+        normal, offset, inliers = fit_ground_plane(points)
+    except ValueError:
+        return final
+    info["ground_plane"] = {"normal": normal.tolist(), "offset": offset, "inlier_frames": int(inliers.sum())}
+    n = torch.as_tensor(normal, dtype=torch.float32)
+    sigma2 = cfg.ground_sigma ** 2
+
+    def loss():
+        p = params()
+        out = model(p)
+        height = (model.keypoints(out, cfg.layout)[:, feet] @ n - offset).min(1).values
+        g = height ** 2
+        return eq1(p, out) + cfg.w_ground * (sigma2 * g / (g + sigma2)).sum()
+
+    return _optimise(v, loss, cfg.ground_iterations, cfg.lr)
 
 
 def fit_fixed_depth(model: BodyModel, keypoints: np.ndarray, intrinsics: CameraIntrinsics, prior: PosePrior,
