@@ -29,10 +29,13 @@ class SmoothNet(nn.Module):
     """(B, C, window) → (B, C, window); the architecture of the SmoothNet paper with one block."""
 
     def __init__(self, window: int = 64, hidden: int = 512, res_hidden: int = 256, blocks: int = 1,
-                 dropout: float = 0.5) -> None:
+                 dropout: float = 0.5, residual: bool = False) -> None:
+        """``residual``: output = input + network(input), so a large smooth motion (a walk of
+        metres within a window) passes through and the network only learns the correction."""
         super().__init__()
-        self.window = window
-        self.config = dict(window=window, hidden=hidden, res_hidden=res_hidden, blocks=blocks, dropout=dropout)
+        self.window, self.residual = window, residual
+        self.config = dict(window=window, hidden=hidden, res_hidden=res_hidden, blocks=blocks, dropout=dropout,
+                           residual=residual)
         self.encoder = nn.Sequential(nn.Linear(window, hidden), nn.LeakyReLU(0.1, inplace=True))
         self.blocks = nn.ModuleList(
             nn.Sequential(nn.Linear(hidden, res_hidden), nn.LeakyReLU(0.1, inplace=True), nn.Dropout(dropout),
@@ -44,7 +47,7 @@ class SmoothNet(nn.Module):
         h = self.encoder(x)
         for block in self.blocks:
             h = h + block(h)
-        return self.decoder(h)
+        return x + self.decoder(h) if self.residual else self.decoder(h)
 
     def save(self, path: str | Path, **meta) -> None:
         save_network(self, path, **meta)

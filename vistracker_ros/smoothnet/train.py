@@ -93,7 +93,7 @@ def train_body_smoothnet(pairs: list[tuple[np.ndarray, np.ndarray, np.ndarray, n
     """SmoothNet for SMPL-T: ``pairs`` of (predicted 6D (T, C), predicted translation (T, 3),
     ground-truth 6D, ground-truth translation) per sequence, from the prefit on a training split."""
     state = TrainState(cfg.seed)
-    net = SmoothNet()
+    net = SmoothNet(residual=True)  # translations move by metres within a window
     opt = torch.optim.AdamW(net.parameters(), lr=cfg.lr, weight_decay=1e-4)
     if checkpoint is not None and load_checkpoint(checkpoint, net, opt, state, asdict(cfg)):
         print(f"resumed from {checkpoint} at step {state.step}")
