@@ -60,6 +60,7 @@ def test_demo_writes_results_metrics_and_overlay(tmp_path):
     assert main(["demo", "--out", str(tmp_path), "--frames", "6"]) == 0
     metrics = json.loads((tmp_path / "metrics.json").read_text())
     assert metrics["runtime"]["frames_in"] == metrics["runtime"]["frames_out"] == 6
+    assert metrics["tracked"]["missing"] == 0
     # The tracked body lies within a hand's width of the truth (the prefit tests bound it tighter).
     assert 0.0 < metrics["tracked"]["smpl_cd_w1"] < 15.0
     assert metrics["corrupted"]["obj_rot_deg"] > 1.0 and metrics["corrupted"]["smpl_cd_w10"] > 0.1

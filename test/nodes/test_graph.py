@@ -103,8 +103,10 @@ def test_results_score_against_the_ground_truth(replays, tmp_path):
     folder, _, _, tmp = replays
     assert main(["eval", "--pred", str(tmp / "folder.json"), "--gt", str(folder), "--json",
                  str(tmp_path / "m.json")]) == 0
-    text = json.dumps(json.loads((tmp_path / "m.json").read_text()))
-    assert "smpl" in text.lower() or "human" in text.lower()
+    metrics = json.loads((tmp_path / "m.json").read_text())
+    # Every frame is scored (the graph's stamps come from the folder names, the truth's are exact).
+    assert metrics["frames"] == 16 and metrics["missing"] == 0 and not metrics["missing_frames"]
+    assert 0.0 < metrics["smpl_cd_w1"] < 20.0
 
 
 def test_record_writes_the_outputs_to_an_mcap_bag(replays):

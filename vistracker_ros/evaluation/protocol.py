@@ -41,7 +41,9 @@ class EvaluationReport:
 
 
 def match_frames(pred: Results, gt: Results) -> tuple[list[tuple[int, FrameResult, FrameResult]], list[str]]:
-    """Pair each valid ground-truth frame with its prediction, by stamp, else by name.
+    """Pair each valid ground-truth frame with its prediction, by stamp or by name, whichever
+    pairs more frames (a BEHAVE folder name holds the time to the millisecond, a generated
+    ground truth's stamp exactly, so a prediction stamped from the folder names matches by name).
 
     Returns (ground-truth index, gt frame, pred frame) triples and the names of ground-truth
     frames with no valid prediction.
@@ -49,7 +51,7 @@ def match_frames(pred: Results, gt: Results) -> tuple[list[tuple[int, FrameResul
     by_stamp = {f.stamp_ns: f for f in pred.frames}
     by_name = {f.name: f for f in pred.frames}
     gt_frames = [f for f in gt.frames if f.valid and f.body is not None]
-    use_stamps = any(f.stamp_ns in by_stamp for f in gt_frames)
+    use_stamps = (sum(f.stamp_ns in by_stamp for f in gt_frames) >= sum(f.name in by_name for f in gt_frames))
     pairs, missing = [], []
     for i, g in enumerate(gt_frames):
         p = by_stamp.get(g.stamp_ns) if use_stamps else by_name.get(g.name)
