@@ -274,8 +274,11 @@ class _GraphRun:
             first = stamp if first is None else first
             if rate > 0:
                 self.spin_until(lambda: time.perf_counter() - t_start >= (stamp - first) * 1e-9 / rate, 3600)
-            else:
-                self.spin_until(lambda: len(self.sent) - self.recorder.count < max_in_flight, 3600)
+            # Frames lost on the way (best-effort input) never come out: after drain_timeout
+            # without room the source goes on, so a replay cannot hang on them.
+            elif not self.spin_until(lambda: len(self.sent) - self.recorder.count < max_in_flight, self.drain_timeout):
+                self.log(f"no output for {self.drain_timeout:.0f} s with {max_in_flight} frames in flight: "
+                         "going on (see the drops on /diagnostics)")
             if self.summary.image_size is None:
                 img = next((m for t, _, m in frame[1] if t == "camera/image_raw"), None)
                 if img is not None and not isinstance(img, bytes):
