@@ -89,7 +89,7 @@ def run(args: argparse.Namespace) -> int:
     print(summary.text() + "\n")
     tracked = load_results(args.out / "results.json")
     metrics = {"runtime": summary.to_dict()}
-    model = engine_model()
+    model = engine.full  # close() released only the renderer
     for label, pred in (("tracked", tracked), ("corrupted", noisy)):
         report = evaluate(pred, gt, window_seconds=10.0, body_model=model)
         print(format_table(report, method={"tracked": "tracked (SMPL-T)", "corrupted": "ground truth + 2 cm noise, "
@@ -104,8 +104,3 @@ def run(args: argparse.Namespace) -> int:
           "metrics.json and overlay.png (left: tracked body, right: ground truth)")
     return 0
 
-
-def engine_model():
-    from vistracker_ros.body import create_body_model
-
-    return create_body_model("anny", "full")

@@ -2,17 +2,18 @@
 from __future__ import annotations
 
 import threading
+import time
 from pathlib import Path
 
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
 from rclpy.node import Node
-from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 
 from vistracker_ros.body import MAIN_JOINTS
 from vistracker_ros.nodes.bags import BagWriter
 from vistracker_ros.nodes.messages import body_from_msg, object_pose_from_msg, stamp_ns, visibility_from_msg
+from vistracker_ros.nodes.stage import RELIABLE
 
 __all__ = ["OUTPUT_TOPICS", "BagRecorder", "ResultsRecorder"]
 
@@ -21,7 +22,6 @@ OUTPUT_TOPICS = (("body/joint_states", "sensor_msgs/msg/JointState"), ("body/pos
                  ("object/pose", "geometry_msgs/msg/PoseStamped"), ("object/visibility", "sensor_msgs/msg/JointState"),
                  ("markers", "visualization_msgs/msg/MarkerArray"),
                  ("/diagnostics", "diagnostic_msgs/msg/DiagnosticArray"))
-RELIABLE = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
 
 
 class ResultsRecorder(Node):
@@ -47,8 +47,6 @@ class ResultsRecorder(Node):
         self.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, 50)
 
     def _on_diagnostics(self, msg: DiagnosticArray) -> None:
-        import time
-
         for status in msg.status:
             self.stage_values[status.hardware_id] = {kv.key: kv.value for kv in status.values}
             self.stage_heard[status.hardware_id] = time.perf_counter()
@@ -57,8 +55,6 @@ class ResultsRecorder(Node):
         return self.stage_values.get(node, {}).get("connected") == "true"
 
     def _on_body(self, msg: JointState) -> None:
-        import time
-
         stamp = stamp_ns(msg.header)
         self.bodies[stamp] = body_from_msg(msg, MAIN_JOINTS)
         self.arrival[stamp] = time.perf_counter()

@@ -11,7 +11,10 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 
 from vistracker_ros.runtime import StageStats
 
-__all__ = ["ParameterError", "StageNode"]
+__all__ = ["RELIABLE", "ParameterError", "StageNode"]
+
+# What the graph's own listeners (recorders, tests) subscribe with: every output, in order.
+RELIABLE = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
 
 
 class ParameterError(ValueError):
