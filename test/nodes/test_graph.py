@@ -7,10 +7,10 @@ import threading
 
 import numpy as np
 import pytest
-from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 
 from vistracker_ros.data.behave import BehaveSequence
+from vistracker_ros.nodes.stage import RELIABLE
 from vistracker_ros.nodes.graph import run_graph
 from vistracker_ros.results import load_results
 
@@ -30,7 +30,7 @@ class _Listener:
         self.node = rclpy.create_node("listener", namespace=namespace, context=self.ctx)
         self.got: list[JointState] = []
         self.node.create_subscription(JointState, "body/joint_states", self.got.append,
-                                      QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE))
+                                      RELIABLE)
         self.executor = SingleThreadedExecutor(context=self.ctx)
         self.executor.add_node(self.node)
         self.done = threading.Event()

@@ -6,12 +6,9 @@ import math
 
 import numpy as np
 import torch
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PoseStamped
-from rclpy.executors import SingleThreadedExecutor
-from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.qos import QoSProfile, ReliabilityPolicy
 from scipy.spatial.transform import Rotation
 from sensor_msgs.msg import JointState
 
@@ -20,10 +17,8 @@ from vistracker_ros.hvop import HVOPNet
 from vistracker_ros.nodes.hvop_node import HvopNode
 from vistracker_ros.nodes.messages import body_to_msg, object_pose_to_msg, visibility_to_msg
 
-RELIABLE = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
 
-
-def test_hvop_node_keeps_stamps_and_survives_bad_messages(ros_context, spin_until, tmp_path):
+def test_hvop_node_keeps_stamps_and_survives_bad_messages(ros_context, spin_until, tmp_path, peer):
     torch.manual_seed(0)
     weights = tmp_path / "hvop.pt"
     HVOPNet(body_dim=(1 + len(MAIN_JOINTS)) * 6 + 3).save(weights)
@@ -31,17 +26,10 @@ def test_hvop_node_keeps_stamps_and_survives_bad_messages(ros_context, spin_unti
         Parameter("weights", value=str(weights)), Parameter("lag", value=6), Parameter("every", value=3),
         Parameter("flush_after", value=0.3), Parameter("reliable_input", value=True), Parameter("input_depth", value=100),
         Parameter("diagnostics_period", value=0.2)])
-    peer = Node("peer", context=ros_context)
-    pubs = {"pose": peer.create_publisher(PoseStamped, "object/pose_raw", RELIABLE),
-            "vis": peer.create_publisher(JointState, "object/visibility", RELIABLE),
-            "body": peer.create_publisher(JointState, "body/joint_states", RELIABLE)}
-    got, diags = [], []
-    peer.create_subscription(PoseStamped, "object/pose", got.append, RELIABLE)
-    peer.create_subscription(DiagnosticArray, "/diagnostics", diags.append, 10)
-    executor = SingleThreadedExecutor(context=ros_context)
-    executor.add_node(node)
-    executor.add_node(peer)
-    assert spin_until(executor, lambda: all(p.get_subscription_count() for p in pubs.values()))
+    p = peer(node, {"pose": (PoseStamped, "object/pose_raw"), "vis": (JointState, "object/visibility"),
+                    "body": (JointState, "body/joint_states")}, (PoseStamped, "object/pose"))
+    executor, pubs, got, diags = p.executor, p.pubs, p.got, p.diags
+    assert spin_until(executor, p.connected)
 
     rng = np.random.default_rng(0)
     good = []
@@ -68,10 +56,8 @@ def test_hvop_node_keeps_stamps_and_survives_bad_messages(ros_context, spin_unti
     assert [m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for m in got] == good
     assert all(m.header.frame_id == "camera" for m in got)
     assert any(s.level == DiagnosticStatus.WARN for d in diags for s in d.status)
-    latest = lambda: {kv.key: kv.value for kv in diags[-1].status[0].values}  # noqa: E731
-    assert spin_until(executor, lambda: latest()["processed"] == str(len(good)), timeout=5.0)
-    values = latest()
+    assert spin_until(executor, lambda: p.latest().get("processed") == str(len(good)), timeout=5.0)
+    values = p.latest()
     assert values["received"] == "30"
     assert any("visibility 1.5" in k for k in values) and any("NaN" in k for k in values)
     node.destroy_node()
-    peer.destroy_node()

@@ -5,18 +5,13 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from diagnostic_msgs.msg import DiagnosticArray
-from rclpy.executors import SingleThreadedExecutor
-from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import CameraInfo, Image, JointState
 
 from vistracker_ros.geometry import CameraIntrinsics
 from vistracker_ros.nodes.ingest_node import IngestNode
 from vistracker_ros.nodes.messages import camera_info_to_msg, image_to_msg, keypoints_to_msg, mask_to_msg
 
-RELIABLE = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
 W, H = 64, 48
 
 
@@ -41,22 +36,16 @@ def _frame(i: int, stamp: int, fault: str | None):
             ("kp", keypoints_to_msg(kp, "body25", stamp, "camera"))]
 
 
-def test_bad_messages_are_reported_and_good_frames_go_on(ros_context, spin_until):
+def test_bad_messages_are_reported_and_good_frames_go_on(ros_context, spin_until, peer):
     node = IngestNode(context=ros_context, parameter_overrides=[
         Parameter("reliable_input", value=True), Parameter("input_depth", value=100),
         Parameter("diagnostics_period", value=0.2), Parameter("slop", value=0.0)])
-    peer = Node("peer", context=ros_context)
     kinds = {"image": (Image, "camera/image_raw"), "info": (CameraInfo, "camera/camera_info"),
              "person": (Image, "camera/person_mask"), "object": (Image, "camera/object_mask"),
              "kp": (JointState, "camera/keypoints")}
-    pubs = {k: peer.create_publisher(c, t, RELIABLE) for k, (c, t) in kinds.items()}
-    out, diags = [], []
-    peer.create_subscription(JointState, "frame/keypoints", out.append, RELIABLE)
-    peer.create_subscription(DiagnosticArray, "/diagnostics", diags.append, 10)
-    executor = SingleThreadedExecutor(context=ros_context)
-    executor.add_node(node)
-    executor.add_node(peer)
-    assert spin_until(executor, lambda: all(p.get_subscription_count() for p in pubs.values()))
+    p = peer(node, kinds, (JointState, "frame/keypoints"))
+    executor, pubs, out = p.executor, p.pubs, p.got
+    assert spin_until(executor, p.connected)
 
     faults = {3: "encoding", 6: "size", 9: "empty mask", 12: "nan"}
     stamps = [10**9 + i * 33_000_000 for i in range(18)]
@@ -72,7 +61,7 @@ def test_bad_messages_are_reported_and_good_frames_go_on(ros_context, spin_until
 
     assert spin_until(executor, lambda: len(out) == len(good), timeout=10.0), (len(out), node.stats.dropped)
     assert [m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for m in out] == good
-    latest = lambda: {kv.key: kv.value for kv in diags[-1].status[0].values} if diags else {}  # noqa: E731
+    latest = p.latest
     assert spin_until(executor, lambda: latest().get("processed") == str(len(good)), timeout=5.0)
     keys = " | ".join(latest())
     for reason in ("encoding '32FC1'", "mask is 32x24", "person mask is empty", "NaN", "repeated stamp",
@@ -80,4 +69,3 @@ def test_bad_messages_are_reported_and_good_frames_go_on(ros_context, spin_until
         assert reason in keys, (reason, keys)
     assert latest()["received"] == str(len(stamps))
     node.destroy_node()
-    peer.destroy_node()

@@ -9,10 +9,10 @@ import sys
 import time
 
 from rclpy.executors import SingleThreadedExecutor
-from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 
 from vistracker_ros.data.behave import BehaveSequence
+from vistracker_ros.nodes.stage import RELIABLE
 from vistracker_ros.nodes.sources import SourceNode, sequence_frames
 from vistracker_ros.results import load_results
 
@@ -23,15 +23,17 @@ def test_live_topic_run_flushes_on_sigint(generated, tmp_path, ros_context, spin
     camera = SourceNode(context=ros_context, namespace="/live")
     heard: list[JointState] = []
     camera.create_subscription(JointState, "/livegraph/body/joint_states", heard.append,
-                               QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE))
+                               RELIABLE)
     executor = SingleThreadedExecutor(context=ros_context)
     executor.add_node(camera)
     out = tmp_path / "live.json"
-    # flush_after is long, so only the SIGINT path can bring out the last window.
+    # flush_after is long, so only the SIGINT path can bring out the last window; reliable input, so
+    # no frame is lost to best-effort delivery on a loaded machine (this test is about stopping).
     proc = subprocess.Popen([sys.executable, "-m", "vistracker_ros.cli.main", "run", "--source",
                              "topic:/live/camera/image_raw", "--namespace", "/livegraph", "--out", str(out),
                              "--set", "prefit.window=8", "--set", "prefit.stride=4", "--set", "prefit.iterations=5",
-                             "--set", "prefit.flush_after=1000"], env=dict(os.environ))
+                             "--set", "prefit.flush_after=1000",
+                             "--set", "ingest.reliable_input=true"], env=dict(os.environ))
     try:
         assert spin_until(executor, camera.subscribed, timeout=60.0)
         spin_until(executor, lambda: False, timeout=1.5)  # the graph reports itself connected
