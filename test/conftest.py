@@ -26,6 +26,12 @@ def anny_fitting():
 
 
 @pytest.fixture(scope="session")
+def anny_prefit():
+    """The prefit's body model: the fitting mesh on the body-only rig."""
+    return create_body_model("anny", "fitting_body")
+
+
+@pytest.fixture(scope="session")
 def short_sequence():
     """The 12-frame ground truth (30 fps) of a generated hold-and-turn with a basketball."""
     spec = sample_scene(3, "synth", "hold_and_turn", "basketball", split_pool("synth", 0))

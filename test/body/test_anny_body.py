@@ -39,6 +39,18 @@ def test_fitting_keypoints_agree_with_full_within_5mm(anny_full, anny_fitting):
     assert torch.allclose(full.joints, low.joints, atol=1e-5)
 
 
+def test_the_body_only_rig_poses_like_the_full_rig(anny_fitting, anny_prefit):
+    p = random_params(16, len(MAIN_JOINTS), seed=3)
+    with torch.no_grad():
+        low, body = anny_fitting(p), anny_prefit(p)
+    assert len(anny_prefit.model.bone_labels) < len(anny_fitting.model.bone_labels) / 2
+    assert torch.allclose(low.joints, body.joints, atol=1e-5)
+    moved = (low.vertices - body.vertices).norm(dim=-1)
+    assert moved.max() < 0.012 and moved.mean() < 5e-4, (float(moved.max()), float(moved.mean()))
+    err = (anny_fitting.keypoints(low, "body25") - anny_prefit.keypoints(body, "body25")).norm(dim=-1)
+    assert err.max() < 0.008 and err.mean() < 0.001, (float(err.max()), float(err.mean()))
+
+
 def test_translation_is_the_root_joint_and_orientation_turns_about_it(anny_fitting):
     p = random_params(2, len(MAIN_JOINTS), seed=2)
     out = anny_fitting(p)

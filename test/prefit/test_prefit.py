@@ -31,22 +31,22 @@ def test_prior_learns_the_training_poses(tmp_path):
     np.testing.assert_allclose(again.mean, poses.reshape(500, -1).mean(0), atol=1e-5)
 
 
-def test_initialisation_fits_the_keypoints(generated, anny_fitting):
+def test_initialisation_fits_the_keypoints(generated, anny_prefit):
     folder, _ = generated
     seq = BehaveSequence(folder)
     kp = seq.keypoints()[:8]
     gt = seq.ground_truth().stacked_body()
     prior = PosePrior.load()
-    orient, transl = _initial_placement(anny_fitting, kp, seq.intrinsics, "body25")
+    orient, transl = _initial_placement(anny_prefit, kp, seq.intrinsics, "body25")
     # PnP on the rigid keypoints of a ~60-pixel person gets the depth to within a third.
     ratio = np.abs(transl[:, 2].numpy() / gt["transl"][:8, 2] - 1)
     assert np.median(ratio) < 0.25 and ratio.max() < 0.4
-    fitted = initialise(anny_fitting, kp, seq.intrinsics, prior, PrefitConfig(init_iterations=30))
-    start = anny_fitting.rest_params(8)
+    fitted = initialise(anny_prefit, kp, seq.intrinsics, prior, PrefitConfig(init_iterations=30))
+    start = anny_prefit.rest_params(8)
     start.global_orient, start.transl = orient, transl
-    after = _reprojection_px(anny_fitting, fitted, kp, seq.intrinsics)
+    after = _reprojection_px(anny_prefit, fitted, kp, seq.intrinsics)
     # Down to the detector's noise (a few pixels at this size) from the rest pose's error.
-    assert after < 0.6 * _reprojection_px(anny_fitting, start, kp, seq.intrinsics) and after < 6.0
+    assert after < 0.6 * _reprojection_px(anny_prefit, start, kp, seq.intrinsics) and after < 6.0
 
 
 def test_prefit_command_writes_results_eval_reads(generated, tmp_path):
@@ -85,13 +85,13 @@ def walking(engine):
     return seq, seq.ground_truth().stacked_body()
 
 
-def test_lifter_initialisation_beats_the_mean_pose(walking, anny_fitting):
+def test_lifter_initialisation_beats_the_mean_pose(walking, anny_prefit):
     from vistracker_ros.prefit.lifter import load_lifter
 
     seq, gt = walking
     kp = seq.keypoints()
     prior, cfg = PosePrior.load(), PrefitConfig(init_iterations=0)
-    lifted = initialise(anny_fitting, kp, seq.intrinsics, prior, cfg, lifter=load_lifter())
+    lifted = initialise(anny_prefit, kp, seq.intrinsics, prior, cfg, lifter=load_lifter())
     mean = torch.as_tensor(prior.mean).reshape(-1, 3).expand(len(kp), -1, -1)
     gt_pose = torch.as_tensor(gt["body_pose"], dtype=torch.float32)
 
@@ -105,7 +105,7 @@ def test_lifter_initialisation_beats_the_mean_pose(walking, anny_fitting):
     assert np.median(np.abs(ratio - 1)) < 0.2
 
 
-def test_sequence_fit_keeps_translation_consistent(walking, anny_fitting):
+def test_sequence_fit_keeps_translation_consistent(walking, anny_prefit):
     from vistracker_ros.body import BodyParams
     from vistracker_ros.prefit import fit_fixed_depth, fit_sequence
     from vistracker_ros.prefit.fit import _smooth_track
@@ -115,20 +115,20 @@ def test_sequence_fit_keeps_translation_consistent(walking, anny_fitting):
     kp = seq.keypoints()
     prior, lifter = PosePrior.load(), load_lifter()
     cfg = PrefitConfig(init_iterations=20, sequence_iterations=60)
-    start = initialise(anny_fitting, kp, seq.intrinsics, prior, cfg, lifter=lifter)
+    start = initialise(anny_prefit, kp, seq.intrinsics, prior, cfg, lifter=lifter)
     start = BodyParams(start.global_orient, start.body_pose, _smooth_track(start.transl, cfg.smooth_init_frames),
                        start.shape)
-    smplt, _ = fit_sequence(anny_fitting, kp, seq.intrinsics, prior, cfg, init=start)
-    fixed = fit_fixed_depth(anny_fitting, kp, seq.intrinsics, prior, cfg, lifter=lifter)
+    smplt, _ = fit_sequence(anny_prefit, kp, seq.intrinsics, prior, cfg, init=start)
+    fixed = fit_fixed_depth(anny_prefit, kp, seq.intrinsics, prior, cfg, lifter=lifter)
     drift_smplt = _root_drift_cm(smplt.transl.numpy(), gt["transl"])
     drift_fixed = _root_drift_cm(fixed.transl.numpy(), gt["transl"])
     assert drift_smplt < 0.5 * drift_fixed, (drift_smplt, drift_fixed)
     # Eq. 1 lowers the keypoint error from where it starts.
-    assert _reprojection_px(anny_fitting, smplt, kp, seq.intrinsics) < _reprojection_px(anny_fitting, start, kp,
+    assert _reprojection_px(anny_prefit, smplt, kp, seq.intrinsics) < _reprojection_px(anny_prefit, start, kp,
                                                                                           seq.intrinsics)
 
 
-def test_windowed_fit_matches_the_batch_fit(walking, anny_fitting):
+def test_windowed_fit_matches_the_batch_fit(walking, anny_prefit):
     from vistracker_ros.prefit import fit_sequence, fit_windowed
     from vistracker_ros.prefit.lifter import load_lifter
 
@@ -136,12 +136,12 @@ def test_windowed_fit_matches_the_batch_fit(walking, anny_fitting):
     kp = seq.keypoints()
     prior, lifter = PosePrior.load(), load_lifter()
     cfg = PrefitConfig(init_iterations=20, sequence_iterations=60)
-    batch, _ = fit_sequence(anny_fitting, kp, seq.intrinsics, prior, cfg, lifter=lifter)
-    online, info = fit_windowed(anny_fitting, kp, seq.intrinsics, prior, cfg, lifter, window=32, stride=8,
+    batch, _ = fit_sequence(anny_prefit, kp, seq.intrinsics, prior, cfg, lifter=lifter)
+    online, info = fit_windowed(anny_prefit, kp, seq.intrinsics, prior, cfg, lifter, window=32, stride=8,
                                 iterations=20)
     assert info["updates"] == 5
     with torch.no_grad():
-        vb, vo = anny_fitting(batch).vertices, anny_fitting(online).vertices
+        vb, vo = anny_prefit(batch).vertices, anny_prefit(online).vertices
     # Depth is the weakly observed direction for a person of ~60 px: the two fits agree to
     # about a tenth of a metre, and they are equally far from the truth.
     assert (vb - vo).norm(dim=-1).mean() < 0.12  # metres, before any alignment
@@ -168,3 +168,18 @@ def test_ground_plane_is_found_among_feet_with_wrong_depths():
     n, c, inliers = fit_ground_plane(feet)
     assert np.degrees(np.arccos(n @ normal)) < 1.0 and abs(c - offset) < 0.01
     assert inliers[~wrong].mean() > 0.95 and inliers[wrong].mean() < 0.2
+
+
+def test_warm_frames_move_in_smaller_steps(walking, anny_prefit):
+    from vistracker_ros.prefit import fit_sequence
+    from vistracker_ros.prefit.lifter import load_lifter
+
+    seq, _ = walking
+    kp = seq.keypoints()[:12]
+    prior, cfg = PosePrior.load(), PrefitConfig(warm_step=0.3)
+    start = initialise(anny_prefit, kp, seq.intrinsics, prior, cfg, lifter=load_lifter())
+    fitted, _ = fit_sequence(anny_prefit, kp, seq.intrinsics, prior, cfg, init=start, iterations=1, warm=8)
+    # Adam's first step is lr along the sign of each gradient: warm_step × lr for the 8 warm frames.
+    step = (fitted.transl - start.transl).abs().numpy()
+    assert np.allclose(step[:8], cfg.warm_step * cfg.lr, rtol=1e-3)
+    assert np.allclose(step[8:], cfg.lr, rtol=1e-3)

@@ -24,7 +24,7 @@ def create_body_model(name: str = "anny", resolution: str = "full", model_path: 
 
     Args:
         name: ``"anny"`` or ``"smpl"`` (SMPL files are the user's own, see ``model_path``).
-        resolution: Anny only, ``"full"`` or ``"fitting"``.
+        resolution: Anny only, ``"full"``, ``"fitting"`` or ``"fitting_body"`` (anny_body.py).
         model_path: SMPL only, the model file (.pkl/.npz) or its folder.
     """
     if name == "anny":

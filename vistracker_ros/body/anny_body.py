@@ -1,9 +1,14 @@
 """Anny (NAVER, Apache-2.0, MakeHuman CC0 assets) behind the BodyModel interface.
 
-Two resolutions share one skeleton and one parameter vector: ``full`` (13 718 vertices)
+Three resolutions share one skeleton and one parameter vector: ``full`` (13 718 vertices)
 for outputs and evaluation, ``fitting`` (the ``notoes_collapse10pc`` topology, 1 229
 vertices) for fitting losses. Anny's keypoint regressor exists for the full topology only;
 the fitting model takes its weights through a barycentric transfer onto its own surface.
+``fitting_body``, the prefit's, is the fitting topology on a rig without the finger, toe
+and eye bones (36 of 104 bones), whose rotations BodyParams never sets: their vertices go
+to the hand and foot bones, which changes the rest frames of those two a little (hand and
+toe vertices move by up to 1 cm, 0.4 mm on average, under random poses) and halves the
+cost of a fitting step. The data engine's hand IK needs the finger bones and keeps ``fitting``.
 """
 from __future__ import annotations
 
@@ -19,9 +24,10 @@ from vistracker_ros.body.layouts import BANK, MAIN_JOINTS
 from vistracker_ros.body.model import BodyModel, BodyModelError, BodyOutput, BodyParams
 from vistracker_ros.body.parts import PART_NAMES, anny_bone_part
 
-__all__ = ["AnnyBody", "TOPOLOGIES"]
+__all__ = ["AnnyBody", "RIGS", "TOPOLOGIES"]
 
-TOPOLOGIES = {"full": "anny", "fitting": "notoes_collapse10pc"}
+TOPOLOGIES = {"full": "anny", "fitting": "notoes_collapse10pc", "fitting_body": "notoes_collapse10pc"}
+RIGS = {"full": "anny", "fitting": "anny", "fitting_body": "anny-nohands-notoes-noeyes"}
 
 # MAIN_JOINTS → Anny bones. Anny's five spine bones run spine05 (lowest) to spine01.
 _JOINT_BONES = {
@@ -39,14 +45,15 @@ _ANNY_TO_CANONICAL = torch.tensor([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0,
 
 
 @functools.lru_cache(maxsize=None)
-def _anny(topology: str):
+def _anny(topology: str, rig: str = "anny"):
     import anny  # deferred: importing warp and anny costs seconds
 
     try:
-        return anny.Anny(topology=topology, skinning_method="lbs").to(torch.float32)
+        return anny.Anny(rig=rig, topology=topology, skinning_method="lbs").to(torch.float32)
     except Exception as exc:
         raise BodyModelError(
-            f"cannot build the Anny '{topology}' topology (cache: {os.environ.get('ANNY_CACHE_DIR', '~/.cache/anny')}): {exc}"
+            f"cannot build the Anny '{topology}' topology with the '{rig}' rig "
+            f"(cache: {os.environ.get('ANNY_CACHE_DIR', '~/.cache/anny')}): {exc}"
         ) from exc
 
 
@@ -109,14 +116,14 @@ def _vertex_parts(model) -> np.ndarray:
     return bone_part[dominant]
 
 
-def _transfer_to(bank_full: np.ndarray, topology: str) -> np.ndarray:
-    """Move full-topology regression weights onto another topology by barycentric transfer.
+def _transfer_to(bank_full: np.ndarray, resolution: str) -> np.ndarray:
+    """Move full-topology regression weights onto another resolution's topology by barycentric transfer.
 
     Each full vertex with a non-zero weight is replaced by its closest point on the other
     topology's rest surface, written in that triangle's barycentric coordinates.
     """
     full = _anny(TOPOLOGIES["full"])
-    other = _anny(topology)
+    other = _anny(TOPOLOGIES[resolution], RIGS[resolution])
     with torch.no_grad():
         full_rest = full()["rest_vertices"][0].numpy()
         other_rest = other()["rest_vertices"][0].numpy()
@@ -131,11 +138,25 @@ def _transfer_to(bank_full: np.ndarray, topology: str) -> np.ndarray:
     return out
 
 
+def _one_shape(shape: torch.Tensor) -> torch.Tensor:
+    """(B, S) shapes → (1, S) when every row is the same body, else unchanged.
+
+    Anny broadcasts a single rest model over the batch, so one shape costs one blend of its
+    shape targets instead of B (about half the forward pass of a sequence fit). Rows that
+    are equal but optimised separately keep their own rows, so each gets its gradient.
+    """
+    if len(shape) < 2:
+        return shape
+    if shape.stride(0) == 0 or (not shape.requires_grad and torch.equal(shape, shape[:1].expand_as(shape))):
+        return shape[:1]
+    return shape
+
+
 class AnnyBody(BodyModel):
     """Anny with the parameters of BodyParams.
 
     Args:
-        resolution: ``"full"`` or ``"fitting"`` (see TOPOLOGIES).
+        resolution: ``"full"``, ``"fitting"`` or ``"fitting_body"`` (see TOPOLOGIES and RIGS).
     """
 
     name = "anny"
@@ -145,7 +166,7 @@ class AnnyBody(BodyModel):
         if resolution not in TOPOLOGIES:
             raise BodyModelError(f"unknown Anny resolution {resolution!r}; known: {', '.join(TOPOLOGIES)}")
         self.resolution = resolution
-        self.model = _anny(TOPOLOGIES[resolution])
+        self.model = _anny(TOPOLOGIES[resolution], RIGS[resolution])
         self.phenotype_labels = tuple(self.model.phenotype_labels)
         self.shape_dim = len(self.phenotype_labels)
         bones = list(self.model.bone_labels)
@@ -154,7 +175,7 @@ class AnnyBody(BodyModel):
         self._num_bones = len(bones)
         bank = _full_keypoint_bank()
         if resolution != "full":
-            bank = _transfer_to(bank, TOPOLOGIES[resolution])
+            bank = _transfer_to(bank, resolution)
         self.register_buffer("_bank", torch.from_numpy(bank))
         self._set_topology(self.model.get_triangular_faces(), torch.from_numpy(_vertex_parts(self.model)))
 
@@ -170,7 +191,7 @@ class AnnyBody(BodyModel):
         pose[:, self._root_bone, :3, :3] = roma.rotvec_to_rotmat(params.global_orient) @ _ANNY_TO_CANONICAL.to(params.transl)
         pose[:, self._root_bone, :3, 3] = params.transl
         pose[:, self._joint_bones, :3, :3] = roma.rotvec_to_rotmat(params.body_pose)
-        out = self.model(pose_parameters=pose, phenotype_kwargs=params.shape)
+        out = self.model(pose_parameters=pose, phenotype_kwargs=_one_shape(params.shape))
         return out["vertices"], out["bone_poses"]
 
     def rest_bone_poses(self, shape: torch.Tensor) -> torch.Tensor:

@@ -14,7 +14,7 @@ def run(args: argparse.Namespace) -> int:
     from vistracker_ros.body import create_body_model
     from vistracker_ros.objects import CATEGORIES, build_category
 
-    for resolution in ("full", "fitting"):
+    for resolution in ("full", "fitting", "fitting_body"):
         t = time.perf_counter()
         model = create_body_model("anny", resolution)
         print(f"anny {resolution}: {model.faces.shape[0]} faces, ready in {time.perf_counter() - t:.1f} s", flush=True)

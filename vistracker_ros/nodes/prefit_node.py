@@ -42,7 +42,7 @@ class PrefitNode(StageNode):
         threads = self.param("threads", 0, "torch threads for the fit (0: torch's default)")
         if threads > 0:
             torch.set_num_threads(threads)
-        self.model = model or create_body_model("anny", "fitting")
+        self.model = model or create_body_model("anny", "fitting_body")
         self.prior, self.cfg, self.lifter = PosePrior.load(), PrefitConfig(), load_lifter()
         self.sync = ApproximateSync(["keypoints", "camera_info"], 0, 10,
                                     on_drop=lambda name, stamp, reason: self.reject(f"frame/{name}", stamp, reason))

@@ -12,9 +12,24 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["run_prefit_benchmark", "format_prefit_table"]
+__all__ = ["run_prefit_benchmark", "format_prefit_table", "seam_step_ratios"]
 
 KEYS = ("smpl_cd_w1", "smpl_cd_w10", "accel", "smpl_v2v_w1", "smpl_v2v_w10")
+
+
+def seam_step_ratios(transl: np.ndarray, stride: int = 16) -> dict[str, float]:
+    """How the root steps (m/frame) across the windower's publication seams, between frames
+    k·stride − 1 and k·stride, compare with the others; for a batch fit the same frames, as a
+    reference. ``seam_step_ratio``: the largest seam step over the median step of the track.
+    People stand and walk, so that median mixes both; ``seam_step_ratio_local``: the largest
+    ratio of a seam step to the median step within ``stride`` frames of it."""
+    steps = np.linalg.norm(np.diff(np.asarray(transl, float), axis=0), axis=1)
+    seams = np.arange(stride - 1, len(steps), stride)
+    if not len(seams):
+        return {}
+    local = [steps[i] / max(np.median(steps[max(i - stride, 0):i + stride + 1]), 1e-9) for i in seams]
+    return {"seam_step_ratio": float(steps[seams].max() / max(np.median(steps), 1e-9)),
+            "seam_step_ratio_local": float(max(local))}
 
 
 def _work(args: tuple[str, str, str, int | None]) -> dict:
@@ -48,6 +63,7 @@ def _work(args: tuple[str, str, str, int | None]) -> dict:
     save_results(results, out / "results.json")
     report = evaluate(results, seq.ground_truth())
     doc = {k: report.metrics[k] for k in KEYS} | {k: v for k, v in info.items() if isinstance(v, (int, float))}
+    doc |= seam_step_ratios(results.stacked_body()["transl"])
     done.write_text(json.dumps(doc, indent=1))
     return doc
 
@@ -78,6 +94,11 @@ def run_prefit_benchmark(split: Path, out: Path, methods: list[str], sequences: 
         summary["seconds_per_sequence"] = float(np.mean(secs)) if secs else float("nan")
         summary["seconds_per_300_frames"] = (float(np.sum(secs) / np.sum(frames_done) * 300)
                                              if secs else float("nan"))
+        for key in ("seam_step_ratio", "seam_step_ratio_local"):
+            seams = [d[key] for d in docs if key in d]
+            if seams:
+                summary[f"{key}_median"] = float(np.median(seams))
+                summary[f"{key}_max"] = float(np.max(seams))
         ups = [d["update_seconds_max"] for d in docs if "update_seconds_max" in d]
         if ups:
             summary["window_update_seconds_max"] = float(np.max(ups))
@@ -88,10 +109,14 @@ def run_prefit_benchmark(split: Path, out: Path, methods: list[str], sequences: 
 
 def format_prefit_table(report: dict) -> str:
     lines = [f"SMPL-T benchmark on {len(report['sequences'])} sequences of {report['split']}",
-             f"{'method':18s} {'CD w=1':>8s} {'CD w=10':>8s} {'accel':>7s} {'s/300 fr':>9s} {'update max':>10s}"]
+             f"{'method':18s} {'CD w=1':>8s} {'CD w=10':>8s} {'accel':>7s} {'s/300 fr':>9s} {'seam':>6s} "
+             f"{'local':>6s} {'update med':>10s} {'update max':>10s}",
+             "(seam, local: the median over sequences of seam_step_ratio and seam_step_ratio_local)"]
     for m, v in report["methods"].items():
         s = v["mean"]
-        up = s.get("window_update_seconds_max")
+        cells = [s.get("seam_step_ratio_median"), s.get("seam_step_ratio_local_median")]
+        ups = [s.get("window_update_seconds_median"), s.get("window_update_seconds_max")]
         lines.append(f"{m:18s} {s['smpl_cd_w1']:8.2f} {s['smpl_cd_w10']:8.2f} {s['accel']:7.3f} "
-                     f"{s['seconds_per_300_frames']:9.1f} {'' if up is None else f'{up:10.2f}'}")
+                     f"{s['seconds_per_300_frames']:9.1f} " + " ".join("" if c is None else f"{c:6.2f}" for c in cells)
+                     + " " + " ".join("" if u is None else f"{u:10.2f}" for u in ups))
     return "\n".join(lines)

@@ -32,7 +32,7 @@ from vistracker_ros.training import second_difference
 if TYPE_CHECKING:
     from vistracker_ros.prefit.lifter import KeypointLifter
 
-__all__ = ["PrefitConfig", "fit_fixed_depth", "fit_sequence", "initialise"]
+__all__ = ["PrefitConfig", "fit_fixed_depth", "fit_sequence", "initialise", "lift"]
 
 
 @dataclass
@@ -54,6 +54,8 @@ class PrefitConfig:
     fixed_depth: float = 2.2         # CHORE's depth, metres
     smooth_init_frames: int = 15     # half-width of the filter over the initial translations
     refine_shape: bool = False
+    window_lr: float = 0.02          # windowed: a window's 20 steps from a fresh Adam shake the frames at lr
+    warm_step: float = 0.3           # windowed: step size of the frames fitted before, relative to new ones
     w_ground: float = 0.0            # the floor term (ground.py), on metres² after Geman–McClure; 0: off
     ground_sigma: float = 0.3        # metres: a foot this far off the floor counts only half
     ground_iterations: int = 60      # steps with the floor term after the plain fit
@@ -192,14 +194,26 @@ def _solve_translation(model: BodyModel, orient: torch.Tensor, pose: torch.Tenso
     return torch.as_tensor(out, dtype=torch.float32)
 
 
+def lift(lifter: "KeypointLifter", keypoints: np.ndarray,
+         intrinsics: CameraIntrinsics) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """The lifter's per-frame guess: (T, K, 3) keypoints → global orientation (T, 3) and
+    body pose (T, J, 3) as axis-angle, shapes (T, S)."""
+    from vistracker_ros.prefit.lifter import keypoint_features
+
+    with torch.no_grad():
+        r_orient, r_pose, shapes = lifter(torch.as_tensor(keypoint_features(keypoints, intrinsics)))
+    return roma.rotmat_to_rotvec(r_orient), roma.rotmat_to_rotvec(r_pose), shapes
+
+
 def initialise(model: BodyModel, keypoints: np.ndarray, intrinsics: CameraIntrinsics, prior: PosePrior,
                cfg: PrefitConfig = PrefitConfig(), fixed_depth: float | None = None,
-               lifter: "KeypointLifter | None" = None) -> BodyParams:
+               lifter: "KeypointLifter | None" = None, shape: torch.Tensor | None = None) -> BodyParams:
     """Per-frame fit of each frame alone: (T, K, 3) keypoints → T bodies.
 
     With a ``lifter`` (the learned initialiser) each frame starts from its predicted pose and
-    the sequence's mean predicted shape, placed by least squares; without one, from the
-    prior's mean pose and the default shape, placed by PnP on the rigid keypoints.
+    the sequence's mean predicted shape (or ``shape`` (S,), when the body is already known),
+    placed by least squares for that shape; without one, from the prior's mean pose and the
+    default shape, placed by PnP on the rigid keypoints.
     With ``fixed_depth`` the root stays at that depth and the shape is free per frame, which
     is CHORE's setting (the body's size stands in for its distance).
     """
@@ -207,12 +221,8 @@ def initialise(model: BodyModel, keypoints: np.ndarray, intrinsics: CameraIntrin
     t = len(keypoints)
     default = model.default_shape
     if lifter is not None:
-        from vistracker_ros.prefit.lifter import keypoint_features
-
-        with torch.no_grad():
-            r_orient, r_pose, shapes = lifter(torch.as_tensor(keypoint_features(keypoints, intrinsics)))
-        orient0, pose0 = roma.rotmat_to_rotvec(r_orient), roma.rotmat_to_rotvec(r_pose)
-        default = shapes.mean(0).clamp(1e-3, 1 - 1e-3)
+        orient0, pose0, shapes = lift(lifter, keypoints, intrinsics)
+        default = (shapes.mean(0) if shape is None else shape).clamp(1e-3, 1 - 1e-3)
         transl0 = _solve_translation(model, orient0, pose0, default.expand(t, -1), keypoints, intrinsics, cfg.layout)
     else:
         orient0, transl0 = _initial_placement(model, keypoints, intrinsics, cfg.layout)
@@ -272,12 +282,15 @@ def _smooth_track(transl: torch.Tensor, frames: int) -> torch.Tensor:
 def fit_sequence(model: BodyModel, keypoints: np.ndarray, intrinsics: CameraIntrinsics, prior: PosePrior,
                  cfg: PrefitConfig = PrefitConfig(), init: BodyParams | None = None,
                  log=None, lifter: "KeypointLifter | None" = None, context: BodyParams | None = None,
-                 iterations: int | None = None) -> tuple[BodyParams, dict]:
+                 iterations: int | None = None, warm: int = 0) -> tuple[BodyParams, dict]:
     """Eq. 1 over a whole sequence (or window): (T, K, 3) keypoints → T bodies sharing one shape.
 
     Returns the parameters and timings/losses. ``init`` warm-starts (e.g. the previous window).
     ``context``: frames just before these, already fixed (published), that the acceleration
     term continues from, so a window joins its predecessor without a kink.
+    ``warm``: the first frames of ``init`` are an earlier fit's solution, which moves in steps
+    ``cfg.warm_step`` times smaller. Adam starts afresh on every call and its first steps are
+    about ``lr`` whatever the gradient, which shakes a solution that was already settled.
     """
     t0 = time.perf_counter()
     if init is None:
@@ -288,10 +301,13 @@ def fit_sequence(model: BodyModel, keypoints: np.ndarray, intrinsics: CameraIntr
     t_init = time.perf_counter() - t0
     problem = _Problem(model, keypoints, intrinsics, cfg)
     shape0 = init.shape.mean(0).clamp(1e-3, 1 - 1e-3)
+    # Each frame moves from its start by step × the optimised offset, so a step size per frame.
+    step = torch.ones(len(keypoints), 1)
+    step[:warm] = cfg.warm_step
     v = {
-        "orient": init.global_orient.clone().requires_grad_(True),
-        "pose": init.body_pose.clone().requires_grad_(True),
-        "transl": init.transl.clone().requires_grad_(True),
+        "orient": torch.zeros_like(init.global_orient).requires_grad_(True),
+        "pose": torch.zeros_like(init.body_pose).requires_grad_(True),
+        "transl": torch.zeros_like(init.transl).requires_grad_(True),
         # Shape and distance trade off in 2D: refining the shape lets it drift (off by default).
         "shape": torch.logit(shape0).clone().requires_grad_(cfg.refine_shape),
     }
@@ -303,7 +319,8 @@ def fit_sequence(model: BodyModel, keypoints: np.ndarray, intrinsics: CameraIntr
 
     def params() -> BodyParams:
         shape = torch.sigmoid(v["shape"]).expand(len(keypoints), -1)
-        return BodyParams(v["orient"], v["pose"], v["transl"], shape)
+        return BodyParams(init.global_orient + step * v["orient"], init.body_pose + step[..., None] * v["pose"],
+                          init.transl + step * v["transl"], shape)
 
     def eq1(p: BodyParams, out) -> torch.Tensor:
         terms = cfg.w_keypoints * problem.keypoint_loss(out).sum() + cfg.w_prior * prior(p.body_pose).sum()

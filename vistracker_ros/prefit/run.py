@@ -27,7 +27,7 @@ def run_prefit(seq, method: str = "smplt", frames: int | None = None, init: str 
         raise ValueError(f"unknown prefit method {method!r}; choose from {', '.join(METHODS)}")
     keypoints = seq.keypoints()[:frames]
     names = seq.frames[:len(keypoints)]
-    model = model or create_body_model("anny", "fitting")
+    model = model or create_body_model("anny", "fitting_body")
     prior, cfg = PosePrior.load(), PrefitConfig()
     lifter = load_lifter() if init == "lifter" else None
     t0 = time.perf_counter()

@@ -11,13 +11,14 @@ publication (shape and distance trade off, so a shape from a few frames misplace
 from __future__ import annotations
 
 import time
+from dataclasses import replace
 
 import numpy as np
 import torch
 
 from vistracker_ros.body import BodyModel, BodyParams
 from vistracker_ros.geometry import CameraIntrinsics
-from vistracker_ros.prefit.fit import PrefitConfig, _smooth_track, fit_sequence, initialise
+from vistracker_ros.prefit.fit import PrefitConfig, _smooth_track, fit_sequence, initialise, lift
 from vistracker_ros.prefit.prior import PosePrior
 
 __all__ = ["PrefitWindower", "fit_windowed"]
@@ -41,6 +42,7 @@ class PrefitWindower:
         if not 0 < stride <= window:
             raise ValueError(f"prefit stride {stride} must lie in (0, window {window}]")
         self.model, self.k, self.prior, self.cfg, self.lifter = model, intrinsics, prior, cfg, lifter
+        self._window_cfg = replace(cfg, lr=cfg.window_lr)
         self.window, self.stride, self.iterations = window, stride, iterations
         self.keypoints: list[np.ndarray] = []    # frames not yet published
         self.solution: BodyParams | None = None  # for the leading frames of `keypoints`
@@ -71,12 +73,19 @@ class PrefitWindower:
         t0 = time.perf_counter()
         kp = np.stack(self.keypoints)
         fitted = 0 if self.solution is None else len(self.solution.transl)
-        new = initialise(self.model, kp[fitted:], self.k, self.prior, self.cfg, lifter=self.lifter)
         if self.published == 0:  # the shape is still the running mean
-            added = new.shape.sum(0, keepdim=True)
+            if self.lifter is not None:
+                shapes = lift(self.lifter, kp[fitted:], self.k)[2]
+            else:
+                shapes = self.model.default_shape.expand(len(kp) - fitted, -1)
+            added = shapes.sum(0, keepdim=True)
             self._shape_sum = added if self._shape_sum is None else self._shape_sum + added
-            self._shape_frames += len(new.shape)
+            self._shape_frames += len(shapes)
             self.shape = self._shape_sum / self._shape_frames
+        # New frames are placed for the stream's shape: placed for their own, their depths
+        # would disagree with the frames before them by the size difference.
+        new = initialise(self.model, kp[fitted:], self.k, self.prior, self.cfg, lifter=self.lifter,
+                         shape=self.shape[0])
         # New frames' depths from their keypoints alone are noisy: filter them with the frames before.
         track = new.transl if self.solution is None else torch.cat([self.solution.transl, new.transl])
         transl = _smooth_track(track, self.cfg.smooth_init_frames)[-len(new.transl):]
@@ -84,8 +93,8 @@ class PrefitWindower:
         init = new if self.solution is None else _cat([BodyParams(self.solution.global_orient, self.solution.body_pose,
                                                                   self.solution.transl,
                                                                   self.shape.expand(fitted, -1)), new])
-        self.solution, _ = fit_sequence(self.model, kp, self.k, self.prior, self.cfg, init=init,
-                                        context=self.context, iterations=self.iterations)
+        self.solution, _ = fit_sequence(self.model, kp, self.k, self.prior, self._window_cfg, init=init,
+                                        context=self.context, iterations=self.iterations, warm=fitted)
         self.update_seconds.append(time.perf_counter() - t0)
 
     def _publish(self, count: int) -> list[tuple[int, BodyParams]]:
