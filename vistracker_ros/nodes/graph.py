@@ -100,6 +100,7 @@ def run_node(name: str, namespace: str = "", parameters: dict | None = None, ros
         while not stop:
             executor.spin_once(timeout_sec=0.1)
         node.finish()
+        node.publish_diagnostics()  # the final counts, for whoever summarises the run
         end = time.monotonic() + 0.5  # let the last publications leave
         while time.monotonic() < end:
             executor.spin_once(timeout_sec=0.05)
@@ -227,6 +228,11 @@ class _GraphRun:
                 params[name]["reliable_input"] = overrides.get(name, {}).get("reliable_input", True)
                 params[name].setdefault("input_depth", 100)
             params["prefit"]["flush_after"] = 1e9
+            # A replay keeps up to a window and two strides in flight; when one input lags behind
+            # the others across processes, the synchroniser holds all of those.
+            if "sync_queue" not in overrides.get("ingest", {}):
+                window, stride = int(params["prefit"].get("window", 64)), int(params["prefit"].get("stride", 16))
+                params["ingest"]["sync_queue"] = max(int(params["ingest"].get("sync_queue", 10)), window + 2 * stride + 8)
         return params
 
     def _nodes(self) -> list:
@@ -303,13 +309,24 @@ class _GraphRun:
         return (len(reports) >= 2 and reports[-1][1] == reports[-2][1] and int(got.get("received", -1)) >= len(self.sent)
                 and rec.stage_heard.get(prefit, 0.0) > heard - 1.0 and int(fwd.get("received", -1)) >= int(reports[-1][1]))
 
+    def _count(self, stage: str, key: str) -> int:
+        value = self.recorder.stage_values.get(self.full[stage], {}).get(key, "")
+        return int(value) if value.isdigit() else -1
+
     def finish(self) -> None:
-        """Every stage publishes what it holds; wait until it is all recorded."""
-        for child in self.children:
+        """Every stage publishes what it holds, in pipeline order so that its last outputs reach
+        the next stage while that one still runs; wait until it is all recorded."""
+        rec = self.recorder
+        for i, child in enumerate(self.children):
+            if i > 0:  # the stage has received all that the one before it put out
+                before, this = STAGES[i - 1], STAGES[i]
+                self.spin_until(lambda b=before, t=this: 0 <= self._count(b, "processed") <= self._count(t, "received"),
+                                self.drain_timeout, stoppable=False)
             child.send_signal(signal.SIGINT)
+            self.spin_until(lambda c=child: c.poll() is not None, 30.0, stoppable=False)
         for node in self.stages.values():
             node.finish()
-        t_finish, rec = time.perf_counter(), self.recorder
+        t_finish = time.perf_counter()
 
         def flushed() -> bool:
             if self.bag is not None and self.bag.per_topic.get(rec.resolve_topic_name("body/joint_states"), 0) \
@@ -328,6 +345,13 @@ class _GraphRun:
                 child.wait(timeout=30)
             except subprocess.TimeoutExpired:
                 child.kill()
+        # The summary shows each stage's last /diagnostics: have one sent after the last output
+        # (a stage in its own process sent it on the way out).
+        for node in self.stages.values():
+            node.publish_diagnostics()
+        heard = time.perf_counter()
+        self.spin_until(lambda: all(rec.stage_heard.get(self.full[n], 0.0) >= heard for n in self.stages),
+                        2.0, stoppable=False)
 
     def summarise(self) -> RunSummary:
         """The summary, and the results (--out) and the bag (--record) written."""
