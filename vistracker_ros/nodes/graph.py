@@ -282,7 +282,8 @@ class _GraphRun:
                 self.spin_until(lambda: time.perf_counter() - t_start >= (stamp - first) * 1e-9 / rate, 3600)
             # Frames lost on the way (best-effort input) never come out: after drain_timeout
             # without room the source goes on, so a replay cannot hang on them.
-            elif not self.spin_until(lambda: len(self.sent) - self.recorder.count < max_in_flight, self.drain_timeout):
+            elif not self.spin_until(lambda: len(self.sent) - self.recorder.count - self._dropped() < max_in_flight,
+                                     self.drain_timeout):
                 self.log(f"no output for {self.drain_timeout:.0f} s with {max_in_flight} frames in flight: "
                          "going on (see the drops on /diagnostics)")
             if self.summary.image_size is None:
@@ -308,6 +309,11 @@ class _GraphRun:
             reports.append((heard, got.get("processed", "")))
         return (len(reports) >= 2 and reports[-1][1] == reports[-2][1] and int(got.get("received", -1)) >= len(self.sent)
                 and rec.stage_heard.get(prefit, 0.0) > heard - 1.0 and int(fwd.get("received", -1)) >= int(reports[-1][1]))
+
+    def _dropped(self) -> int:
+        """Frames the prefit has reported dropped (by /diagnostics), e.g. with no person in view:
+        they never come out. (The ingest counts its drops per message, not per frame.)"""
+        return max(self._count("prefit", "dropped"), 0)
 
     def _count(self, stage: str, key: str) -> int:
         value = self.recorder.stage_values.get(self.full[stage], {}).get(key, "")

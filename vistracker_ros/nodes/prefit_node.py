@@ -102,6 +102,7 @@ class PrefitNode(StageNode):
 
     def _push(self, item) -> None:
         from vistracker_ros.prefit import PrefitWindower
+        from vistracker_ros.prefit.fit import person_in_view
 
         stamp, frame_id, arrival, kp, k = item
         if self.windower is not None and self.windower.k != k:
@@ -110,7 +111,7 @@ class PrefitNode(StageNode):
         if self.windower is None:
             self.windower = PrefitWindower(self.model, k, self.prior, self.cfg, self.lifter, self.window,
                                            self.stride, self.iterations)
-        self.pending.append((stamp, frame_id, arrival))
+        self.pending.append((stamp, frame_id, arrival, bool(person_in_view(kp[None], self.cfg)[0])))
         self._publish(self.windower.push(kp))
 
     def flush(self) -> None:
@@ -121,7 +122,10 @@ class PrefitNode(StageNode):
 
     def _publish(self, frames) -> None:
         for _, params in frames:
-            stamp, frame_id, arrival = self.pending.pop(0)
+            stamp, frame_id, arrival, seen = self.pending.pop(0)
+            if not seen:  # fitted for the frames around it, but a guess: no body goes out
+                self.stats.drop("no person in view")
+                continue
             body = {k: v[0] for k, v in params.numpy().items()}
             self.pub_joints.publish(body_to_msg(body, MAIN_JOINTS, stamp, frame_id))
             self.pub_root.publish(body_root_to_msg(body, stamp, frame_id))

@@ -32,7 +32,7 @@ from vistracker_ros.training import second_difference
 if TYPE_CHECKING:
     from vistracker_ros.prefit.lifter import KeypointLifter
 
-__all__ = ["PrefitConfig", "fit_fixed_depth", "fit_sequence", "initialise", "lift"]
+__all__ = ["PrefitConfig", "fit_fixed_depth", "fit_sequence", "initialise", "lift", "person_in_view"]
 
 
 @dataclass
@@ -87,6 +87,13 @@ class _Problem:
         uv = project(self.model.keypoints(output, self.cfg.layout), self.k)
         rho = _robust((uv - self.uv) * self.scale, self.cfg.sigma_px)
         return (self.conf * rho).sum(1) / self.conf.sum(1).clamp_min(1e-6)
+
+
+def person_in_view(keypoints: np.ndarray, cfg: PrefitConfig = PrefitConfig()) -> np.ndarray:
+    """(T, K, 3) keypoints → (T,) False where no keypoint is confident: no person in view.
+    The fits still place a body there (the sequence terms need every frame), but it is a
+    guess, and the frame is reported as not tracked."""
+    return (np.asarray(keypoints)[..., 2] >= cfg.min_confidence).any(-1)
 
 
 def _facing(keypoints: np.ndarray, names: tuple[str, ...]) -> np.ndarray:

@@ -14,9 +14,10 @@ METHODS = ("smplt", "smplt+smooth", "windowed", "windowed+smooth", "fixed-depth"
 
 def run_prefit(seq, method: str = "smplt", frames: int | None = None, init: str = "lifter", window: int = 64,
                stride: int = 16, model=None) -> tuple[Results, dict]:
-    """``seq``: a BehaveSequence. Returns its results (bodies only) and timings."""
+    """``seq``: a BehaveSequence. Returns its results (bodies only) and timings. A frame with
+    no person in view (``fit.person_in_view``) keeps the fit's body but is marked not valid."""
     from vistracker_ros.body import create_body_model
-    from vistracker_ros.prefit.fit import PrefitConfig, fit_fixed_depth, fit_sequence
+    from vistracker_ros.prefit.fit import PrefitConfig, fit_fixed_depth, fit_sequence, person_in_view
     from vistracker_ros.prefit.lifter import load_lifter
     from vistracker_ros.prefit.prior import PosePrior
     from vistracker_ros.prefit.windowed import fit_windowed
@@ -47,9 +48,11 @@ def run_prefit(seq, method: str = "smplt", frames: int | None = None, init: str 
     results = Results(body_model="anny", object_category=seq.object_category,
                       object_template=seq.object_template, fps=seq.fps)
     stamps = {f.name: f.stamp_ns for f in gt.frames} if gt else {}
+    seen = person_in_view(keypoints, cfg)
     for i, name in enumerate(names):
         stamp = stamps.get(name, int(round(float(name[1:]) * 1e9)))
-        results.frames.append(FrameResult(name=name, stamp_ns=stamp, body={k: arrays[k][i] for k in arrays}))
+        results.frames.append(FrameResult(name=name, stamp_ns=stamp, valid=bool(seen[i]),
+                                          body={k: arrays[k][i] for k in arrays}))
     return results, info
 
 
@@ -63,7 +66,7 @@ def smooth_results(results: Results) -> Results:
     out = Results(body_model=results.body_model, object_category=results.object_category,
                   object_template=results.object_template, fps=results.fps)
     for i, f in enumerate(results.frames):
-        out.frames.append(FrameResult(name=f.name, stamp_ns=f.stamp_ns, body={k: arrays[k][i] for k in arrays},
+        out.frames.append(FrameResult(name=f.name, stamp_ns=f.stamp_ns, valid=f.valid, body={k: arrays[k][i] for k in arrays},
                                       object_rotation=f.object_rotation, object_translation=f.object_translation,
                                       object_visibility=f.object_visibility))
     return out
