@@ -57,3 +57,26 @@ def generated(engine, small_spec, tmp_path_factory):
     out = tmp_path_factory.mktemp("seq") / "boxmedium"
     stats = engine.generate(small_spec, out, frames=16)
     return out, stats
+
+
+def _with_keypoint_confidence(folder, dest, frames: int, confidence: float):
+    import json
+    import shutil
+
+    from vistracker_ros.data.behave import BehaveSequence
+
+    shutil.copytree(folder, dest)
+    for name in BehaveSequence(dest).frames[:frames]:
+        path = dest / name / "k1.color.json"
+        doc = json.loads(path.read_text())
+        doc["body_joints"][2::3] = [confidence] * len(doc["body_joints"][2::3])
+        path.write_text(json.dumps(doc))
+    return dest
+
+
+@pytest.fixture
+def with_keypoint_confidence():
+    """``(folder, dest, frames, confidence) -> dest``: a copy of a sequence folder whose first
+    ``frames`` frames have every keypoint's confidence set to ``confidence`` (a detector
+    unsure of, or blind to, the person)."""
+    return _with_keypoint_confidence

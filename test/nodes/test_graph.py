@@ -125,22 +125,13 @@ def test_record_writes_the_outputs_to_an_mcap_bag(replays):
     assert {"/folder/body/pose", "/folder/markers", "/diagnostics"} <= topics
 
 
-def test_frames_without_a_person_in_view_are_counted_not_published(generated, tmp_path):
-    import json
-    import shutil
-
+def test_frames_without_a_person_in_view_are_counted_not_published(generated, tmp_path, with_keypoint_confidence):
     folder, _ = generated
-    copy = tmp_path / "nobody_first"
-    shutil.copytree(folder, copy)
-    seq = BehaveSequence(copy)
     # In the first three frames the detector is unsure of every keypoint (confidence 0.1, under
     # the prefit's 0.2): the ingest passes them on (only a frame with none above 0 is
     # dropped there), the prefit fits them with the rest and publishes no body for them.
-    for name in seq.frames[:3]:
-        path = copy / name / "k1.color.json"
-        doc = json.loads(path.read_text())
-        doc["body_joints"][2::3] = [0.1] * len(doc["body_joints"][2::3])
-        path.write_text(json.dumps(doc))
+    copy = with_keypoint_confidence(folder, tmp_path / "nobody_first", 3, 0.1)
+    seq = BehaveSequence(copy)
     listener = _Listener("/nobody")
     try:
         summary = run_graph(f"behave:{copy}", out=tmp_path / "out.json", namespace="/nobody", parameters=SMALL,

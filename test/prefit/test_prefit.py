@@ -1,8 +1,6 @@
 """SMPL-T prefit building blocks on a short generated sequence."""
 from __future__ import annotations
 
-import json
-
 import numpy as np
 import pytest
 import roma
@@ -187,21 +185,13 @@ def test_warm_frames_move_in_smaller_steps(walking, anny_prefit):
     assert np.allclose(step[8:], cfg.lr, rtol=1e-3)
 
 
-def test_frames_without_a_person_in_view_are_not_tracked(walking, tmp_path):
-    import shutil
-
+def test_frames_without_a_person_in_view_are_not_tracked(walking, tmp_path, with_keypoint_confidence):
     from vistracker_ros.evaluation import evaluate
     from vistracker_ros.prefit.run import run_prefit, smooth_results
 
     seq, _ = walking
     # The same sequence with the detector finding nobody in its first 5 frames.
-    copy = tmp_path / "walk"
-    shutil.copytree(seq.root, copy)
-    for name in BehaveSequence(copy).frames[:5]:
-        path = copy / name / "k1.color.json"
-        doc = json.loads(path.read_text())
-        doc["body_joints"] = [0.0] * len(doc["body_joints"])
-        path.write_text(json.dumps(doc))
+    copy = with_keypoint_confidence(seq.root, tmp_path / "walk", 5, 0.0)
     results, _ = run_prefit(BehaveSequence(copy), "smplt", frames=20)
     assert [f.valid for f in results.frames] == [False] * 5 + [True] * 15
     assert all(f.body is not None for f in results.frames)  # the fit's guess stays in the file

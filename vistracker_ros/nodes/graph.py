@@ -160,14 +160,14 @@ def run_graph(source: str, out: Path | None = None, record: Path | None = None, 
     takes frames, with at most ``max_in_flight`` frames between the source and the outputs).
     ``parameters``: per-node overrides on top of the configuration file.
     """
-    run = _GraphRun(source, out, record, processes, namespace, parameters, drain_timeout, log)
+    run = _GraphRun(source, out, record, processes, namespace, parameters, max_in_flight, drain_timeout, log)
     try:
         run.wait_until_connected()
         if run.kind == "topic":
             log(f"listening on {run.where}; SIGINT or SIGTERM stops")
             run.listen()
         else:
-            run.replay(rate, frames, max_in_flight)
+            run.replay(rate, frames)
     finally:
         run.finish()
         summary = run.summarise()
@@ -179,7 +179,7 @@ class _GraphRun:
     """One run: the stages (here or in child processes), the source, the recorders and their executor."""
 
     def __init__(self, source: str, out: Path | None, record: Path | None, processes: bool, namespace: str,
-                 parameters: dict[str, dict] | None, drain_timeout: float, log) -> None:
+                 parameters: dict[str, dict] | None, max_in_flight: int | None, drain_timeout: float, log) -> None:
         import rclpy
         from rclpy.context import Context
         from rclpy.executors import SingleThreadedExecutor
@@ -190,7 +190,7 @@ class _GraphRun:
 
         self.kind, self.where = _parse_source(source)
         self.out, self.record, self.drain_timeout, self.log = out, record, drain_timeout, log
-        self.params = self._parameters(parameters or {})
+        self.params = self._parameters(parameters or {}, max_in_flight)
         self.summary = RunSummary(source=source, processes=processes)
         self.sent: dict[int, float] = {}   # stamp → when the source published it (perf_counter s)
         self.names: dict[int, str] = {}    # stamp → frame name
@@ -212,8 +212,13 @@ class _GraphRun:
         for node in self._nodes():
             self.executor.add_node(node)
 
-    def _parameters(self, overrides: dict[str, dict]) -> dict[str, dict]:
+    def _parameters(self, overrides: dict[str, dict], max_in_flight: int | None) -> dict[str, dict]:
+        """The stages' parameters for this source; sets ``max_in_flight`` (a replay's)."""
         params = {name: node_parameters(name, overrides=overrides.get(name)) for name in STAGES}
+        prefit = params["prefit"]
+        # More than the prefit holds, so the source never waits on its window.
+        self.max_in_flight = (int(prefit.get("window", 64)) + 2 * int(prefit.get("stride", 16)) + 8
+                              if max_in_flight is None else max_in_flight)
         self.seq = None
         if self.kind == "behave":
             from vistracker_ros.data.behave import BehaveSequence
@@ -228,11 +233,10 @@ class _GraphRun:
                 params[name]["reliable_input"] = overrides.get(name, {}).get("reliable_input", True)
                 params[name].setdefault("input_depth", 100)
             params["prefit"]["flush_after"] = 1e9
-            # A replay keeps up to a window and two strides in flight; when one input lags behind
-            # the others across processes, the synchroniser holds all of those.
+            # When one input lags behind the others across processes, the synchroniser holds
+            # every frame in flight.
             if "sync_queue" not in overrides.get("ingest", {}):
-                window, stride = int(params["prefit"].get("window", 64)), int(params["prefit"].get("stride", 16))
-                params["ingest"]["sync_queue"] = max(int(params["ingest"].get("sync_queue", 10)), window + 2 * stride + 8)
+                params["ingest"]["sync_queue"] = max(int(params["ingest"].get("sync_queue", 10)), self.max_in_flight)
         return params
 
     def _nodes(self) -> list:
@@ -264,15 +268,13 @@ class _GraphRun:
         while not self.stop:
             self.executor.spin_once(timeout_sec=0.1)
 
-    def replay(self, rate: float, frames: int | None, max_in_flight: int | None) -> None:
+    def replay(self, rate: float, frames: int | None) -> None:
         from vistracker_ros.data.behave import frame_name
         from vistracker_ros.nodes.sources import bag_frames, sequence_frames
 
-        if max_in_flight is None:  # more than the prefit holds, so the source never waits on its window
-            prefit = self.params["prefit"]
-            max_in_flight = int(prefit.get("window", 64)) + 2 * int(prefit.get("stride", 16)) + 8
         stream = sequence_frames(self.seq, frames=frames) if self.seq is not None else bag_frames(self.where)
         t_start, first = time.perf_counter(), None
+        max_in_flight = self.max_in_flight
         for n, frame in enumerate(stream):
             if self.stop or (frames is not None and n >= frames):
                 break

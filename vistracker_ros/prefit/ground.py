@@ -13,7 +13,7 @@ import trimesh
 
 from vistracker_ros.body.layouts import layout_names
 
-__all__ = ["FOOT_KEYPOINTS", "fit_ground_plane", "lowest_feet"]
+__all__ = ["FOOT_KEYPOINTS", "fit_ground_plane", "foot_indices", "lowest_feet"]
 
 FOOT_KEYPOINTS = ("left_big_toe", "left_small_toe", "left_heel", "right_big_toe", "right_small_toe", "right_heel")
 
