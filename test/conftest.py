@@ -48,12 +48,13 @@ def engine():
 
 @pytest.fixture(scope="session")
 def small_spec():
-    return sample_scene(5, "test", "lift_and_carry", "boxmedium", split_pool("test", 0))
+    # Held from the first frame: 16 frames (half a second) are too short to walk up to an object.
+    return sample_scene(5, "test", "hold_and_turn", "boxmedium", split_pool("test", 0))
 
 
 @pytest.fixture(scope="session")
 def generated(engine, small_spec, tmp_path_factory):
-    """(folder, stats) of a 16-frame lift-and-carry sequence at 320×240."""
+    """(folder, stats) of a 16-frame hold-and-turn sequence with a box at 320×240."""
     out = tmp_path_factory.mktemp("seq") / "boxmedium"
     stats = engine.generate(small_spec, out, frames=16)
     return out, stats

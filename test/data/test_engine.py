@@ -101,11 +101,11 @@ def test_generation_is_deterministic(engine, small_spec, generated, tmp_path):
     assert np.array_equal(a, b)
 
 
-def test_contacts_in_the_carry_phase(generated):
+def test_contacts_where_the_object_is_held(generated):
     folder, stats = generated
     gt = BehaveSequence(folder).ground_truth()
     hands = [f for f in gt.frames if any(f.contacts["hands"])]
-    assert stats["hand_contact_cm"], "a lift-and-carry sequence has hand contact frames"
+    assert stats["hand_contact_cm"], "a hold-and-turn sequence has hand contact frames"
     assert np.median(stats["hand_contact_cm"]) < 2.0
     touching = [bool({"left_forearm", "right_forearm"} & set(f.contacts["parts"])) for f in hands]
     assert np.mean(touching) >= 0.8
@@ -138,3 +138,54 @@ def test_benchmark_splits_do_not_overlap():
                 assert d.min() > 0.05
     names = [j.name for s in SPLITS for j in plan[s]]
     assert len(names) == len(set(names))
+
+
+def _step_deg(rotations: np.ndarray) -> np.ndarray:
+    """(T, 3, 3) → (T−1,) angle of each frame-to-frame turn, degrees."""
+    from scipy.spatial.transform import Rotation
+    return np.degrees(Rotation.from_matrix(np.transpose(rotations[:-1], (0, 2, 1)) @ rotations[1:]).magnitude())
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_programs_move_at_human_speed(seed):
+    """Every program's body turns and walks, and its scripted object turns, at human speeds,
+    however short the random phase durations come out."""
+    from vistracker_ros.data.interaction import _object_track
+    from vistracker_ros.data.motion import TURN_RATE, WALK_SPEED, yaw_matrix
+    from vistracker_ros.data.programs import Context
+
+    fps = 30.0
+    for program in PROGRAMS.values():
+        template = build_category(program.categories[seed % len(program.categories)])
+        for k in range(4):
+            ctx = Context(np.random.default_rng([seed, k]), template, 300, fps)
+            plan = program.build(ctx).fit(300)
+            a = plan.timeline.arrays()
+            assert len(plan.script.mode) == len(plan.script.grip_weight) == len(a["heading"]) == 300
+            assert np.abs(np.diff(a["heading"])).max() <= 1.5 * TURN_RATE / fps + 1e-6, program.name
+            assert np.linalg.norm(np.diff(a["root_xz"], axis=0), axis=1).max() <= 1.5 * WALK_SPEED / fps + 1e-6
+            root_t = np.stack([a["root_xz"][:, 0], np.zeros(300), a["root_xz"][:, 1]], 1)
+            rot = _object_track(plan, yaw_matrix(a["heading"]), root_t, template.vertices)[0]
+            assert _step_deg(rot).max() < 15.0, program.name
+
+
+def test_a_side_grip_does_not_spin_the_object():
+    """Palms on opposite faces fix the object's position and the line between the hands, not
+    its roll about that line: following the hands turns it by the line's turn alone."""
+    from scipy.spatial.transform import Rotation
+
+    from vistracker_ros.data.interaction import _follow_hands
+    from vistracker_ros.data.programs import Grip
+
+    grip = Grip(np.array([[0.2, 0.0, 0.0], [-0.2, 0.0, 0.0]]), np.array([[-1.0, 0.0, 0.0], [1.0, 0.0, 0.0]]), (True, True))
+    tilt = Rotation.from_euler("z", 10, degrees=True).as_matrix()   # the hands' line tilted by 10°
+    roll = Rotation.from_euler("x", 35, degrees=True).as_matrix()   # the object's own roll about it
+    standoff = 0.02
+    centre = np.array([0.1, 1.0, 0.5])
+    surface = (tilt @ grip.points.T).T + centre
+    normals = (tilt @ grip.normals.T).T
+    palms = (surface - standoff * normals)[None]
+    rot, trans = roll[None].copy(), np.array([[0.1, 1.05, 0.5]])
+    _follow_hands(rot, trans, grip, palms, normals[None], np.ones((1, 2), bool), np.ones(1), np.zeros(1, bool), standoff)
+    np.testing.assert_allclose(rot[0], tilt @ roll, atol=1e-6)
+    np.testing.assert_allclose(trans[0], centre, atol=1e-6)

@@ -191,25 +191,36 @@ def _clear_body(rot, trans, vertices, surface: SurfaceDistance, follow, floor_bo
 def _follow_hands(rot, trans, grip, palms, palm_normals, active, follow, floor_bound, standoff):
     """Move the object rigidly so its grip points meet the palms the IK reached.
 
-    Two hands: the rigid fit (Kabsch, scipy) of grip points and normals onto the reached
-    contact points and palm normals; one hand: a translation. Scaled by ``follow``; a
-    floor-bound (pushed) object only slides.
+    Two hands: the shortest turn that lays the line between the grip points along the line
+    between the palms, then a roll about that line by the angle between the grip normals and
+    the palm normals, as far as the normals cross the line. A side grip's normals lie along
+    the line and say nothing about the roll; a best rigid fit of such collinear points would
+    pick an arbitrary roll in each frame and spin the object in the hands. One hand: a
+    translation. Scaled by ``follow``; a floor-bound (pushed) object only slides.
     """
     for i in np.flatnonzero((follow > 0) & active.any(1)):
-        surf = rot[i] @ grip.points.T + trans[i][:, None]          # (3, 2) where the hands should be
+        surf = (rot[i] @ grip.points.T).T + trans[i]                  # (2, 3) where the hands should be
         reached = palms[i] + standoff * palm_normals[i]               # (2, 3) where the surface should be
         hands = np.flatnonzero(active[i])
         if len(hands) == 2 and not floor_bound[i]:
-            inward = rot[i] @ grip.normals.T
-            src = np.concatenate([surf.T, surf.T + 0.1 * inward.T]) - trans[i]
-            dst = np.concatenate([reached, reached + 0.1 * palm_normals[i]]) - trans[i]
-            delta, _ = Rotation.align_vectors(dst - dst.mean(0), src - src.mean(0))
+            line = Rotation.align_vectors((reached[1] - reached[0])[None], (surf[1] - surf[0])[None])[0]
+            axis = reached[1] - reached[0]
+            axis /= max(np.linalg.norm(axis), 1e-9)
+            inward = line.apply((rot[i] @ grip.normals.T).T)
+            across = lambda v: v - np.outer(v @ axis, axis)  # noqa: E731
+            u, w = across(inward), across(palm_normals[i])
+            # The hands' roll, each weighted by how far both its normals cross the line, and
+            # faded out where they barely do (there the angle is noise).
+            sine, cosine = (np.cross(u, w) @ axis).sum(), np.einsum("kj,kj->", u, w)
+            roll = np.arctan2(sine, cosine) * min(1.0, np.hypot(sine, cosine) / 0.5)
+            delta = Rotation.from_rotvec(axis * roll) * line
             delta = Rotation.from_rotvec(delta.as_rotvec() * follow[i])
-            shift = dst.mean(0) - delta.apply(src.mean(0))
+            centre = surf.mean(0) - trans[i]
+            shift = reached.mean(0) - trans[i] - delta.apply(centre)
             rot[i] = delta.as_matrix() @ rot[i]
             trans[i] = trans[i] + follow[i] * shift
         else:
-            shift = (reached[hands] - surf.T[hands]).mean(0)
+            shift = (reached[hands] - surf[hands]).mean(0)
             if floor_bound[i]:
                 shift[1] = 0.0
             trans[i] = trans[i] + follow[i] * shift

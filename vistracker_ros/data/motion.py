@@ -7,6 +7,9 @@ flexes forward about −x, a knee about +x, the spine bends forward about +x.
 
 Timelines are built from segments (walk, turn, hold, crouch, sit) that each fill a number
 of frames; the pose of each frame is a sum of posture layers (gait, crouch, sit, style).
+A segment asked for fewer frames than a person needs for it is stretched to human speeds
+(``WALK_SPEED``, ``TURN_RATE``, ``POSTURE_RATE``), so programs read a segment's length
+back from ``Timeline.segment``.
 """
 from __future__ import annotations
 
@@ -19,6 +22,11 @@ from vistracker_ros.body.layouts import MAIN_JOINTS
 __all__ = ["Timeline", "ease", "heading_of", "yaw_matrix"]
 
 _J = {name: i for i, name in enumerate(MAIN_JOINTS)}
+
+# Human limits, as segment averages (``ease`` peaks at 1.5 times the average):
+WALK_SPEED = 1.2      # m/s, so at most 1.8 m/s
+TURN_RATE = 2.5       # rad/s, so at most 215°/s
+POSTURE_RATE = 1.2    # crouch, sit and reach units per second
 
 
 def ease(s: np.ndarray) -> np.ndarray:
@@ -66,6 +74,7 @@ class Timeline:
     sit: list = field(default_factory=list)
     reach: list = field(default_factory=list)
     phase: list = field(default_factory=list)
+    segment: int = 0             # frames the last segment added
 
     def __len__(self) -> int:
         return len(self.phase)
@@ -91,6 +100,11 @@ class Timeline:
     def _state(self):
         return (self.gait[-1], self.crouch[-1], self.sit[-1], self.reach[-1])
 
+    def _frames(self, frames: int, seconds: float) -> int:
+        """The frames a segment gets: as asked, or as many as it takes at human speed."""
+        self.segment = max(int(frames), int(np.ceil(seconds * self.fps - 1e-9)), 1)
+        return self.segment
+
     def walk(self, to_xz, frames: int, phase: str, reach=None, backwards: bool = False,
              face=None) -> "Timeline":
         """Walk to a floor point, turning towards it first; ``face`` overrides the heading at the end."""
@@ -103,11 +117,17 @@ class Timeline:
         psi_walk = _unwrap_to(psi0, psi_walk)
         psi_end = psi_walk if face is None else _unwrap_to(psi_walk, face)
         reach1 = reach0 if reach is None else reach
+        turn_in, turn_out = abs(psi_walk - psi0) / TURN_RATE, abs(psi_end - psi_walk) / TURN_RATE
+        # Turning takes at most half the segment, at the start and at the end.
+        frames = self._frames(frames, max(dist / WALK_SPEED, 2 * (turn_in + turn_out),
+                                          abs(reach1 - reach0) / POSTURE_RATE))
+        seconds = frames / self.fps
+        f_in = min(0.5, max(0.25, turn_in / seconds))
+        f_out = min(0.5, max(0.25, turn_out / seconds))
         for i in range(1, frames + 1):
             s = i / frames
-            turn_in = ease(s / 0.25)
-            turn_out = ease((s - 0.75) / 0.25)
-            psi = psi0 + (psi_walk - psi0) * turn_in + (psi_end - psi_walk) * turn_out
+            psi = (psi0 + (psi_walk - psi0) * ease(s / f_in)
+                   + (psi_end - psi_walk) * ease((s - 1 + f_out) / f_out))
             travelled = dist * ease(s)
             gait = gait0 + (-1 if backwards else 1) * travelled / self.stride
             amp = min(1.0, 4 * min(s, 1 - s) + 0.2) if dist > 0.05 else 0.3 * np.sin(np.pi * s)
@@ -119,6 +139,7 @@ class Timeline:
         xz, psi0 = self.last
         gait0, crouch, sit, reach = self._state()
         psi_to = _unwrap_to(psi0, psi_to)
+        frames = self._frames(frames, abs(psi_to - psi0) / TURN_RATE)
         for i in range(1, frames + 1):
             s = i / frames
             steps = abs(psi_to - psi0) / np.pi  # about two steps per half turn
@@ -135,6 +156,9 @@ class Timeline:
         s1 = s0 if sit is None else sit
         r1 = r0 if reach is None else reach
         xz1 = xz if to_xz is None else np.asarray(to_xz, float)
+        frames = self._frames(frames, max(np.linalg.norm(xz1 - xz) / WALK_SPEED,
+                                          max(abs(c1 - c0), abs(s1 - s0), abs(r1 - r0)) / POSTURE_RATE,
+                                          2 * np.pi * abs(sway) / TURN_RATE))
         for i in range(1, frames + 1):
             e = ease(i / frames)
             self._push(xz + (xz1 - xz) * e, psi + sway * np.sin(2 * np.pi * i / max(frames, 1)), gait, 0.0,

@@ -157,8 +157,15 @@ def _start(ctx: Context, target_xz, psi_hint: float) -> Timeline:
 
 
 def _extend(script: ObjectScript, n: int, mode, weight) -> None:
+    """``n`` frames of one object mode; ``weight`` is (left, right) or a function of the frame
+    index and ``n``."""
     script.mode += [mode] * n
-    script.grip_weight += [list(weight)] * n if not callable(weight) else [weight(i) for i in range(n)]
+    script.grip_weight += [list(weight)] * n if not callable(weight) else [weight(i, n) for i in range(n)]
+
+
+def _ramp_weight(up: bool, hands=(True, True)):
+    """Grip weights that rise (or fall) linearly over a segment, for the hands in use."""
+    return lambda i, n: [float(_ramp(n, up)[i]) * h for h in hands]
 
 
 def _away_point(ctx: Context, xz, psi: float, distance=(1.2, 2.0)) -> np.ndarray:
@@ -176,21 +183,21 @@ def _carry_phases(ctx: Context, tl: Timeline, script: ObjectScript, n: list[int]
         return [w * hands[0], w * hands[1]]
 
     tl.walk(stand, n[0], "approach", face=psi_o)
-    _extend(script, n[0], floor0, (0, 0))
+    _extend(script, tl.segment, floor0, (0, 0))
     tl.hold(n[1], "grasp", crouch=low, reach=grasp_reach)
-    _extend(script, n[1], floor0, lambda i: on(float(_ramp(n[1], True)[i])))
+    _extend(script, tl.segment, floor0, _ramp_weight(True, hands))
     carry = make_carry()
     tl.hold(n[2], "lift", crouch=0.0, reach=0.0 if hanging else None)
-    _extend(script, n[2], None, on(1.0))
-    script.mode[-n[2]:] = [("blend", floor0, carry, w) for w in np.linspace(0, 1, n[2])]
+    script.mode += [("blend", floor0, carry, w) for w in np.linspace(0, 1, tl.segment)]
+    script.grip_weight += [on(1.0)] * tl.segment
     tl.walk(_away_point(ctx, tl.last[0], tl.last[1], carry_range), n[3], "carry")
-    _extend(script, n[3], carry, on(1.0))
+    _extend(script, tl.segment, carry, on(1.0))
     tl.hold(n[4], "put_down", crouch=low)
-    _extend(script, n[4], ("put", carry), on(1.0))
+    _extend(script, tl.segment, ("put", carry), on(1.0))
     tl.hold(n[5], "release", crouch=0.0, reach=None if hanging else 0.0)
-    _extend(script, n[5], ("placed",), lambda i: on(float(_ramp(n[5], False)[i])))
+    _extend(script, tl.segment, ("placed",), _ramp_weight(False, hands))
     tl.walk(_away_point(ctx, tl.last[0], tl.last[1]), n[6], "leave")
-    _extend(script, n[6], ("placed",), (0, 0))
+    _extend(script, tl.segment, ("placed",), (0, 0))
     return Plan(tl, script)
 
 
@@ -230,21 +237,21 @@ def push_and_pull(ctx: Context) -> Plan:
     height = float(np.ptp(v[:, 1]))            # the edge's height above the floor
     crouch = float(np.clip(1.3 * (1.0 - height), 0.0, 1.1))
     tl.walk(stand, n[0], "approach", face=psi_o)
-    _extend(script, n[0], floor0, (0, 0))
+    _extend(script, tl.segment, floor0, (0, 0))
     tl.hold(n[1], "grasp", crouch=crouch, reach=0.8)
-    _extend(script, n[1], floor0, lambda i: [float(_ramp(n[1], True)[i])] * 2)
+    _extend(script, tl.segment, floor0, _ramp_weight(True))
     push = ("push", np.eye(3), np.array([0.0, 0.0, gap]))
     ahead = tl.last[0] + rng.uniform(0.8, 1.6) * np.array([np.sin(psi_o), np.cos(psi_o)])
     ahead += rng.uniform(-0.4, 0.4) * np.array([np.cos(psi_o), -np.sin(psi_o)])
     tl.walk(ahead, n[2], "push")
-    _extend(script, n[2], push, (1, 1))
+    _extend(script, tl.segment, push, (1, 1))
     back = tl.last[0] - rng.uniform(0.4, 0.8) * np.array([np.sin(tl.last[1]), np.cos(tl.last[1])])
     tl.walk(back, n[3], "pull", backwards=True)
-    _extend(script, n[3], push, (1, 1))
+    _extend(script, tl.segment, push, (1, 1))
     tl.hold(n[4], "release", crouch=0.0, reach=0.0)
-    _extend(script, n[4], ("placed",), lambda i: [float(_ramp(n[4], False)[i])] * 2)
+    _extend(script, tl.segment, ("placed",), _ramp_weight(False))
     tl.walk(_away_point(ctx, tl.last[0], tl.last[1]), n[5], "leave")
-    _extend(script, n[5], ("placed",), (0, 0))
+    _extend(script, tl.segment, ("placed",), (0, 0))
     return Plan(tl, script)
 
 
@@ -274,7 +281,7 @@ def sit_and_stand(ctx: Context) -> Plan:
     tl.hold(n[3], "sit", sway=rng.uniform(0.0, 0.25))
     tl.hold(n[4], "stand_up", sit=0.0, to_xz=stand)
     tl.walk(_away_point(ctx, stand, psi_o), n[5], "leave")
-    _extend(script, sum(n), floor0, (0, 0))
+    _extend(script, len(tl) - 1, floor0, (0, 0))
     return Plan(tl, script, seat={"top": seat_top})
 
 
@@ -353,21 +360,21 @@ def drag_by_handle(ctx: Context) -> Plan:
     script = ObjectScript(grip=handle)
     floor0 = ctx.floor_pose(obj_xz, psi_o)
     tl.walk(stand, n[0], "approach", face=psi_o)
-    _extend(script, n[0], floor0, (0, 0))
+    _extend(script, tl.segment, floor0, (0, 0))
     tl.hold(n[1], "grasp", crouch=float(np.clip(0.75 - top, 0, 0.5)), reach=0.6)
-    _extend(script, n[1], floor0, lambda i: [0.0, float(_ramp(n[1], True)[i])])
+    _extend(script, tl.segment, floor0, _ramp_weight(True, (False, True)))
     # Tipped back by 35–50° about the template x axis, behind and to the right of the body.
     tip = Rotation.from_euler("x", -rng.uniform(0.6, 0.85)).as_matrix()
     drag = ("push", yaw_matrix(np.pi) @ tip, np.array([-0.22, 0.0, -0.25 - 0.5 * ctx.extent[2]]))
-    tl.hold(n[2], "tip", crouch=0.0)
-    _extend(script, n[2], None, (0, 1))
-    script.mode[-n[2]:] = [("blend", floor0, drag, w) for w in np.linspace(0, 1, n[2])]
+    tl.hold(max(n[2], int(ctx.fps)), "tip", crouch=0.0)  # a half turn and a tip: a second at least
+    script.mode += [("blend", floor0, drag, w) for w in np.linspace(0, 1, tl.segment)]
+    script.grip_weight += [[0, 1]] * tl.segment
     tl.walk(_away_point(ctx, tl.last[0], tl.last[1] + np.pi, (1.2, 2.2)), n[3], "drag")
-    _extend(script, n[3], drag, (0, 1))
+    _extend(script, tl.segment, drag, (0, 1))
     tl.hold(n[4], "release", reach=0.0)
-    _extend(script, n[4], ("placed",), lambda i: [0.0, float(_ramp(n[4], False)[i])])
+    _extend(script, tl.segment, ("placed",), _ramp_weight(False, (False, True)))
     tl.walk(_away_point(ctx, tl.last[0], tl.last[1]), n[5], "leave")
-    _extend(script, n[5], ("placed",), (0, 0))
+    _extend(script, tl.segment, ("placed",), (0, 0))
     return Plan(tl, script)
 
 
