@@ -6,6 +6,7 @@ exactly where it stopped.
 """
 from __future__ import annotations
 
+import hashlib
 import pickle
 import sys
 import time
@@ -14,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-__all__ = ["TrainState", "save_checkpoint", "load_checkpoint", "Progress"]
+__all__ = ["TrainState", "data_fingerprint", "save_checkpoint", "load_checkpoint", "Progress"]
 
 
 class TrainState:
@@ -25,6 +26,17 @@ class TrainState:
         self.best = float("inf")
         self.rng = np.random.default_rng(seed)
         torch.manual_seed(seed)
+
+
+def data_fingerprint(arrays) -> str:
+    """A hash of the training arrays, kept in a checkpoint's config so that a run on other
+    data (a regenerated split) does not resume from it."""
+    digest = hashlib.sha1()
+    for a in arrays:
+        a = np.ascontiguousarray(a)
+        digest.update(str((a.dtype, a.shape)).encode())
+        digest.update(a.tobytes())
+    return digest.hexdigest()
 
 
 def save_checkpoint(path: Path, model: torch.nn.Module, optimizer: torch.optim.Optimizer, state: TrainState,
@@ -43,6 +55,8 @@ def load_checkpoint(path: Path, model: torch.nn.Module, optimizer: torch.optim.O
     if not path.is_file():
         return False
     ckpt = torch.load(path, map_location="cpu", weights_only=False)
+    if ckpt["config"].get("data") != config.get("data"):
+        raise ValueError(f"checkpoint {path} was written for other training data; delete it to start afresh")
     if ckpt["config"] != config:
         raise ValueError(f"checkpoint {path} was written with another configuration; delete it to start afresh")
     model.load_state_dict(ckpt["model"])

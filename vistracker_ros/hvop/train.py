@@ -20,7 +20,8 @@ from vistracker_ros.hvop.corruption import corrupt_rotations
 from vistracker_ros.hvop.infill import body_frame_fill
 from vistracker_ros.hvop.model import HVOPNet
 from vistracker_ros.hvop.sequences import PoseSequence, body_features, from_rot6d, rot6d
-from vistracker_ros.training import Progress, TrainState, load_checkpoint, save_checkpoint, second_difference
+from vistracker_ros.training import (Progress, TrainState, data_fingerprint, load_checkpoint, save_checkpoint,
+                                     second_difference)
 
 __all__ = ["HvopTrainConfig", "sample_clips", "train_hvop"]
 
@@ -98,7 +99,9 @@ def train_hvop(seqs: list[PoseSequence], out: Path, cfg: HvopTrainConfig, checkp
     body_dim = body_features(seqs[0].body_rot[:1], seqs[0].body_transl[:1]).shape[-1]
     net = HVOPNet(body_dim)
     opt = torch.optim.AdamW(net.parameters(), lr=cfg.lr, weight_decay=1e-4)
-    if checkpoint is not None and load_checkpoint(checkpoint, net, opt, state, asdict(cfg)):
+    run = dict(asdict(cfg), data=data_fingerprint(
+        a for s in seqs for a in (s.body_rot, s.body_transl, s.object_rot, s.visibility)))
+    if checkpoint is not None and load_checkpoint(checkpoint, net, opt, state, run):
         print(f"resumed from {checkpoint} at step {state.step} (best validation {state.best:.3f})")
     progress = Progress(cfg.iterations, "hvop", state.step)
     running = []
@@ -127,7 +130,7 @@ def train_hvop(seqs: list[PoseSequence], out: Path, cfg: HvopTrainConfig, checkp
                     net.save(out, step=state.step, val=err, trained_on=len(seqs), **asdict(cfg))
             progress.report(state.step, **metrics)
             if checkpoint is not None:
-                save_checkpoint(checkpoint, net, opt, state, asdict(cfg))
+                save_checkpoint(checkpoint, net, opt, state, run)
     if validate is None:
         net.eval()
         net.save(out, step=state.step, trained_on=len(seqs), **asdict(cfg))

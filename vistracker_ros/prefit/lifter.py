@@ -17,8 +17,8 @@ import torch
 from torch import nn
 
 from vistracker_ros.geometry import CameraIntrinsics
-from vistracker_ros.training import (Progress, TrainState, load_checkpoint, load_network, save_checkpoint,
-                                     save_network)
+from vistracker_ros.training import (Progress, TrainState, data_fingerprint, load_checkpoint, load_network,
+                                     save_checkpoint, save_network)
 
 __all__ = ["LIFTER_PATH", "KeypointLifter", "LifterTrainConfig", "keypoint_features", "load_lifter", "train_lifter"]
 
@@ -123,7 +123,8 @@ def train_lifter(train: tuple[np.ndarray, dict], val: tuple[np.ndarray, dict] | 
     state = TrainState(cfg.seed)
     net = KeypointLifter(x.shape[1], rot.shape[1] - 1, shape.shape[1])
     opt = torch.optim.AdamW(net.parameters(), lr=cfg.lr, weight_decay=1e-4)
-    if checkpoint is not None and load_checkpoint(checkpoint, net, opt, state, asdict(cfg)):
+    run = dict(asdict(cfg), data=data_fingerprint([x.numpy(), rot.numpy(), shape.numpy()]))
+    if checkpoint is not None and load_checkpoint(checkpoint, net, opt, state, run):
         print(f"resumed from {checkpoint} at step {state.step}")
     if val is not None:
         xv = torch.as_tensor(val[0])
@@ -157,7 +158,7 @@ def train_lifter(train: tuple[np.ndarray, dict], val: tuple[np.ndarray, dict] | 
                     net.save(out, step=state.step, val=state.best, **asdict(cfg))
             progress.report(state.step, **metrics)
             if checkpoint is not None:
-                save_checkpoint(checkpoint, net, opt, state, asdict(cfg))
+                save_checkpoint(checkpoint, net, opt, state, run)
     if val is None:
         net.eval()
         net.save(out, step=state.step, **asdict(cfg))

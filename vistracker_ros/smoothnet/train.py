@@ -17,7 +17,8 @@ from scipy.spatial.transform import Rotation
 from vistracker_ros.hvop.corruption import corrupt_rotations
 from vistracker_ros.hvop.sequences import PoseSequence, rot6d
 from vistracker_ros.smoothnet.model import SmoothNet
-from vistracker_ros.training import Progress, TrainState, load_checkpoint, save_checkpoint, second_difference
+from vistracker_ros.training import (Progress, TrainState, data_fingerprint, load_checkpoint, save_checkpoint,
+                                     second_difference)
 
 __all__ = ["SmoothNetTrainConfig", "train_body_smoothnet", "train_object_smoothnet"]
 
@@ -51,7 +52,8 @@ def train_object_smoothnet(seqs: list[PoseSequence], out: Path, cfg: SmoothNetTr
     net = SmoothNet()
     opt = torch.optim.AdamW(net.parameters(), lr=cfg.lr, weight_decay=1e-4)
     sched_total = cfg.iterations
-    if checkpoint is not None and load_checkpoint(checkpoint, net, opt, state, asdict(cfg)):
+    run = dict(asdict(cfg), data=data_fingerprint(a for s in seqs for a in (s.object_rot, s.visibility)))
+    if checkpoint is not None and load_checkpoint(checkpoint, net, opt, state, run):
         print(f"resumed from {checkpoint} at step {state.step}")
     progress = Progress(cfg.iterations, "smoothnet object", state.step)
     net.train()
@@ -68,7 +70,7 @@ def train_object_smoothnet(seqs: list[PoseSequence], out: Path, cfg: SmoothNetTr
         if state.step % 200 == 0 or state.step == cfg.iterations:
             progress.report(state.step, loss=loss.item())
             if checkpoint is not None:
-                save_checkpoint(checkpoint, net, opt, state, asdict(cfg))
+                save_checkpoint(checkpoint, net, opt, state, run)
     net.eval()
     net.save(out, trained_on=len(seqs), **asdict(cfg))
     return net
@@ -95,7 +97,8 @@ def train_body_smoothnet(pairs: list[tuple[np.ndarray, np.ndarray, np.ndarray, n
     state = TrainState(cfg.seed)
     net = SmoothNet(residual=True)  # translations move by metres within a window
     opt = torch.optim.AdamW(net.parameters(), lr=cfg.lr, weight_decay=1e-4)
-    if checkpoint is not None and load_checkpoint(checkpoint, net, opt, state, asdict(cfg)):
+    run = dict(asdict(cfg), data=data_fingerprint(a for pair in pairs for a in pair))
+    if checkpoint is not None and load_checkpoint(checkpoint, net, opt, state, run):
         print(f"resumed from {checkpoint} at step {state.step}")
     progress = Progress(cfg.iterations, "smoothnet body", state.step)
     net.train()
@@ -112,7 +115,7 @@ def train_body_smoothnet(pairs: list[tuple[np.ndarray, np.ndarray, np.ndarray, n
         if state.step % 200 == 0 or state.step == cfg.iterations:
             progress.report(state.step, loss=loss.item())
             if checkpoint is not None:
-                save_checkpoint(checkpoint, net, opt, state, asdict(cfg))
+                save_checkpoint(checkpoint, net, opt, state, run)
     net.eval()
     net.save(out, trained_on=len(pairs), **asdict(cfg))
     return net
