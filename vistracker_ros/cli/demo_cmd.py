@@ -20,7 +20,7 @@ from scipy.spatial.transform import Rotation
 from vistracker_ros.body import BodyParams
 from vistracker_ros.data.behave import BehaveSequence
 from vistracker_ros.data.engine import Engine
-from vistracker_ros.data.programs import programs_for
+from vistracker_ros.data.programs import PROGRAMS, programs_for
 from vistracker_ros.data.scene import sample_scene, split_pool
 from vistracker_ros.evaluation import evaluate, format_table
 from vistracker_ros.objects import CATEGORIES, build_category
@@ -33,6 +33,8 @@ def add_parser(sub) -> None:
     p.add_argument("--out", type=Path, default=Path("vistracker_demo"), help="output folder")
     p.add_argument("--object", default="boxmedium", choices=CATEGORIES, help="object category")
     p.add_argument("--frames", type=int, default=60)
+    p.add_argument("--program", choices=sorted(PROGRAMS), help="interaction program (default: hold_and_turn where the "
+                   "object suits it: held from the first frame, where the others spend seconds walking up to it)")
     p.add_argument("--seed", type=int, default=0)
 
 
@@ -70,7 +72,11 @@ def _overlay(seq: BehaveSequence, results: Results, model, template, index: int,
 def run(args: argparse.Namespace) -> int:
     args.out.mkdir(parents=True, exist_ok=True)
     engine = Engine(640, 480)
-    spec = sample_scene(args.seed, "synth", programs_for(args.object)[0], args.object, split_pool("synth", args.seed))
+    suited = programs_for(args.object)
+    program = args.program or ("hold_and_turn" if "hold_and_turn" in suited else suited[0])
+    if program not in suited:
+        raise ValueError(f"--program {program} does not suit a {args.object}; these do: {', '.join(suited)}")
+    spec = sample_scene(args.seed, "synth", program, args.object, split_pool("synth", args.seed))
     print(f"generating a {args.frames}-frame '{spec.program}' sequence with a {args.object} ...")
     engine.generate(spec, args.out / "sequence", args.frames)
     engine.close()
