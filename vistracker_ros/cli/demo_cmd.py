@@ -10,6 +10,7 @@ joint optimisation are still being built): the overlay shows its ground-truth po
 from __future__ import annotations
 
 import argparse
+import sys
 import json
 from pathlib import Path
 
@@ -75,7 +76,9 @@ def run(args: argparse.Namespace) -> int:
     suited = programs_for(args.object)
     program = args.program or ("hold_and_turn" if "hold_and_turn" in suited else suited[0])
     if program not in suited:
-        raise ValueError(f"--program {program} does not suit a {args.object}; these do: {', '.join(suited)}")
+        print(f"vistracker demo: error: --program {program} does not suit a {args.object}; these do: "
+              f"{', '.join(suited)}", file=sys.stderr)
+        return 2
     spec = sample_scene(args.seed, "synth", program, args.object, split_pool("synth", args.seed))
     print(f"generating a {args.frames}-frame '{spec.program}' sequence with a {args.object} ...")
     engine.generate(spec, args.out / "sequence", args.frames)
