@@ -71,14 +71,14 @@ def _overlay(seq: BehaveSequence, results: Results, model, template, index: int,
 
 
 def run(args: argparse.Namespace) -> int:
-    args.out.mkdir(parents=True, exist_ok=True)
-    engine = Engine(640, 480)
     suited = programs_for(args.object)
     program = args.program or ("hold_and_turn" if "hold_and_turn" in suited else suited[0])
     if program not in suited:
         print(f"vistracker demo: error: --program {program} does not suit a {args.object}; these do: "
               f"{', '.join(suited)}", file=sys.stderr)
         return 2
+    args.out.mkdir(parents=True, exist_ok=True)
+    engine = Engine(640, 480)
     spec = sample_scene(args.seed, "synth", program, args.object, split_pool("synth", args.seed))
     print(f"generating a {args.frames}-frame '{spec.program}' sequence with a {args.object} ...")
     engine.generate(spec, args.out / "sequence", args.frames)
