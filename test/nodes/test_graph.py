@@ -83,6 +83,9 @@ def test_one_output_per_frame_with_its_stamp(replays, name):
     assert all(m.header.frame_id == "camera" for m in got)
     results, summary = out[name]
     assert summary.frames_in == summary.frames_out == 16 and summary.fps > 0
+    # Every stage's final /diagnostics counts every frame, the last stage's too.
+    for stage in ("ingest", "prefit", "markers"):
+        assert summary.stages[stage]["processed"] == "16", (stage, summary.stages[stage])
     assert [f.name for f in results.frames] == seq.frames and all(f.valid for f in results.frames)
 
 

@@ -348,6 +348,11 @@ class _GraphRun:
             return all(c.poll() is not None for c in self.children) and time.perf_counter() - last > 2.0
 
         self.spin_until(flushed, self.drain_timeout, stoppable=False)
+        # In this process too, a stage has its last inputs only once the one before it is done.
+        local = [name for name in STAGES if name in self.stages]
+        for before, this in zip(local, local[1:]):
+            self.spin_until(lambda b=before, t=this: self.stages[t].stats.received >= self.stages[b].stats.processed,
+                            self.drain_timeout, stoppable=False)
         for child in self.children:
             try:
                 child.wait(timeout=30)
