@@ -189,3 +189,23 @@ def test_a_side_grip_does_not_spin_the_object():
     _follow_hands(rot, trans, grip, palms, normals[None], np.ones((1, 2), bool), np.ones(1), np.zeros(1, bool), standoff)
     np.testing.assert_allclose(rot[0], tilt @ roll, atol=1e-6)
     np.testing.assert_allclose(trans[0], centre, atol=1e-6)
+
+
+def test_palms_under_an_object_set_its_roll():
+    """Palms under a long object (normals across the line between the hands) fix its roll
+    too: the object turns with the palms about that line."""
+    from scipy.spatial.transform import Rotation
+
+    from vistracker_ros.data.interaction import _follow_hands
+    from vistracker_ros.data.programs import Grip
+
+    grip = Grip(np.array([[0.4, -0.05, 0.0], [-0.4, -0.05, 0.0]]), np.array([[0.0, 1.0, 0.0], [0.0, 1.0, 0.0]]), (True, True))
+    roll = Rotation.from_euler("x", 20, degrees=True).as_matrix()   # the palms tipped about the hands' line
+    standoff = 0.02
+    surface = (roll @ grip.points.T).T
+    normals = (roll @ grip.normals.T).T
+    palms = (surface - standoff * normals)[None]
+    rot, trans = np.eye(3)[None].copy(), np.zeros((1, 3))
+    _follow_hands(rot, trans, grip, palms, normals[None], np.ones((1, 2), bool), np.ones(1), np.zeros(1, bool), standoff)
+    np.testing.assert_allclose(rot[0], roll, atol=1e-6)
+    np.testing.assert_allclose(trans[0], 0.0, atol=1e-6)
