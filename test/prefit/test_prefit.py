@@ -148,8 +148,7 @@ def test_windowed_fit_matches_the_batch_fit(walking, anny_prefit):
     assert (vb - vo).norm(dim=-1).mean() < 0.12  # metres, before any alignment
     gt_transl = walking[1]["transl"]
     # The root's drift from the truth (one similarity over all frames) over this 1.6 m walk: a
-    # few centimetres. The windowed fit lags the batch here (4.8 against 1.5 cm): each window
-    # starts its new frames from depths filtered with the frames before.
+    # few centimetres; the windowed fit does worse than the batch here (4.8 against 1.5 cm).
     drift = _root_drift_cm(online.transl.numpy(), gt_transl)
     assert drift < 6.0 and _root_drift_cm(batch.transl.numpy(), gt_transl) < 3.0
     steps = online.transl.diff(dim=0).norm(dim=1).numpy()
