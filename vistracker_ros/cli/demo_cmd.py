@@ -10,8 +10,8 @@ joint optimisation are still being built): the overlay shows its ground-truth po
 from __future__ import annotations
 
 import argparse
-import sys
 import json
+import sys
 from pathlib import Path
 
 import cv2

@@ -317,19 +317,31 @@ class _GraphRun:
         they never come out. (The ingest counts its drops per message, not per frame.)"""
         return max(self._count("prefit", "dropped"), 0)
 
-    def _count(self, stage: str, key: str) -> int:
+    def _reported(self, stage: str, key: str) -> int:
+        """A stage's counter as its last /diagnostics gave it; −1 if none came yet."""
         value = self.recorder.stage_values.get(self.full[stage], {}).get(key, "")
         return int(value) if value.isdigit() else -1
+
+    def _count(self, stage: str, key: str) -> int:
+        """A stage's counter: its own for a stage in this process, else as last reported."""
+        if stage in self.stages:
+            stats = self.stages[stage].stats
+            return {"received": stats.received, "processed": stats.processed,
+                    "dropped": sum(stats.dropped.values())}[key]
+        return self._reported(stage, key)
+
+    def _wait_passed_on(self, before: str, this: str) -> None:
+        """Until stage ``this`` has received all that stage ``before`` processed."""
+        self.spin_until(lambda: 0 <= self._count(before, "processed") <= self._count(this, "received"),
+                        self.drain_timeout, stoppable=False)
 
     def finish(self) -> None:
         """Every stage publishes what it holds, in pipeline order so that its last outputs reach
         the next stage while that one still runs; wait until it is all recorded."""
         rec = self.recorder
         for i, child in enumerate(self.children):
-            if i > 0:  # the stage has received all that the one before it put out
-                before, this = STAGES[i - 1], STAGES[i]
-                self.spin_until(lambda b=before, t=this: 0 <= self._count(b, "processed") <= self._count(t, "received"),
-                                self.drain_timeout, stoppable=False)
+            if i > 0:
+                self._wait_passed_on(STAGES[i - 1], STAGES[i])
             child.send_signal(signal.SIGINT)
             self.spin_until(lambda c=child: c.poll() is not None, 30.0, stoppable=False)
         for node in self.stages.values():
@@ -351,19 +363,19 @@ class _GraphRun:
         # In this process too, a stage has its last inputs only once the one before it is done.
         local = [name for name in STAGES if name in self.stages]
         for before, this in zip(local, local[1:]):
-            self.spin_until(lambda b=before, t=this: self.stages[t].stats.received >= self.stages[b].stats.processed,
-                            self.drain_timeout, stoppable=False)
+            self._wait_passed_on(before, this)
         for child in self.children:
             try:
                 child.wait(timeout=30)
             except subprocess.TimeoutExpired:
                 child.kill()
         # The summary shows each stage's last /diagnostics: have one sent after the last output
-        # (a stage in its own process sent it on the way out).
+        # (a stage in its own process sent it on the way out), and wait until it is the one
+        # recorded: an earlier report still queued would otherwise arrive after the wait began.
         for node in self.stages.values():
             node.publish_diagnostics()
-        heard = time.perf_counter()
-        self.spin_until(lambda: all(rec.stage_heard.get(self.full[n], 0.0) >= heard for n in self.stages),
+        self.spin_until(lambda: all(self._reported(n, key) == self._count(n, key)
+                                    for n in self.stages for key in ("received", "processed")),
                         2.0, stoppable=False)
 
     def summarise(self) -> RunSummary:
