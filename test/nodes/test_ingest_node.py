@@ -69,3 +69,43 @@ def test_bad_messages_are_reported_and_good_frames_go_on(ros_context, spin_until
         assert reason in keys, (reason, keys)
     assert latest()["received"] == str(len(stamps))
     node.destroy_node()
+
+
+def test_a_late_camera_info_is_waited_for_and_a_missing_one_falls_back(ros_context, spin_until, peer):
+    from vistracker_ros.nodes.messages import camera_info_from_msg
+    from vistracker_ros.nodes.stage import RELIABLE
+
+    kinds = {"image": (Image, "camera/image_raw"), "person": (Image, "camera/person_mask"),
+             "object": (Image, "camera/object_mask"), "kp": (JointState, "camera/keypoints")}
+    overrides = [Parameter("reliable_input", value=True), Parameter("input_depth", value=100),
+                 Parameter("slop", value=0.0), Parameter("intrinsics", value=[50.0, 50.0, 30.0, 20.0])]
+    # Frame 0 comes before its camera_info's publisher is even known (as when discovery lags
+    # behind the data): the frame waits for it and gets it, not the fallback.
+    node = IngestNode(context=ros_context, parameter_overrides=[*overrides, Parameter("camera_info_wait", value=3.0)])
+    p = peer(node, kinds, (CameraInfo, "frame/camera_info"))
+    assert spin_until(p.executor, p.connected)
+    frame = dict(_frame(0, 10**9, None))
+    for key in kinds:
+        p.pubs[key].publish(frame[key])
+    spin_until(p.executor, lambda: False, timeout=0.2)
+    assert not p.got
+    info = p.node.create_publisher(CameraInfo, "camera/camera_info", RELIABLE)
+    assert spin_until(p.executor, lambda: info.get_subscription_count() > 0)
+    info.publish(frame["info"])
+    assert spin_until(p.executor, lambda: len(p.got) == 1, timeout=5.0)
+    assert camera_info_from_msg(p.got[0]).fx == 80
+    node.destroy_node()
+
+    # A camera with no camera_info: the first frame waits camera_info_wait, then the
+    # intrinsics parameter serves it and every later frame at once.
+    node = IngestNode(context=ros_context, namespace="bare",
+                      parameter_overrides=[*overrides, Parameter("camera_info_wait", value=0.5)])
+    p = peer(node, {k: (cls, "/bare/" + t) for k, (cls, t) in kinds.items()}, (CameraInfo, "/bare/frame/camera_info"))
+    assert spin_until(p.executor, p.connected)
+    for i in range(3):
+        frame = dict(_frame(i, 10**9 + i * 33_000_000, None))
+        for key in kinds:
+            p.pubs[key].publish(frame[key])
+    assert spin_until(p.executor, lambda: len(p.got) == 3, timeout=5.0)
+    assert [camera_info_from_msg(m).fx for m in p.got] == [50.0] * 3
+    node.destroy_node()

@@ -50,8 +50,12 @@ class IngestNode(StageNode):
         self._info_stamps: dict[int, CameraIntrinsics] = {}
         # Complete frames whose camera_info (same stamp) has not come yet wait for it, in order, at
         # most camera_info_wait seconds; then the latest camera_info (or the fallback) serves.
+        # Once a frame has waited in vain with no camera_info ever heard, the camera has none:
+        # later frames go at once, until one arrives. (Asking the ROS graph for a camera_info
+        # publisher instead races discovery: data can flow before the graph lists its publisher.)
         self.info_wait = self.param("camera_info_wait", 1.0, "seconds a frame waits for its camera_info")
         self._waiting: deque[tuple[Group, float]] = deque()
+        self._no_camera_info = False
         self._warned_fallback = False
         self.create_timer(0.05, self._release_waiting)
         self.sync = ApproximateSync(["image", "person_mask", "object_mask", "keypoints"], int(slop * 1e9), queue,
@@ -82,6 +86,7 @@ class IngestNode(StageNode):
             return
         stamp = stamp_ns(msg.header)
         self._info_stamps[stamp] = self.intrinsics
+        self._no_camera_info = False
         while len(self._info_stamps) > 64:
             self._info_stamps.pop(next(iter(self._info_stamps)))
         self._release_waiting()
@@ -91,12 +96,12 @@ class IngestNode(StageNode):
         self._release_waiting()
 
     def _release_waiting(self) -> None:
-        # Without any camera_info publisher there is nothing to wait for: the fallback serves at once.
-        wait = self.info_wait if self.count_publishers(self.resolve_topic_name(self.topics["camera_info"])) else 0.0
         while self._waiting:
             group, since = self._waiting[0]
-            if self._info_for(group.stamp_ns) is None and self.now_s() - since < wait and len(self._waiting) < 30:
-                break
+            if self._info_for(group.stamp_ns) is None:
+                if not self._no_camera_info and self.now_s() - since < self.info_wait and len(self._waiting) < 30:
+                    break
+                self._no_camera_info = not self._info_stamps
             self._waiting.popleft()
             self._process(group)
 
