@@ -68,3 +68,24 @@ def test_demo_writes_results_metrics_and_overlay(tmp_path):
     assert overlay.shape == (480, 1280, 3)
     # The meshes cover part of each panel: pixels differ from the plain gradient background.
     assert (overlay[:, :640].std(axis=1) > 5).any()
+
+
+def test_bench_prefit_scores_each_method_and_resumes(generated, tmp_path, capsys):
+    import shutil
+
+    folder, _ = generated
+    split = tmp_path / "split"
+    shutil.copytree(folder, split / folder.name)
+    args = ["bench", "prefit", "--data", str(split), "--out", str(tmp_path / "out"), "--methods", "smplt",
+            "fixed-depth", "--workers", "1"]
+    assert main(args) == 0
+    table = capsys.readouterr().out
+    report = json.loads((tmp_path / "out" / "prefit_bench.json").read_text())
+    smplt, fixed = (report["methods"][m]["mean"] for m in ("smplt", "fixed-depth"))
+    assert 0 < smplt["smpl_cd_w1"] < 10 and smplt["smpl_cd_w1"] < fixed["smpl_cd_w1"] + 1.0
+    assert "SMPL-T benchmark on 1 sequences" in table and "[2/2] fixed-depth boxmedium" in table
+    # A second run reads the finished sequences back instead of fitting them again.
+    before = (tmp_path / "out" / "smplt" / folder.name / "metrics.json").stat().st_mtime_ns
+    assert main(args) == 0
+    assert (tmp_path / "out" / "smplt" / folder.name / "metrics.json").stat().st_mtime_ns == before
+    assert json.loads((tmp_path / "out" / "prefit_bench.json").read_text())["methods"] == report["methods"]

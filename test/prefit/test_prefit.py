@@ -147,10 +147,11 @@ def test_windowed_fit_matches_the_batch_fit(walking, anny_prefit):
     # about a tenth of a metre, and they are equally far from the truth.
     assert (vb - vo).norm(dim=-1).mean() < 0.12  # metres, before any alignment
     gt_transl = walking[1]["transl"]
-    # The root's drift from the truth (one similarity over all frames) over this 1.6 m walk: a
-    # few centimetres; the windowed fit does worse than the batch here (4.8 against 1.5 cm).
+    # The root's drift from the truth (one similarity over all frames) over this 1.75 m walk: a
+    # few centimetres (4.3 windowed, 3.0 batch). The batch fit drifted 1.5 cm here while the
+    # linear translation solve placed far frames too near, which offset the lifter's error.
     drift = _root_drift_cm(online.transl.numpy(), gt_transl)
-    assert drift < 6.0 and _root_drift_cm(batch.transl.numpy(), gt_transl) < 3.0
+    assert drift < 6.0 and _root_drift_cm(batch.transl.numpy(), gt_transl) < 4.0
     steps = online.transl.diff(dim=0).norm(dim=1).numpy()
     seams = np.arange(8 - 1, len(kp) - 1, 8)  # between the last frame of one publication and the next
     assert steps[seams].max() <= 2 * np.median(steps)

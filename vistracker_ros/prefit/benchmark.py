@@ -104,6 +104,15 @@ def run_prefit_benchmark(split: Path, out: Path, methods: list[str], sequences: 
             summary["window_update_seconds_max"] = float(np.max(ups))
             summary["window_update_seconds_median"] = float(np.median([d["update_seconds_median"] for d in docs]))
         report["methods"][m] = {"mean": summary, "per_sequence": per[m]}
+    # The same seam figures for the true track: people stop and walk off, so a truthful track
+    # has steps far above its median at some seams too.
+    from vistracker_ros.data.behave import BehaveSequence
+
+    truth = [t for t in (seam_step_ratios(BehaveSequence(s).ground_truth().stacked_body()["transl"]) for s in seqs)
+             if t]  # {} for a sequence shorter than a stride
+    if truth:
+        report["ground_truth"] = {f"{k}_median": float(np.median([t[k] for t in truth]))
+                                  for k in ("seam_step_ratio", "seam_step_ratio_local")}
     return report
 
 
@@ -119,4 +128,8 @@ def format_prefit_table(report: dict) -> str:
         lines.append(f"{m:18s} {s['smpl_cd_w1']:8.2f} {s['smpl_cd_w10']:8.2f} {s['accel']:7.3f} "
                      f"{s['seconds_per_300_frames']:9.1f} " + " ".join("" if c is None else f"{c:6.2f}" for c in cells)
                      + " " + " ".join("" if u is None else f"{u:10.2f}" for u in ups))
+    if "ground_truth" in report:
+        g = report["ground_truth"]
+        lines.append(f"{'ground truth':18s} {'':8s} {'':8s} {'':7s} {'':9s} {g['seam_step_ratio_median']:6.2f} "
+                     f"{g['seam_step_ratio_local_median']:6.2f}")
     return "\n".join(lines)

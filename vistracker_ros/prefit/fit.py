@@ -168,18 +168,27 @@ def _optimise(params: dict[str, torch.Tensor], loss_fn, iterations: int, lr: flo
 
 
 def _solve_translation(model: BodyModel, orient: torch.Tensor, pose: torch.Tensor, shape: torch.Tensor,
-                       keypoints: np.ndarray, k: CameraIntrinsics, layout: str) -> torch.Tensor:
+                       keypoints: np.ndarray, k: CameraIntrinsics, cfg: PrefitConfig) -> torch.Tensor:
     """(T, 3) root translations that best reproject the posed bodies onto the keypoints.
 
-    With the rotations known, u = f·(X + t)_x / (X + t)_z + c is linear in t, so each frame
-    is a small weighted least-squares problem (no library solves this one directly).
+    With the rotations known, u = f·(X + t)_x / (X + t)_z + c becomes linear in t after
+    multiplying by the depth, which gives a start; but that form puts the measured pixels
+    among the regressors, and their noise biases the depth towards the camera by a share
+    that grows with the noise over the body's image size (10 % at 5 m on the benchmark).
+    So each frame is then refined on the pixel residuals themselves (robust, scipy).
     """
+    from scipy.optimize import least_squares
+
     with torch.no_grad():
         posed = model(BodyParams(orient, pose, torch.zeros(len(orient), 3), shape))
-        x3 = model.keypoints(posed, layout).numpy().astype(np.float64)  # root at the origin
+        x3 = model.keypoints(posed, cfg.layout).numpy().astype(np.float64)  # root at the origin
     out = np.zeros((len(keypoints), 3))
+    f_scale = cfg.sigma_px * k.width / 640.0
     for i, (kp, x) in enumerate(zip(keypoints, x3)):
-        w = np.where(kp[:, 2] >= 0.2, kp[:, 2], 0.0)
+        w = np.where(kp[:, 2] >= cfg.min_confidence, kp[:, 2], 0.0)
+        if (w > 0).sum() < 3:
+            out[i] = np.nan
+            continue
         a = (kp[:, 0] - k.cx) / k.fx
         b = (kp[:, 1] - k.cy) / k.fy
         # t_x − a t_z = a X_z − X_x and t_y − b t_z = b X_z − X_y
@@ -187,10 +196,19 @@ def _solve_translation(model: BodyModel, orient: torch.Tensor, pose: torch.Tenso
                                np.stack([np.zeros_like(b), np.ones_like(b), -b], 1)])
         rhs = np.concatenate([a * x[:, 2] - x[:, 0], b * x[:, 2] - x[:, 1]])
         sw = np.sqrt(np.concatenate([w, w]))
-        if (w > 0).sum() >= 3:
-            out[i] = np.linalg.lstsq(rows * sw[:, None], rhs * sw, rcond=None)[0]
-        else:
-            out[i] = np.nan
+        start = np.linalg.lstsq(rows * sw[:, None], rhs * sw, rcond=None)[0]
+        if not 0.3 < start[2] < 20:
+            out[i] = start
+            continue
+        used = w > 0
+        xu, uv, sq = x[used], kp[used, :2], np.sqrt(w[used])[:, None]
+
+        def residual(t, xu=xu, uv=uv, sq=sq):
+            p = xu + t
+            z = np.maximum(p[:, 2:], 1e-3)
+            return (((p[:, :2] / z) * (k.fx, k.fy) + (k.cx, k.cy) - uv) * sq).ravel()
+
+        out[i] = least_squares(residual, start, loss="soft_l1", f_scale=f_scale).x
     bad = ~np.isfinite(out).all(1) | (out[:, 2] < 0.3) | (out[:, 2] > 20)
     if bad.all():
         out[:] = (0.0, 0.0, 3.0)
@@ -230,7 +248,7 @@ def initialise(model: BodyModel, keypoints: np.ndarray, intrinsics: CameraIntrin
     if lifter is not None:
         orient0, pose0, shapes = lift(lifter, keypoints, intrinsics)
         default = (shapes.mean(0) if shape is None else shape).clamp(1e-3, 1 - 1e-3)
-        transl0 = _solve_translation(model, orient0, pose0, default.expand(t, -1), keypoints, intrinsics, cfg.layout)
+        transl0 = _solve_translation(model, orient0, pose0, default.expand(t, -1), keypoints, intrinsics, cfg)
     else:
         orient0, transl0 = _initial_placement(model, keypoints, intrinsics, cfg.layout)
         pose0 = torch.as_tensor(prior.mean).reshape(1, -1, 3).expand(t, -1, -1)
@@ -271,18 +289,33 @@ def initialise(model: BodyModel, keypoints: np.ndarray, intrinsics: CameraIntrin
     return BodyParams(*(x.detach() for x in (params().global_orient, params().body_pose, params().transl, params().shape)))
 
 
+def _local_line(y: np.ndarray, sigma: float) -> np.ndarray:
+    """(T,) → (T,): at each frame, the value of a line fitted to its neighbours with Gaussian
+    weights of width ``sigma`` frames. Inside the track this is a Gaussian smoothing; at the
+    ends it follows the trend, where a padded filter (scipy's gaussian_filter1d) pulls the
+    last values back towards the earlier ones. Local linear regression: no scipy routine."""
+    d = np.arange(len(y))[None, :] - np.arange(len(y))[:, None]
+    w = np.exp(-0.5 * (d / sigma) ** 2)
+    s0, s1, s2 = w.sum(1), (w * d).sum(1), (w * d * d).sum(1)
+    y0, y1 = w @ y, (w * d) @ y
+    return (s2 * y0 - s1 * y1) / (s0 * s2 - s1 ** 2)
+
+
 def _smooth_track(transl: torch.Tensor, frames: int) -> torch.Tensor:
     """(T, 3) per-frame translations → the same with their depths median-filtered, then
-    Gaussian-smoothed, each moved along its own viewing ray. Each frame's depth from its
-    keypoints alone is noisy, and a person's distance changes smoothly; where the body
-    appears in the image is measured well and stays."""
-    from scipy.ndimage import gaussian_filter1d, median_filter
+    smoothed by a local line fit (``_local_line``, width frames / 2), each moved along its
+    own viewing ray. Each frame's depth from its keypoints alone is noisy, and a person's
+    distance changes smoothly; where the body appears in the image is measured well and
+    stays. The line fit matters at the last frames, which a stream's window ends on: a
+    filter padded there would pull a person walking away back to where they were, and the
+    next window would jump to catch up."""
+    from scipy.ndimage import median_filter
 
     x = transl.numpy().astype(np.float64)
     if len(x) < 3:
         return transl
     z = median_filter(x[:, 2], size=min(2 * frames + 1, (len(x) - 1) // 2 * 2 + 1), mode="nearest")
-    z = gaussian_filter1d(z, frames / 2.0, mode="nearest")
+    z = _local_line(z, float(frames))
     return torch.as_tensor(x * (z / x[:, 2])[:, None], dtype=torch.float32)
 
 

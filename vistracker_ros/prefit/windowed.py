@@ -38,7 +38,7 @@ class PrefitWindower:
 
     def __init__(self, model: BodyModel, intrinsics: CameraIntrinsics, prior: PosePrior,
                  cfg: PrefitConfig = PrefitConfig(), lifter=None, window: int = 64, stride: int = 16,
-                 iterations: int = 20) -> None:
+                 iterations: int = 18) -> None:
         if not 0 < stride <= window:
             raise ValueError(f"prefit stride {stride} must lie in (0, window {window}]")
         self.model, self.k, self.prior, self.cfg, self.lifter = model, intrinsics, prior, cfg, lifter
@@ -112,7 +112,7 @@ class PrefitWindower:
 
 def fit_windowed(model: BodyModel, keypoints: np.ndarray, intrinsics: CameraIntrinsics, prior: PosePrior,
                  cfg: PrefitConfig = PrefitConfig(), lifter=None, window: int = 64, stride: int = 16,
-                 iterations: int = 20) -> tuple[BodyParams, dict]:
+                 iterations: int = 18) -> tuple[BodyParams, dict]:
     """A whole sequence through the windower, as a live stream would go: (T, K, 3) → T bodies."""
     w = PrefitWindower(model, intrinsics, prior, cfg, lifter, window, stride, iterations)
     frames = []
