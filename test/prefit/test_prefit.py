@@ -148,10 +148,9 @@ def test_windowed_fit_matches_the_batch_fit(walking, anny_prefit):
     assert (vb - vo).norm(dim=-1).mean() < 0.12  # metres, before any alignment
     gt_transl = walking[1]["transl"]
     # The root's drift from the truth (one similarity over all frames) over this 1.75 m walk: a
-    # few centimetres (4.3 windowed, 3.0 batch). The batch fit drifted 1.5 cm here while the
-    # linear translation solve placed far frames too near, which offset the lifter's error.
+    # few centimetres (4.3 windowed, 1.9 batch).
     drift = _root_drift_cm(online.transl.numpy(), gt_transl)
-    assert drift < 6.0 and _root_drift_cm(batch.transl.numpy(), gt_transl) < 4.0
+    assert drift < 6.0 and _root_drift_cm(batch.transl.numpy(), gt_transl) < 3.0
     steps = online.transl.diff(dim=0).norm(dim=1).numpy()
     seams = np.arange(8 - 1, len(kp) - 1, 8)  # between the last frame of one publication and the next
     assert steps[seams].max() <= 2 * np.median(steps)
@@ -181,7 +180,7 @@ def test_warm_frames_move_in_smaller_steps(walking, anny_prefit):
 
     seq, _ = walking
     kp = seq.keypoints()[:12]
-    prior, cfg = PosePrior.load(), PrefitConfig(warm_step=0.3)
+    prior, cfg = PosePrior.load(), PrefitConfig(warm_step=0.3, sequence_optimiser="adam")
     start = initialise(anny_prefit, kp, seq.intrinsics, prior, cfg, lifter=load_lifter())
     fitted, _ = fit_sequence(anny_prefit, kp, seq.intrinsics, prior, cfg, init=start, iterations=1, warm=8)
     # Adam's first step is lr along the sign of each gradient: warm_step × lr for the 8 warm frames.

@@ -42,7 +42,7 @@ class PrefitWindower:
         if not 0 < stride <= window:
             raise ValueError(f"prefit stride {stride} must lie in (0, window {window}]")
         self.model, self.k, self.prior, self.cfg, self.lifter = model, intrinsics, prior, cfg, lifter
-        self._window_cfg = replace(cfg, lr=cfg.window_lr)
+        self._window_cfg = replace(cfg, lr=cfg.window_lr, sequence_optimiser="adam")
         self.window, self.stride, self.iterations = window, stride, iterations
         self.keypoints: list[np.ndarray] = []    # frames not yet published
         self.solution: BodyParams | None = None  # for the leading frames of `keypoints`
