@@ -32,10 +32,11 @@ class PrefitNode(StageNode):
         from vistracker_ros.body import create_body_model
         from vistracker_ros.prefit import PosePrior, PrefitConfig
         from vistracker_ros.prefit.lifter import load_lifter
+        from vistracker_ros.prefit.windowed import ITERATIONS, STRIDE, WINDOW
 
-        self.window = self.param("window", 64, "frames per window of the fit")
-        self.stride = self.param("stride", 16, "new frames per window update")
-        self.iterations = self.param("iterations", 18, "optimiser steps per window update")
+        self.window = self.param("window", WINDOW, "frames per window of the fit")
+        self.stride = self.param("stride", STRIDE, "new frames per window update")
+        self.iterations = self.param("iterations", ITERATIONS, "optimiser steps per window update")
         self.flush_after = self.param("flush_after", 1.0, "seconds without input after which pending frames go out")
         policy = self.param("drop_policy", "drop_oldest", "when the queue is full: drop_oldest or drop_newest")
         max_queue = self.param("max_queue", 256, "frames waiting for the fit before drops start")

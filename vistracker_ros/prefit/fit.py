@@ -160,6 +160,8 @@ def _initial_placement(model: BodyModel, keypoints: np.ndarray, k: CameraIntrins
 def _optimise(params: dict[str, torch.Tensor], loss_fn, iterations: int, lr: float, method: str = "adam") -> float:
     """Minimise ``loss_fn`` over the tensors of ``params`` that require grad; the final loss.
     ``iterations``: Adam steps, or L-BFGS loss evaluations (strong Wolfe line search)."""
+    if method not in ("adam", "lbfgs"):
+        raise ValueError(f"unknown optimiser {method!r}: use 'adam' or 'lbfgs'")
     variables = [p for p in params.values() if p.requires_grad]
     if iterations <= 0:
         return float("nan")
@@ -176,8 +178,6 @@ def _optimise(params: dict[str, torch.Tensor], loss_fn, iterations: int, lr: flo
         opt.step(closure)
         with torch.no_grad():
             return float(loss_fn())
-    if method != "adam":
-        raise ValueError(f"unknown optimiser {method!r}: use 'adam' or 'lbfgs'")
     opt = torch.optim.Adam(variables, lr=lr)
     loss = torch.zeros(())
     for _ in range(iterations):
@@ -195,7 +195,7 @@ def _solve_translation(model: BodyModel, orient: torch.Tensor, pose: torch.Tenso
     With the rotations known, u = f·(X + t)_x / (X + t)_z + c becomes linear in t after
     multiplying by the depth, which gives a start; but that form puts the measured pixels
     among the regressors, and their noise biases the depth towards the camera by a share
-    that grows with the noise over the body's image size (10 % at 5 m on the benchmark).
+    that grows with the noise over the body's image size (9 % at 5 m on the benchmark).
     So each frame is then refined on the pixel residuals themselves (robust, scipy).
     """
     from scipy.optimize import least_squares
@@ -324,7 +324,7 @@ def _local_line(y: np.ndarray, sigma: float) -> np.ndarray:
 
 def _smooth_track(transl: torch.Tensor, frames: int) -> torch.Tensor:
     """(T, 3) per-frame translations → the same with their depths median-filtered, then
-    smoothed by a local line fit (``_local_line``, width frames / 2), each moved along its
+    smoothed by a local line fit (``_local_line``, width ``frames``), each moved along its
     own viewing ray. Each frame's depth from its keypoints alone is noisy, and a person's
     distance changes smoothly; where the body appears in the image is measured well and
     stays. The line fit matters at the last frames, which a stream's window ends on: a

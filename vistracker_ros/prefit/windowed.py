@@ -21,7 +21,12 @@ from vistracker_ros.geometry import CameraIntrinsics
 from vistracker_ros.prefit.fit import PrefitConfig, _smooth_track, fit_sequence, initialise, lift
 from vistracker_ros.prefit.prior import PosePrior
 
-__all__ = ["PrefitWindower", "fit_windowed"]
+__all__ = ["ITERATIONS", "STRIDE", "WINDOW", "PrefitWindower", "fit_windowed"]
+
+# The defaults of the windowed fit (the prefit node and config/vistracker.yaml start from them):
+# frames per window, new frames per update, optimiser steps per update (18 keep an update
+# under 0.5 s on 2 cores).
+WINDOW, STRIDE, ITERATIONS = 64, 16, 18
 
 
 def _cat(parts: list[BodyParams]) -> BodyParams:
@@ -37,8 +42,8 @@ class PrefitWindower:
     """``push(keypoints (K, 3))`` → the frames published by it, as (index, BodyParams of one row)."""
 
     def __init__(self, model: BodyModel, intrinsics: CameraIntrinsics, prior: PosePrior,
-                 cfg: PrefitConfig = PrefitConfig(), lifter=None, window: int = 64, stride: int = 16,
-                 iterations: int = 18) -> None:
+                 cfg: PrefitConfig = PrefitConfig(), lifter=None, window: int = WINDOW, stride: int = STRIDE,
+                 iterations: int = ITERATIONS) -> None:
         if not 0 < stride <= window:
             raise ValueError(f"prefit stride {stride} must lie in (0, window {window}]")
         self.model, self.k, self.prior, self.cfg, self.lifter = model, intrinsics, prior, cfg, lifter
@@ -111,8 +116,8 @@ class PrefitWindower:
 
 
 def fit_windowed(model: BodyModel, keypoints: np.ndarray, intrinsics: CameraIntrinsics, prior: PosePrior,
-                 cfg: PrefitConfig = PrefitConfig(), lifter=None, window: int = 64, stride: int = 16,
-                 iterations: int = 18) -> tuple[BodyParams, dict]:
+                 cfg: PrefitConfig = PrefitConfig(), lifter=None, window: int = WINDOW, stride: int = STRIDE,
+                 iterations: int = ITERATIONS) -> tuple[BodyParams, dict]:
     """A whole sequence through the windower, as a live stream would go: (T, K, 3) → T bodies."""
     w = PrefitWindower(model, intrinsics, prior, cfg, lifter, window, stride, iterations)
     frames = []
