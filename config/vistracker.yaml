@@ -26,6 +26,7 @@ prefit:
 markers:
   ros__parameters:
     object: ""                   # category or mesh file; `run` sets it from a sequence
+    contact_distance: 0.02       # m: body vertices this near the object surface are contacts
 hvop:
   ros__parameters:
     lag: 30

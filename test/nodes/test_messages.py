@@ -61,3 +61,27 @@ def test_markers_carry_the_meshes_in_the_camera_frame():
     assert body.ns == "body" and body.type == body.TRIANGLE_LIST and len(body.points) == 6
     assert body.points[4].x == 1.0 and body.header.frame_id == "cam" and body.header.stamp.nanosec == 9
     assert obj.action == obj.DELETE and len(contacts.points) == 1
+
+
+def test_contacts_round_trip_and_a_foreign_cloud_is_refused():
+    from sensor_msgs.msg import PointCloud2
+
+    from vistracker_ros.nodes.messages import contacts_from_msg, contacts_to_msg
+    from vistracker_ros.objects.contacts import Contacts
+
+    rng = np.random.default_rng(0)
+    c = Contacts(rng.normal(0, 1, (7, 3)), rng.normal(0, 1, (7, 3)), rng.integers(0, 14, 7),
+                 rng.uniform(-0.01, 0.02, 7), np.zeros(100))
+    msg = contacts_to_msg(c, 5, "cam")
+    back = contacts_from_msg(msg)
+    assert msg.width == 7 and msg.header.frame_id == "cam"
+    np.testing.assert_allclose(back["body_points"], c.body_points, atol=1e-6)
+    np.testing.assert_allclose(back["object_points"], c.object_points, atol=1e-6)
+    np.testing.assert_allclose(back["distances"], c.distances, atol=1e-7)
+    np.testing.assert_array_equal(back["parts"], c.parts)
+    with pytest.raises(MessageError, match="fields"):
+        contacts_from_msg(PointCloud2(fields=msg.fields[:3], point_step=12, width=7, height=1, data=bytes(84)))
+    short = contacts_to_msg(c, 5, "cam")
+    short.data = bytes(msg.data)[:64]
+    with pytest.raises(MessageError, match="bytes"):
+        contacts_from_msg(short)

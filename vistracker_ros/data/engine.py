@@ -29,14 +29,14 @@ from vistracker_ros.data.scene import (SPLITS, SceneSpec, camera_pose, intrinsic
                                        sample_scene, split_pool)
 from vistracker_ros.geometry import project
 from vistracker_ros.objects import CATEGORIES, build_category
+from vistracker_ros.objects.contacts import find_contacts
 from vistracker_ros.objects.surface import SurfaceDistance
 from vistracker_ros.results import FrameResult, Results, save_results
 
-__all__ = ["CONTACT_M", "Engine", "benchmark_plan", "summarise"]
+__all__ = ["Engine", "benchmark_plan", "summarise"]
 
 log = logging.getLogger(__name__)
 
-CONTACT_M = 0.02          # a body vertex within 2 cm of the object surface is in contact
 _VIS_BINS = (0.0, 0.1, 0.2, 0.3, 0.5, 0.7, 0.9, 1.0001)
 _CLOTHES = {"head": "skin", "left_forearm": "skin", "right_forearm": "skin", "left_midarm": "skin",
             "right_midarm": "skin", "left_upperarm": "shirt", "right_upperarm": "shirt", "torso": "shirt",
@@ -164,11 +164,10 @@ class Engine:
             visibility = float(visible.sum()) / full_px if full_px else 0.0
             det, clean = self.detector(rng, uv[i], kp3d[i, :, 2], speed[i], frame.depth, frame.ids)
             writer.write_frame(name, frame.color, person, visible, frame.object_alone, det, clean)
-            # Contacts, hand distances and interpenetration in the template frame.
+            # Contacts, interpenetration and hand distances.
+            contacts = find_contacts(vertices[i], self._parts, obj_r[i], obj_t[i], surface)
+            d, contact_parts = contacts.signed, contacts.part_names()
             local = (vertices[i] - obj_t[i]) @ obj_r[i]
-            d = surface.signed(local, margin=0.05)
-            touching = np.abs(d) < CONTACT_M
-            contact_parts = sorted({PART_NAMES[p] for p in np.unique(self._parts[touching])})
             stats["visibility"].append(visibility)
             stats["penetration_cm"].append(float(max(0.0, -d.min())) * 100 if np.isfinite(d).any() else 0.0)
             for side, idx in enumerate(self._hands):

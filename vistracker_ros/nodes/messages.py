@@ -14,6 +14,11 @@ Object visibility: ``sensor_msgs/JointState`` with the single name ``visibility`
 keypoint, ``name`` the keypoint's name in its layout (BODY_25, COCO-17 or MediaPipe-33
 spelling of ``body.layouts``, all of a layout in its order), ``position`` its x pixel,
 ``velocity`` its y pixel, ``effort`` its confidence in [0, 1] (0: not detected).
+Contacts (``sensor_msgs/PointCloud2``, one point per touching body vertex; RViz and
+Foxglove draw it): fields ``x``, ``y``, ``z`` the body vertex, ``object_x``, ``object_y``,
+``object_z`` the object surface point nearest it (float32, m, camera frame), ``distance``
+the vertex's signed distance to the surface (float32, m, negative inside) and ``part`` its
+body part (uint8, index into ``body.parts.PART_NAMES``). An empty cloud: no contact.
 Images: ``sensor_msgs/Image`` rgb8, bgr8 or mono8; masks mono8, nonzero inside.
 Every message keeps the stamp and ``frame_id`` of the image it came from.
 """
@@ -23,7 +28,7 @@ import numpy as np
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import Point, PoseStamped
 from scipy.spatial.transform import Rotation
-from sensor_msgs.msg import CameraInfo, Image, JointState
+from sensor_msgs.msg import CameraInfo, Image, JointState, PointCloud2, PointField
 from std_msgs.msg import ColorRGBA, Header
 from visualization_msgs.msg import Marker, MarkerArray
 
@@ -33,7 +38,8 @@ from vistracker_ros.geometry import CameraIntrinsics
 __all__ = ["MessageError", "stamp_ns", "header", "body_to_msg", "body_from_msg", "body_root_to_msg",
            "object_pose_to_msg", "object_pose_from_msg", "visibility_to_msg", "visibility_from_msg",
            "image_to_msg", "image_from_msg", "mask_to_msg", "mask_from_msg", "camera_info_to_msg",
-           "camera_info_from_msg", "keypoints_to_msg", "keypoints_from_msg", "markers_to_msg"]
+           "camera_info_from_msg", "keypoints_to_msg", "keypoints_from_msg", "contacts_to_msg",
+           "contacts_from_msg", "markers_to_msg"]
 
 
 class MessageError(ValueError):
@@ -211,6 +217,43 @@ def keypoints_from_msg(msg: JointState) -> tuple[np.ndarray, str]:
     if (kp[:, 2] < 0).any() or (kp[:, 2] > 1).any():
         raise MessageError("keypoint confidences lie outside [0, 1]")
     return kp, layout
+
+
+_CONTACT_FIELDS = (("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("object_x", "<f4"), ("object_y", "<f4"),
+                   ("object_z", "<f4"), ("distance", "<f4"), ("part", "u1"))
+_CONTACT_DTYPE = np.dtype({"names": [n for n, _ in _CONTACT_FIELDS], "formats": [f for _, f in _CONTACT_FIELDS],
+                           "offsets": [4 * i for i in range(len(_CONTACT_FIELDS))], "itemsize": 32})
+
+
+def contacts_to_msg(contacts, stamp: int, frame_id: str) -> PointCloud2:
+    """``objects.contacts.Contacts`` → PointCloud2 (the encoding above)."""
+    n = len(contacts)
+    cloud = np.zeros(n, _CONTACT_DTYPE)
+    for i, axis in enumerate("xyz"):
+        cloud[axis], cloud[f"object_{axis}"] = contacts.body_points[:, i], contacts.object_points[:, i]
+    cloud["distance"], cloud["part"] = contacts.distances, contacts.parts
+    fields = [PointField(name=name, offset=_CONTACT_DTYPE.fields[name][1],
+                         datatype=PointField.UINT8 if fmt == "u1" else PointField.FLOAT32, count=1)
+              for name, fmt in _CONTACT_FIELDS]
+    return PointCloud2(header=header(stamp, frame_id), height=1, width=n, fields=fields, is_bigendian=False,
+                       point_step=_CONTACT_DTYPE.itemsize, row_step=_CONTACT_DTYPE.itemsize * n,
+                       data=cloud.tobytes(), is_dense=True)
+
+
+def contacts_from_msg(msg: PointCloud2) -> dict[str, np.ndarray]:
+    """PointCloud2 in the contacts encoding → arrays body_points (N, 3), object_points (N, 3),
+    distances (N,), parts (N,)."""
+    offsets = {f.name: f.offset for f in msg.fields}
+    if offsets != {n: _CONTACT_DTYPE.fields[n][1] for n, _ in _CONTACT_FIELDS} or msg.point_step != 32:
+        raise MessageError(f"contacts PointCloud2 fields {sorted(offsets)} (point_step {msg.point_step}) are not "
+                           f"the contacts encoding {[n for n, _ in _CONTACT_FIELDS]}")
+    n = msg.width * msg.height
+    if len(msg.data) != 32 * n:
+        raise MessageError(f"contacts PointCloud2 holds {len(msg.data)} bytes for {n} points of 32")
+    cloud = np.frombuffer(bytes(msg.data), _CONTACT_DTYPE, n)
+    return {"body_points": np.stack([cloud[a] for a in "xyz"], 1).astype(np.float64),
+            "object_points": np.stack([cloud[f"object_{a}"] for a in "xyz"], 1).astype(np.float64),
+            "distances": cloud["distance"].astype(np.float64), "parts": cloud["part"].astype(np.int64)}
 
 
 def _colour(rgba) -> ColorRGBA:

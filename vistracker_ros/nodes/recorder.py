@@ -5,14 +5,17 @@ import threading
 import time
 from pathlib import Path
 
+import numpy as np
+
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
 from rclpy.node import Node
-from sensor_msgs.msg import JointState
+from sensor_msgs.msg import JointState, PointCloud2
 
 from vistracker_ros.body import MAIN_JOINTS
 from vistracker_ros.nodes.bags import BagWriter
-from vistracker_ros.nodes.messages import body_from_msg, object_pose_from_msg, stamp_ns, visibility_from_msg
+from vistracker_ros.nodes.messages import (body_from_msg, contacts_from_msg, object_pose_from_msg, stamp_ns,
+                                           visibility_from_msg)
 from vistracker_ros.nodes.stage import RELIABLE
 
 __all__ = ["OUTPUT_TOPICS", "BagRecorder", "ResultsRecorder"]
@@ -20,7 +23,7 @@ __all__ = ["OUTPUT_TOPICS", "BagRecorder", "ResultsRecorder"]
 # (topic, message type) of every output of the graph.
 OUTPUT_TOPICS = (("body/joint_states", "sensor_msgs/msg/JointState"), ("body/pose", "geometry_msgs/msg/PoseStamped"),
                  ("object/pose", "geometry_msgs/msg/PoseStamped"), ("object/visibility", "sensor_msgs/msg/JointState"),
-                 ("markers", "visualization_msgs/msg/MarkerArray"),
+                 ("markers", "visualization_msgs/msg/MarkerArray"), ("contacts", "sensor_msgs/msg/PointCloud2"),
                  ("/diagnostics", "diagnostic_msgs/msg/DiagnosticArray"))
 
 
@@ -37,10 +40,12 @@ class ResultsRecorder(Node):
         self.bodies: dict[int, dict] = {}
         self.objects: dict[int, tuple] = {}
         self.visibility: dict[int, float] = {}
+        self.contacts: dict[int, dict] = {}
         self.arrival: dict[int, float] = {}
         self.create_subscription(JointState, "body/joint_states", self._on_body, RELIABLE)
         self.create_subscription(PoseStamped, "object/pose", self._on_object, RELIABLE)
         self.create_subscription(JointState, "object/visibility", self._on_visibility, RELIABLE)
+        self.create_subscription(PointCloud2, "contacts", self._on_contacts, RELIABLE)
         # Each stage's last /diagnostics values and when they came (perf_counter s), by its full name.
         self.stage_values: dict[str, dict[str, str]] = {}
         self.stage_heard: dict[str, float] = {}
@@ -60,7 +65,7 @@ class ResultsRecorder(Node):
         self.arrival[stamp] = time.perf_counter()
         self.count += 1
         if not self.keep:
-            for store in (self.bodies, self.arrival, self.objects, self.visibility):
+            for store in (self.bodies, self.arrival, self.objects, self.visibility, self.contacts):
                 while len(store) > self.window:
                     store.pop(next(iter(store)))
 
@@ -69,6 +74,13 @@ class ResultsRecorder(Node):
 
     def _on_visibility(self, msg: JointState) -> None:
         self.visibility[stamp_ns(msg.header)] = visibility_from_msg(msg)
+
+    def _on_contacts(self, msg: PointCloud2) -> None:
+        from vistracker_ros.body.parts import PART_NAMES
+
+        c = contacts_from_msg(msg)
+        self.contacts[stamp_ns(msg.header)] = {"parts": sorted({PART_NAMES[p] for p in np.unique(c["parts"])}),
+                                               "vertices": int(len(c["parts"]))}
 
     def results(self, names: dict[int, str], body_model: str, category: str | None, fps: float | None):
         """``names``: stamp → frame name of every input frame; frames without output are invalid."""
@@ -80,7 +92,8 @@ class ResultsRecorder(Node):
             rot, transl = self.objects.get(stamp, (None, None))
             out.frames.append(FrameResult(name=name, stamp_ns=stamp, valid=body is not None, body=body,
                                           object_rotation=rot, object_translation=transl,
-                                          object_visibility=self.visibility.get(stamp)))
+                                          object_visibility=self.visibility.get(stamp),
+                                          contacts=self.contacts.get(stamp)))
         return out
 
 
