@@ -138,7 +138,7 @@ def _lifter(args) -> int:
     val = load_lifter_data(args.val) if args.val else None
     cfg = LifterTrainConfig(iterations=args.iterations, seed=args.seed)
     train_lifter(train, val, out, cfg, checkpoint=args.checkpoint or out.with_suffix(".ckpt"))
-    print(f"keypoint lifter from {len(train[0])} frames written to {out}")
+    print(f"keypoint lifter from {len(train.features)} frames written to {out}")
     return 0
 
 

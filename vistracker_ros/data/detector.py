@@ -60,11 +60,17 @@ class DetectorNoise:
                  depth: np.ndarray, ids: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Detections (K, 3) (x, y, confidence) and the clean ground truth (K, 3) (conf 1 or 0).
 
-        uv: (K, 2) exact pixels; z: (K,) camera depth, metres; speed_px: (K,) pixels/frame.
+        uv: (K, 2) exact pixels; z: (K,) camera depth, metres; speed_px: (K,) pixels/frame;
+        depth, ids: the rendered frame's depth (metres) and surface ids, for the occlusions.
         """
-        k = len(uv)
         occ = self.occlusion(uv, z, depth, ids)
         gt = np.concatenate([uv, (occ != 3)[:, None].astype(np.float64)], 1)
+        return self.detect(rng, uv, z, speed_px, occ), gt
+
+    def detect(self, rng: np.random.Generator, uv: np.ndarray, z: np.ndarray, speed_px: np.ndarray,
+               occ: np.ndarray) -> np.ndarray:
+        """Detections (K, 3) from exact pixels and known occlusions ((K,) codes of ``occlusion``)."""
+        k = len(uv)
         sigma = self.sigma_px + self.sigma_per_m * np.maximum(z, 0) + self.blur * speed_px
         sigma = sigma * np.where(occ == 0, 1.0, 2.5)
         det = uv + rng.normal(0, 1, (k, 2)) * sigma[:, None]
@@ -80,4 +86,4 @@ class DetectorNoise:
             det, conf = det[BODY25_FLIP], conf[BODY25_FLIP]
         conf[dropped | (occ == 3)] = 0.0
         det[conf == 0] = 0.0
-        return np.concatenate([det, conf[:, None]], 1), gt
+        return np.concatenate([det, conf[:, None]], 1)

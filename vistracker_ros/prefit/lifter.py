@@ -5,6 +5,12 @@ the image and how large they appear, and predicts the camera-frame global orient
 and joint rotations (6D) and the shape. It is trained on the data engine's training split
 (the noisy detections against the ground-truth bodies) by `vistracker train lifter`; the
 prefit's optimisation then places the body in depth and refines it against the keypoints.
+
+The split's bodies are few and their views correlated (a few hundred frames of one
+person from one camera per sequence), so on them alone the lifter overfits within a third
+of its schedule. Part of every batch is therefore drawn as new views of the same bodies
+(``TurnedViews``): turned about their own vertical axis, moved in view, and detected
+through the data engine's noise model.
 """
 from __future__ import annotations
 
@@ -20,20 +26,25 @@ from vistracker_ros.geometry import CameraIntrinsics
 from vistracker_ros.training import (Progress, TrainState, data_fingerprint, load_checkpoint, load_network,
                                      save_checkpoint, save_network)
 
-__all__ = ["LIFTER_PATH", "KeypointLifter", "LifterTrainConfig", "keypoint_features", "load_lifter", "train_lifter"]
+__all__ = ["LIFTER_PATH", "KeypointLifter", "LifterData", "LifterTrainConfig", "TurnedViews", "keypoint_features",
+           "load_lifter", "load_lifter_data", "train_lifter"]
 
 LIFTER_PATH = Path(__file__).with_name("data") / "lifter_anny_body25.pt"
 MIN_CONFIDENCE = 0.2
 
 
-def keypoint_features(keypoints: np.ndarray, k: CameraIntrinsics) -> np.ndarray:
+def keypoint_features(keypoints: np.ndarray, k: CameraIntrinsics | np.ndarray) -> np.ndarray:
     """(T, K, 3) pixel keypoints with confidence → (T, 3K + 3) lifter input.
 
-    Keypoints below MIN_CONFIDENCE count as missing (zero). The rest are centred on their
-    mean and divided by their RMS spread; appended are the centre's viewing ray (x, y over
-    focal length), which sets how the camera sees the body's orientation, and the log of the
-    spread over the focal length, a cue for size and distance.
+    ``k``: the camera, or (T, 4) fx, fy, cx, cy per frame. Keypoints below MIN_CONFIDENCE
+    count as missing (zero). The rest are centred on their mean and divided by their RMS
+    spread; appended are the centre's viewing ray (x, y over focal length), which sets how
+    the camera sees the body's orientation, and the log of the spread over the focal
+    length, a cue for size and distance.
     """
+    if isinstance(k, CameraIntrinsics):
+        k = np.array([[k.fx, k.fy, k.cx, k.cy]])
+    fx, fy, cx, cy = np.asarray(k, np.float64).T
     kp = np.asarray(keypoints, np.float64)
     conf = np.where(kp[..., 2] >= MIN_CONFIDENCE, kp[..., 2], 0.0)
     w = conf > 0
@@ -42,8 +53,8 @@ def keypoint_features(keypoints: np.ndarray, k: CameraIntrinsics) -> np.ndarray:
     spread = np.sqrt((((kp[..., :2] - centre[:, None]) ** 2).sum(-1) * w).sum(1, keepdims=True) / n)
     spread = np.maximum(spread, 1.0)
     xy = (kp[..., :2] - centre[:, None]) / spread[..., None] * w[..., None]
-    ray = np.stack([(centre[:, 0] - k.cx) / k.fx, (centre[:, 1] - k.cy) / k.fy], 1)
-    size = np.log(spread / k.fy)
+    ray = np.stack([(centre[:, 0] - cx) / fx, (centre[:, 1] - cy) / fy], 1)
+    size = np.log(spread / fy[:, None])
     return np.concatenate([xy.reshape(len(kp), -1), conf, ray, size], 1).astype(np.float32)
 
 
@@ -94,8 +105,91 @@ class LifterTrainConfig:
     batch: int = 256
     lr: float = 1e-3
     w_shape: float = 1.0
+    turned: float = 0.5           # share of each batch drawn as new views (TurnedViews); 0: the split's only
     validate_every: int = 1000
     seed: int = 0
+
+
+@dataclass
+class LifterData:
+    """A split's frames for the lifter: features (N, F) of the detections, the ground-truth
+    body arrays of the N frames (global_orient, body_pose, transl, shape), and each frame's
+    camera (N, 6): fx, fy, cx, cy, width, height."""
+
+    features: np.ndarray
+    bodies: dict[str, np.ndarray]
+    cameras: np.ndarray
+
+
+class TurnedViews:
+    """New views of ground-truth bodies, as the detector would see them.
+
+    A drawn body is turned about its own vertical axis by a uniform angle, moved to
+    another distance (×0.8–1.5, 1.2–8 m) and place in view, and its BODY_25 keypoints are
+    projected and passed through the data engine's detector noise (``DetectorNoise.detect``).
+    What the renderer would hide is approximated: a keypoint is behind the body when one of
+    the body's own vertices projects within 2.5 cm of it and lies more than the detector's
+    margin in front; and in half the views an object-sized disc (10–35 cm) around a hand,
+    elbow or knee hides what it covers.
+    """
+
+    OCCLUDER_NAMES = ("right_wrist", "left_wrist", "right_elbow", "left_elbow", "right_knee", "left_knee")
+
+    def __init__(self, data: LifterData, model=None) -> None:
+        from vistracker_ros.body import create_body_model
+        from vistracker_ros.body.layouts import layout_names
+        from vistracker_ros.data.detector import DetectorNoise
+
+        self.model = model if model is not None else create_body_model("anny", "fitting_body")
+        self.bodies = {k: torch.as_tensor(v, dtype=torch.float32) for k, v in data.bodies.items()}
+        self.cameras = np.asarray(data.cameras, np.float64)
+        self.detector = DetectorNoise()
+        names = layout_names("body25")
+        self.occluder_joints = np.array([names.index(n) for n in self.OCCLUDER_NAMES])
+
+    def sample(self, rng: np.random.Generator,
+               idx: np.ndarray) -> tuple[np.ndarray, dict[str, np.ndarray], np.ndarray]:
+        """New views of the frames ``idx`` (B,): detections (B, 25, 3) (pixels, confidence),
+        the body arrays seen, and the cameras (B, 4) fx, fy, cx, cy."""
+        from vistracker_ros.body import BodyParams
+
+        b = len(idx)
+        cam = self.cameras[idx]
+        fx, fy, cx, cy, w, h = (cam[:, i:i + 1] for i in range(6))
+        orient = roma.rotvec_to_rotmat(self.bodies["global_orient"][idx])
+        turn = roma.rotvec_to_rotmat(torch.as_tensor(
+            np.stack([np.zeros(b), rng.uniform(-np.pi, np.pi, b), np.zeros(b)], 1), dtype=torch.float32))
+        orient = roma.rotmat_to_rotvec(orient @ turn)   # canonical body frame: y up
+        transl = self.bodies["transl"][idx].numpy().astype(np.float64)
+        depth = np.clip(transl[:, 2:] * np.exp(rng.uniform(np.log(0.8), np.log(1.5), (b, 1))), 1.2, 8.0)
+        u = np.clip(fx * transl[:, :1] / transl[:, 2:] + cx + rng.normal(0, 0.05, (b, 1)) * w, 0.1 * w, 0.9 * w)
+        v = np.clip(fy * transl[:, 1:2] / transl[:, 2:] + cy + rng.normal(0, 0.05, (b, 1)) * h, 0.1 * h, 0.9 * h)
+        transl = np.concatenate([(u - cx) / fx * depth, (v - cy) / fy * depth, depth], 1)
+        params = BodyParams(orient, self.bodies["body_pose"][idx], torch.as_tensor(transl, dtype=torch.float32),
+                            self.bodies["shape"][idx])
+        with torch.no_grad():
+            out = self.model(params)
+            points = torch.cat([self.model.keypoints(out, "body25"), out.vertices], 1).numpy().astype(np.float64)
+        z = points[..., 2]
+        uv = np.stack([fx * points[..., 0] / z + cx, fy * points[..., 1] / z + cy], -1)
+        k = 25
+        kp_uv, kp_z, vert_uv, vert_z = uv[:, :k], z[:, :k], uv[:, k:], z[:, k:]
+        radius = torch.as_tensor(fy * 0.025 / kp_z)                               # (B, K) pixels
+        near = torch.cdist(torch.as_tensor(kp_uv), torch.as_tensor(vert_uv)) < radius[..., None]
+        in_front = torch.as_tensor(vert_z[:, None] < kp_z[..., None] - self.detector.self_margin_m)
+        occ = np.where((near & in_front).any(-1).numpy(), 2, 0)
+        disc = rng.random(b) < 0.5
+        centre = kp_uv[np.arange(b), rng.choice(self.occluder_joints, b)]
+        disc_px = fy[:, 0] * rng.uniform(0.10, 0.35, b) / kp_z.mean(1)
+        covered = disc[:, None] & (np.linalg.norm(kp_uv - centre[:, None], axis=-1) < disc_px[:, None])
+        occ = np.where(covered, 1, occ)
+        outside = (kp_uv[..., 0] < 0) | (kp_uv[..., 0] >= w) | (kp_uv[..., 1] < 0) | (kp_uv[..., 1] >= h) | (kp_z <= 0)
+        occ = np.where(outside, 3, occ)
+        speed = np.abs(rng.normal(0, 4.0, (b, k)))
+        det = np.stack([self.detector.detect(rng, kp_uv[i], kp_z[i], speed[i], occ[i]) for i in range(b)])
+        bodies = {"global_orient": orient.numpy(), "body_pose": params.body_pose.numpy(), "transl": transl,
+                  "shape": params.shape.numpy()}
+        return det, bodies, cam[:, :4]
 
 
 def _targets(bodies: dict[str, np.ndarray]) -> tuple[torch.Tensor, torch.Tensor]:
@@ -113,30 +207,37 @@ def _loss(net: KeypointLifter, x: torch.Tensor, rot: torch.Tensor, shape: torch.
     return loss, pred
 
 
-def train_lifter(train: tuple[np.ndarray, dict], val: tuple[np.ndarray, dict] | None, out: Path,
-                 cfg: LifterTrainConfig, checkpoint: Path | None = None) -> KeypointLifter:
-    """``train``/``val``: (features (N, F), ground-truth body arrays of N frames). Keeps the weights
-    with the lowest validation loss (the last ones without validation)."""
-    x, bodies = train
-    rot, shape = _targets(bodies)
-    x = torch.as_tensor(x)
+def train_lifter(train: LifterData, val: LifterData | None, out: Path, cfg: LifterTrainConfig,
+                 checkpoint: Path | None = None, model=None) -> KeypointLifter:
+    """Trains on ``train``'s detections and, for a share ``cfg.turned`` of each batch, on new
+    views of its bodies (``TurnedViews``, posed by ``model``, by default Anny's fitting body).
+    Keeps the weights with the lowest loss on ``val``'s detections (the last ones without it)."""
+    rot, shape = _targets(train.bodies)
+    x = torch.as_tensor(train.features)
+    views = TurnedViews(train, model) if cfg.turned > 0 else None
+    turned = int(round(cfg.batch * cfg.turned))
     state = TrainState(cfg.seed)
     net = KeypointLifter(x.shape[1], rot.shape[1] - 1, shape.shape[1])
     opt = torch.optim.AdamW(net.parameters(), lr=cfg.lr, weight_decay=1e-4)
-    run = dict(asdict(cfg), data=data_fingerprint([x.numpy(), rot.numpy(), shape.numpy()]))
+    run = dict(asdict(cfg), data=data_fingerprint([x.numpy(), rot.numpy(), shape.numpy(), train.cameras]))
     if checkpoint is not None and load_checkpoint(checkpoint, net, opt, state, run):
         print(f"resumed from {checkpoint} at step {state.step}")
     if val is not None:
-        xv = torch.as_tensor(val[0])
-        rv, sv = _targets(val[1])
+        xv = torch.as_tensor(val.features)
+        rv, sv = _targets(val.bodies)
     progress = Progress(cfg.iterations, "lifter", state.step)
     running = []
     while state.step < cfg.iterations:
         net.train()
         for g in opt.param_groups:
             g["lr"] = cfg.lr * 0.5 * (1 + np.cos(np.pi * state.step / cfg.iterations))
-        idx = torch.as_tensor(state.rng.integers(0, len(x), cfg.batch))
-        loss, _ = _loss(net, x[idx], rot[idx], shape[idx], cfg)
+        idx = state.rng.integers(0, len(x), cfg.batch)
+        xb, rb, sb = x[idx], rot[idx], shape[idx]
+        if views is not None and turned > 0:
+            det, bt, cams = views.sample(state.rng, idx[:turned])
+            xt, (rt, st) = keypoint_features(det, cams), _targets(bt)
+            xb, rb, sb = (torch.cat([torch.as_tensor(a), c[turned:]]) for a, c in ((xt, xb), (rt, rb), (st, sb)))
+        loss, _ = _loss(net, xb, rb, sb, cfg)
         opt.zero_grad()
         loss.backward()
         opt.step()
@@ -165,14 +266,14 @@ def train_lifter(train: tuple[np.ndarray, dict], val: tuple[np.ndarray, dict] | 
     return load_lifter(out)
 
 
-def load_lifter_data(folder: str | Path) -> tuple[np.ndarray, dict[str, np.ndarray]]:
-    """Features of every frame's detections and the matching ground-truth bodies of a split folder."""
+def load_lifter_data(folder: str | Path) -> LifterData:
+    """Every frame of a split folder with ground truth: its detections' features, body and camera."""
     from vistracker_ros.data.behave import BehaveSequence
 
     roots = sorted(p.parent for p in Path(folder).glob("*/gt.json"))
     if not roots:
         raise FileNotFoundError(f"{folder}: no sequence folders with gt.json")
-    feats, bodies = [], []
+    feats, bodies, cameras = [], [], []
     for n, root in enumerate(roots, 1):
         seq = BehaveSequence(root)
         gt = seq.ground_truth()
@@ -180,6 +281,9 @@ def load_lifter_data(folder: str | Path) -> tuple[np.ndarray, dict[str, np.ndarr
         keep = [i for i, name in enumerate(seq.frames) if name in by_name]
         feats.append(keypoint_features(seq.keypoints()[keep], seq.intrinsics))
         bodies.append(gt.stacked_body([by_name[seq.frames[i]] for i in keep]))
+        k = seq.intrinsics
+        cameras.append(np.tile([k.fx, k.fy, k.cx, k.cy, k.width, k.height], (len(keep), 1)))
         print(f"\r[{n}/{len(roots)}] {root.name}", end="", flush=True)
     print()
-    return np.concatenate(feats), {k: np.concatenate([b[k] for b in bodies]) for k in bodies[0]}
+    return LifterData(np.concatenate(feats), {k: np.concatenate([b[k] for b in bodies]) for k in bodies[0]},
+                      np.concatenate(cameras))
