@@ -218,12 +218,12 @@ def test_turned_views_are_detections_of_the_bodies_they_return(walking, anny_pre
     again, _, _ = views.sample(np.random.default_rng(3), idx)
     np.testing.assert_array_equal(det, again)   # deterministic for a seed
     assert det.shape == (20, 25, 3) and cams.shape == (20, 4)
-    # Only the view changed: the same joint rotations and shape, the body turned about its
-    # own vertical axis (canonical y), so its up axis seen by the camera stays put.
+    # Only the view changed: the same joint rotations and shape, the body turned about the
+    # camera's vertical axis, so every body axis keeps its height in the camera frame.
     np.testing.assert_array_equal(bodies["body_pose"], gt["body_pose"][idx])
     before = roma.rotvec_to_rotmat(torch.as_tensor(gt["global_orient"][idx]))
     after = roma.rotvec_to_rotmat(torch.as_tensor(bodies["global_orient"]))
-    np.testing.assert_allclose(after[:, :, 1].numpy(), before[:, :, 1].numpy(), atol=1e-4)
+    np.testing.assert_allclose(after[:, 1].numpy(), before[:, 1].numpy(), atol=1e-4)
     turned = torch.rad2deg(roma.rotmat_geodesic_distance(before, after))
     assert turned.max() > 60
     # The detections are those bodies' keypoints with the detector's pixel noise.

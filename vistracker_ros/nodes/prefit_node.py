@@ -36,7 +36,7 @@ class PrefitNode(StageNode):
 
         self.window = self.param("window", WINDOW, "frames per window of the fit")
         self.stride = self.param("stride", STRIDE, "new frames per window update")
-        self.iterations = self.param("iterations", ITERATIONS, "optimiser steps per window update")
+        self.iterations = self.param("iterations", ITERATIONS, "loss evaluations (L-BFGS) per window update")
         self.flush_after = self.param("flush_after", 1.0, "seconds without input after which pending frames go out")
         policy = self.param("drop_policy", "drop_oldest", "when the queue is full: drop_oldest or drop_newest")
         max_queue = self.param("max_queue", 256, "frames waiting for the fit before drops start")

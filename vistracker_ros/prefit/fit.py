@@ -55,8 +55,8 @@ class PrefitConfig:
     fixed_depth: float = 2.2         # CHORE's depth, metres
     smooth_init_frames: int = 15     # half-width of the filter over the initial translations
     refine_shape: bool = False
-    window_lr: float = 0.02          # windowed: a window's few steps from a fresh Adam shake the frames at lr
-    warm_step: float = 0.3           # windowed: step size of the frames fitted before, relative to new ones
+    window_lr: float = 0.02          # windowed with Adam: a window's few steps from a fresh Adam shake the frames at lr
+    warm_step: float = 1.0           # windowed: step size of the frames fitted before, relative to new ones (Adam: 0.3)
     w_ground: float = 0.0            # the floor term (ground.py), on metres² after Geman–McClure; 0: off
     ground_sigma: float = 0.3        # metres: a foot this far off the floor counts only half
     ground_iterations: int = 60      # steps with the floor term after the plain fit
@@ -157,9 +157,17 @@ def _initial_placement(model: BodyModel, keypoints: np.ndarray, k: CameraIntrins
     return torch.as_tensor(rvecs, dtype=torch.float32), torch.as_tensor(transl, dtype=torch.float32)
 
 
+class _OutOfEvaluations(Exception):
+    pass
+
+
 def _optimise(params: dict[str, torch.Tensor], loss_fn, iterations: int, lr: float, method: str = "adam") -> float:
     """Minimise ``loss_fn`` over the tensors of ``params`` that require grad; the final loss.
-    ``iterations``: Adam steps, or L-BFGS loss evaluations (strong Wolfe line search)."""
+    ``iterations``: Adam steps, or L-BFGS loss evaluations (strong Wolfe line search).
+
+    torch's L-BFGS checks ``max_eval`` only between iterations, and a line search may run
+    past it; a window's time budget needs a hard bound, so the closure stops the search at
+    ``iterations`` evaluations and the best point evaluated is kept."""
     if method not in ("adam", "lbfgs"):
         raise ValueError(f"unknown optimiser {method!r}: use 'adam' or 'lbfgs'")
     variables = [p for p in params.values() if p.requires_grad]
@@ -168,16 +176,31 @@ def _optimise(params: dict[str, torch.Tensor], loss_fn, iterations: int, lr: flo
     if method == "lbfgs":
         opt = torch.optim.LBFGS(variables, lr=1.0, max_iter=iterations, max_eval=iterations, history_size=20,
                                 line_search_fn="strong_wolfe", tolerance_grad=1e-9, tolerance_change=1e-12)
+        best: list = [float("inf"), None]
+        evaluations = 0
 
         def closure():
+            nonlocal evaluations
+            if evaluations == iterations:
+                raise _OutOfEvaluations
+            evaluations += 1
             opt.zero_grad()
             loss = loss_fn()
             loss.backward()
+            if loss.item() < best[0]:
+                best[:] = [loss.item(), [v.detach().clone() for v in variables]]
             return loss
 
-        opt.step(closure)
+        try:
+            opt.step(closure)
+        except _OutOfEvaluations:
+            pass
+        if best[1] is None:   # no finite loss was seen
+            return float("nan")
         with torch.no_grad():
-            return float(loss_fn())
+            for v, b in zip(variables, best[1]):
+                v.copy_(b)
+        return best[0]
     opt = torch.optim.Adam(variables, lr=lr)
     loss = torch.zeros(())
     for _ in range(iterations):
@@ -350,12 +373,13 @@ def fit_sequence(model: BodyModel, keypoints: np.ndarray, intrinsics: CameraIntr
     ``context``: frames just before these, already fixed (published), that the acceleration
     term continues from, so a window joins its predecessor without a kink.
     ``warm``: the first frames of ``init`` are an earlier fit's solution, which moves in steps
-    ``cfg.warm_step`` times smaller. Adam starts afresh on every call and its first steps are
-    about ``lr`` whatever the gradient, which shakes a solution that was already settled.
+    ``cfg.warm_step`` times those of the others. With Adam, which starts afresh on every call
+    and whose first steps are about ``lr`` whatever the gradient, 0.3 keeps it from shaking
+    a solution that was already settled; L-BFGS scales its own steps (1).
     ``cfg.sequence_optimiser``: L-BFGS by default. The acceleration term ties each frame to
     its neighbours, so first-order steps spread a correction along the sequence slowly: 150
     Adam steps stopped 1.1 cm of CD w=10 short of 150 L-BFGS evaluations on the hardest test
-    sequences. The windower's few warm-started steps per window use Adam.
+    sequences, and in the windows (18 evaluations) L-BFGS halved Adam's seam steps.
     """
     t0 = time.perf_counter()
     if init is None:

@@ -9,7 +9,7 @@ prefit's optimisation then places the body in depth and refines it against the k
 The split's bodies are few and their views correlated (a few hundred frames of one
 person from one camera per sequence), so on them alone the lifter overfits within a third
 of its schedule. Part of every batch is therefore drawn as new views of the same bodies
-(``TurnedViews``): turned about their own vertical axis, moved in view, and detected
+(``TurnedViews``): turned about the vertical, moved in view, and detected
 through the data engine's noise model.
 """
 from __future__ import annotations
@@ -124,7 +124,9 @@ class LifterData:
 class TurnedViews:
     """New views of ground-truth bodies, as the detector would see them.
 
-    A drawn body is turned about its own vertical axis by a uniform angle, moved to
+    A drawn body is turned about the camera's vertical axis through its root by a uniform
+    angle (about its own up axis, a leaning body would lean the other way once turned
+    round: a forward lean read backwards is the push poses' failure), moved to
     another distance (×0.8–1.5, 1.2–8 m) and place in view, and its BODY_25 keypoints are
     projected and passed through the data engine's detector noise (``DetectorNoise.detect``).
     What the renderer would hide is approximated: a keypoint is behind the body when one of
@@ -159,7 +161,7 @@ class TurnedViews:
         orient = roma.rotvec_to_rotmat(self.bodies["global_orient"][idx])
         turn = roma.rotvec_to_rotmat(torch.as_tensor(
             np.stack([np.zeros(b), rng.uniform(-np.pi, np.pi, b), np.zeros(b)], 1), dtype=torch.float32))
-        orient = roma.rotmat_to_rotvec(orient @ turn)   # canonical body frame: y up
+        orient = roma.rotmat_to_rotvec(turn @ orient)
         transl = self.bodies["transl"][idx].numpy().astype(np.float64)
         depth = np.clip(transl[:, 2:] * np.exp(rng.uniform(np.log(0.8), np.log(1.5), (b, 1))), 1.2, 8.0)
         u = np.clip(fx * transl[:, :1] / transl[:, 2:] + cx + rng.normal(0, 0.05, (b, 1)) * w, 0.1 * w, 0.9 * w)
