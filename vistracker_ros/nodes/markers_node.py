@@ -21,6 +21,8 @@ from vistracker_ros.body import MAIN_JOINTS, BodyParams
 from vistracker_ros.nodes.messages import (MessageError, body_from_msg, contacts_to_msg, markers_to_msg,
                                            object_pose_from_msg, stamp_ns)
 from vistracker_ros.nodes.stage import StageNode
+from vistracker_ros.objects.contacts import CONTACT_M, find_contacts
+from vistracker_ros.objects.surface import SurfaceDistance
 
 __all__ = ["MarkersNode"]
 
@@ -30,9 +32,6 @@ class MarkersNode(StageNode):
         super().__init__("markers", **kwargs)
         from vistracker_ros.body import create_body_model
         from vistracker_ros.objects import load_template
-
-        from vistracker_ros.objects.contacts import CONTACT_M
-        from vistracker_ros.objects.surface import SurfaceDistance
 
         spec = self.param("object", "", "object category or mesh file to draw (empty: no object mesh)")
         self.contact_distance = self.param("contact_distance", CONTACT_M,
@@ -67,8 +66,6 @@ class MarkersNode(StageNode):
             return
         with torch.no_grad():
             verts = self.model(BodyParams.from_numpy({k: v[None] for k, v in body.items()})).vertices[0].numpy()
-        from vistracker_ros.objects.contacts import find_contacts
-
         obj = contacts = None
         pose = self.object_pose.pop(stamp, None)
         if pose is not None and self.template is not None:

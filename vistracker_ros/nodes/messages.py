@@ -244,12 +244,13 @@ def contacts_from_msg(msg: PointCloud2) -> dict[str, np.ndarray]:
     """PointCloud2 in the contacts encoding → arrays body_points (N, 3), object_points (N, 3),
     distances (N,), parts (N,)."""
     offsets = {f.name: f.offset for f in msg.fields}
-    if offsets != {n: _CONTACT_DTYPE.fields[n][1] for n, _ in _CONTACT_FIELDS} or msg.point_step != 32:
+    step = _CONTACT_DTYPE.itemsize
+    if offsets != {n: _CONTACT_DTYPE.fields[n][1] for n, _ in _CONTACT_FIELDS} or msg.point_step != step:
         raise MessageError(f"contacts PointCloud2 fields {sorted(offsets)} (point_step {msg.point_step}) are not "
                            f"the contacts encoding {[n for n, _ in _CONTACT_FIELDS]}")
     n = msg.width * msg.height
-    if len(msg.data) != 32 * n:
-        raise MessageError(f"contacts PointCloud2 holds {len(msg.data)} bytes for {n} points of 32")
+    if len(msg.data) != step * n:
+        raise MessageError(f"contacts PointCloud2 holds {len(msg.data)} bytes for {n} points of {step}")
     cloud = np.frombuffer(bytes(msg.data), _CONTACT_DTYPE, n)
     return {"body_points": np.stack([cloud[a] for a in "xyz"], 1).astype(np.float64),
             "object_points": np.stack([cloud[f"object_{a}"] for a in "xyz"], 1).astype(np.float64),

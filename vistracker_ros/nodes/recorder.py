@@ -5,8 +5,6 @@ import threading
 import time
 from pathlib import Path
 
-import numpy as np
-
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
 from rclpy.node import Node
@@ -17,6 +15,7 @@ from vistracker_ros.nodes.bags import BagWriter
 from vistracker_ros.nodes.messages import (body_from_msg, contacts_from_msg, object_pose_from_msg, stamp_ns,
                                            visibility_from_msg)
 from vistracker_ros.nodes.stage import RELIABLE
+from vistracker_ros.objects.contacts import part_names
 
 __all__ = ["OUTPUT_TOPICS", "BagRecorder", "ResultsRecorder"]
 
@@ -76,11 +75,8 @@ class ResultsRecorder(Node):
         self.visibility[stamp_ns(msg.header)] = visibility_from_msg(msg)
 
     def _on_contacts(self, msg: PointCloud2) -> None:
-        from vistracker_ros.body.parts import PART_NAMES
-
-        c = contacts_from_msg(msg)
-        self.contacts[stamp_ns(msg.header)] = {"parts": sorted({PART_NAMES[p] for p in np.unique(c["parts"])}),
-                                               "vertices": int(len(c["parts"]))}
+        parts = contacts_from_msg(msg)["parts"]
+        self.contacts[stamp_ns(msg.header)] = {"parts": part_names(parts), "vertices": int(len(parts))}
 
     def results(self, names: dict[int, str], body_model: str, category: str | None, fps: float | None):
         """``names``: stamp → frame name of every input frame; frames without output are invalid."""

@@ -14,9 +14,14 @@ import numpy as np
 from vistracker_ros.body.parts import PART_NAMES
 from vistracker_ros.objects.surface import SurfaceDistance
 
-__all__ = ["CONTACT_M", "Contacts", "find_contacts"]
+__all__ = ["CONTACT_M", "Contacts", "find_contacts", "part_names"]
 
 CONTACT_M = 0.02          # a body vertex within 2 cm of the object surface is in contact
+
+
+def part_names(parts: np.ndarray) -> list[str]:
+    """(N,) PART_NAMES indices → the body parts among them, sorted."""
+    return sorted({PART_NAMES[p] for p in np.unique(parts)})
 
 
 @dataclass
@@ -41,7 +46,7 @@ class Contacts:
 
     def part_names(self) -> list[str]:
         """The body parts in contact, sorted."""
-        return sorted({PART_NAMES[p] for p in np.unique(self.parts)})
+        return part_names(self.parts)
 
 
 def find_contacts(vertices: np.ndarray, vertex_parts: np.ndarray, rotation: np.ndarray, translation: np.ndarray,

@@ -176,31 +176,30 @@ def _optimise(params: dict[str, torch.Tensor], loss_fn, iterations: int, lr: flo
     if method == "lbfgs":
         opt = torch.optim.LBFGS(variables, lr=1.0, max_iter=iterations, max_eval=iterations, history_size=20,
                                 line_search_fn="strong_wolfe", tolerance_grad=1e-9, tolerance_change=1e-12)
-        best: list = [float("inf"), None]
-        evaluations = 0
+        evaluations, best_loss, best = 0, float("inf"), None
 
         def closure():
-            nonlocal evaluations
+            nonlocal evaluations, best_loss, best
             if evaluations == iterations:
                 raise _OutOfEvaluations
             evaluations += 1
             opt.zero_grad()
             loss = loss_fn()
             loss.backward()
-            if loss.item() < best[0]:
-                best[:] = [loss.item(), [v.detach().clone() for v in variables]]
+            if loss.item() < best_loss:
+                best_loss, best = loss.item(), [v.detach().clone() for v in variables]
             return loss
 
         try:
             opt.step(closure)
         except _OutOfEvaluations:
             pass
-        if best[1] is None:   # no finite loss was seen
+        if best is None:   # no finite loss was seen
             return float("nan")
         with torch.no_grad():
-            for v, b in zip(variables, best[1]):
+            for v, b in zip(variables, best):
                 v.copy_(b)
-        return best[0]
+        return best_loss
     opt = torch.optim.Adam(variables, lr=lr)
     loss = torch.zeros(())
     for _ in range(iterations):

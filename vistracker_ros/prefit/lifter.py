@@ -171,10 +171,12 @@ class TurnedViews:
                             self.bodies["shape"][idx])
         with torch.no_grad():
             out = self.model(params)
-            points = torch.cat([self.model.keypoints(out, "body25"), out.vertices], 1).numpy().astype(np.float64)
+            keypoints = self.model.keypoints(out, "body25")
+            points = torch.cat([keypoints, out.vertices], 1).numpy().astype(np.float64)
+        # Each view has its own camera, so the projection is written out (geometry.project takes one).
         z = points[..., 2]
         uv = np.stack([fx * points[..., 0] / z + cx, fy * points[..., 1] / z + cy], -1)
-        k = 25
+        k = keypoints.shape[1]
         kp_uv, kp_z, vert_uv, vert_z = uv[:, :k], z[:, :k], uv[:, k:], z[:, k:]
         radius = torch.as_tensor(fy * 0.025 / kp_z)                               # (B, K) pixels
         near = torch.cdist(torch.as_tensor(kp_uv), torch.as_tensor(vert_uv)) < radius[..., None]
