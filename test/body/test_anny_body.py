@@ -61,6 +61,22 @@ def test_translation_is_the_root_joint_and_orientation_turns_about_it(anny_fitti
     assert torch.allclose(anny_fitting(turned).vertices, expected, atol=1e-4)
 
 
+def test_mirrored_body_is_the_body_seen_in_a_flipped_image(anny_prefit):
+    p = random_params(6, len(MAIN_JOINTS), seed=4)
+    flip = torch.tensor([-1.0, 1.0, 1.0])
+    swap = [0] + [1 + MAIN_JOINTS.index(n.replace("left_", "R_").replace("right_", "left_").replace("R_", "right_"))
+                  for n in MAIN_JOINTS]
+    with torch.no_grad():
+        out, mirrored = anny_prefit(p), anny_prefit(anny_prefit.mirror(p))
+    joint_err = (out.joints * flip)[:, swap] - mirrored.joints
+    assert joint_err.norm(dim=-1).max() < 0.006, float(joint_err.norm(dim=-1).max())
+    # Every mirrored vertex lands on the mirrored body's surface (vertex order differs).
+    gap = torch.cdist(out.vertices * flip, mirrored.vertices).min(-1).values
+    assert gap.max() < 0.008 and gap.mean() < 0.001, (float(gap.max()), float(gap.mean()))
+    twice = anny_prefit.mirror(anny_prefit.mirror(p))
+    assert torch.allclose(roma.rotvec_to_rotmat(twice.body_pose), roma.rotvec_to_rotmat(p.body_pose), atol=1e-4)
+
+
 def test_canonical_frame_is_y_up_facing_plus_z(anny_full):
     rest = anny_full.rest_params()
     out = anny_full(rest)

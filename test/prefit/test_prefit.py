@@ -212,27 +212,32 @@ def test_turned_views_are_detections_of_the_bodies_they_return(walking, anny_pre
     k = seq.intrinsics
     data = LifterData(keypoint_features(seq.keypoints(), k), gt,
                       np.tile([k.fx, k.fy, k.cx, k.cy, k.width, k.height], (len(gt["transl"]), 1)))
-    views = TurnedViews(data, anny_prefit)
     idx = np.arange(0, 40, 2)
-    det, bodies, cams = views.sample(np.random.default_rng(3), idx)
-    again, _, _ = views.sample(np.random.default_rng(3), idx)
-    np.testing.assert_array_equal(det, again)   # deterministic for a seed
-    assert det.shape == (20, 25, 3) and cams.shape == (20, 4)
-    # Only the view changed: the same joint rotations and shape, the body turned about the
-    # camera's vertical axis, so every body axis keeps its height in the camera frame.
-    np.testing.assert_array_equal(bodies["body_pose"], gt["body_pose"][idx])
-    before = roma.rotvec_to_rotmat(torch.as_tensor(gt["global_orient"][idx]))
-    after = roma.rotvec_to_rotmat(torch.as_tensor(bodies["global_orient"]))
-    np.testing.assert_allclose(after[:, 1].numpy(), before[:, 1].numpy(), atol=1e-4)
-    turned = torch.rad2deg(roma.rotmat_geodesic_distance(before, after))
-    assert turned.max() > 60
-    # The detections are those bodies' keypoints with the detector's pixel noise.
-    params = BodyParams(*(torch.as_tensor(bodies[n], dtype=torch.float32)
-                          for n in ("global_orient", "body_pose", "transl", "shape")))
-    with torch.no_grad():
-        uv = project(anny_prefit.keypoints(anny_prefit(params), "body25"), k).numpy()
-    seen = det[..., 2] > 0.3
-    err = np.linalg.norm(uv - det[..., :2], axis=-1)[seen]
-    assert seen.mean() > 0.5 and np.median(err) < 8.0
+    for mirrored in (0.0, 1.0):
+        views = TurnedViews(data, anny_prefit, mirrored=mirrored)
+        det, bodies, cams = views.sample(np.random.default_rng(3), idx)
+        again, _, _ = views.sample(np.random.default_rng(3), idx)
+        np.testing.assert_array_equal(det, again)   # deterministic for a seed
+        assert det.shape == (20, 25, 3) and cams.shape == (20, 4)
+        # Only the view changed: the same joint rotations (or their mirror image) and shape,
+        # the body turned about the camera's vertical axis, so every body axis keeps its height.
+        source = BodyParams(*(torch.as_tensor(gt[n][idx], dtype=torch.float32)
+                              for n in ("global_orient", "body_pose", "transl", "shape")))
+        if mirrored:
+            source = anny_prefit.mirror(source)
+        np.testing.assert_allclose(bodies["body_pose"], source.body_pose.numpy(), atol=1e-6)
+        before = roma.rotvec_to_rotmat(source.global_orient)
+        after = roma.rotvec_to_rotmat(torch.as_tensor(bodies["global_orient"]))
+        np.testing.assert_allclose(after[:, 1].numpy(), before[:, 1].numpy(), atol=1e-4)
+        turned = torch.rad2deg(roma.rotmat_geodesic_distance(before, after))
+        assert turned.max() > 60
+        # The detections are those bodies' keypoints with the detector's pixel noise.
+        params = BodyParams(*(torch.as_tensor(bodies[n], dtype=torch.float32)
+                              for n in ("global_orient", "body_pose", "transl", "shape")))
+        with torch.no_grad():
+            uv = project(anny_prefit.keypoints(anny_prefit(params), "body25"), k).numpy()
+        seen = det[..., 2] > 0.3
+        err = np.linalg.norm(uv - det[..., :2], axis=-1)[seen]
+        assert seen.mean() > 0.5 and np.median(err) < 8.0
     # Some keypoints are hidden behind the body or an occluder: low confidence or none.
     assert 0.02 < (det[..., 2] < 0.3).mean() < 0.6

@@ -199,6 +199,12 @@ class AnnyBody(BodyModel):
         pose = torch.eye(4, dtype=shape.dtype).repeat(shape.shape[0], self._num_bones, 1, 1)
         return self.model(pose_parameters=pose, phenotype_kwargs=shape)["bone_poses"]
 
+    def rest_joint_frames(self) -> torch.Tensor:
+        # Anny's bone frames at rest, in its z-up frame: the mirror there is the same
+        # diag(−1, 1, 1), because the canonical frame keeps Anny's x axis.
+        rest = self.rest_bone_poses(self.default_shape[None])[0, :, :3, :3]
+        return rest[self._joint_bones]
+
     def forward(self, params: BodyParams) -> BodyOutput:
         vertices, bone_poses = self.bone_poses(params)
         heads = bone_poses[:, :, :3, 3]

@@ -14,11 +14,20 @@ from abc import ABC, abstractmethod
 from dataclasses import dataclass, fields
 
 import numpy as np
+import roma
 import torch
 
 from vistracker_ros.body.layouts import MAIN_JOINTS, layout_matrix
 
 __all__ = ["BodyModel", "BodyModelError", "BodyOutput", "BodyParams"]
+
+
+def _other_side(name: str) -> str:
+    """'left_knee' ↔ 'right_knee'; a name without a side is its own."""
+    for a, b in (("left_", "right_"), ("right_", "left_")):
+        if name.startswith(a):
+            return b + name[len(a):]
+    return name
 
 
 class BodyModelError(ValueError):
@@ -117,6 +126,27 @@ class BodyModel(ABC, torch.nn.Module):
             self._layouts[layout] = torch.from_numpy(layout_matrix(layout))
         weights = self._layouts[layout].to(output.keypoint_bank)
         return torch.einsum("kb,nbd->nkd", weights, output.keypoint_bank)
+
+    def rest_joint_frames(self) -> torch.Tensor:
+        """(J, 3, 3) each posed joint's frame at rest, in the body frame: a joint rotation of
+        BodyParams acts in it. SMPL's joint frames are the body frame's."""
+        return torch.eye(3).expand(self.num_joints, 3, 3)
+
+    def mirror(self, params: BodyParams) -> BodyParams:
+        """The bodies mirrored through the output frame's x = 0 plane, as seen in an image
+        flipped left to right: left and right joints swap and each joint rotation R becomes
+        A R Aᵀ, with A = Q_swapped⁻¹ · diag(−1, 1, 1) · Q (Q: rest joint frames), so the rest
+        pose maps onto itself. Exact for a rest pose symmetric about x = 0 (Anny's is to a few mm: the
+        mirrored joints land within 5 mm, the vertices within 6 mm)."""
+        names = self.joint_names
+        swap = [names.index(_other_side(n)) for n in names]
+        m = torch.diag(torch.tensor([-1.0, 1.0, 1.0])).to(params.transl)
+        q = self.rest_joint_frames().to(params.transl)
+        a = q[swap].transpose(-1, -2) @ m @ q
+        pose = (a @ roma.rotvec_to_rotmat(params.body_pose) @ a.transpose(-1, -2))[:, swap]
+        orient = m @ roma.rotvec_to_rotmat(params.global_orient) @ m
+        return BodyParams(roma.rotmat_to_rotvec(orient), roma.rotmat_to_rotvec(pose), params.transl * m.diagonal(),
+                          params.shape)
 
     def rest_params(self, batch_size: int = 1) -> BodyParams:
         """Mean shape, rest pose, identity orientation, at the origin."""

@@ -10,8 +10,9 @@ Eq. 1 for the configured body model (Anny here; the paper's weights are for SMPL
 
 ρ is Geman–McClure on pixel residuals measured at a 640-pixel-wide image scale, so the
 weights do not depend on the resolution. The per-frame initialisation (FrankMocap in the
-paper, not available here) is an optimisation from the prior's mean pose, started at the
-depth that makes the body's neck–hip length match the 2D one.
+paper, not available here) is the keypoint lifter (lifter.py) placed on the keypoints by
+least squares; without a lifter, an optimisation from the prior's mean pose started at
+the depth that makes the body's neck–hip length match the 2D one.
 """
 from __future__ import annotations
 
@@ -45,7 +46,7 @@ class PrefitConfig:
     w_keypoints: float = 1.0
     w_prior: float = 2.0
     w_accel: float = 2.0e4           # on metres² per frame², vertex mean
-    w_init: float = 50.0             # keeps the lifter's pose, which is better than the 2D fit alone
+    w_init: float = 10.0             # keeps the lifter's pose (val CD w=10: 10.28 at 50, 10.11 at 20, 10.04 at 10)
     w_depth: float = 10.0            # per-frame fit: relative depth deviation from the PnP estimate
     init_iterations: int = 60        # per-frame refinement: the mean-pose start and the fixed-depth baseline
     lifter_iterations: int = 0       # per-frame refinement after the lifter (it overfits the 2D noise)

@@ -106,6 +106,7 @@ class LifterTrainConfig:
     lr: float = 1e-3
     w_shape: float = 1.0
     turned: float = 0.5           # share of each batch drawn as new views (TurnedViews); 0: the split's only
+    mirrored: float = 0.0         # share of those views mirrored left to right (0.5 tried: val CD w=10 worse)
     validate_every: int = 1000
     seed: int = 0
 
@@ -124,7 +125,10 @@ class LifterData:
 class TurnedViews:
     """New views of ground-truth bodies, as the detector would see them.
 
-    A drawn body is turned about the camera's vertical axis through its root by a uniform
+    A drawn body is mirrored left to right in a share ``mirrored`` of the views
+    (``BodyModel.mirror``; off by default: at 0.5 the batch fit's CD w=10 on the validation
+    split rose from 10.04 to 11.09 cm, every frame scored), turned about the camera's
+    vertical axis through its root by a uniform
     angle (about its own up axis, a leaning body would lean the other way once turned
     round: a forward lean read backwards is the push poses' failure), moved to
     another distance (×0.8–1.5, 1.2–8 m) and place in view, and its BODY_25 keypoints are
@@ -137,7 +141,7 @@ class TurnedViews:
 
     OCCLUDER_NAMES = ("right_wrist", "left_wrist", "right_elbow", "left_elbow", "right_knee", "left_knee")
 
-    def __init__(self, data: LifterData, model=None) -> None:
+    def __init__(self, data: LifterData, model=None, mirrored: float = 0.0) -> None:
         from vistracker_ros.body import create_body_model
         from vistracker_ros.body.layouts import layout_names
         from vistracker_ros.data.detector import DetectorNoise
@@ -145,6 +149,7 @@ class TurnedViews:
         self.model = model if model is not None else create_body_model("anny", "fitting_body")
         self.bodies = {k: torch.as_tensor(v, dtype=torch.float32) for k, v in data.bodies.items()}
         self.cameras = np.asarray(data.cameras, np.float64)
+        self.mirrored = mirrored
         self.detector = DetectorNoise()
         names = layout_names("body25")
         self.occluder_joints = np.array([names.index(n) for n in self.OCCLUDER_NAMES])
@@ -158,17 +163,24 @@ class TurnedViews:
         b = len(idx)
         cam = self.cameras[idx]
         fx, fy, cx, cy, w, h = (cam[:, i:i + 1] for i in range(6))
-        orient = roma.rotvec_to_rotmat(self.bodies["global_orient"][idx])
+        names = ("global_orient", "body_pose", "transl", "shape")
+        arrays = {n: self.bodies[n][idx].clone() for n in names}
+        if self.mirrored > 0:  # no draw otherwise: the shipped lifter's views stay reproducible
+            flip = np.flatnonzero(rng.random(b) < self.mirrored)
+            with torch.no_grad():
+                mirrored = self.model.mirror(BodyParams(*(arrays[n][flip] for n in names)))
+            for n in names:
+                arrays[n][flip] = getattr(mirrored, n)
+        body = BodyParams(*(arrays[n] for n in names))
         turn = roma.rotvec_to_rotmat(torch.as_tensor(
             np.stack([np.zeros(b), rng.uniform(-np.pi, np.pi, b), np.zeros(b)], 1), dtype=torch.float32))
-        orient = roma.rotmat_to_rotvec(turn @ orient)
-        transl = self.bodies["transl"][idx].numpy().astype(np.float64)
+        orient = roma.rotmat_to_rotvec(turn @ roma.rotvec_to_rotmat(body.global_orient))
+        transl = body.transl.numpy().astype(np.float64)
         depth = np.clip(transl[:, 2:] * np.exp(rng.uniform(np.log(0.8), np.log(1.5), (b, 1))), 1.2, 8.0)
         u = np.clip(fx * transl[:, :1] / transl[:, 2:] + cx + rng.normal(0, 0.05, (b, 1)) * w, 0.1 * w, 0.9 * w)
         v = np.clip(fy * transl[:, 1:2] / transl[:, 2:] + cy + rng.normal(0, 0.05, (b, 1)) * h, 0.1 * h, 0.9 * h)
         transl = np.concatenate([(u - cx) / fx * depth, (v - cy) / fy * depth, depth], 1)
-        params = BodyParams(orient, self.bodies["body_pose"][idx], torch.as_tensor(transl, dtype=torch.float32),
-                            self.bodies["shape"][idx])
+        params = BodyParams(orient, body.body_pose, torch.as_tensor(transl, dtype=torch.float32), body.shape)
         with torch.no_grad():
             out = self.model(params)
             keypoints = self.model.keypoints(out, "body25")
@@ -218,7 +230,7 @@ def train_lifter(train: LifterData, val: LifterData | None, out: Path, cfg: Lift
     Keeps the weights with the lowest loss on ``val``'s detections (the last ones without it)."""
     rot, shape = _targets(train.bodies)
     x = torch.as_tensor(train.features)
-    views = TurnedViews(train, model) if cfg.turned > 0 else None
+    views = TurnedViews(train, model, cfg.mirrored) if cfg.turned > 0 else None
     turned = int(round(cfg.batch * cfg.turned))
     state = TrainState(cfg.seed)
     net = KeypointLifter(x.shape[1], rot.shape[1] - 1, shape.shape[1])
