@@ -38,14 +38,15 @@ __all__ = ["PrefitConfig", "fit_fixed_depth", "fit_sequence", "initialise", "lif
 
 @dataclass
 class PrefitConfig:
-    """Weights and schedules of the prefit (see the module docstring); chosen on the train split."""
+    """Weights and schedules of the prefit (see the module docstring and the README's table
+    of Eq. 1's weights, with the validation figures that chose them)."""
 
     layout: str = "body25"
     min_confidence: float = 0.2
     sigma_px: float = 25.0          # Geman–McClure scale, pixels at 640 px width
     w_keypoints: float = 1.0
-    w_prior: float = 2.0
-    w_accel: float = 2.0e4           # on metres² per frame², vertex mean
+    w_prior: float = 2.0             # val CD w=10: 10.00 at 0.5, 10.04 at 2, 10.17 at 8
+    w_accel: float = 2.0e4           # on metres² per frame², vertex mean; val: 10.60 at 5e3, 10.13 at 8e4
     w_init: float = 10.0             # keeps the lifter's pose (val CD w=10: 10.28 at 50, 10.11 at 20, 10.04 at 10)
     w_depth: float = 10.0            # per-frame fit: relative depth deviation from the PnP estimate
     init_iterations: int = 60        # per-frame refinement: the mean-pose start and the fixed-depth baseline
