@@ -3,7 +3,7 @@ import roma
 import torch
 
 from vistracker_ros.body import LAYOUTS, MAIN_JOINTS, PART_NAMES, BodyModelError, BodyParams, layout_names
-from vistracker_ros.body.model import _other_side
+from vistracker_ros.body.layouts import side_swap
 
 
 def random_params(b, j, seed=0):
@@ -65,7 +65,7 @@ def test_translation_is_the_root_joint_and_orientation_turns_about_it(anny_fitti
 def test_mirrored_body_is_the_body_seen_in_a_flipped_image(anny_prefit):
     p = random_params(6, len(MAIN_JOINTS), seed=4)
     flip = torch.tensor([-1.0, 1.0, 1.0])
-    swap = [0] + [1 + MAIN_JOINTS.index(_other_side(n)) for n in MAIN_JOINTS]
+    swap = [0] + [1 + int(i) for i in side_swap(MAIN_JOINTS)]
     with torch.no_grad():
         out, mirrored = anny_prefit(p), anny_prefit(anny_prefit.mirror(p))
     joint_err = (out.joints * flip)[:, swap] - mirrored.joints

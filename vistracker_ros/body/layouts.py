@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["MAIN_JOINTS", "LAYOUTS", "BANK", "layout_matrix", "layout_names"]
+__all__ = ["MAIN_JOINTS", "LAYOUTS", "BANK", "layout_matrix", "layout_names", "side_swap"]
 
 # The posed joints, SMPL's body joints without the toes and the hand ends (held at rest).
 MAIN_JOINTS: tuple[str, ...] = (
@@ -79,3 +79,15 @@ def layout_matrix(layout: str) -> np.ndarray:
         for name in names:
             out[k, BANK.index(name)] += 1.0 / len(names)
     return out
+
+
+def side_swap(names) -> np.ndarray:
+    """(N,) index of each name's other side ('left_knee' ↔ 'right_knee'); a name without a
+    side keeps its own index. What a left/right flip of an image does to the names."""
+    names = list(names)
+    swap = np.arange(len(names))
+    for i, n in enumerate(names):
+        for a, b in (("left", "right"), ("right", "left")):
+            if n.startswith(a):
+                swap[i] = names.index(b + n[len(a):])
+    return swap

@@ -17,17 +17,9 @@ import numpy as np
 import roma
 import torch
 
-from vistracker_ros.body.layouts import MAIN_JOINTS, layout_matrix
+from vistracker_ros.body.layouts import MAIN_JOINTS, layout_matrix, side_swap
 
 __all__ = ["BodyModel", "BodyModelError", "BodyOutput", "BodyParams"]
-
-
-def _other_side(name: str) -> str:
-    """'left_knee' ↔ 'right_knee'; a name without a side is its own."""
-    for a, b in (("left_", "right_"), ("right_", "left_")):
-        if name.startswith(a):
-            return b + name[len(a):]
-    return name
 
 
 class BodyModelError(ValueError):
@@ -138,8 +130,7 @@ class BodyModel(ABC, torch.nn.Module):
         A R Aᵀ, with A = Q_swapped⁻¹ · diag(−1, 1, 1) · Q (Q: rest joint frames), so the rest
         pose maps onto itself. Exact for a rest pose symmetric about x = 0 (Anny's is to a few mm: the
         mirrored joints land within 5 mm, the vertices within 6 mm)."""
-        names = self.joint_names
-        swap = [names.index(_other_side(n)) for n in names]
+        swap = torch.as_tensor(side_swap(self.joint_names))
         m = torch.diag(torch.tensor([-1.0, 1.0, 1.0])).to(params.transl)
         q = self.rest_joint_frames().to(params.transl)
         a = q[swap].transpose(-1, -2) @ m @ q

@@ -12,22 +12,13 @@ from __future__ import annotations
 
 import numpy as np
 
-from vistracker_ros.body.layouts import layout_names
+from vistracker_ros.body.layouts import layout_names, side_swap
 from vistracker_ros.data.render import ID_BODY, ID_OBJECT
 
 __all__ = ["DetectorNoise", "BODY25_FLIP"]
 
 
-def _flip_index(names: list[str]) -> np.ndarray:
-    flip = np.arange(len(names))
-    for i, n in enumerate(names):
-        for a, b in (("left", "right"), ("right", "left")):
-            if n.startswith(a):
-                flip[i] = names.index(b + n[len(a):])
-    return flip
-
-
-BODY25_FLIP = _flip_index(list(layout_names("body25")))
+BODY25_FLIP = side_swap(layout_names("body25"))
 
 
 class DetectorNoise:
