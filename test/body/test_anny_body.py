@@ -2,7 +2,7 @@ import pytest
 import roma
 import torch
 
-from vistracker_ros.body import LAYOUTS, MAIN_JOINTS, PART_NAMES, BodyModelError, BodyParams, layout_names
+from vistracker_ros.body import LAYOUTS, MAIN_JOINTS, PART_NAMES, BodyModelError, BodyParams, ShapedBody, layout_names
 from vistracker_ros.body.layouts import side_swap
 
 
@@ -50,6 +50,29 @@ def test_the_body_only_rig_poses_like_the_full_rig(anny_fitting, anny_prefit):
     assert moved.max() < 0.012 and moved.mean() < 5e-4, (float(moved.max()), float(moved.mean()))
     err = (anny_fitting.keypoints(low, "body25") - anny_prefit.keypoints(body, "body25")).norm(dim=-1)
     assert err.max() < 0.008 and err.mean() < 0.001, (float(err.max()), float(err.mean()))
+
+
+def test_the_one_shape_skinning_is_the_same_body_with_the_same_gradients(anny_prefit):
+    p = random_params(12, len(MAIN_JOINTS), seed=4)
+    shape = p.shape[0]
+    fast, generic = anny_prefit.shaped(shape), ShapedBody(anny_prefit, shape)
+    with torch.no_grad():
+        ref = anny_prefit(BodyParams(p.global_orient, p.body_pose, p.transl, shape.expand(12, -1)))
+        vertices = fast.vertices(fast.transforms(p.global_orient, p.body_pose, p.transl))
+    assert (vertices - ref.vertices).norm(dim=-1).max() < 1e-5
+
+    def terms(body):
+        pose = p.body_pose.clone().requires_grad_(True)
+        out = body(p.global_orient, pose, p.transl)
+        kp = anny_prefit.keypoints(out, "body25")
+        accel = body.acceleration(out.motion)
+        (kp.square().sum() + 1e3 * accel.sum()).backward()
+        return kp.detach(), accel.detach(), pose.grad
+
+    (kp_f, acc_f, grad_f), (kp_g, acc_g, grad_g) = terms(fast), terms(generic)
+    assert (kp_f - kp_g).norm(dim=-1).max() < 1e-5
+    assert acc_g.min() > 1e-3 and ((acc_f - acc_g).abs() / acc_g).max() < 1e-4
+    assert ((grad_f - grad_g).norm() / grad_g.norm()) < 1e-4
 
 
 def test_translation_is_the_root_joint_and_orientation_turns_about_it(anny_fitting):

@@ -2,7 +2,7 @@
 from __future__ import annotations
 
 from vistracker_ros.body.layouts import BANK, LAYOUTS, MAIN_JOINTS, layout_names
-from vistracker_ros.body.model import BodyModel, BodyModelError, BodyOutput, BodyParams
+from vistracker_ros.body.model import BodyModel, BodyModelError, BodyOutput, BodyParams, ShapedBody, ShapedOutput
 from vistracker_ros.body.parts import PART_NAMES
 
 __all__ = [
@@ -10,6 +10,8 @@ __all__ = [
     "LAYOUTS",
     "MAIN_JOINTS",
     "PART_NAMES",
+    "ShapedBody",
+    "ShapedOutput",
     "BodyModel",
     "BodyModelError",
     "BodyOutput",

@@ -21,10 +21,11 @@ import torch
 import trimesh
 
 from vistracker_ros.body.layouts import BANK, MAIN_JOINTS
-from vistracker_ros.body.model import BodyModel, BodyModelError, BodyOutput, BodyParams
+from vistracker_ros.body.model import BodyModel, BodyModelError, BodyOutput, BodyParams, ShapedBody, ShapedOutput
 from vistracker_ros.body.parts import PART_NAMES, anny_bone_part
+from vistracker_ros.training import second_difference
 
-__all__ = ["AnnyBody", "RIGS", "TOPOLOGIES"]
+__all__ = ["AnnyBody", "AnnyShapedBody", "RIGS", "TOPOLOGIES"]
 
 TOPOLOGIES = {"full": "anny", "fitting": "notoes_collapse10pc", "fitting_body": "notoes_collapse10pc"}
 RIGS = {"full": "anny", "fitting": "anny", "fitting_body": "anny-nohands-notoes-noeyes"}
@@ -205,9 +206,109 @@ class AnnyBody(BodyModel):
         rest = self.rest_bone_poses(self.default_shape[None])[0, :, :3, :3]
         return rest[self._joint_bones]
 
+    def shaped(self, shape: torch.Tensor) -> "AnnyShapedBody":
+        return AnnyShapedBody(self, shape)
+
     def forward(self, params: BodyParams) -> BodyOutput:
         vertices, bone_poses = self.bone_poses(params)
         heads = bone_poses[:, :, :3, 3]
         joints = torch.cat([heads[:, self._root_bone:self._root_bone + 1], heads[:, self._joint_bones]], dim=1)
         bank = torch.einsum("kv,bvd->bkd", self._bank, vertices)
         return BodyOutput(vertices=vertices, joints=joints, keypoint_bank=bank)
+
+
+class AnnyShapedBody(ShapedBody):
+    """Anny with one shape, as linear blend skinning over its posed bones alone (the root and
+    the MAIN_JOINTS bones, A = 20), for fits that keep the shape.
+
+    Anny's 'local-ref' chain poses bone c as W_c = W_p C_c [D_c | 0] [U_c | 0], with C_c
+    fixed by the shape, D_c the bone's rotation and U_c its reference orientation. The bones
+    BodyParams does not rotate (D_c = I) therefore move rigidly with their nearest posed
+    ancestor a, and their skinning transforms W_c P_c⁻¹ are W_a · (W⁰_a)⁻¹ T⁰_c, where ⁰
+    marks the values at identity rotations. So each vertex is Σ_a W_a u_va with u_va fixed,
+    the posed bones chain as W_a = W_p L_a [D_a U_a | 0], and the mean squared vertex
+    acceleration is a quadratic form (the Gram matrix of u) in the second differences of
+    the W. Written here because Anny's forward recomputes the rest model and chains all its
+    bones at every call: this is the same body to 1e-5 m at a quarter of the cost of a
+    fitting step (with its backward pass).
+    """
+
+    def __init__(self, body: AnnyBody, shape: torch.Tensor) -> None:
+        super().__init__(body, shape.detach())
+        model = body.model
+        if model.pose_parameterization != "local-ref":
+            raise BodyModelError(f"AnnyShapedBody needs Anny's 'local-ref' pose parameterization, "
+                                 f"not {model.pose_parameterization!r}")
+        parents = model.kinematic_chain_indices[3].tolist()
+        posed = [body._root_bone] + body._joint_bones.tolist()
+        slot = {bone: i for i, bone in enumerate(posed)}
+
+        def ancestor(bone: int) -> int:
+            while bone not in slot:
+                bone = parents[bone]
+            return bone
+
+        with torch.no_grad():
+            rest = model(pose_parameters=torch.eye(4).repeat(1, body._num_bones, 1, 1), phenotype_kwargs=self.shape)
+        w0 = rest["bone_poses"][0].double()
+        t0 = w0 @ torch.linalg.inv(rest["rest_bone_poses"][0].double())
+        reference = model.reference_bone_orientations.double()
+        if not torch.allclose(reference[posed[0]], torch.eye(3, dtype=torch.float64)):
+            raise BodyModelError("AnnyShapedBody needs the root's reference orientation to be the identity")
+        a = len(posed)
+        self.parent = [0] * a
+        link = torch.zeros(a, 4, 4, dtype=torch.float64)
+        for i, bone in enumerate(posed[1:], start=1):
+            p = ancestor(parents[bone])
+            self.parent[i] = slot[p]
+            u = torch.eye(4, dtype=torch.float64)
+            u[:3, :3] = reference[bone]
+            link[i] = torch.linalg.inv(w0[p]) @ w0[bone] @ torch.linalg.inv(u)
+        vertices = rest["rest_vertices"][0].double()
+        homogeneous = torch.cat([vertices, torch.ones(len(vertices), 1, dtype=torch.float64)], 1)
+        weights = torch.zeros(len(vertices), body._num_bones, dtype=torch.float64)
+        weights.scatter_add_(1, model.vertex_bone_indices.long(), model.vertex_bone_weights.double())
+        skin = torch.zeros(len(vertices), a, 4, dtype=torch.float64)
+        for bone in range(body._num_bones):
+            if weights[:, bone].any():
+                i = slot[ancestor(bone)]
+                skin[:, i] += weights[:, bone, None] * (homogeneous @ (torch.linalg.inv(w0[posed[i]]) @ t0[bone]).T)
+        flat = skin.reshape(len(skin), -1)
+        self._link_rot, self._link_offset = link[:, :3, :3].float(), link[:, :3, 3:].float()
+        self._reference = reference[posed].float()
+        self._skin = skin.float()                                                      # (V, A, 4)
+        self._bank_skin = torch.einsum("kv,vaj->kaj", body._bank.double(), skin).float()  # (K_bank, A, 4)
+        self._gram = (flat.T @ flat / len(skin)).float()                              # (4A, 4A)
+        depth = [0] * a
+        for i in range(1, a):
+            depth[i] = depth[self.parent[i]] + 1
+        self._levels = [torch.tensor([i for i in range(a) if depth[i] == d]) for d in range(1, max(depth) + 1)]
+        order = torch.cat([torch.zeros(1, dtype=torch.long)] + self._levels)
+        self._unorder = torch.argsort(order)
+        self._parent_slot = [torch.tensor([order.tolist().index(self.parent[i]) for i in level.tolist()])
+                             for level in self._levels]
+
+    def transforms(self, global_orient: torch.Tensor, body_pose: torch.Tensor, transl: torch.Tensor) -> torch.Tensor:
+        """(B, A, 3, 4) world transforms W of the posed bones (root first, then MAIN_JOINTS)."""
+        root = roma.rotvec_to_rotmat(global_orient) @ _ANNY_TO_CANONICAL.to(transl)
+        local = self._link_rot[1:] @ roma.rotvec_to_rotmat(body_pose) @ self._reference[1:]
+        local = torch.cat([root[:, None], local], 1)
+        rot, pos = root[:, None], transl[:, None]
+        for level, parent in zip(self._levels, self._parent_slot):  # one product per tree depth
+            rp, tp = rot[:, parent], pos[:, parent]
+            rot = torch.cat([rot, rp @ local[:, level]], 1)
+            pos = torch.cat([pos, (rp @ self._link_offset[level])[..., 0] + tp], 1)
+        return torch.cat([rot, pos[..., None]], -1)[:, self._unorder]
+
+    def vertices(self, transforms: torch.Tensor) -> torch.Tensor:
+        """(B, A, 3, 4) → (B, V, 3) metres."""
+        return torch.einsum("baij,vaj->bvi", transforms, self._skin)
+
+    def __call__(self, global_orient: torch.Tensor, body_pose: torch.Tensor, transl: torch.Tensor) -> ShapedOutput:
+        w = self.transforms(global_orient, body_pose, transl)
+        return ShapedOutput(torch.einsum("baij,kaj->bki", w, self._bank_skin), w.flatten(1))
+
+    def acceleration(self, motion: torch.Tensor) -> torch.Tensor:
+        a = second_difference(motion.reshape(len(motion), -1, 3, 4), 0)        # (T − 2, A, 3, 4)
+        rows = a.transpose(1, 2).reshape(len(a), 3, -1)                         # (T − 2, 3, 4A)
+        return torch.einsum("tri,ij,trj->t", rows, self._gram, rows)

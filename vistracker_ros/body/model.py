@@ -18,8 +18,9 @@ import roma
 import torch
 
 from vistracker_ros.body.layouts import MAIN_JOINTS, layout_matrix, side_swap
+from vistracker_ros.training import second_difference
 
-__all__ = ["BodyModel", "BodyModelError", "BodyOutput", "BodyParams"]
+__all__ = ["BodyModel", "BodyModelError", "BodyOutput", "BodyParams", "ShapedBody", "ShapedOutput"]
 
 
 class BodyModelError(ValueError):
@@ -112,7 +113,12 @@ class BodyModel(ABC, torch.nn.Module):
     def forward(self, params: BodyParams) -> BodyOutput:
         """Pose a batch of bodies."""
 
-    def keypoints(self, output: BodyOutput, layout: str) -> torch.Tensor:
+    def shaped(self, shape: torch.Tensor) -> "ShapedBody":
+        """The model with one shape (S,) held fixed, for fits that keep the shape; a model
+        may override this with a faster equivalent (Anny does)."""
+        return ShapedBody(self, shape)
+
+    def keypoints(self, output: "BodyOutput | ShapedOutput", layout: str) -> torch.Tensor:
         """(B, K, 3) keypoints of a layout ('coco17', 'body25', 'mediapipe33'), metres."""
         if layout not in self._layouts:
             self._layouts[layout] = torch.from_numpy(layout_matrix(layout))
@@ -160,3 +166,42 @@ class BodyModel(ABC, torch.nn.Module):
             got = tuple(getattr(params, key).shape)
             if got != shape:
                 raise BodyModelError(f"{self.name}: {key} has shape {got}, expected {shape}")
+
+
+@dataclass
+class ShapedOutput:
+    """Posed bodies of one shape, as a fit reads them.
+
+    Attributes:
+        keypoint_bank: (B, K_bank, 3) the BANK surface keypoints, metres.
+        motion: (B, D) what ``ShapedBody.acceleration`` takes the second difference of.
+    """
+
+    keypoint_bank: torch.Tensor
+    motion: torch.Tensor
+
+
+class ShapedBody:
+    """A body model with one shape held fixed, as a fit that keeps the shape evaluates it.
+
+    This generic form poses the whole model (the shape may require grad); ``BodyModel.shaped``
+    may return a faster equivalent that gives the same keypoints and accelerations.
+
+    Args:
+        model: the body model.
+        shape: (S,) or (1, S) shape coefficients.
+    """
+
+    def __init__(self, model: BodyModel, shape: torch.Tensor) -> None:
+        self.model, self.shape = model, shape.reshape(1, -1)
+
+    def __call__(self, global_orient: torch.Tensor, body_pose: torch.Tensor, transl: torch.Tensor) -> ShapedOutput:
+        """(B, 3), (B, J, 3), (B, 3) as in BodyParams → B posed bodies."""
+        out = self.model(BodyParams(global_orient, body_pose, transl, self.shape.expand(len(transl), -1)))
+        return ShapedOutput(out.keypoint_bank, out.vertices.flatten(1))
+
+    def acceleration(self, motion: torch.Tensor) -> torch.Tensor:
+        """(T, D) motion of consecutive frames → (T − 2,) the squared vertex acceleration
+        ‖H_i − 2H_{i+1} + H_{i+2}‖² averaged over the vertices, m² per frame²."""
+        a = second_difference(motion.reshape(len(motion), -1, 3), 0)
+        return (a ** 2).sum(-1).mean(-1)

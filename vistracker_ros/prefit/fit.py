@@ -24,11 +24,10 @@ import numpy as np
 import roma
 import torch
 
-from vistracker_ros.body import BodyModel, BodyParams
+from vistracker_ros.body import BodyModel, BodyParams, ShapedBody, ShapedOutput
 from vistracker_ros.body.layouts import layout_names
 from vistracker_ros.geometry import CameraIntrinsics, project
 from vistracker_ros.prefit.prior import PosePrior
-from vistracker_ros.training import second_difference
 
 if TYPE_CHECKING:
     from vistracker_ros.prefit.lifter import KeypointLifter
@@ -402,34 +401,41 @@ def fit_sequence(model: BodyModel, keypoints: np.ndarray, intrinsics: CameraIntr
         "shape": torch.logit(shape0).clone().requires_grad_(cfg.refine_shape),
     }
     pose0 = init.body_pose.clone()
+    # With the shape fixed, the model's own fast form for one shape (Anny: 4× cheaper steps).
+    fixed = None if cfg.refine_shape else model.shaped(shape0)
+
+    def pose(p: BodyParams) -> ShapedOutput:
+        body = fixed if fixed is not None else ShapedBody(model, p.shape[0])
+        return body(p.global_orient, p.body_pose, p.transl)
+
     before = None
     if context is not None:
         with torch.no_grad():
-            before = model(context).vertices
+            before = pose(context).motion
 
     def params() -> BodyParams:
         shape = torch.sigmoid(v["shape"]).expand(len(keypoints), -1)
         return BodyParams(init.global_orient + step * v["orient"], init.body_pose + step[..., None] * v["pose"],
                           init.transl + step * v["transl"], shape)
 
-    def eq1(p: BodyParams, out) -> torch.Tensor:
+    def eq1(p: BodyParams, out: ShapedOutput) -> torch.Tensor:
         terms = cfg.w_keypoints * problem.keypoint_loss(out).sum() + cfg.w_prior * prior(p.body_pose).sum()
         terms = terms + cfg.w_init * ((p.body_pose - pose0) ** 2).sum((1, 2)).sum()
-        h = out.vertices if before is None else torch.cat([before, out.vertices])
+        h = out.motion if before is None else torch.cat([before, out.motion])
         if len(h) > 2:
-            accel = second_difference(h, 0)
-            terms = terms + cfg.w_accel * (accel ** 2).sum(-1).mean(-1).sum()
+            body = fixed if fixed is not None else ShapedBody(model, p.shape[0])
+            terms = terms + cfg.w_accel * body.acceleration(h).sum()
         return terms
 
     def loss():
         p = params()
-        return eq1(p, model(p))
+        return eq1(p, pose(p))
 
     final = _optimise(v, loss, cfg.sequence_iterations if iterations is None else iterations, cfg.lr,
                       cfg.sequence_optimiser)
     info = {"seconds_init": t_init}
     if cfg.w_ground > 0 and context is None and len(keypoints) >= 10:
-        final = _fit_with_ground(model, v, params, eq1, cfg, info, final)
+        final = _fit_with_ground(model, v, params, pose, eq1, cfg, info, final)
     p = params()
     out = BodyParams(*(x.detach() for x in (p.global_orient, p.body_pose, p.transl, p.shape)))
     info.update({"seconds_total": time.perf_counter() - t0, "final_loss": final})
@@ -438,14 +444,15 @@ def fit_sequence(model: BodyModel, keypoints: np.ndarray, intrinsics: CameraIntr
     return out, info
 
 
-def _fit_with_ground(model: BodyModel, v: dict, params, eq1, cfg: PrefitConfig, info: dict, final: float) -> float:
+def _fit_with_ground(model: BodyModel, v: dict, params, pose, eq1, cfg: PrefitConfig, info: dict,
+                     final: float) -> float:
     """More steps of Eq. 1 with the floor term: each frame's lowest foot on one plane fitted
     to the plain fit's feet (ground.py)."""
     from vistracker_ros.prefit.ground import fit_ground_plane, foot_indices
 
     feet = foot_indices(cfg.layout)
     with torch.no_grad():
-        points = model.keypoints(model(params()), cfg.layout)[:, feet].numpy().astype(np.float64)
+        points = model.keypoints(pose(params()), cfg.layout)[:, feet].numpy().astype(np.float64)
     try:
         normal, offset, inliers = fit_ground_plane(points)
     except ValueError:
@@ -456,7 +463,7 @@ def _fit_with_ground(model: BodyModel, v: dict, params, eq1, cfg: PrefitConfig, 
 
     def loss():
         p = params()
-        out = model(p)
+        out = pose(p)
         height = (model.keypoints(out, cfg.layout)[:, feet] @ n - offset).min(1).values
         g = height ** 2
         return eq1(p, out) + cfg.w_ground * (sigma2 * g / (g + sigma2)).sum()
