@@ -19,7 +19,7 @@ prefit:
   ros__parameters:
     window: 64
     stride: 16
-    iterations: 18
+    iterations: 60
     flush_after: 1.0
     max_queue: 256
     drop_policy: drop_oldest     # or drop_newest

@@ -55,24 +55,28 @@ def test_the_body_only_rig_poses_like_the_full_rig(anny_fitting, anny_prefit):
 def test_the_one_shape_skinning_is_the_same_body_with_the_same_gradients(anny_prefit):
     p = random_params(12, len(MAIN_JOINTS), seed=4)
     shape = p.shape[0]
-    fast, generic = anny_prefit.shaped(shape), ShapedBody(anny_prefit, shape)
     with torch.no_grad():
         ref = anny_prefit(BodyParams(p.global_orient, p.body_pose, p.transl, shape.expand(12, -1)))
+        fast = anny_prefit.shaped(shape)
         vertices = fast.vertices(fast.transforms(p.global_orient, p.body_pose, p.transl))
     assert (vertices - ref.vertices).norm(dim=-1).max() < 1e-5
 
-    def terms(body):
+    def terms(shaped):
         pose = p.body_pose.clone().requires_grad_(True)
+        logit = torch.logit(shape).requires_grad_(True)
+        body = shaped(torch.sigmoid(logit))
         out = body(p.global_orient, pose, p.transl)
         kp = anny_prefit.keypoints(out, "body25")
         accel = body.acceleration(out.motion)
         (kp.square().sum() + 1e3 * accel.sum()).backward()
-        return kp.detach(), accel.detach(), pose.grad
+        return kp.detach(), accel.detach(), pose.grad, logit.grad
 
-    (kp_f, acc_f, grad_f), (kp_g, acc_g, grad_g) = terms(fast), terms(generic)
-    assert (kp_f - kp_g).norm(dim=-1).max() < 1e-5
-    assert acc_g.min() > 1e-3 and ((acc_f - acc_g).abs() / acc_g).max() < 1e-4
-    assert ((grad_f - grad_g).norm() / grad_g.norm()) < 1e-4
+    fast = terms(anny_prefit.shaped)
+    generic = terms(lambda s: ShapedBody(anny_prefit, s))
+    assert (fast[0] - generic[0]).norm(dim=-1).max() < 1e-5
+    assert generic[1].min() > 1e-3 and ((fast[1] - generic[1]).abs() / generic[1]).max() < 1e-4
+    for grad_f, grad_g in zip(fast[2:], generic[2:]):   # pose, then shape
+        assert ((grad_f - grad_g).norm() / grad_g.norm()) < 1e-4
 
 
 def test_translation_is_the_root_joint_and_orientation_turns_about_it(anny_fitting):

@@ -209,6 +209,10 @@ class AnnyBody(BodyModel):
     def shaped(self, shape: torch.Tensor) -> "AnnyShapedBody":
         return AnnyShapedBody(self, shape)
 
+    @functools.cached_property
+    def _posed_skeleton(self) -> _PosedSkeleton:
+        return _PosedSkeleton(self)
+
     def forward(self, params: BodyParams) -> BodyOutput:
         vertices, bone_poses = self.bone_poses(params)
         heads = bone_poses[:, :, :3, 3]
@@ -217,28 +221,27 @@ class AnnyBody(BodyModel):
         return BodyOutput(vertices=vertices, joints=joints, keypoint_bank=bank)
 
 
-class AnnyShapedBody(ShapedBody):
-    """Anny with one shape, as linear blend skinning over its posed bones alone (the root and
-    the MAIN_JOINTS bones, A = 20), for fits that keep the shape.
+def _rigid_inverse(x: torch.Tensor) -> torch.Tensor:
+    """(..., 4, 4) rigid transforms → their inverses."""
+    rt = x[..., :3, :3].transpose(-1, -2)
+    out = torch.zeros_like(x)
+    out[..., :3, :3] = rt
+    out[..., :3, 3] = -(rt @ x[..., :3, 3:])[..., 0]
+    out[..., 3, 3] = 1.0
+    return out
 
-    Anny's 'local-ref' chain poses bone c as W_c = W_p C_c [D_c | 0] [U_c | 0], with C_c
-    fixed by the shape, D_c the bone's rotation and U_c its reference orientation. The bones
-    BodyParams does not rotate (D_c = I) therefore move rigidly with their nearest posed
-    ancestor a, and their skinning transforms W_c P_c⁻¹ are W_a · (W⁰_a)⁻¹ T⁰_c, where ⁰
-    marks the values at identity rotations. So each vertex is Σ_a W_a u_va with u_va fixed,
-    the posed bones chain as W_a = W_p L_a [D_a U_a | 0], and the mean squared vertex
-    acceleration is a quadratic form (the Gram matrix of u) in the second differences of
-    the W. Written here because Anny's forward recomputes the rest model and chains all its
-    bones at every call: this is the same body to 1e-5 m at a quarter of the cost of a
-    fitting step (with its backward pass).
-    """
 
-    def __init__(self, body: AnnyBody, shape: torch.Tensor) -> None:
-        super().__init__(body, shape.detach())
+class _PosedSkeleton:
+    """The shape-free part of AnnyShapedBody: which bones BodyParams turns (slots: root,
+    then MAIN_JOINTS), each one's nearest turned ancestor, and the tree's depth levels."""
+
+    def __init__(self, body: "AnnyBody") -> None:
         model = body.model
         if model.pose_parameterization != "local-ref":
             raise BodyModelError(f"AnnyShapedBody needs Anny's 'local-ref' pose parameterization, "
                                  f"not {model.pose_parameterization!r}")
+        if not torch.allclose(model.reference_bone_orientations[body._root_bone], torch.eye(3)):
+            raise BodyModelError("AnnyShapedBody needs the root's reference orientation to be the identity")
         parents = model.kinematic_chain_indices[3].tolist()
         posed = [body._root_bone] + body._joint_bones.tolist()
         slot = {bone: i for i, bone in enumerate(posed)}
@@ -248,45 +251,66 @@ class AnnyShapedBody(ShapedBody):
                 bone = parents[bone]
             return bone
 
-        with torch.no_grad():
-            rest = model(pose_parameters=torch.eye(4).repeat(1, body._num_bones, 1, 1), phenotype_kwargs=self.shape)
-        w0 = rest["bone_poses"][0].double()
-        t0 = w0 @ torch.linalg.inv(rest["rest_bone_poses"][0].double())
-        reference = model.reference_bone_orientations.double()
-        if not torch.allclose(reference[posed[0]], torch.eye(3, dtype=torch.float64)):
-            raise BodyModelError("AnnyShapedBody needs the root's reference orientation to be the identity")
         a = len(posed)
-        self.parent = [0] * a
-        link = torch.zeros(a, 4, 4, dtype=torch.float64)
-        for i, bone in enumerate(posed[1:], start=1):
-            p = ancestor(parents[bone])
-            self.parent[i] = slot[p]
-            u = torch.eye(4, dtype=torch.float64)
-            u[:3, :3] = reference[bone]
-            link[i] = torch.linalg.inv(w0[p]) @ w0[bone] @ torch.linalg.inv(u)
-        vertices = rest["rest_vertices"][0].double()
-        homogeneous = torch.cat([vertices, torch.ones(len(vertices), 1, dtype=torch.float64)], 1)
-        weights = torch.zeros(len(vertices), body._num_bones, dtype=torch.float64)
-        weights.scatter_add_(1, model.vertex_bone_indices.long(), model.vertex_bone_weights.double())
-        skin = torch.zeros(len(vertices), a, 4, dtype=torch.float64)
-        for bone in range(body._num_bones):
-            if weights[:, bone].any():
-                i = slot[ancestor(bone)]
-                skin[:, i] += weights[:, bone, None] * (homogeneous @ (torch.linalg.inv(w0[posed[i]]) @ t0[bone]).T)
-        flat = skin.reshape(len(skin), -1)
-        self._link_rot, self._link_offset = link[:, :3, :3].float(), link[:, :3, 3:].float()
-        self._reference = reference[posed].float()
-        self._skin = skin.float()                                                      # (V, A, 4)
-        self._bank_skin = torch.einsum("kv,vaj->kaj", body._bank.double(), skin).float()  # (K_bank, A, 4)
-        self._gram = (flat.T @ flat / len(skin)).float()                              # (4A, 4A)
+        self.bones = torch.tensor(posed)
+        self.parent = torch.tensor([0] + [slot[ancestor(parents[b])] for b in posed[1:]])
+        self.parent_bone = self.bones[self.parent]
+        group = [slot[ancestor(b)] for b in range(body._num_bones)]
+        self.group_bone = self.bones[torch.tensor(group)]                                      # (K,)
+        self.assign = torch.nn.functional.one_hot(torch.tensor(group), a).to(torch.float32)  # (K, A)
         depth = [0] * a
         for i in range(1, a):
-            depth[i] = depth[self.parent[i]] + 1
-        self._levels = [torch.tensor([i for i in range(a) if depth[i] == d]) for d in range(1, max(depth) + 1)]
-        order = torch.cat([torch.zeros(1, dtype=torch.long)] + self._levels)
-        self._unorder = torch.argsort(order)
-        self._parent_slot = [torch.tensor([order.tolist().index(self.parent[i]) for i in level.tolist()])
-                             for level in self._levels]
+            depth[i] = depth[int(self.parent[i])] + 1
+        self.levels = [torch.tensor([i for i in range(a) if depth[i] == d]) for d in range(1, max(depth) + 1)]
+        order = torch.cat([torch.zeros(1, dtype=torch.long)] + self.levels).tolist()
+        self.unorder = torch.argsort(torch.tensor(order))
+        self.parent_position = [torch.tensor([order.index(int(self.parent[i])) for i in level]) for level in self.levels]
+        weights = torch.zeros(len(model.vertex_bone_indices), body._num_bones)
+        self.weights = weights.scatter_add_(1, model.vertex_bone_indices.long(), model.vertex_bone_weights.float())
+        self.reference = model.reference_bone_orientations.float()
+
+
+class AnnyShapedBody(ShapedBody):
+    """Anny with one shape, as linear blend skinning over its posed bones alone (the root and
+    the MAIN_JOINTS bones, A = 20), for fits.
+
+    Anny's 'local-ref' chain poses bone c as W_c = W_p C_c [D_c | 0] [U_c | 0], with C_c
+    fixed by the shape, D_c the bone's rotation and U_c its reference orientation. The bones
+    BodyParams does not rotate (D_c = I) therefore move rigidly with their nearest posed
+    ancestor a, and their skinning transforms W_c P_c⁻¹ are W_a · (W⁰_a)⁻¹ T⁰_c, where ⁰
+    marks the values at identity rotations. So each vertex is Σ_a W_a u_va with u_va fixed
+    by the shape, the posed bones chain as W_a = W_p L_a [D_a U_a | 0], and the mean squared
+    vertex acceleration is a quadratic form (the Gram matrix of u) in the second differences
+    of the W. Written here because Anny's forward recomputes the rest model and chains all
+    its bones at every call: this is the same body to 1e-5 m at a quarter of the cost of a
+    fitting step with a fixed shape. A shape that requires grad passes its gradient
+    through the constants (one rest model per construction).
+    """
+
+    def __init__(self, body: AnnyBody, shape: torch.Tensor) -> None:
+        super().__init__(body, shape)
+        sk = body._posed_skeleton
+        with torch.set_grad_enabled(shape.requires_grad):
+            rest = body.model(pose_parameters=torch.eye(4).repeat(1, body._num_bones, 1, 1),
+                              phenotype_kwargs=self.shape)
+            w0 = rest["bone_poses"][0]                                                  # (K, 4, 4)
+            t0 = w0 @ _rigid_inverse(rest["rest_bone_poses"][0])
+            reference = torch.zeros(len(sk.bones), 4, 4)
+            reference[:, :3, :3] = sk.reference[sk.bones]
+            reference[:, 3, 3] = 1.0
+            link = _rigid_inverse(w0[sk.parent_bone]) @ w0[sk.bones] @ _rigid_inverse(reference)
+            carried = _rigid_inverse(w0[sk.group_bone]) @ t0                            # (K, 4, 4)
+            vertices = rest["rest_vertices"][0]
+            homogeneous = torch.cat([vertices, torch.ones(len(vertices), 1)], 1)
+            per_bone = torch.einsum("vk,kij,vj->vki", sk.weights, carried, homogeneous)
+            skin = torch.einsum("vki,ka->vai", per_bone, sk.assign)                     # (V, A, 4)
+            flat = skin.reshape(len(skin), -1)
+            self._link_rot, self._link_offset = link[:, :3, :3], link[:, :3, 3:]
+            self._reference = sk.reference[sk.bones]
+            self._skin = skin
+            self._bank_skin = torch.einsum("kv,vaj->kaj", body._bank, skin)            # (K_bank, A, 4)
+            self._gram = flat.T @ flat / len(skin)                                      # (4A, 4A)
+        self._levels, self._parent_slot, self._unorder = sk.levels, sk.parent_position, sk.unorder
 
     def transforms(self, global_orient: torch.Tensor, body_pose: torch.Tensor, transl: torch.Tensor) -> torch.Tensor:
         """(B, A, 3, 4) world transforms W of the posed bones (root first, then MAIN_JOINTS)."""

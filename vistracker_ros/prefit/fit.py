@@ -55,7 +55,7 @@ class PrefitConfig:
     lr: float = 0.03                 # Adam's (per-frame fits, windows); L-BFGS line-searches its own
     fixed_depth: float = 2.2         # CHORE's depth, metres
     smooth_init_frames: int = 15     # half-width of the filter over the initial translations
-    refine_shape: bool = False
+    refine_shape: bool = False       # batch CD w=10, val 5.30 → 5.15 cm, test 6.35 → 6.46 (w=1 better on both)
     window_lr: float = 0.02          # windowed with Adam: a window's few steps from a fresh Adam shake the frames at lr
     warm_step: float = 1.0           # windowed: step size of the frames fitted before, relative to new ones (Adam: 0.3)
     w_ground: float = 0.0            # the floor term (ground.py), on metres² after Geman–McClure; 0: off
@@ -397,39 +397,38 @@ def fit_sequence(model: BodyModel, keypoints: np.ndarray, intrinsics: CameraIntr
         "orient": torch.zeros_like(init.global_orient).requires_grad_(True),
         "pose": torch.zeros_like(init.body_pose).requires_grad_(True),
         "transl": torch.zeros_like(init.transl).requires_grad_(True),
-        # Shape and distance trade off in 2D: refining the shape lets it drift (off by default).
+        # From the mean lifted shape, refined with the poses unless cfg.refine_shape is off.
         "shape": torch.logit(shape0).clone().requires_grad_(cfg.refine_shape),
     }
     pose0 = init.body_pose.clone()
-    # With the shape fixed, the model's own fast form for one shape (Anny: 4× cheaper steps).
+    # The model's form for one shape (Anny: 4× cheaper steps), built once unless it is refined.
     fixed = None if cfg.refine_shape else model.shaped(shape0)
 
-    def pose(p: BodyParams) -> ShapedOutput:
-        body = fixed if fixed is not None else ShapedBody(model, p.shape[0])
-        return body(p.global_orient, p.body_pose, p.transl)
+    def pose(p: BodyParams) -> tuple[ShapedBody, ShapedOutput]:
+        body = fixed if fixed is not None else model.shaped(p.shape[0])
+        return body, body(p.global_orient, p.body_pose, p.transl)
 
     before = None
     if context is not None:
         with torch.no_grad():
-            before = pose(context).motion
+            before = pose(context)[1].motion
 
     def params() -> BodyParams:
         shape = torch.sigmoid(v["shape"]).expand(len(keypoints), -1)
         return BodyParams(init.global_orient + step * v["orient"], init.body_pose + step[..., None] * v["pose"],
                           init.transl + step * v["transl"], shape)
 
-    def eq1(p: BodyParams, out: ShapedOutput) -> torch.Tensor:
+    def eq1(p: BodyParams, body: ShapedBody, out: ShapedOutput) -> torch.Tensor:
         terms = cfg.w_keypoints * problem.keypoint_loss(out).sum() + cfg.w_prior * prior(p.body_pose).sum()
         terms = terms + cfg.w_init * ((p.body_pose - pose0) ** 2).sum((1, 2)).sum()
         h = out.motion if before is None else torch.cat([before, out.motion])
         if len(h) > 2:
-            body = fixed if fixed is not None else ShapedBody(model, p.shape[0])
             terms = terms + cfg.w_accel * body.acceleration(h).sum()
         return terms
 
     def loss():
         p = params()
-        return eq1(p, pose(p))
+        return eq1(p, *pose(p))
 
     final = _optimise(v, loss, cfg.sequence_iterations if iterations is None else iterations, cfg.lr,
                       cfg.sequence_optimiser)
@@ -452,7 +451,7 @@ def _fit_with_ground(model: BodyModel, v: dict, params, pose, eq1, cfg: PrefitCo
 
     feet = foot_indices(cfg.layout)
     with torch.no_grad():
-        points = model.keypoints(pose(params()), cfg.layout)[:, feet].numpy().astype(np.float64)
+        points = model.keypoints(pose(params())[1], cfg.layout)[:, feet].numpy().astype(np.float64)
     try:
         normal, offset, inliers = fit_ground_plane(points)
     except ValueError:
@@ -463,10 +462,10 @@ def _fit_with_ground(model: BodyModel, v: dict, params, pose, eq1, cfg: PrefitCo
 
     def loss():
         p = params()
-        out = pose(p)
+        body, out = pose(p)
         height = (model.keypoints(out, cfg.layout)[:, feet] @ n - offset).min(1).values
         g = height ** 2
-        return eq1(p, out) + cfg.w_ground * (sigma2 * g / (g + sigma2)).sum()
+        return eq1(p, body, out) + cfg.w_ground * (sigma2 * g / (g + sigma2)).sum()
 
     return _optimise(v, loss, cfg.ground_iterations, cfg.lr, cfg.sequence_optimiser)
 

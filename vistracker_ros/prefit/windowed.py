@@ -24,9 +24,9 @@ from vistracker_ros.prefit.prior import PosePrior
 __all__ = ["ITERATIONS", "STRIDE", "WINDOW", "PrefitWindower", "fit_windowed"]
 
 # The defaults of the windowed fit (the prefit node and config/vistracker.yaml start from them):
-# frames per window, new frames per update, loss evaluations per update (18 keep an update
+# frames per window, new frames per update, loss evaluations per update (60 keep an update
 # under 0.5 s on 2 cores).
-WINDOW, STRIDE, ITERATIONS = 64, 16, 18
+WINDOW, STRIDE, ITERATIONS = 64, 16, 60
 
 
 def _cat(parts: list[BodyParams]) -> BodyParams:
@@ -47,7 +47,8 @@ class PrefitWindower:
         if not 0 < stride <= window:
             raise ValueError(f"prefit stride {stride} must lie in (0, window {window}]")
         self.model, self.k, self.prior, self.cfg, self.lifter = model, intrinsics, prior, cfg, lifter
-        self._window_cfg = replace(cfg, lr=cfg.window_lr)
+        # The stream keeps one shape (above), so the windows never refine it.
+        self._window_cfg = replace(cfg, lr=cfg.window_lr, refine_shape=False)
         self.window, self.stride, self.iterations = window, stride, iterations
         self.keypoints: list[np.ndarray] = []    # frames not yet published
         self.solution: BodyParams | None = None  # for the leading frames of `keypoints`
