@@ -18,8 +18,8 @@ def add_parser(sub) -> None:
     p.add_argument("--baseline", choices=("fixed-depth",), help="run the per-frame fixed-depth baseline instead")
     p.add_argument("--frames", type=int, help="only the first N frames")
     p.add_argument("--windowed", action="store_true", help="fit over overlapping windows, as online")
-    p.add_argument("--window", type=int, default=64, help="windowed: frames per window")
-    p.add_argument("--stride", type=int, default=16, help="windowed: new frames per update")
+    p.add_argument("--window", type=int, help="windowed: frames per window (default: the prefit node's)")
+    p.add_argument("--stride", type=int, help="windowed: new frames per update (default: the prefit node's)")
     p.add_argument("--init", choices=("lifter", "mean-pose"), default="lifter",
                    help="per-frame initialisation: the shipped keypoint lifter, or an optimisation from the "
                         "prior's mean pose")

@@ -12,15 +12,16 @@ __all__ = ["METHODS", "run_prefit", "smooth_results"]
 METHODS = ("smplt", "smplt+smooth", "windowed", "windowed+smooth", "fixed-depth")
 
 
-def run_prefit(seq, method: str = "smplt", frames: int | None = None, init: str = "lifter", window: int = 64,
-               stride: int = 16, model=None) -> tuple[Results, dict]:
+def run_prefit(seq, method: str = "smplt", frames: int | None = None, init: str = "lifter", window: int | None = None,
+               stride: int | None = None, model=None) -> tuple[Results, dict]:
     """``seq``: a BehaveSequence. Returns its results (bodies only) and timings. A frame with
-    no person in view (``fit.person_in_view``) keeps the fit's body but is marked not valid."""
+    no person in view (``fit.person_in_view``) keeps the fit's body but is marked not valid.
+    ``window``, ``stride``: the windowed fit's, by default windowed.WINDOW and STRIDE."""
     from vistracker_ros.body import create_body_model
     from vistracker_ros.prefit.fit import PrefitConfig, fit_fixed_depth, fit_sequence, person_in_view
     from vistracker_ros.prefit.lifter import load_lifter
     from vistracker_ros.prefit.prior import PosePrior
-    from vistracker_ros.prefit.windowed import fit_windowed
+    from vistracker_ros.prefit.windowed import STRIDE, WINDOW, fit_windowed
     from vistracker_ros.smoothnet import SMOOTHNET_BODY_PATH, load_smoothnet, smooth_body
 
     base, _, smooth = method.partition("+")
@@ -36,7 +37,8 @@ def run_prefit(seq, method: str = "smplt", frames: int | None = None, init: str 
     if base == "fixed-depth":
         params = fit_fixed_depth(model, keypoints, seq.intrinsics, prior, cfg, lifter)
     elif base == "windowed":
-        params, info = fit_windowed(model, keypoints, seq.intrinsics, prior, cfg, lifter, window, stride)
+        params, info = fit_windowed(model, keypoints, seq.intrinsics, prior, cfg, lifter, window or WINDOW,
+                                    stride or STRIDE)
     else:
         params, info = fit_sequence(model, keypoints, seq.intrinsics, prior, cfg, lifter=lifter)
     if smooth:
