@@ -231,7 +231,8 @@ class _GraphRun:
         else:  # a replay must not lose frames to best-effort delivery, nor flush on a pause
             for name in STAGES:
                 params[name]["reliable_input"] = overrides.get(name, {}).get("reliable_input", True)
-                params[name].setdefault("input_depth", 100)
+                # Deeper than the frames in flight: a busy executor must not see queued inputs overwritten.
+                params[name].setdefault("input_depth", max(100, self.max_in_flight))
             params["prefit"]["flush_after"] = 1e9
             # When one input lags behind the others across processes, the synchroniser holds
             # every frame in flight.
