@@ -189,16 +189,23 @@ class AnnyBody(BodyModel):
         self.check_params(params)
         b = params.batch_size
         pose = torch.eye(4, dtype=params.transl.dtype).repeat(b, self._num_bones, 1, 1)
-        pose[:, self._root_bone, :3, :3] = roma.rotvec_to_rotmat(params.global_orient) @ _ANNY_TO_CANONICAL.to(params.transl)
+        root = roma.rotvec_to_rotmat(params.global_orient) @ _ANNY_TO_CANONICAL.to(params.transl)
+        pose[:, self._root_bone, :3, :3] = root
         pose[:, self._root_bone, :3, 3] = params.transl
         pose[:, self._joint_bones, :3, :3] = roma.rotvec_to_rotmat(params.body_pose)
         out = self.model(pose_parameters=pose, phenotype_kwargs=_one_shape(params.shape))
         return out["vertices"], out["bone_poses"]
 
+    def at_rest(self, shape: torch.Tensor) -> dict[str, torch.Tensor]:
+        """Anny's output (its own dict, its z-up frame) for (B, S) shapes with every bone
+        rotation the identity: ``bone_poses`` (B, K, 4, 4), ``rest_bone_poses``,
+        ``rest_vertices`` (B, V, 3), …"""
+        pose = torch.eye(4, dtype=shape.dtype).repeat(shape.shape[0], self._num_bones, 1, 1)
+        return self.model(pose_parameters=pose, phenotype_kwargs=shape)
+
     def rest_bone_poses(self, shape: torch.Tensor) -> torch.Tensor:
         """(B, K, 4, 4) bone poses of Anny's own rest pose (its z-up frame) for (B, S) shapes."""
-        pose = torch.eye(4, dtype=shape.dtype).repeat(shape.shape[0], self._num_bones, 1, 1)
-        return self.model(pose_parameters=pose, phenotype_kwargs=shape)["bone_poses"]
+        return self.at_rest(shape)["bone_poses"]
 
     def rest_joint_frames(self) -> torch.Tensor:
         # Anny's bone frames at rest, in its z-up frame: the mirror there is the same
@@ -223,12 +230,7 @@ class AnnyBody(BodyModel):
 
 def _rigid_inverse(x: torch.Tensor) -> torch.Tensor:
     """(..., 4, 4) rigid transforms → their inverses."""
-    rt = x[..., :3, :3].transpose(-1, -2)
-    out = torch.zeros_like(x)
-    out[..., :3, :3] = rt
-    out[..., :3, 3] = -(rt @ x[..., :3, 3:])[..., 0]
-    out[..., 3, 3] = 1.0
-    return out
+    return roma.Rigid.from_homogeneous(x).inverse().to_homogeneous()
 
 
 class _PosedSkeleton:
@@ -264,7 +266,8 @@ class _PosedSkeleton:
         self.levels = [torch.tensor([i for i in range(a) if depth[i] == d]) for d in range(1, max(depth) + 1)]
         order = torch.cat([torch.zeros(1, dtype=torch.long)] + self.levels).tolist()
         self.unorder = torch.argsort(torch.tensor(order))
-        self.parent_position = [torch.tensor([order.index(int(self.parent[i])) for i in level]) for level in self.levels]
+        self.parent_position = [torch.tensor([order.index(int(self.parent[i])) for i in level])
+                                for level in self.levels]
         weights = torch.zeros(len(model.vertex_bone_indices), body._num_bones)
         self.weights = weights.scatter_add_(1, model.vertex_bone_indices.long(), model.vertex_bone_weights.float())
         self.reference = model.reference_bone_orientations.float()
@@ -291,14 +294,11 @@ class AnnyShapedBody(ShapedBody):
         super().__init__(body, shape)
         sk = body._posed_skeleton
         with torch.set_grad_enabled(shape.requires_grad):
-            rest = body.model(pose_parameters=torch.eye(4).repeat(1, body._num_bones, 1, 1),
-                              phenotype_kwargs=self.shape)
+            rest = body.at_rest(self.shape)
             w0 = rest["bone_poses"][0]                                                  # (K, 4, 4)
             t0 = w0 @ _rigid_inverse(rest["rest_bone_poses"][0])
-            reference = torch.zeros(len(sk.bones), 4, 4)
-            reference[:, :3, :3] = sk.reference[sk.bones]
-            reference[:, 3, 3] = 1.0
-            link = _rigid_inverse(w0[sk.parent_bone]) @ w0[sk.bones] @ _rigid_inverse(reference)
+            reference = roma.Rigid(sk.reference[sk.bones], torch.zeros(len(sk.bones), 3))
+            link = _rigid_inverse(w0[sk.parent_bone]) @ w0[sk.bones] @ reference.inverse().to_homogeneous()
             carried = _rigid_inverse(w0[sk.group_bone]) @ t0                            # (K, 4, 4)
             vertices = rest["rest_vertices"][0]
             homogeneous = torch.cat([vertices, torch.ones(len(vertices), 1)], 1)

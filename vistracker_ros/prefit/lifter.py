@@ -130,8 +130,9 @@ class TurnedViews:
     split rose from 10.04 to 11.09 cm, every frame scored), turned about the camera's
     vertical axis through its root by a uniform angle (about its own up axis, a leaning
     body would lean the other way once turned round: a forward lean read backwards is the
-    push poses' failure), moved to another distance (×0.8–1.5, 1.2–8 m) and place in view, and its BODY_25 keypoints are
-    projected and passed through the data engine's detector noise (``DetectorNoise.detect``).
+    push poses' failure), moved to another distance (×0.8–1.5, 1.2–8 m) and place in view,
+    and its BODY_25 keypoints are projected and passed through the data engine's detector
+    noise (``DetectorNoise.detect``).
     What the renderer would hide is approximated: a keypoint is behind the body when one of
     the body's own vertices projects within 2.5 cm of it and lies more than the detector's
     margin in front; and in half the views an object-sized disc (10–35 cm) around a hand,

@@ -12,8 +12,8 @@ __all__ = ["METHODS", "run_prefit", "smooth_results"]
 METHODS = ("smplt", "smplt+smooth", "windowed", "windowed+smooth", "fixed-depth")
 
 
-def run_prefit(seq, method: str = "smplt", frames: int | None = None, init: str = "lifter", window: int | None = None,
-               stride: int | None = None, model=None) -> tuple[Results, dict]:
+def run_prefit(seq, method: str = "smplt", frames: int | None = None, init: str = "lifter",
+               window: int | None = None, stride: int | None = None, model=None) -> tuple[Results, dict]:
     """``seq``: a BehaveSequence. Returns its results (bodies only) and timings. A frame with
     no person in view (``fit.person_in_view``) keeps the fit's body but is marked not valid.
     ``window``, ``stride``: the windowed fit's, by default windowed.WINDOW and STRIDE."""
@@ -37,8 +37,8 @@ def run_prefit(seq, method: str = "smplt", frames: int | None = None, init: str 
     if base == "fixed-depth":
         params = fit_fixed_depth(model, keypoints, seq.intrinsics, prior, cfg, lifter)
     elif base == "windowed":
-        params, info = fit_windowed(model, keypoints, seq.intrinsics, prior, cfg, lifter, window or WINDOW,
-                                    stride or STRIDE)
+        params, info = fit_windowed(model, keypoints, seq.intrinsics, prior, cfg, lifter,
+                                    WINDOW if window is None else window, STRIDE if stride is None else stride)
     else:
         params, info = fit_sequence(model, keypoints, seq.intrinsics, prior, cfg, lifter=lifter)
     if smooth:
