@@ -157,6 +157,24 @@ def test_windowed_fit_matches_the_batch_fit(walking, anny_prefit):
     assert steps[seams].max() <= 2 * np.median(steps)
 
 
+def test_multiscale_offsets_reach_a_lower_loss_in_the_same_evaluations(walking, anny_prefit):
+    from vistracker_ros.prefit import fit_sequence
+    from vistracker_ros.prefit.fit import _hat_basis
+    from vistracker_ros.prefit.lifter import load_lifter
+
+    basis = _hat_basis(40)
+    assert torch.equal(basis[:, :40], torch.eye(40))  # every frame still moves on its own
+    assert torch.allclose(basis.sum(1), torch.full((40,), 7.0))  # spacings 1 … 64: each a partition of unity
+    assert torch.equal(basis[:, -2:].sum(1), torch.ones(40)) and basis[0, -2] == 1  # the widest pair spans all
+    seq, _ = walking
+    kp = seq.keypoints()[:40]
+    prior = PosePrior.load()
+    start = initialise(anny_prefit, kp, seq.intrinsics, prior, PrefitConfig(init_iterations=20), lifter=load_lifter())
+    losses = [fit_sequence(anny_prefit, kp, seq.intrinsics, prior, PrefitConfig(multiscale=m), init=start,
+                           iterations=20)[1]["final_loss"] for m in (False, True)]
+    assert losses[1] < losses[0], losses
+
+
 def test_ground_plane_is_found_among_feet_with_wrong_depths():
     from vistracker_ros.prefit.ground import fit_ground_plane
 

@@ -58,6 +58,8 @@ class PrefitConfig:
     refine_shape: bool = False       # batch CD w=10, val 5.30 → 5.15 cm, test 6.35 → 6.46 (w=1 better on both)
     window_lr: float = 0.02          # windowed with Adam: a window's few steps from a fresh Adam shake the frames at lr
     warm_step: float = 1.0           # windowed: step size of the frames fitted before, relative to new ones (Adam: 0.3)
+    multiscale: bool = False         # pose and translation offsets on hat functions at 1, 2, 4, … frames (_hat_basis)
+    window_multiscale: bool = True   # the same in the windows (val CD w=10 6.76 → 6.28 at 60 evaluations)
     w_ground: float = 0.0            # the floor term (ground.py), on metres² after Geman–McClure; 0: off
     ground_sigma: float = 0.3        # metres: a foot this far off the floor counts only half
     ground_iterations: int = 60      # steps with the floor term after the plain fit
@@ -363,6 +365,24 @@ def _smooth_track(transl: torch.Tensor, frames: int) -> torch.Tensor:
     return torch.as_tensor(x * (z / x[:, 2])[:, None], dtype=torch.float32)
 
 
+def _hat_basis(frames: int) -> torch.Tensor:
+    """(T, N) linear hat functions over T frames at spacings 1, 2, 4, … up to T.
+
+    The fit's offsets are B·c: a coefficient of a wide hat moves a whole span of frames at
+    once, which the acceleration term would otherwise let L-BFGS do only in many small
+    steps (it couples each frame to its neighbours, so a depth correction spreads slowly).
+    Written here: a multigrid-like change of variables, which neither torch nor scipy has.
+    """
+    t = torch.arange(frames, dtype=torch.float32)[:, None]
+    hats, spacing = [], 1
+    while True:
+        knots = torch.arange(0, frames - 1 + spacing, spacing, dtype=torch.float32)[None]
+        hats.append((1 - (t - knots).abs() / spacing).clamp_min(0))
+        if spacing >= frames - 1:
+            return torch.cat(hats, 1)
+        spacing *= 2
+
+
 def fit_sequence(model: BodyModel, keypoints: np.ndarray, intrinsics: CameraIntrinsics, prior: PosePrior,
                  cfg: PrefitConfig = PrefitConfig(), init: BodyParams | None = None,
                  log=None, lifter: "KeypointLifter | None" = None, context: BodyParams | None = None,
@@ -393,10 +413,15 @@ def fit_sequence(model: BodyModel, keypoints: np.ndarray, intrinsics: CameraIntr
     # Each frame moves from its start by step × the optimised offset, so a step size per frame.
     step = torch.ones(len(keypoints), 1)
     step[:warm] = cfg.warm_step
+    basis = _hat_basis(len(keypoints)) if cfg.multiscale else None
+    # The joint rotations and the translation move on the basis; the root's rotation per
+    # frame (windowed, val CD w=10: 6.28 cm so, 6.44 with it on the basis too, 6.74 with
+    # only the root and translation on it).
+    n = len(keypoints) if basis is None else basis.shape[1]
     v = {
         "orient": torch.zeros_like(init.global_orient).requires_grad_(True),
-        "pose": torch.zeros_like(init.body_pose).requires_grad_(True),
-        "transl": torch.zeros_like(init.transl).requires_grad_(True),
+        "pose": torch.zeros(n, *init.body_pose.shape[1:]).requires_grad_(True),
+        "transl": torch.zeros(n, 3).requires_grad_(True),
         # From the mean lifted shape, refined with the poses unless cfg.refine_shape is off.
         "shape": torch.logit(shape0).clone().requires_grad_(cfg.refine_shape),
     }
@@ -413,10 +438,16 @@ def fit_sequence(model: BodyModel, keypoints: np.ndarray, intrinsics: CameraIntr
         with torch.no_grad():
             before = pose(context)[1].motion
 
+    def offset(name: str) -> torch.Tensor:
+        x = v[name]
+        if basis is not None and name != "orient":
+            x = (basis @ x.flatten(1)).reshape(len(keypoints), *x.shape[1:])
+        return step.reshape(-1, *[1] * (x.dim() - 1)) * x
+
     def params() -> BodyParams:
         shape = torch.sigmoid(v["shape"]).expand(len(keypoints), -1)
-        return BodyParams(init.global_orient + step * v["orient"], init.body_pose + step[..., None] * v["pose"],
-                          init.transl + step * v["transl"], shape)
+        return BodyParams(init.global_orient + offset("orient"), init.body_pose + offset("pose"),
+                          init.transl + offset("transl"), shape)
 
     def eq1(p: BodyParams, body: ShapedBody, out: ShapedOutput) -> torch.Tensor:
         terms = cfg.w_keypoints * problem.keypoint_loss(out).sum() + cfg.w_prior * prior(p.body_pose).sum()

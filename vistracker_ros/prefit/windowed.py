@@ -48,7 +48,7 @@ class PrefitWindower:
             raise ValueError(f"prefit stride {stride} must lie in (0, window {window}]")
         self.model, self.k, self.prior, self.cfg, self.lifter = model, intrinsics, prior, cfg, lifter
         # The stream keeps one shape (above), so the windows never refine it.
-        self._window_cfg = replace(cfg, lr=cfg.window_lr, refine_shape=False)
+        self._window_cfg = replace(cfg, lr=cfg.window_lr, multiscale=cfg.window_multiscale, refine_shape=False)
         self.window, self.stride, self.iterations = window, stride, iterations
         self.keypoints: list[np.ndarray] = []    # frames not yet published
         self.solution: BodyParams | None = None  # for the leading frames of `keypoints`
