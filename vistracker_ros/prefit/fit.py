@@ -400,6 +400,8 @@ def fit_sequence(model: BodyModel, keypoints: np.ndarray, intrinsics: CameraIntr
     its neighbours, so first-order steps spread a correction along the sequence slowly: 150
     Adam steps stopped 1.1 cm of CD w=10 short of 150 L-BFGS evaluations on the hardest test
     sequences, and in the windows (18 evaluations) L-BFGS halved Adam's seam steps.
+    ``cfg.multiscale``: the pose and translation offsets are coefficients of ``_hat_basis``,
+    which spreads a correction along the frames in one step (the windows' few evaluations).
     """
     t0 = time.perf_counter()
     if init is None:
