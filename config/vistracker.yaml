@@ -20,6 +20,7 @@ prefit:
     window: 64
     stride: 16
     iterations: 60
+    max_update_seconds: 0.0      # > 0: a live camera's bound on an update (the fit stops early); 0: off
     flush_after: 1.0
     max_queue: 256
     drop_policy: drop_oldest     # or drop_newest

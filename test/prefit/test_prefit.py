@@ -175,6 +175,23 @@ def test_multiscale_offsets_reach_a_lower_loss_in_the_same_evaluations(walking, 
     assert losses[1] < losses[0], losses
 
 
+def test_a_spent_time_bound_stops_each_update_after_one_evaluation(walking, anny_prefit):
+    from vistracker_ros.prefit import fit_windowed
+    from vistracker_ros.prefit.lifter import load_lifter
+
+    seq, _ = walking
+    kp = seq.keypoints()[:32]
+    prior, lifter, cfg = PosePrior.load(), load_lifter(), PrefitConfig(init_iterations=20)
+    bounded, _ = fit_windowed(anny_prefit, kp, seq.intrinsics, prior, cfg, lifter, window=16, stride=8,
+                              iterations=30, max_update_seconds=1e-9)
+    one, _ = fit_windowed(anny_prefit, kp, seq.intrinsics, prior, cfg, lifter, window=16, stride=8, iterations=1)
+    free, _ = fit_windowed(anny_prefit, kp, seq.intrinsics, prior, cfg, lifter, window=16, stride=8, iterations=30)
+    assert torch.equal(bounded.transl, one.transl) and torch.equal(bounded.body_pose, one.body_pose)
+    assert (free.transl - one.transl).abs().max() > 1e-3  # the bound is what stopped them
+    with pytest.raises(ValueError, match="max_update_seconds"):
+        fit_windowed(anny_prefit, kp, seq.intrinsics, prior, cfg, lifter, max_update_seconds=0.0)
+
+
 def test_ground_plane_is_found_among_feet_with_wrong_depths():
     from vistracker_ros.prefit.ground import fit_ground_plane
 

@@ -20,7 +20,7 @@ from sensor_msgs.msg import CameraInfo, JointState
 from vistracker_ros.body import MAIN_JOINTS
 from vistracker_ros.nodes.messages import (MessageError, body_root_to_msg, body_to_msg, camera_info_from_msg,
                                            keypoints_from_msg, stamp_ns)
-from vistracker_ros.nodes.stage import StageNode
+from vistracker_ros.nodes.stage import ParameterError, StageNode
 from vistracker_ros.runtime import ApproximateSync, BoundedQueue, Group
 
 __all__ = ["PrefitNode"]
@@ -37,6 +37,11 @@ class PrefitNode(StageNode):
         self.window = self.param("window", WINDOW, "frames per window of the fit")
         self.stride = self.param("stride", STRIDE, "new frames per window update")
         self.iterations = self.param("iterations", ITERATIONS, "loss evaluations (L-BFGS) per window update")
+        self.max_update_seconds = self.param("max_update_seconds", 0.0,
+                                             "stop an update's fit at this time (0: its evaluations alone bound it)")
+        if self.max_update_seconds < 0:
+            raise ParameterError(f"node prefit: parameter max_update_seconds = {self.max_update_seconds} is "
+                                 "negative (0 turns the bound off)")
         self.flush_after = self.param("flush_after", 1.0, "seconds without input after which pending frames go out")
         policy = self.param("drop_policy", "drop_oldest", "when the queue is full: drop_oldest or drop_newest")
         max_queue = self.param("max_queue", 256, "frames waiting for the fit before drops start")
@@ -111,7 +116,7 @@ class PrefitNode(StageNode):
             self.flush()
         if self.windower is None:
             self.windower = PrefitWindower(self.model, k, self.prior, self.cfg, self.lifter, self.window,
-                                           self.stride, self.iterations)
+                                           self.stride, self.iterations, self.max_update_seconds or None)
         self.pending.append((stamp, frame_id, arrival, bool(person_in_view(kp[None], self.cfg)[0])))
         self._publish(self.windower.push(kp))
 

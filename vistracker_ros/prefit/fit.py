@@ -164,9 +164,11 @@ class _OutOfEvaluations(Exception):
     pass
 
 
-def _optimise(params: dict[str, torch.Tensor], loss_fn, iterations: int, lr: float, method: str = "adam") -> float:
+def _optimise(params: dict[str, torch.Tensor], loss_fn, iterations: int, lr: float, method: str = "adam",
+              seconds: float | None = None) -> float:
     """Minimise ``loss_fn`` over the tensors of ``params`` that require grad; the final loss.
     ``iterations``: Adam steps, or L-BFGS loss evaluations (strong Wolfe line search).
+    ``seconds``: also stop once this much time has passed (after one evaluation at least).
 
     torch's L-BFGS checks ``max_eval`` only between iterations, and a line search may run
     past it; a window's time budget needs a hard bound, so the closure stops the search at
@@ -176,6 +178,7 @@ def _optimise(params: dict[str, torch.Tensor], loss_fn, iterations: int, lr: flo
     variables = [p for p in params.values() if p.requires_grad]
     if iterations <= 0:
         return float("nan")
+    stop = float("inf") if seconds is None else time.perf_counter() + seconds
     if method == "lbfgs":
         opt = torch.optim.LBFGS(variables, lr=1.0, max_iter=iterations, max_eval=iterations, history_size=20,
                                 line_search_fn="strong_wolfe", tolerance_grad=1e-9, tolerance_change=1e-12)
@@ -183,7 +186,7 @@ def _optimise(params: dict[str, torch.Tensor], loss_fn, iterations: int, lr: flo
 
         def closure():
             nonlocal evaluations, best_loss, best
-            if evaluations == iterations:
+            if evaluations == iterations or (evaluations > 0 and time.perf_counter() > stop):
                 raise _OutOfEvaluations
             evaluations += 1
             opt.zero_grad()
@@ -205,7 +208,9 @@ def _optimise(params: dict[str, torch.Tensor], loss_fn, iterations: int, lr: flo
         return best_loss
     opt = torch.optim.Adam(variables, lr=lr)
     loss = torch.zeros(())
-    for _ in range(iterations):
+    for i in range(iterations):
+        if i > 0 and time.perf_counter() > stop:
+            break
         opt.zero_grad()
         loss = loss_fn()
         loss.backward()
@@ -386,7 +391,8 @@ def _hat_basis(frames: int) -> torch.Tensor:
 def fit_sequence(model: BodyModel, keypoints: np.ndarray, intrinsics: CameraIntrinsics, prior: PosePrior,
                  cfg: PrefitConfig = PrefitConfig(), init: BodyParams | None = None,
                  log=None, lifter: "KeypointLifter | None" = None, context: BodyParams | None = None,
-                 iterations: int | None = None, warm: int = 0) -> tuple[BodyParams, dict]:
+                 iterations: int | None = None, warm: int = 0,
+                 seconds: float | None = None) -> tuple[BodyParams, dict]:
     """Eq. 1 over a whole sequence (or window): (T, K, 3) keypoints → T bodies sharing one shape.
 
     Returns the parameters and timings/losses. ``init`` warm-starts (e.g. the previous window).
@@ -400,6 +406,7 @@ def fit_sequence(model: BodyModel, keypoints: np.ndarray, intrinsics: CameraIntr
     its neighbours, so first-order steps spread a correction along the sequence slowly: 150
     Adam steps stopped 1.1 cm of CD w=10 short of 150 L-BFGS evaluations on the hardest test
     sequences, and in the windows (18 evaluations) L-BFGS halved Adam's seam steps.
+    ``seconds``: a time bound on the optimisation (a live window's budget), besides ``iterations``.
     ``cfg.multiscale``: the pose and translation offsets are coefficients of ``_hat_basis``,
     which spreads a correction along the frames in one step (the windows' few evaluations).
     """
@@ -464,7 +471,7 @@ def fit_sequence(model: BodyModel, keypoints: np.ndarray, intrinsics: CameraIntr
         return eq1(p, *pose(p))
 
     final = _optimise(v, loss, cfg.sequence_iterations if iterations is None else iterations, cfg.lr,
-                      cfg.sequence_optimiser)
+                      cfg.sequence_optimiser, seconds)
     info = {"seconds_init": t_init}
     if cfg.w_ground > 0 and context is None and len(keypoints) >= 10:
         final = _fit_with_ground(model, v, params, pose, eq1, cfg, info, final)

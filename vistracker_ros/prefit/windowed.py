@@ -41,17 +41,25 @@ def _rows(p: BodyParams, sl: slice) -> BodyParams:
 
 
 class PrefitWindower:
-    """``push(keypoints (K, 3))`` → the frames published by it, as (index, BodyParams of one row)."""
+    """``push(keypoints (K, 3))`` → the frames published by it, as (index, BodyParams of one row).
+
+    ``max_update_seconds``: stop an update's fit at this time, even before its ``iterations``
+    evaluations (None: evaluations alone bound it, and the output does not depend on speed).
+    """
 
     def __init__(self, model: BodyModel, intrinsics: CameraIntrinsics, prior: PosePrior,
                  cfg: PrefitConfig = PrefitConfig(), lifter=None, window: int = WINDOW, stride: int = STRIDE,
-                 iterations: int = ITERATIONS) -> None:
+                 iterations: int = ITERATIONS, max_update_seconds: float | None = None) -> None:
         if not 0 < stride <= window:
             raise ValueError(f"prefit stride {stride} must lie in (0, window {window}]")
+        if max_update_seconds is not None and not max_update_seconds > 0:
+            raise ValueError(f"prefit max_update_seconds {max_update_seconds} must be positive (None: no bound)")
         self.model, self.k, self.prior, self.cfg, self.lifter = model, intrinsics, prior, cfg, lifter
         # The stream keeps one shape (above), so the windows never refine it.
         self._window_cfg = replace(cfg, lr=cfg.window_lr, multiscale=cfg.window_multiscale, refine_shape=False)
         self.window, self.stride, self.iterations = window, stride, iterations
+        # A live stream's bound on an update: the fit stops there, before its evaluations run out.
+        self.max_update_seconds = max_update_seconds
         self.keypoints: list[np.ndarray] = []    # frames not yet published
         self.solution: BodyParams | None = None  # for the leading frames of `keypoints`
         self.context: BodyParams | None = None   # the last two published frames
@@ -101,8 +109,9 @@ class PrefitWindower:
         init = new if self.solution is None else _cat([BodyParams(self.solution.global_orient, self.solution.body_pose,
                                                                   self.solution.transl,
                                                                   self.shape.expand(fitted, -1)), new])
+        left = None if self.max_update_seconds is None else self.max_update_seconds - (time.perf_counter() - t0)
         self.solution, _ = fit_sequence(self.model, kp, self.k, self.prior, self._window_cfg, init=init,
-                                        context=self.context, iterations=self.iterations, warm=fitted)
+                                        context=self.context, iterations=self.iterations, warm=fitted, seconds=left)
         self.update_seconds.append(time.perf_counter() - t0)
 
     def _publish(self, count: int) -> list[tuple[int, BodyParams]]:
@@ -120,9 +129,9 @@ class PrefitWindower:
 
 def fit_windowed(model: BodyModel, keypoints: np.ndarray, intrinsics: CameraIntrinsics, prior: PosePrior,
                  cfg: PrefitConfig = PrefitConfig(), lifter=None, window: int = WINDOW, stride: int = STRIDE,
-                 iterations: int = ITERATIONS) -> tuple[BodyParams, dict]:
+                 iterations: int = ITERATIONS, max_update_seconds: float | None = None) -> tuple[BodyParams, dict]:
     """A whole sequence through the windower, as a live stream would go: (T, K, 3) → T bodies."""
-    w = PrefitWindower(model, intrinsics, prior, cfg, lifter, window, stride, iterations)
+    w = PrefitWindower(model, intrinsics, prior, cfg, lifter, window, stride, iterations, max_update_seconds)
     frames = []
     for kp in keypoints:
         frames += w.push(kp)
