@@ -40,7 +40,7 @@ class PrefitNode(StageNode):
         self.max_update_seconds = self.param("max_update_seconds", 0.0,
                                              "stop an update's fit at this time (0: its evaluations alone bound it)")
         if self.max_update_seconds < 0:
-            raise ParameterError(f"node prefit: parameter max_update_seconds = {self.max_update_seconds} is "
+            raise ParameterError(f"node {self.get_name()}: parameter max_update_seconds = {self.max_update_seconds} is "
                                  "negative (0 turns the bound off)")
         self.flush_after = self.param("flush_after", 1.0, "seconds without input after which pending frames go out")
         policy = self.param("drop_policy", "drop_oldest", "when the queue is full: drop_oldest or drop_newest")

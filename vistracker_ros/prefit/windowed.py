@@ -3,9 +3,9 @@
 Every ``stride`` new frames the latest ``window`` frames are fitted: frames seen before
 start from the previous window's solution, new frames from the per-frame initialisation,
 and the two frames published just before the window enter the acceleration term as
-fixed context, so consecutive windows join without a kink. A window's 60 evaluations do
-not converge it frame by frame, so its pose and translation offsets live on a multiscale
-basis (``PrefitConfig.window_multiscale``). A frame is published when it
+fixed context, so consecutive windows join without a kink. A window's few evaluations
+(ITERATIONS) do not converge it frame by frame, so its pose and translation offsets live
+on a multiscale basis (``PrefitConfig.window_multiscale``). A frame is published when it
 leaves the window, ``window`` frames after it arrived. One shape serves the whole stream:
 the mean of the lifter's per-frame shapes over the frames seen, frozen at the first
 publication (shape and distance trade off, so a shape from a few frames misplaces all).
