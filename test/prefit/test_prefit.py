@@ -170,7 +170,7 @@ def test_multiscale_offsets_reach_a_lower_loss_in_the_same_evaluations(walking, 
     kp = seq.keypoints()[:40]
     prior = PosePrior.load()
     start = initialise(anny_prefit, kp, seq.intrinsics, prior, PrefitConfig(init_iterations=20), lifter=load_lifter())
-    losses = [fit_sequence(anny_prefit, kp, seq.intrinsics, prior, PrefitConfig(multiscale=m), init=start,
+    losses = [fit_sequence(anny_prefit, kp, seq.intrinsics, prior, PrefitConfig(multiscale=m, w_ground=0), init=start,
                            iterations=20)[1]["final_loss"] for m in (False, True)]
     assert losses[1] < losses[0], losses
 
@@ -208,6 +208,51 @@ def test_ground_plane_is_found_among_feet_with_wrong_depths():
     n, c, inliers = fit_ground_plane(feet)
     assert np.degrees(np.arccos(n @ normal)) < 1.0 and abs(c - offset) < 0.01
     assert inliers[~wrong].mean() > 0.95 and inliers[wrong].mean() < 0.2
+
+
+def test_feet_along_one_line_place_no_floor():
+    from vistracker_ros.prefit.ground import fit_ground_plane
+
+    # A walk straight towards the camera: the feet span 4 m in depth but 2 cm across, which
+    # leaves the plane's roll about the walking line to the noise.
+    rng = np.random.default_rng(1)
+    t = 64
+    floor = np.stack([rng.normal(0.3, 0.02, t), 1.0 + rng.normal(0, 0.02, t), rng.uniform(2.0, 6.0, t)], 1)
+    # One foot point per frame on the floor (1 m below the camera; y points down), the others above it.
+    feet = np.repeat(floor[:, None], 6, axis=1) - np.array([0, 1, 0]) * rng.uniform(0.01, 0.2, (t, 6, 1))
+    feet[:, 0] = floor
+    with pytest.raises(ValueError, match="spread 0.0"):
+        fit_ground_plane(feet)
+    feet[:, :, 0] += rng.uniform(-1.0, 1.0, (t, 1))  # the same walk, wandering 2 m across
+    n, c, _ = fit_ground_plane(feet)
+    assert np.degrees(np.arccos(-n[1])) < 2.0 and abs(c + 1.0) < 0.03
+
+
+def test_the_floor_term_puts_the_feet_on_the_floor_the_true_feet_stand_on(walking, anny_prefit):
+    from vistracker_ros.prefit import fit_sequence
+    from vistracker_ros.prefit.ground import fit_ground_plane, foot_indices
+    from vistracker_ros.prefit.lifter import load_lifter
+
+    seq, gt = walking
+    kp = seq.keypoints()
+    prior, lifter = PosePrior.load(), load_lifter()
+    fits = [fit_sequence(anny_prefit, kp, seq.intrinsics, prior,
+                         PrefitConfig(init_iterations=20, sequence_iterations=60, w_ground=w), lifter=lifter)
+            for w in (0.0, PrefitConfig.w_ground)]
+    assert "ground_plane" not in fits[0][1]
+    plane = fits[1][1]["ground_plane"]
+    # The lowest foot of each frame moves onto the plane, and the depths come closer to the truth.
+    height = [np.sqrt(np.mean(((info["feet"] @ plane["normal"]).min(1) - plane["offset"]) ** 2)) for _, info in fits]
+    assert height[1] < 0.5 * height[0], height
+    error = [np.median(np.abs(p.transl[:, 2].numpy() / gt["transl"][:, 2] - 1)) for p, _ in fits]
+    assert error[1] < error[0], error
+    # The plane it fitted to the first fit's feet is the floor the true feet stand on.
+    true_body = BodyParams(*(torch.as_tensor(gt[k], dtype=torch.float32)
+                             for k in ("global_orient", "body_pose", "transl", "shape")))
+    with torch.no_grad():
+        true_feet = anny_prefit.keypoints(anny_prefit(true_body), "body25")[:, foot_indices("body25")]
+    normal, level, _ = fit_ground_plane(true_feet.numpy().astype(np.float64))
+    assert np.degrees(np.arccos(np.dot(plane["normal"], normal))) < 3.0 and abs(plane["offset"] - level) < 0.06
 
 
 def test_warm_frames_move_in_smaller_steps(walking, anny_prefit):

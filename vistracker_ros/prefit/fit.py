@@ -27,12 +27,13 @@ import torch
 from vistracker_ros.body import BodyModel, BodyParams, ShapedBody, ShapedOutput
 from vistracker_ros.body.layouts import layout_names
 from vistracker_ros.geometry import CameraIntrinsics, project
+from vistracker_ros.prefit.ground import fit_ground_plane, foot_indices
 from vistracker_ros.prefit.prior import PosePrior
 
 if TYPE_CHECKING:
     from vistracker_ros.prefit.lifter import KeypointLifter
 
-__all__ = ["PrefitConfig", "fit_fixed_depth", "fit_sequence", "initialise", "lift", "person_in_view"]
+__all__ = ["PrefitConfig", "feet_seen", "fit_fixed_depth", "fit_sequence", "initialise", "lift", "person_in_view"]
 
 
 @dataclass
@@ -60,9 +61,10 @@ class PrefitConfig:
     warm_step: float = 1.0           # windowed: step size of the frames fitted before, relative to new ones (Adam: 0.3)
     multiscale: bool = False         # pose and translation offsets on hat functions at 1, 2, 4, … frames (_hat_basis)
     window_multiscale: bool = True   # the same in the windows (val CD w=10 6.76 → 6.28 at 60 evaluations)
-    w_ground: float = 0.0            # the floor term (ground.py), on metres² after Geman–McClure; 0: off
-    ground_sigma: float = 0.3        # metres: a foot this far off the floor counts only half
-    ground_iterations: int = 60      # steps with the floor term after the plain fit
+    w_ground: float = 3000.0         # the floor term (ground.py), on metres² after Geman–McClure; 0: off.
+    #                                  val CD w=10: 6.27 off, 6.18 at 100, 5.94 at 1e3, 5.88 at 3e3, 5.87 at 1e4
+    ground_sigma: float = 0.3        # metres: a foot this far off the floor counts only half (val: 0.5 the same)
+    ground_iterations: int = 60      # batch: evaluations with the floor term after the plain fit (150: −0.03 cm)
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -392,7 +394,8 @@ def fit_sequence(model: BodyModel, keypoints: np.ndarray, intrinsics: CameraIntr
                  cfg: PrefitConfig = PrefitConfig(), init: BodyParams | None = None,
                  log=None, lifter: "KeypointLifter | None" = None, context: BodyParams | None = None,
                  iterations: int | None = None, warm: int = 0,
-                 seconds: float | None = None) -> tuple[BodyParams, dict]:
+                 seconds: float | None = None,
+                 floor: tuple[np.ndarray, float] | None = None) -> tuple[BodyParams, dict]:
     """Eq. 1 over a whole sequence (or window): (T, K, 3) keypoints → T bodies sharing one shape.
 
     Returns the parameters and timings/losses. ``init`` warm-starts (e.g. the previous window).
@@ -407,6 +410,12 @@ def fit_sequence(model: BodyModel, keypoints: np.ndarray, intrinsics: CameraIntr
     Adam steps stopped 1.1 cm of CD w=10 short of 150 L-BFGS evaluations on the hardest test
     sequences, and in the windows (18 evaluations) L-BFGS halved Adam's seam steps.
     ``seconds``: a time bound on the optimisation (a live window's budget), besides ``iterations``.
+    ``floor``: (unit normal pointing up (3,), offset) of the floor plane, for the floor term
+    (``cfg.w_ground``) from the first evaluation on (the windows, whose plane comes from the
+    frames before). Without it, a fit with the feet seen in 10 frames or more fits the plane
+    to those frames' feet after ``iterations`` and goes on with the term for
+    ``cfg.ground_iterations``.
+    ``info["feet"]``: (T, F, 3) the fitted feet keypoints (metres, camera frame), for a plane.
     ``cfg.multiscale``: the pose and translation offsets are coefficients of ``_hat_basis``,
     which spreads a correction along the frames in one step (the windows' few evaluations).
     """
@@ -466,48 +475,58 @@ def fit_sequence(model: BodyModel, keypoints: np.ndarray, intrinsics: CameraIntr
             terms = terms + cfg.w_accel * body.acceleration(h).sum()
         return terms
 
-    def loss():
-        p = params()
-        return eq1(p, *pose(p))
+    feet = foot_indices(cfg.layout)
 
-    final = _optimise(v, loss, cfg.sequence_iterations if iterations is None else iterations, cfg.lr,
+    def loss_with(plane):
+        def loss():
+            p = params()
+            body, out = pose(p)
+            terms = eq1(p, body, out)
+            if plane is not None and cfg.w_ground > 0:
+                terms = terms + cfg.w_ground * _floor_term(model.keypoints(out, cfg.layout)[:, feet], plane,
+                                                           cfg.ground_sigma)
+            return terms
+        return loss
+
+    final = _optimise(v, loss_with(floor), cfg.sequence_iterations if iterations is None else iterations, cfg.lr,
                       cfg.sequence_optimiser, seconds)
     info = {"seconds_init": t_init}
-    if cfg.w_ground > 0 and context is None and len(keypoints) >= 10:
-        final = _fit_with_ground(model, v, params, pose, eq1, cfg, info, final)
+    seen = feet_seen(keypoints, cfg)
+    if floor is None and cfg.w_ground > 0 and cfg.ground_iterations > 0 and seen.sum() >= 10:
+        with torch.no_grad():
+            points = model.keypoints(pose(params())[1], cfg.layout)[:, feet].numpy().astype(np.float64)
+        try:
+            normal, level, inliers = fit_ground_plane(points[seen])
+        except ValueError:  # no plane among the feet (too few frames agree): the plain fit stands
+            pass
+        else:
+            info["ground_plane"] = {"normal": normal.tolist(), "offset": level, "inlier_frames": int(inliers.sum())}
+            final = _optimise(v, loss_with((normal, level)), cfg.ground_iterations, cfg.lr, cfg.sequence_optimiser)
     p = params()
     out = BodyParams(*(x.detach() for x in (p.global_orient, p.body_pose, p.transl, p.shape)))
+    with torch.no_grad():
+        info["feet"] = model.keypoints(pose(p)[1], cfg.layout)[:, feet].numpy()
     info.update({"seconds_total": time.perf_counter() - t0, "final_loss": final})
     if log:
         log(f"prefit: {len(keypoints)} frames in {info['seconds_total']:.1f} s (initialisation {t_init:.1f} s)")
     return out, info
 
 
-def _fit_with_ground(model: BodyModel, v: dict, params, pose, eq1, cfg: PrefitConfig, info: dict,
-                     final: float) -> float:
-    """More steps of Eq. 1 with the floor term: each frame's lowest foot on one plane fitted
-    to the plain fit's feet (ground.py)."""
-    from vistracker_ros.prefit.ground import fit_ground_plane, foot_indices
+def feet_seen(keypoints: np.ndarray, cfg: PrefitConfig = PrefitConfig()) -> np.ndarray:
+    """(T, K, 3) keypoints → (T,) True where a foot keypoint is detected: the frames whose
+    fitted feet may place the floor plane. Elsewhere the feet are the fit's guess, and a run
+    of frames without a person (one guessed body, its feet in one spot) would outvote the floor."""
+    return (np.asarray(keypoints)[:, foot_indices(cfg.layout), 2] >= cfg.min_confidence).any(1)
 
-    feet = foot_indices(cfg.layout)
-    with torch.no_grad():
-        points = model.keypoints(pose(params())[1], cfg.layout)[:, feet].numpy().astype(np.float64)
-    try:
-        normal, offset, inliers = fit_ground_plane(points)
-    except ValueError:
-        return final
-    info["ground_plane"] = {"normal": normal.tolist(), "offset": offset, "inlier_frames": int(inliers.sum())}
-    n = torch.as_tensor(normal, dtype=torch.float32)
-    sigma2 = cfg.ground_sigma ** 2
 
-    def loss():
-        p = params()
-        body, out = pose(p)
-        height = (model.keypoints(out, cfg.layout)[:, feet] @ n - offset).min(1).values
-        g = height ** 2
-        return eq1(p, body, out) + cfg.w_ground * (sigma2 * g / (g + sigma2)).sum()
-
-    return _optimise(v, loss, cfg.ground_iterations, cfg.lr, cfg.sequence_optimiser)
+def _floor_term(feet: torch.Tensor, plane: tuple[np.ndarray, float], sigma: float) -> torch.Tensor:
+    """The floor term (ground.py): (T, F, 3) feet keypoints (metres) → Σ over frames of the
+    lowest foot's squared height over the plane, robust (Geman–McClure at ``sigma`` metres:
+    a jump or a lifted foot costs at most σ²)."""
+    normal, offset = plane
+    height = (feet @ torch.as_tensor(normal, dtype=feet.dtype) - offset).min(1).values
+    g = height ** 2
+    return (sigma ** 2 * g / (g + sigma ** 2)).sum()
 
 
 def fit_fixed_depth(model: BodyModel, keypoints: np.ndarray, intrinsics: CameraIntrinsics, prior: PosePrior,

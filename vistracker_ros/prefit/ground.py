@@ -29,13 +29,18 @@ def lowest_feet(feet: np.ndarray, up: np.ndarray) -> np.ndarray:
     return feet[np.arange(len(feet)), heights.argmin(1)]
 
 
-def fit_ground_plane(feet: np.ndarray, threshold: float = 0.05, trials: int = 200,
-                     seed: int = 0) -> tuple[np.ndarray, float, np.ndarray]:
+def fit_ground_plane(feet: np.ndarray, threshold: float = 0.05, trials: int = 200, seed: int = 0,
+                     min_spread: float = 0.15) -> tuple[np.ndarray, float, np.ndarray]:
     """RANSAC over the frames' lowest foot points: (T, K, 3) → (unit normal pointing up (3,),
     offset c with n·x = c on the floor, (T,) inlier mask). No library here fits a plane
     robustly (trimesh's plane_fit is the least-squares refit on the inliers).
 
     "Up" starts as the camera's −y (OpenCV: y points down) and is re-estimated with the plane.
+    Raises ValueError where no plane is found or where the inliers spread less than
+    ``min_spread`` metres (standard deviation) along the floor's narrower direction: feet
+    along one line (a walk towards the camera, a person standing in one place) leave the
+    plane's tilt about that line to the noise, and a tilted floor would pull the depth of
+    every frame that leaves the line.
     """
     rng = np.random.default_rng(seed)
     up = np.array([0.0, -1.0, 0.0])
@@ -62,4 +67,11 @@ def fit_ground_plane(feet: np.ndarray, threshold: float = 0.05, trials: int = 20
         up = normal
     if best is None:
         raise ValueError("no floor plane found among the feet")
+    normal, _, mask = best
+    along = pts[mask] - pts[mask].mean(0)
+    along -= (along @ normal)[:, None] * normal
+    spread = np.sqrt(np.linalg.eigvalsh(np.cov(along.T, bias=True))[1])  # [0] is the normal's, ~0
+    if spread < min_spread:
+        raise ValueError(f"the feet spread {spread:.2f} m across the floor, under {min_spread} m: "
+                         "the plane's tilt is not determined")
     return best

@@ -9,10 +9,14 @@ on a multiscale basis (``PrefitConfig.window_multiscale``). A frame is published
 leaves the window, ``window`` frames after it arrived. One shape serves the whole stream:
 the mean of the lifter's per-frame shapes over the frames seen, frozen at the first
 publication (shape and distance trade off, so a shape from a few frames misplaces all).
+The floor term (``PrefitConfig.w_ground``) pulls each window's lowest feet to one floor
+plane, fitted after every update to the feet of the frames fitted so far (the last
+FLOOR_FRAMES of them), once a whole window has been; the first windows go without it.
 """
 from __future__ import annotations
 
 import time
+from collections import deque
 from dataclasses import replace
 
 import numpy as np
@@ -20,7 +24,8 @@ import torch
 
 from vistracker_ros.body import BodyModel, BodyParams
 from vistracker_ros.geometry import CameraIntrinsics
-from vistracker_ros.prefit.fit import PrefitConfig, _smooth_track, fit_sequence, initialise, lift
+from vistracker_ros.prefit.fit import PrefitConfig, _smooth_track, feet_seen, fit_sequence, initialise, lift
+from vistracker_ros.prefit.ground import fit_ground_plane
 from vistracker_ros.prefit.prior import PosePrior
 
 __all__ = ["ITERATIONS", "STRIDE", "WINDOW", "PrefitWindower", "fit_windowed"]
@@ -29,6 +34,9 @@ __all__ = ["ITERATIONS", "STRIDE", "WINDOW", "PrefitWindower", "fit_windowed"]
 # frames per window, new frames per update, loss evaluations per update (60 keep an update
 # under 0.5 s on 2 cores).
 WINDOW, STRIDE, ITERATIONS = 64, 16, 60
+# Published frames whose feet the floor plane is fitted to (30 s at 30 frames/s): a static
+# camera sees one floor, and a bounded history keeps the plane's RANSAC cheap.
+FLOOR_FRAMES = 900
 
 
 def _cat(parts: list[BodyParams]) -> BodyParams:
@@ -55,8 +63,10 @@ class PrefitWindower:
         if max_update_seconds is not None and not max_update_seconds > 0:
             raise ValueError(f"prefit max_update_seconds {max_update_seconds} must be positive (None: no bound)")
         self.model, self.k, self.prior, self.cfg, self.lifter = model, intrinsics, prior, cfg, lifter
-        # The stream keeps one shape (above), so the windows never refine it.
-        self._window_cfg = replace(cfg, lr=cfg.window_lr, multiscale=cfg.window_multiscale, refine_shape=False)
+        # The stream keeps one shape (above), so the windows never refine it; their floor plane
+        # comes from the frames before (below), not from a second fit of their own.
+        self._window_cfg = replace(cfg, lr=cfg.window_lr, multiscale=cfg.window_multiscale, refine_shape=False,
+                                   ground_iterations=0)
         self.window, self.stride, self.iterations = window, stride, iterations
         # A live stream's bound on an update: the fit stops there, before its evaluations run out.
         self.max_update_seconds = max_update_seconds
@@ -67,6 +77,9 @@ class PrefitWindower:
         self._shape_sum, self._shape_frames = None, 0
         self.published = 0
         self.update_seconds: list[float] = []
+        self._published_feet: deque[np.ndarray] = deque(maxlen=FLOOR_FRAMES)  # (F, 3) each, metres
+        self._solution_feet: np.ndarray | None = None                          # (T, F, 3) of `solution`
+        self.floor: tuple[np.ndarray, float] | None = None                     # (normal, offset)
 
     def push(self, keypoints: np.ndarray) -> list[tuple[int, BodyParams]]:
         self.keypoints.append(np.asarray(keypoints, np.float64))
@@ -110,9 +123,29 @@ class PrefitWindower:
                                                                   self.solution.transl,
                                                                   self.shape.expand(fitted, -1)), new])
         left = None if self.max_update_seconds is None else self.max_update_seconds - (time.perf_counter() - t0)
-        self.solution, _ = fit_sequence(self.model, kp, self.k, self.prior, self._window_cfg, init=init,
-                                        context=self.context, iterations=self.iterations, warm=fitted, seconds=left)
+        self.solution, info = fit_sequence(self.model, kp, self.k, self.prior, self._window_cfg, init=init,
+                                           context=self.context, iterations=self.iterations, warm=fitted,
+                                           seconds=left, floor=self.floor)
+        # Feet the detector did not see are the fit's guess: kept as NaN, left out of the plane.
+        self._solution_feet = np.where(feet_seen(kp, self.cfg)[:, None, None], info["feet"], np.nan)
+        self._fit_floor()
         self.update_seconds.append(time.perf_counter() - t0)
+
+    def _fit_floor(self) -> None:
+        """Refit the floor plane to the feet of the frames fitted so far, once a window's worth
+        of them has its feet seen."""
+        if self.cfg.w_ground <= 0:
+            return
+        feet = np.concatenate([np.stack(self._published_feet), self._solution_feet]) if self._published_feet \
+            else self._solution_feet
+        feet = feet[np.isfinite(feet).all((1, 2))]
+        if len(feet) < self.window:
+            return
+        try:
+            normal, offset, _ = fit_ground_plane(feet.astype(np.float64))
+        except ValueError:  # no plane among these feet: keep the one before, if any
+            return
+        self.floor = (normal, offset)
 
     def _publish(self, count: int) -> list[tuple[int, BodyParams]]:
         count = min(count, len(self.keypoints))
@@ -122,6 +155,8 @@ class PrefitWindower:
         done = _rows(self.solution, slice(0, count))
         self.context = _rows(done if self.context is None else _cat([self.context, done]), slice(-2, None))
         self.solution = _rows(self.solution, slice(count, None))
+        self._published_feet.extend(self._solution_feet[:count])
+        self._solution_feet = self._solution_feet[count:]
         self.keypoints = self.keypoints[count:]
         self.published += count
         return out
