@@ -21,6 +21,7 @@ prefit:
     stride: 16
     iterations: 60
     max_update_seconds: 0.0      # > 0: a live camera's bound on an update (the fit stops early); 0: off
+    floor: true                  # the floor term (feet on one plane in the camera frame); false for a moving camera
     flush_after: 1.0
     max_queue: 256
     drop_policy: drop_oldest     # or drop_newest

@@ -49,7 +49,10 @@ class PrefitNode(StageNode):
         if threads > 0:
             torch.set_num_threads(threads)
         self.model = model or create_body_model("anny", "fitting_body")
-        self.prior, self.cfg, self.lifter = PosePrior.load(), PrefitConfig(), load_lifter()
+        # The floor plane is fitted in the camera frame over the stream: a moving camera's floor moves.
+        floor = self.param("floor", True, "pull the feet to the floor plane seen so far (false for a moving camera)")
+        self.prior, self.lifter = PosePrior.load(), load_lifter()
+        self.cfg = PrefitConfig() if floor else PrefitConfig(w_ground=0.0)
         self.sync = ApproximateSync(["keypoints", "camera_info"], 0, 10,
                                     on_drop=lambda name, stamp, reason: self.reject(f"frame/{name}", stamp, reason))
         self.queue: BoundedQueue[tuple] = BoundedQueue(
