@@ -62,9 +62,9 @@ class PrefitConfig:
     multiscale: bool = False         # pose and translation offsets on hat functions at 1, 2, 4, … frames (_hat_basis)
     window_multiscale: bool = True   # the same in the windows (val CD w=10 6.76 → 6.28 at 60 evaluations)
     w_ground: float = 3000.0         # the floor term (ground.py), on metres² after Geman–McClure; 0: off.
-    #                                  val CD w=10: 6.27 off, 6.18 at 100, 5.94 at 1e3, 5.88 at 3e3, 5.87 at 1e4
-    ground_sigma: float = 0.3        # metres: a foot this far off the floor counts only half (val: 0.5 the same)
-    ground_iterations: int = 60      # batch: evaluations with the floor term after the plain fit (150: −0.03 cm)
+    #                                  val CD w=10: 6.27 off, 6.18 at 100, 5.94 at 1e3, 5.89 at 3e3, 5.87 at 1e4
+    ground_sigma: float = 0.3        # metres: a foot this far off the floor counts only half (val: 0.1, 0.5 the same)
+    ground_iterations: int = 60      # batch: evaluations with the floor term after the plain fit (val: 5.94 at 300)
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -525,8 +525,7 @@ def _floor_term(feet: torch.Tensor, plane: tuple[np.ndarray, float], sigma: floa
     a jump or a lifted foot costs at most σ²)."""
     normal, offset = plane
     height = (feet @ torch.as_tensor(normal, dtype=feet.dtype) - offset).min(1).values
-    g = height ** 2
-    return (sigma ** 2 * g / (g + sigma ** 2)).sum()
+    return _robust(height[:, None], sigma).sum()
 
 
 def fit_fixed_depth(model: BodyModel, keypoints: np.ndarray, intrinsics: CameraIntrinsics, prior: PosePrior,
