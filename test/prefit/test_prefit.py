@@ -51,12 +51,13 @@ def test_initialisation_fits_the_keypoints(generated, anny_prefit):
     assert after < 0.6 * _reprojection_px(anny_prefit, start, kp, seq.intrinsics) and after < 6.0
 
 
-def test_prefit_command_writes_results_eval_reads(generated, tmp_path):
+def test_prefit_command_writes_results_eval_reads(generated, tmp_path, capsys):
     from vistracker_ros.cli.main import main
     from vistracker_ros.results import load_results
 
     folder, _ = generated
     assert main(["prefit", "--seq", str(folder), "--out", str(tmp_path / "smplt.json"), "--frames", "6"]) == 0
+    assert "floor: no plane found" in capsys.readouterr().out  # 6 frames are too few to place one
     results = load_results(tmp_path / "smplt.json")
     assert len(results.frames) == 6 and results.frames[0].body["body_pose"].shape == (19, 3)
     shapes = np.stack([f.body["shape"] for f in results.frames])

@@ -42,4 +42,9 @@ def run(args: argparse.Namespace) -> int:
              if "updates" in info else "")
     print(f"{method}: {info['frames']} frames in {info['seconds']:.1f} s ({torch.get_num_threads()} threads{extra}) "
           f"→ {out}")
+    if "ground_plane" in info:  # the floor term's plane (prefit/ground.py), camera frame
+        plane = info["ground_plane"]
+        print(f"floor: {-plane['offset']:.2f} m below the camera, normal ({', '.join(f'{x:.3f}' for x in plane['normal'])})")
+    elif method != "fixed-depth":
+        print("floor: no plane found (feet unseen, or too little spread across the floor): fitted without the floor term")
     return 0

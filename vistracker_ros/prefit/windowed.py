@@ -165,7 +165,8 @@ class PrefitWindower:
 def fit_windowed(model: BodyModel, keypoints: np.ndarray, intrinsics: CameraIntrinsics, prior: PosePrior,
                  cfg: PrefitConfig = PrefitConfig(), lifter=None, window: int = WINDOW, stride: int = STRIDE,
                  iterations: int = ITERATIONS, max_update_seconds: float | None = None) -> tuple[BodyParams, dict]:
-    """A whole sequence through the windower, as a live stream would go: (T, K, 3) → T bodies."""
+    """A whole sequence through the windower, as a live stream would go: (T, K, 3) → T bodies,
+    and the update count and times (s), with the last floor plane where one was found."""
     w = PrefitWindower(model, intrinsics, prior, cfg, lifter, window, stride, iterations, max_update_seconds)
     frames = []
     for kp in keypoints:
@@ -173,5 +174,8 @@ def fit_windowed(model: BodyModel, keypoints: np.ndarray, intrinsics: CameraIntr
     frames += w.flush()
     assert [i for i, _ in frames] == list(range(len(keypoints)))
     secs = np.asarray(w.update_seconds)
-    return _cat([p for _, p in frames]), {"updates": len(secs), "update_seconds_median": float(np.median(secs)),
-                                          "update_seconds_max": float(secs.max())}
+    info = {"updates": len(secs), "update_seconds_median": float(np.median(secs)),
+            "update_seconds_max": float(secs.max())}
+    if w.floor is not None:  # the last plane, as the batch fit reports its own
+        info["ground_plane"] = {"normal": w.floor[0].tolist(), "offset": w.floor[1]}
+    return _cat([p for _, p in frames]), info
