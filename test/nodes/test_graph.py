@@ -37,6 +37,9 @@ class _Listener:
         self.thread = threading.Thread(target=self._spin, daemon=True)
         self.thread.start()
 
+    def heard_publisher(self) -> bool:
+        return self.node.count_publishers(self.node.resolve_topic_name("body/joint_states")) > 0
+
     def _spin(self) -> None:
         while not self.done.is_set():
             self.executor.spin_once(timeout_sec=0.02)
@@ -64,9 +67,11 @@ def replays(generated, tmp_path_factory):
                                     ("bag", f"bag:{bag}", False)):
         listener = _Listener(f"/{name}")
         try:
+            # The stages' processes must discover the listener before the first body goes out.
             summary = run_graph(source, out=tmp / f"{name}.json", processes=processes, namespace=f"/{name}",
                                 record=tmp / f"{name}.mcap" if name == "folder" else None,
-                                parameters=SMALL, drain_timeout=10.0, log=lambda *_: None)
+                                parameters=SMALL, drain_timeout=10.0, log=lambda *_: None,
+                                wait_for=listener.heard_publisher)
         finally:
             listener.close()
         out[name], heard[name] = (load_results(tmp / f"{name}.json"), summary), listener.got

@@ -153,16 +153,21 @@ def _spawn(name: str, namespace: str, parameters: dict) -> subprocess.Popen:
 def run_graph(source: str, out: Path | None = None, record: Path | None = None, processes: bool = False,
               rate: float = 0.0, namespace: str = "", frames: int | None = None,
               parameters: dict[str, dict] | None = None, max_in_flight: int | None = None,
-              drain_timeout: float = 20.0, log=print) -> RunSummary:
+              drain_timeout: float = 20.0, log=print, wait_for=None) -> RunSummary:
     """Runs the graph on ``source`` (behave:DIR, bag:FILE or topic:TOPIC).
 
     ``rate``: replay speed relative to the stamps (1.0: real time; 0: as fast as the graph
     takes frames, with at most ``max_in_flight`` frames between the source and the outputs).
     ``parameters``: per-node overrides on top of the configuration file.
+    ``wait_for``: a predicate the replay also waits for (up to 30 s), such as an outside
+    subscriber having discovered the outputs; the outputs are volatile, so a subscriber
+    the stages have not yet discovered misses the first frames.
     """
     run = _GraphRun(source, out, record, processes, namespace, parameters, max_in_flight, drain_timeout, log)
     try:
         run.wait_until_connected()
+        if wait_for is not None and not run.spin_until(wait_for, 30.0):
+            log("warning: the replay's wait_for condition did not hold within 30 s; replaying anyway")
         if run.kind == "topic":
             log(f"listening on {run.where}; SIGINT or SIGTERM stops")
             run.listen()
