@@ -516,7 +516,7 @@ def feet_seen(keypoints: np.ndarray, cfg: PrefitConfig = PrefitConfig()) -> np.n
     """(T, K, 3) keypoints → (T,) True where a foot keypoint is detected: the frames whose
     fitted feet may place the floor plane. Elsewhere the feet are the fit's guess, and a run
     of frames without a person (one guessed body, its feet in one spot) would outvote the floor."""
-    return (np.asarray(keypoints)[:, foot_indices(cfg.layout), 2] >= cfg.min_confidence).any(1)
+    return person_in_view(np.asarray(keypoints)[:, foot_indices(cfg.layout)], cfg)
 
 
 def _floor_term(feet: torch.Tensor, plane: tuple[np.ndarray, float], sigma: float) -> torch.Tensor:
