@@ -20,7 +20,7 @@ prefit:
     window: 64
     stride: 16
     iterations: 60
-    max_update_seconds: 0.0      # > 0: a live camera's bound on an update (the fit stops early); 0: off
+    max_update_seconds: 0.45     # a live camera's bound on an update: the fit stops early (0: its evaluations alone bound it)
     floor: true                  # the floor term (feet on one plane in the camera frame); false for a moving camera
     flush_after: 1.0
     max_queue: 256

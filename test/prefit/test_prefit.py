@@ -65,6 +65,19 @@ def test_prefit_command_writes_results_eval_reads(generated, tmp_path, capsys):
     assert main(["eval", "--pred", str(tmp_path / "smplt.json"), "--gt", str(folder)]) == 0
 
 
+def test_prefit_command_refuses_a_time_bound_it_cannot_use(generated, tmp_path, capsys):
+    from vistracker_ros.cli.main import main
+
+    folder, _ = generated
+    args = ["prefit", "--seq", str(folder), "--out", str(tmp_path / "r.json")]
+    with pytest.raises(SystemExit):
+        main(args + ["--windowed", "--max-update-seconds", "0"])
+    assert "--max-update-seconds: 0: must be positive" in capsys.readouterr().err
+    assert main(args + ["--max-update-seconds", "0.45"]) == 2  # the batch fit has no updates
+    assert "needs --windowed" in capsys.readouterr().err
+    assert not (tmp_path / "r.json").exists()
+
+
 def _root_drift_cm(pred, gt) -> float:
     """RMS root error after one similarity alignment over all frames (the w=10 idea, roots only)."""
     from vistracker_ros.geometry import umeyama

@@ -9,6 +9,8 @@ import argparse
 import json
 from pathlib import Path
 
+from vistracker_ros.cli.prefit_cmd import positive_seconds
+
 
 def add_parser(sub) -> None:
     from vistracker_ros.prefit.run import METHODS
@@ -30,6 +32,9 @@ def add_parser(sub) -> None:
     pf.add_argument("--sequences", type=int, help="only the first N sequences")
     pf.add_argument("--frames", type=int, help="only the first N frames of each")
     pf.add_argument("--workers", type=int, default=2)
+    pf.add_argument("--max-update-seconds", type=positive_seconds,
+                    help="windowed methods: stop each update's fit at this time, as a live camera does; the "
+                         "figures then depend on the machine's speed (run with --workers 1, into a new --out)")
     pf.add_argument("--json", type=Path, help="write the figures here (default OUT/prefit_bench.json)")
 
 
@@ -64,7 +69,8 @@ def _hvop(args) -> int:
 
 def _prefit(args) -> int:
     from vistracker_ros.prefit.benchmark import format_prefit_table, run_prefit_benchmark
-    report = run_prefit_benchmark(args.data, args.out, args.methods, args.sequences, args.frames, args.workers)
+    report = run_prefit_benchmark(args.data, args.out, args.methods, args.sequences, args.frames, args.workers,
+                                  max_update_seconds=args.max_update_seconds)
     print(format_prefit_table(report))
     path = args.json or args.out / "prefit_bench.json"
     path.write_text(json.dumps(report, indent=1))

@@ -8,7 +8,19 @@ writes the results format, which `vistracker eval` scores against the sequence's
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
+
+
+def positive_seconds(text: str) -> float:
+    """argparse type of a time bound: a positive number of seconds."""
+    try:
+        value = float(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number of seconds") from exc
+    if not value > 0:
+        raise argparse.ArgumentTypeError(f"{text}: must be positive")
+    return value
 
 
 def add_parser(sub) -> None:
@@ -20,6 +32,9 @@ def add_parser(sub) -> None:
     p.add_argument("--windowed", action="store_true", help="fit over overlapping windows, as online")
     p.add_argument("--window", type=int, help="windowed: frames per window (default: the prefit node's)")
     p.add_argument("--stride", type=int, help="windowed: new frames per update (default: the prefit node's)")
+    p.add_argument("--max-update-seconds", type=positive_seconds,
+                   help="windowed: stop each update's fit at this time, as a live camera does (default: off, "
+                        "the evaluations alone bound it and the result does not depend on the machine)")
     p.add_argument("--init", choices=("lifter", "mean-pose"), default="lifter",
                    help="per-frame initialisation: the shipped keypoint lifter, or an optimisation from the "
                         "prior's mean pose")
@@ -36,7 +51,11 @@ def run(args: argparse.Namespace) -> int:
     method = "fixed-depth" if args.baseline else ("windowed" if args.windowed else "smplt")
     if args.smooth and not args.baseline:
         method += "+smooth"
-    results, info = run_prefit(BehaveSequence(args.seq), method, args.frames, args.init, args.window, args.stride)
+    if args.max_update_seconds is not None and not args.windowed:
+        print("vistracker prefit: --max-update-seconds bounds a window update: it needs --windowed", file=sys.stderr)
+        return 2
+    results, info = run_prefit(BehaveSequence(args.seq), method, args.frames, args.init, args.window, args.stride,
+                               max_update_seconds=args.max_update_seconds)
     out = save_results(results, args.out)
     extra = (f", window update median {info['update_seconds_median']:.2f} s, max {info['update_seconds_max']:.2f} s"
              if "updates" in info else "")

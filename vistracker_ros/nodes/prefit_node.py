@@ -37,7 +37,7 @@ class PrefitNode(StageNode):
         self.window = self.param("window", WINDOW, "frames per window of the fit")
         self.stride = self.param("stride", STRIDE, "new frames per window update")
         self.iterations = self.param("iterations", ITERATIONS, "loss evaluations (L-BFGS) per window update")
-        self.max_update_seconds = self.param("max_update_seconds", 0.0,
+        self.max_update_seconds = self.param("max_update_seconds", 0.45,
                                              "stop an update's fit at this time (0: its evaluations alone bound it)")
         if self.max_update_seconds < 0:
             raise ParameterError(f"node {self.get_name()}: parameter max_update_seconds = {self.max_update_seconds} is "

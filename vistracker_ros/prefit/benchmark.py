@@ -32,7 +32,7 @@ def seam_step_ratios(transl: np.ndarray, stride: int = 16) -> dict[str, float]:
             "seam_step_ratio_local": float(max(local))}
 
 
-def _work(args: tuple[str, str, str, int | None]) -> dict:
+def _work(args: tuple[str, str, str, int | None, float | None]) -> dict:
     import torch
 
     from vistracker_ros.data.behave import BehaveSequence
@@ -41,7 +41,7 @@ def _work(args: tuple[str, str, str, int | None]) -> dict:
     from vistracker_ros.results import save_results
 
     torch.set_num_threads(1)
-    seq_dir, method, out_dir, frames = args
+    seq_dir, method, out_dir, frames, max_update_seconds = args
     out = Path(out_dir)
     done = out / "metrics.json"
     if done.exists():
@@ -59,7 +59,7 @@ def _work(args: tuple[str, str, str, int | None]) -> dict:
         before = json.loads((unsmoothed / "metrics.json").read_text())
         info = {"seconds": before.get("seconds", 0.0) + time.perf_counter() - t0, "frames": before.get("frames", 0)}
     else:
-        results, info = run_prefit(seq, method, frames)
+        results, info = run_prefit(seq, method, frames, max_update_seconds=max_update_seconds)
     save_results(results, out / "results.json")
     report = evaluate(results, seq.ground_truth())
     doc = {k: report.metrics[k] for k in KEYS} | {k: v for k, v in info.items() if isinstance(v, (int, float))}
@@ -69,19 +69,22 @@ def _work(args: tuple[str, str, str, int | None]) -> dict:
 
 
 def run_prefit_benchmark(split: Path, out: Path, methods: list[str], sequences: int | None = None,
-                         frames: int | None = None, workers: int = 2, progress=print) -> dict:
-    """Run and score every method on the first ``sequences`` sequences of ``split``."""
+                         frames: int | None = None, workers: int = 2, progress=print,
+                         max_update_seconds: float | None = None) -> dict:
+    """Run and score every method on the first ``sequences`` sequences of ``split``.
+    ``max_update_seconds``: the windowed methods' time bound on an update (None: off)."""
     import multiprocessing
 
     seqs = sorted(p.parent for p in Path(split).glob("*/gt.json"))[:sequences]
     if not seqs:
         raise FileNotFoundError(f"{split}: no sequence folders with gt.json")
-    jobs = [(str(s), m, str(out / m / s.name), frames) for m in methods for s in seqs]
-    report: dict = {"split": str(split), "sequences": [s.name for s in seqs], "methods": {}}
+    jobs = [(str(s), m, str(out / m / s.name), frames, max_update_seconds) for m in methods for s in seqs]
+    report: dict = {"split": str(split), "sequences": [s.name for s in seqs], "methods": {},
+                    "max_update_seconds": max_update_seconds}
     per: dict[str, dict] = {m: {} for m in methods}
     t0 = time.perf_counter()
     with multiprocessing.get_context("spawn").Pool(workers) as pool:
-        for n, ((seq_dir, m, _, _), doc) in enumerate(zip(jobs, pool.imap(_work, jobs)), 1):
+        for n, ((seq_dir, m, *_), doc) in enumerate(zip(jobs, pool.imap(_work, jobs)), 1):
             per[m][Path(seq_dir).name] = doc
             progress(f"[{n}/{len(jobs)}] {m} {Path(seq_dir).name}: CD w=1 {doc['smpl_cd_w1']:.2f} cm, "
                      f"w=10 {doc['smpl_cd_w10']:.2f} cm, accel {doc['accel']:.2f}, {doc.get('seconds', 0):.1f} s "
@@ -117,7 +120,9 @@ def run_prefit_benchmark(split: Path, out: Path, methods: list[str], sequences: 
 
 
 def format_prefit_table(report: dict) -> str:
-    lines = [f"SMPL-T benchmark on {len(report['sequences'])} sequences of {report['split']}",
+    bound = report.get("max_update_seconds")
+    lines = [f"SMPL-T benchmark on {len(report['sequences'])} sequences of {report['split']}"
+             + (f", window updates bounded at {bound} s" if bound else ""),
              f"{'method':18s} {'CD w=1':>8s} {'CD w=10':>8s} {'accel':>7s} {'s/300 fr':>9s} {'seam':>6s} "
              f"{'local':>6s} {'update med':>10s} {'update max':>10s}",
              "(seam, local: the median over sequences of seam_step_ratio and seam_step_ratio_local)"]

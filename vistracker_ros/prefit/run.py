@@ -13,10 +13,12 @@ METHODS = ("smplt", "smplt+smooth", "windowed", "windowed+smooth", "fixed-depth"
 
 
 def run_prefit(seq, method: str = "smplt", frames: int | None = None, init: str = "lifter",
-               window: int | None = None, stride: int | None = None, model=None) -> tuple[Results, dict]:
+               window: int | None = None, stride: int | None = None, model=None,
+               max_update_seconds: float | None = None) -> tuple[Results, dict]:
     """``seq``: a BehaveSequence. Returns its results (bodies only) and timings. A frame with
     no person in view (``fit.person_in_view``) keeps the fit's body but is marked not valid.
-    ``window``, ``stride``: the windowed fit's, by default windowed.WINDOW and STRIDE."""
+    ``window``, ``stride``: the windowed fit's, by default windowed.WINDOW and STRIDE;
+    ``max_update_seconds``: its time bound on an update, as a live camera runs it (None: off)."""
     from vistracker_ros.body import create_body_model
     from vistracker_ros.prefit.fit import PrefitConfig, fit_fixed_depth, fit_sequence, person_in_view
     from vistracker_ros.prefit.lifter import load_lifter
@@ -38,7 +40,8 @@ def run_prefit(seq, method: str = "smplt", frames: int | None = None, init: str 
         params = fit_fixed_depth(model, keypoints, seq.intrinsics, prior, cfg, lifter)
     elif base == "windowed":
         params, info = fit_windowed(model, keypoints, seq.intrinsics, prior, cfg, lifter,
-                                    WINDOW if window is None else window, STRIDE if stride is None else stride)
+                                    WINDOW if window is None else window, STRIDE if stride is None else stride,
+                                    max_update_seconds=max_update_seconds)
     else:
         params, info = fit_sequence(model, keypoints, seq.intrinsics, prior, cfg, lifter=lifter)
     if smooth:
