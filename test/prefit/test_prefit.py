@@ -269,6 +269,35 @@ def test_the_floor_term_puts_the_feet_on_the_floor_the_true_feet_stand_on(walkin
     assert np.degrees(np.arccos(np.dot(plane["normal"], normal))) < 3.0 and abs(plane["offset"] - level) < 0.06
 
 
+def test_a_seated_body_may_have_its_feet_above_the_floor(anny_prefit):
+    from vistracker_ros.body import MAIN_JOINTS
+    from vistracker_ros.prefit.fit import _floor_term
+    from vistracker_ros.prefit.ground import foot_indices, seated
+
+    # Standing, the data engine's full crouch (thighs forward 1.3 rad, pelvis pitched forward
+    # 0.6) and its seated pose (thighs level): (hip, knee, pelvis pitch) in radians.
+    params = anny_prefit.rest_params(3)
+    for i, (hip, knee, pitch) in enumerate(((0.0, 0.0, 0.0), (-1.3, 1.3, 0.6), (-1.55, 1.6, 0.0))):
+        for side in ("left", "right"):
+            params.body_pose[i, MAIN_JOINTS.index(f"{side}_hip"), 0] = hip
+            params.body_pose[i, MAIN_JOINTS.index(f"{side}_knee"), 0] = knee
+        params.global_orient[i, 0] = pitch
+    with torch.no_grad():
+        kp = anny_prefit.keypoints(anny_prefit(params), "body25")
+    up = np.array([0.0, 1.0, 0.0])  # the canonical frame is y up
+    assert seated(kp.numpy(), up, "body25").tolist() == [False, False, True]
+    lowest = (kp[:, foot_indices("body25")] @ torch.as_tensor(up, dtype=kp.dtype)).min(1).values.numpy()
+
+    def cost(i: int, above: float) -> float:  # the lowest foot this far above the floor (m)
+        return float(_floor_term(kp[i:i + 1], (up, float(lowest[i]) - above), 0.3, "body25"))
+
+    # 10 cm off the floor costs Geman–McClure's σ²r²/(σ² + r²) = 0.009 m²: above it a standing
+    # or crouching body, not a seated one; below it all three.
+    geman_mcclure = 0.3 ** 2 * 0.1 ** 2 / (0.3 ** 2 + 0.1 ** 2)
+    assert np.allclose([cost(0, 0.1), cost(1, 0.1), cost(2, 0.1)], [geman_mcclure, geman_mcclure, 0.0], rtol=1e-4)
+    assert np.allclose([cost(i, -0.1) for i in range(3)], geman_mcclure, rtol=1e-4)
+
+
 def test_warm_frames_move_in_smaller_steps(walking, anny_prefit):
     from vistracker_ros.prefit import fit_sequence
     from vistracker_ros.prefit.lifter import load_lifter

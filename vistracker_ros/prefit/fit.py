@@ -27,7 +27,7 @@ import torch
 from vistracker_ros.body import BodyModel, BodyParams, ShapedBody, ShapedOutput
 from vistracker_ros.body.layouts import layout_names
 from vistracker_ros.geometry import CameraIntrinsics, project
-from vistracker_ros.prefit.ground import fit_ground_plane, foot_indices
+from vistracker_ros.prefit.ground import fit_ground_plane, foot_indices, seated
 from vistracker_ros.prefit.prior import PosePrior
 
 if TYPE_CHECKING:
@@ -483,8 +483,8 @@ def fit_sequence(model: BodyModel, keypoints: np.ndarray, intrinsics: CameraIntr
             body, out = pose(p)
             terms = eq1(p, body, out)
             if plane is not None and cfg.w_ground > 0:
-                terms = terms + cfg.w_ground * _floor_term(model.keypoints(out, cfg.layout)[:, feet], plane,
-                                                           cfg.ground_sigma)
+                terms = terms + cfg.w_ground * _floor_term(model.keypoints(out, cfg.layout), plane,
+                                                           cfg.ground_sigma, cfg.layout)
             return terms
         return loss
 
@@ -519,13 +519,16 @@ def feet_seen(keypoints: np.ndarray, cfg: PrefitConfig = PrefitConfig()) -> np.n
     return person_in_view(np.asarray(keypoints)[:, foot_indices(cfg.layout)], cfg)
 
 
-def _floor_term(feet: torch.Tensor, plane: tuple[np.ndarray, float], sigma: float) -> torch.Tensor:
-    """The floor term (ground.py): (T, F, 3) feet keypoints (metres) → Σ over frames of the
-    lowest foot's squared height over the plane, robust (Geman–McClure at ``sigma`` metres:
-    a jump or a lifted foot costs at most σ²)."""
+def _floor_term(keypoints: torch.Tensor, plane: tuple[np.ndarray, float], sigma: float, layout: str) -> torch.Tensor:
+    """The floor term (ground.py): (T, K, 3) keypoints of ``layout`` (metres) → Σ over frames
+    of the lowest foot's squared height over the plane, robust (Geman–McClure at ``sigma``
+    metres: a jump or a lifted foot costs at most σ²). Where the body sits (``ground.seated``)
+    its feet may hang above the floor, and only a foot below it counts."""
     normal, offset = plane
-    height = (feet @ torch.as_tensor(normal, dtype=feet.dtype) - offset).min(1).values
-    return _robust(height[:, None], sigma).sum()
+    height = (keypoints[:, foot_indices(layout)] @ torch.as_tensor(normal, dtype=keypoints.dtype) - offset).min(1).values
+    cost = _robust(height[:, None], sigma)
+    hanging = torch.as_tensor(seated(keypoints.detach().numpy(), normal, layout)) & (height > 0)
+    return torch.where(hanging, torch.zeros_like(cost), cost).sum()
 
 
 def fit_fixed_depth(model: BodyModel, keypoints: np.ndarray, intrinsics: CameraIntrinsics, prior: PosePrior,

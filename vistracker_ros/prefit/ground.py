@@ -1,10 +1,11 @@
 """The floor as a constraint on SMPL-T's depth (beyond the paper).
 
-A static camera sees one floor plane, and in every frame at least one foot stands on it
-(walking, carrying, pushing, sitting). Each frame's depth from its keypoints alone is
-noisy, so its feet scatter above and below that plane along their viewing rays; a plane
-fitted robustly to the lowest foot point of all frames, and a term that keeps each
-frame's lowest foot on it, make the depths agree with each other.
+A static camera sees one floor plane, and in nearly every frame at least one foot stands
+on it (walking, carrying, pushing; a seated body's feet may hang, see ``seated``). Each
+frame's depth from its keypoints alone is noisy, so its feet scatter above and below that
+plane along their viewing rays; a plane fitted robustly to the lowest foot point of all
+frames, and a term that keeps each frame's lowest foot on it, make the depths agree with
+each other.
 """
 from __future__ import annotations
 
@@ -13,7 +14,7 @@ import trimesh
 
 from vistracker_ros.body.layouts import layout_names
 
-__all__ = ["FOOT_KEYPOINTS", "fit_ground_plane", "foot_indices", "lowest_feet"]
+__all__ = ["FOOT_KEYPOINTS", "SEATED_THIGH_DEGREES", "fit_ground_plane", "foot_indices", "lowest_feet", "seated"]
 
 FOOT_KEYPOINTS = ("left_big_toe", "left_small_toe", "left_heel", "right_big_toe", "right_small_toe", "right_heel")
 
@@ -21,6 +22,26 @@ FOOT_KEYPOINTS = ("left_big_toe", "left_small_toe", "left_heel", "right_big_toe"
 def foot_indices(layout: str) -> list[int]:
     names = layout_names(layout)
     return [names.index(n) for n in FOOT_KEYPOINTS if n in names]
+
+
+# A thigh raised this far from straight down is near level: the body sits. The data engine's
+# crouches (lifting, pushing) raise the lower thigh by at most 40°, its seated bodies by 83–88°.
+SEATED_THIGH_DEGREES = 60.0
+
+
+def seated(keypoints: np.ndarray, up: np.ndarray, layout: str) -> np.ndarray:
+    """(T, K, 3) keypoints of ``layout`` (metres) → (T,) True where both thighs are near level.
+
+    A seated body's weight is on the seat, and on a high one its feet hang above the floor,
+    where the floor term would pull them down and the frame too far (the data engine's
+    high seats hold the feet 14 cm up)."""
+    names = layout_names(layout)
+    raised = []
+    for side in ("left", "right"):
+        thigh = keypoints[:, names.index(f"{side}_knee")] - keypoints[:, names.index(f"{side}_hip")]
+        down = -(thigh @ np.asarray(up, float)) / np.maximum(np.linalg.norm(thigh, axis=-1), 1e-9)
+        raised.append(np.degrees(np.arccos(np.clip(down, -1.0, 1.0))))
+    return np.minimum(*raised) > SEATED_THIGH_DEGREES
 
 
 def lowest_feet(feet: np.ndarray, up: np.ndarray) -> np.ndarray:
