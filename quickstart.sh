@@ -1,7 +1,10 @@
 #!/usr/bin/env bash
 # vistracker_ros quick start for a fresh Debian 12 / Python 3.11 machine.
-#   ./quickstart.sh demo   set up (apt packages, .venv, the package, body-model cache), run `vistracker demo`
-#   ./quickstart.sh test   the same set-up if needed, then the test suite
+#   ./quickstart.sh demo        set up (apt packages, .venv from requirements.lock, the package, body-model cache), run `vistracker demo`
+#   ./quickstart.sh test        the same set-up if needed, then the test suite (extra arguments go to pytest)
+#   ./quickstart.sh test-fast   the same, without the tests marked slow (under a minute)
+#   ./quickstart.sh setup       the set-up alone
+#   ./quickstart.sh lock        re-resolve setup.py's requirements into requirements.lock; kept only if the suite passes
 # Idempotent: a second run only checks what is already there.
 set -euo pipefail
 cd "$(dirname "$0")"
@@ -20,23 +23,66 @@ if [ "${#missing[@]}" -gt 0 ]; then
 fi
 
 PY="${PYTHON:-python3}"
-[ -x .venv/bin/python ] || "$PY" -m venv .venv
-# Reinstall only when the package's dependencies change.
-stamp=".venv/.vistracker-installed"
-want="$(sha256sum setup.py | cut -d' ' -f1)"
-if [ "$(cat "$stamp" 2>/dev/null)" != "$want" ]; then
-  .venv/bin/python -m pip install -q --upgrade pip
-  # torch is pinned to the CPU build (2.13.0); install it first so nothing pulls a CUDA build.
-  .venv/bin/python -m pip install -q torch==2.13.0
-  .venv/bin/python -m pip install -q -e '.[test,smpl]'
-  echo "$want" > "$stamp"
-fi
+
+# .venv holds exactly the versions in requirements.lock, and the package itself (editable).
+install_locked() {
+  [ -x .venv/bin/python ] || "$PY" -m venv .venv
+  local stamp=".venv/.vistracker-installed" want
+  want="$(cat setup.py requirements.lock | sha256sum | cut -d' ' -f1)"
+  if [ "$(cat "$stamp" 2>/dev/null)" != "$want" ]; then
+    .venv/bin/python -m pip install -q --upgrade pip
+    # torch is pinned to the CPU build (2.13.0); install it first so nothing pulls a CUDA build.
+    .venv/bin/python -m pip install -q torch==2.13.0
+    .venv/bin/python -m pip install -q -r requirements.lock
+    .venv/bin/python -m pip install -q --no-deps -e .
+    echo "$want" > "$stamp"
+  fi
+}
+
+# Resolves setup.py's loose requirements as of today in a scratch environment and writes them as the lock.
+resolve_lock() {
+  local scratch=".venv-lock"
+  rm -rf "$scratch"
+  "$PY" -m venv "$scratch"
+  "$scratch/bin/python" -m pip install -q --upgrade pip
+  "$scratch/bin/python" -m pip install -q torch==2.13.0
+  "$scratch/bin/python" -m pip install -q '.[test,smpl]'
+  {
+    echo "# Exact versions of every Python dependency, direct and transitive, installed by ./quickstart.sh."
+    echo "# Refresh: ./quickstart.sh lock (resolves setup.py's loose requirements anew, then runs the suite on them)."
+    echo "# Resolved $(date +%F) on $(. /etc/os-release && echo "$PRETTY_NAME") / Python $("$scratch/bin/python" -c 'import platform; print(platform.python_version())') ($(uname -m)); torch is the CPU build 2.13.0."
+    # The CPU build's local label (+cpu) is dropped: `torch==2.13.0` is what takes it from the local disk.
+    "$scratch/bin/python" -m pip freeze --exclude-editable | grep -v -i '^vistracker[-_]ros' | sed -E 's/^torch==([0-9.]+)\+cpu$/torch==\1/'
+  } > requirements.lock.new
+  rm -rf "$scratch"
+}
+
+case "$job" in
+  lock)
+    resolve_lock
+    cp requirements.lock requirements.lock.old
+    mv requirements.lock.new requirements.lock
+    install_locked
+    .venv/bin/vistracker prepare >/dev/null
+    if .venv/bin/python -m pytest -q test "$@"; then
+      rm requirements.lock.old
+      echo "requirements.lock refreshed; the suite passes on it (git diff requirements.lock)"
+    else
+      mv requirements.lock.old requirements.lock
+      echo "the suite fails on the newly resolved versions: requirements.lock is left as it was" >&2
+      exit 1
+    fi
+    exit 0 ;;
+esac
+
+install_locked
 # The first Anny build takes 50-100 s and is cached (ANNY_CACHE_DIR, default ~/.cache/anny).
 .venv/bin/vistracker prepare >/dev/null
 
 case "$job" in
   demo) exec .venv/bin/vistracker demo "$@" ;;
   test) exec .venv/bin/python -m pytest -q test "$@" ;;
+  test-fast) exec .venv/bin/python -m pytest -q -m "not slow" test "$@" ;;
   setup) ;;
-  *) echo "usage: $0 demo|test|setup" >&2; exit 2 ;;
+  *) echo "usage: $0 demo|test|test-fast|setup|lock" >&2; exit 2 ;;
 esac

@@ -9,12 +9,9 @@ setup(
     name=package_name,
     version="0.1.0",
     packages=find_packages(exclude=["test", "test.*"]),
-    # Learned weights that ship with the package (each with the command that reproduces it).
-    package_data={
-        "vistracker_ros.prefit": ["data/*.npz"],
-        "vistracker_ros.smoothnet": ["data/*.pt"],
-        "vistracker_ros.hvop": ["data/*.pt"],
-    },
+    # Learned weights that ship with the package (each with the command that reproduces it):
+    # every file in a stage's data/ folder (test_packaging checks that a wheel holds them all).
+    package_data={f"{package_name}.{stage}": ["data/*"] for stage in ("prefit", "smoothnet", "hvop")},
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml"]),

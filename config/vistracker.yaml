@@ -1,8 +1,10 @@
 # vistracker_ros configuration: one place for every stage's settings.
 # ROS nodes read their section as `node_name: ros__parameters:`; the CLI reads the same file.
+# Every node also takes reliable_input (false: sensor-data QoS), input_depth (10),
+# output_depth (100) and diagnostics_period (1.0 s); `vistracker run` sets the first two for a replay.
 body:
-  model: anny            # anny | smpl
-  model_path: ""         # SMPL only: your SMPL_NEUTRAL.pkl (cannot ship with the package)
+  model: anny            # anny | smpl; every node that poses a body gets it as body_model
+  model_path: ""         # SMPL only: your SMPL_NEUTRAL.pkl (cannot ship with the package); body_model_path
 evaluation:
   window_seconds: 10.0   # the paper's w=10 sliding-window Procrustes
   samples: 10000         # area samples per mesh for the Chamfer distance
@@ -10,9 +12,14 @@ evaluation:
 ingest:
   ros__parameters:
     image: camera/image_raw      # masks, keypoints and camera_info default to its siblings
+    camera_info: ""              # each of these four: empty for the image's sibling topic
+    person_mask: ""
+    object_mask: ""
+    keypoints: ""
     slop: 0.01                   # seconds
     sync_queue: 10
     intrinsics: [0.0]            # fx fy cx cy without camera_info ([0]: Kinect k1 scaled)
+    camera_info_wait: 1.0        # seconds a frame waits for its camera_info
     min_person_pixels: 16
     reliable_input: false        # false: the sensor-data QoS profile
 prefit:
@@ -25,6 +32,7 @@ prefit:
     flush_after: 1.0
     max_queue: 256
     drop_policy: drop_oldest     # or drop_newest
+    threads: 0                   # torch threads (0: torch's default)
 markers:
   ros__parameters:
     object: ""                   # category or mesh file; `run` sets it from a sequence
@@ -35,3 +43,8 @@ hvop:
     every: 10
     window: 180
     occluded_below: 0.5
+    weights: ""                  # empty: the packaged weights
+    smooth_input: true           # SmoothNet over the input rotations first (the paper's choice)
+    slop: 0.0                    # seconds by which the three inputs' stamps may differ
+    sync_queue: 30
+    flush_after: 1.0

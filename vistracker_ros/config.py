@@ -12,12 +12,14 @@ from typing import Any
 
 import yaml
 
-__all__ = ["ConfigError", "config_dir", "load_config"]
+from vistracker_ros.errors import VistrackerError
+
+__all__ = ["ConfigError", "body_model_config", "config_dir", "load_config"]
 
 PACKAGE = "vistracker_ros"
 
 
-class ConfigError(ValueError):
+class ConfigError(VistrackerError, ValueError):
     """A configuration file that is missing or malformed."""
 
 
@@ -50,3 +52,18 @@ def load_config(path: str | Path | None = None) -> dict[str, Any]:
     if not isinstance(doc, dict):
         raise ConfigError(f"config {file} is not a mapping")
     return doc
+
+
+def body_model_config(config: dict[str, Any] | None = None) -> tuple[str, str | None]:
+    """(name, model file or None) of the configuration's ``body`` section: ``model`` (anny or
+    smpl) and ``model_path`` (SMPL's file, which cannot ship with the package)."""
+    config = load_config() if config is None else config
+    body = config.get("body") or {}
+    if not isinstance(body, dict):
+        raise ConfigError(f"config: body must be a mapping with model and model_path, not {body!r}")
+    name, path = str(body.get("model") or "anny"), body.get("model_path") or None
+    if name not in ("anny", "smpl"):
+        raise ConfigError(f"config: body.model = {name!r}: use anny or smpl")
+    if name == "smpl" and not path:
+        raise ConfigError("config: body.model is smpl but body.model_path is empty: give your SMPL model file")
+    return name, None if path is None else str(path)

@@ -30,6 +30,8 @@ from typing import Any
 
 import numpy as np
 
+from vistracker_ros.errors import VistrackerError
+
 __all__ = [
     "FORMAT",
     "RESULTS_FILENAMES",
@@ -46,7 +48,7 @@ VERSION = 1
 RESULTS_FILENAMES = ("results.json", "gt.json")
 
 
-class ResultsError(ValueError):
+class ResultsError(VistrackerError, ValueError):
     """A results file that cannot be read or does not follow the format."""
 
 

@@ -15,6 +15,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from vistracker_ros.errors import TrainingError
+
 __all__ = ["TrainState", "data_fingerprint", "save_checkpoint", "load_checkpoint", "Progress"]
 
 
@@ -56,9 +58,9 @@ def load_checkpoint(path: Path, model: torch.nn.Module, optimizer: torch.optim.O
         return False
     ckpt = torch.load(path, map_location="cpu", weights_only=False)
     if ckpt["config"].get("data") != config.get("data"):
-        raise ValueError(f"checkpoint {path} was written for other training data; delete it to start afresh")
+        raise TrainingError(f"checkpoint {path} was written for other training data; delete it to start afresh")
     if ckpt["config"] != config:
-        raise ValueError(f"checkpoint {path} was written with another configuration; delete it to start afresh")
+        raise TrainingError(f"checkpoint {path} was written with another configuration; delete it to start afresh")
     model.load_state_dict(ckpt["model"])
     optimizer.load_state_dict(ckpt["optimizer"])
     state.step, state.best = ckpt["step"], ckpt["best"]
@@ -98,9 +100,3 @@ def load_network(cls, path: str | Path, train_command: str):
     net = cls(**ckpt["config"])
     net.load_state_dict(ckpt["state_dict"])
     return net.eval()
-
-
-def second_difference(x: torch.Tensor, dim: int = -1) -> torch.Tensor:
-    """x[i] − 2·x[i+1] + x[i+2] along ``dim``: the acceleration the paper's smoothness terms use."""
-    n = x.shape[dim]
-    return x.narrow(dim, 0, n - 2) - 2 * x.narrow(dim, 1, n - 2) + x.narrow(dim, 2, n - 2)

@@ -54,6 +54,7 @@ def test_config_is_found_next_to_the_package():
     assert load_config()["evaluation"]["window_seconds"] == 10.0
 
 
+@pytest.mark.slow
 def test_demo_writes_results_metrics_and_overlay(tmp_path):
     import cv2
 
@@ -70,6 +71,7 @@ def test_demo_writes_results_metrics_and_overlay(tmp_path):
     assert (overlay[:, :640].std(axis=1) > 5).any()
 
 
+@pytest.mark.slow
 def test_bench_prefit_scores_each_method_and_resumes(generated, tmp_path, capsys):
     import shutil
 

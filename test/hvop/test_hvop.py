@@ -9,7 +9,7 @@ from scipy.spatial.transform import Rotation
 
 from vistracker_ros.hvop import HVOPInfill, HVOPNet, ObjectTrack, SlerpInfill, load_hvop
 from vistracker_ros.hvop.corruption import corrupt_rotations
-from vistracker_ros.hvop.online import SlidingInfill
+from vistracker_ros.hvop.online import HvopInput, SlidingInfill
 from vistracker_ros.hvop.sequences import PoseSequence, body_features
 from vistracker_ros.objects import rotation_angle_deg
 from vistracker_ros.smoothnet import load_smoothnet
@@ -96,6 +96,7 @@ def test_autoregressive_clips_condition_on_committed_frames():
     assert rotation_angle_deg(rot[vis >= 0.5], out[vis >= 0.5]).max() < 1e-3
 
 
+@pytest.mark.slow
 def test_sliding_window_emits_every_frame_once_in_order(turning, hvop):
     body_rot, body_transl, obj = turning
     vis = np.ones(len(obj))
@@ -103,11 +104,12 @@ def test_sliding_window_emits_every_frame_once_in_order(turning, hvop):
     window = SlidingInfill(HVOPInfill(hvop), lag=20, every=5)
     out = []
     for i in range(len(obj)):
-        ready = window.push(1000 + i, body_rot[i], body_transl[i], obj[i], np.zeros(3), vis[i])
+        ready = window.push(1000 + i, HvopInput(body_rot[i], body_transl[i], obj[i], np.zeros(3), vis[i]))
         assert window.pending <= 20 + 5
         out += ready
     out += window.flush()
-    assert [f.stamp_ns for f in out] == [1000 + i for i in range(len(obj))]
+    assert [stamp for stamp, _ in out] == [f.stamp_ns for _, f in out] == [1000 + i for i in range(len(obj))]
+    out = [f for _, f in out]
     rot = np.stack([f.rotation for f in out])
     hidden = vis < 0.5
     err_online = rotation_angle_deg(obj, rot)[hidden].mean()

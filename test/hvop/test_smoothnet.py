@@ -48,12 +48,13 @@ def test_shipped_object_smoothnet_removes_jitter():
     np.testing.assert_allclose(np.linalg.det(smoothed), 1.0, atol=1e-5)
 
 
+@pytest.mark.slow
 def test_shipped_body_smoothnet_lowers_the_acceleration_error(anny_fitting):
     """Ground-truth bodies with jitter in pose and depth: smoothed, their vertex acceleration
     error falls by more than half."""
     from vistracker_ros.body import BodyParams
     from vistracker_ros.smoothnet import SMOOTHNET_BODY_PATH, smooth_body
-    from vistracker_ros.training import second_difference
+    from vistracker_ros.geometry.rotations import second_difference
 
     from vistracker_ros.data.engine import Engine
     from vistracker_ros.data.scene import sample_scene, split_pool

@@ -10,9 +10,12 @@ import pytest
 from sensor_msgs.msg import JointState
 
 from vistracker_ros.data.behave import BehaveSequence
-from vistracker_ros.nodes.stage import RELIABLE
 from vistracker_ros.nodes.graph import run_graph
+from vistracker_ros.nodes.stage import RELIABLE
 from vistracker_ros.results import load_results
+
+# Every test here shares the replays of one module fixture (about a minute).
+pytestmark = pytest.mark.slow
 
 SMALL = {"prefit": {"window": 8, "stride": 4, "iterations": 5, "flush_after": 0.5}}
 
@@ -36,9 +39,6 @@ class _Listener:
         self.done = threading.Event()
         self.thread = threading.Thread(target=self._spin, daemon=True)
         self.thread.start()
-
-    def heard_publisher(self) -> bool:
-        return self.node.count_publishers(self.node.resolve_topic_name("body/joint_states")) > 0
 
     def _spin(self) -> None:
         while not self.done.is_set():
@@ -67,11 +67,10 @@ def replays(generated, tmp_path_factory):
                                     ("bag", f"bag:{bag}", False)):
         listener = _Listener(f"/{name}")
         try:
-            # The stages' processes must discover the listener before the first body goes out.
+            # The replay waits for the listener (a subscriber outside the graph) before the first frame.
             summary = run_graph(source, out=tmp / f"{name}.json", processes=processes, namespace=f"/{name}",
                                 record=tmp / f"{name}.mcap" if name == "folder" else None,
-                                parameters=SMALL, drain_timeout=10.0, log=lambda *_: None,
-                                wait_for=listener.heard_publisher)
+                                parameters=SMALL, drain_timeout=10.0, log=lambda *_: None, subscribers=1)
         finally:
             listener.close()
         out[name], heard[name] = (load_results(tmp / f"{name}.json"), summary), listener.got

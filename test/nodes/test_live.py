@@ -2,6 +2,8 @@
 SIGINT stops the graph cleanly with the frames still in the window flushed into --out."""
 from __future__ import annotations
 
+import pytest
+
 import os
 import signal
 import subprocess
@@ -17,6 +19,7 @@ from vistracker_ros.nodes.sources import SourceNode, sequence_frames
 from vistracker_ros.results import load_results
 
 
+@pytest.mark.slow
 def test_live_topic_run_flushes_on_sigint(generated, tmp_path, ros_context, spin_until):
     folder, _ = generated
     seq = BehaveSequence(folder)

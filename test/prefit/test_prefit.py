@@ -32,6 +32,7 @@ def test_prior_learns_the_training_poses(tmp_path):
     np.testing.assert_allclose(again.mean, poses.reshape(500, -1).mean(0), atol=1e-5)
 
 
+@pytest.mark.slow
 def test_initialisation_fits_the_keypoints(generated, anny_prefit):
     folder, _ = generated
     seq = BehaveSequence(folder)
@@ -51,6 +52,7 @@ def test_initialisation_fits_the_keypoints(generated, anny_prefit):
     assert after < 0.6 * _reprojection_px(anny_prefit, start, kp, seq.intrinsics) and after < 6.0
 
 
+@pytest.mark.slow
 def test_prefit_command_writes_results_eval_reads(generated, tmp_path, capsys):
     from vistracker_ros.cli.main import main
     from vistracker_ros.results import load_results
@@ -121,10 +123,11 @@ def test_lifter_initialisation_beats_the_mean_pose(walking, anny_prefit):
     assert np.median(np.abs(ratio - 1)) < 0.2
 
 
+@pytest.mark.slow
 def test_sequence_fit_keeps_translation_consistent(walking, anny_prefit):
     from vistracker_ros.body import BodyParams
     from vistracker_ros.prefit import fit_fixed_depth, fit_sequence
-    from vistracker_ros.prefit.fit import _smooth_track
+    from vistracker_ros.fitting import smooth_track
     from vistracker_ros.prefit.lifter import load_lifter
 
     seq, gt = walking
@@ -132,7 +135,7 @@ def test_sequence_fit_keeps_translation_consistent(walking, anny_prefit):
     prior, lifter = PosePrior.load(), load_lifter()
     cfg = PrefitConfig(init_iterations=20, sequence_iterations=60)
     start = initialise(anny_prefit, kp, seq.intrinsics, prior, cfg, lifter=lifter)
-    start = BodyParams(start.global_orient, start.body_pose, _smooth_track(start.transl, cfg.smooth_init_frames),
+    start = BodyParams(start.global_orient, start.body_pose, smooth_track(start.transl, cfg.smooth_init_frames),
                        start.shape)
     smplt, _ = fit_sequence(anny_prefit, kp, seq.intrinsics, prior, cfg, init=start)
     fixed = fit_fixed_depth(anny_prefit, kp, seq.intrinsics, prior, cfg, lifter=lifter)
@@ -144,6 +147,7 @@ def test_sequence_fit_keeps_translation_consistent(walking, anny_prefit):
                                                                                           seq.intrinsics)
 
 
+@pytest.mark.slow
 def test_windowed_fit_matches_the_batch_fit(walking, anny_prefit):
     from vistracker_ros.prefit import fit_sequence, fit_windowed
     from vistracker_ros.prefit.lifter import load_lifter
@@ -173,10 +177,10 @@ def test_windowed_fit_matches_the_batch_fit(walking, anny_prefit):
 
 def test_multiscale_offsets_reach_a_lower_loss_in_the_same_evaluations(walking, anny_prefit):
     from vistracker_ros.prefit import fit_sequence
-    from vistracker_ros.prefit.fit import _hat_basis
+    from vistracker_ros.fitting import hat_basis
     from vistracker_ros.prefit.lifter import load_lifter
 
-    basis = _hat_basis(40)
+    basis = hat_basis(40)
     assert torch.equal(basis[:, :40], torch.eye(40))  # every frame still moves on its own
     assert torch.allclose(basis.sum(1), torch.full((40,), 7.0))  # spacings 1 … 64: each a partition of unity
     assert torch.equal(basis[:, -2:].sum(1), torch.ones(40)) and basis[0, -2] == 1  # the widest pair spans all
@@ -189,6 +193,7 @@ def test_multiscale_offsets_reach_a_lower_loss_in_the_same_evaluations(walking, 
     assert losses[1] < losses[0], losses
 
 
+@pytest.mark.slow
 def test_a_spent_time_bound_stops_each_update_after_one_evaluation(walking, anny_prefit):
     from vistracker_ros.prefit import fit_windowed
     from vistracker_ros.prefit.lifter import load_lifter
@@ -242,6 +247,7 @@ def test_feet_along_one_line_place_no_floor():
     assert np.degrees(np.arccos(-n[1])) < 2.0 and abs(c + 1.0) < 0.03
 
 
+@pytest.mark.slow
 def test_the_floor_term_puts_the_feet_on_the_floor_the_true_feet_stand_on(walking, anny_prefit):
     from vistracker_ros.prefit import fit_sequence
     from vistracker_ros.prefit.ground import fit_ground_plane, foot_indices
@@ -313,6 +319,7 @@ def test_warm_frames_move_in_smaller_steps(walking, anny_prefit):
     assert np.allclose(step[8:], cfg.lr, rtol=1e-3)
 
 
+@pytest.mark.slow
 def test_frames_without_a_person_in_view_are_not_tracked(walking, tmp_path, with_keypoint_confidence):
     from vistracker_ros.evaluation import evaluate
     from vistracker_ros.prefit.run import run_prefit, smooth_results

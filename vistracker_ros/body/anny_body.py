@@ -23,7 +23,7 @@ import trimesh
 from vistracker_ros.body.layouts import BANK, MAIN_JOINTS
 from vistracker_ros.body.model import BodyModel, BodyModelError, BodyOutput, BodyParams, ShapedBody, ShapedOutput
 from vistracker_ros.body.parts import PART_NAMES, anny_bone_part
-from vistracker_ros.training import second_difference
+from vistracker_ros.geometry.rotations import second_difference
 
 __all__ = ["AnnyBody", "AnnyShapedBody", "RIGS", "TOPOLOGIES"]
 

@@ -18,12 +18,13 @@ import roma
 import torch
 
 from vistracker_ros.body.layouts import MAIN_JOINTS, layout_matrix, side_swap
-from vistracker_ros.training import second_difference
+from vistracker_ros.errors import VistrackerError
+from vistracker_ros.geometry.rotations import second_difference
 
 __all__ = ["BodyModel", "BodyModelError", "BodyOutput", "BodyParams", "ShapedBody", "ShapedOutput"]
 
 
-class BodyModelError(ValueError):
+class BodyModelError(VistrackerError, ValueError):
     """A body model that cannot be built, or parameters it cannot take."""
 
 

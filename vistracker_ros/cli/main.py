@@ -23,21 +23,12 @@ COMMANDS = {
     "node": node_cmd,
 }
 
-# Errors a user can cause with their input; anything else is a bug and keeps its traceback.
+# Errors a user can cause with their input (VistrackerError, a missing file); anything else is a
+# bug and keeps its traceback.
 def _user_errors() -> tuple[type[Exception], ...]:
-    from vistracker_ros.body import BodyModelError
-    from vistracker_ros.config import ConfigError
-    from vistracker_ros.data.behave import SequenceError
-    from vistracker_ros.data.render import RenderError
-    from vistracker_ros.evaluation import EvaluationError
-    from vistracker_ros.nodes.bags import BagError
-    from vistracker_ros.nodes.graph import GraphError
-    from vistracker_ros.nodes.stage import ParameterError
-    from vistracker_ros.objects import ObjectTemplateError
-    from vistracker_ros.results import ResultsError
+    from vistracker_ros.errors import VistrackerError
 
-    return (BodyModelError, ConfigError, EvaluationError, ObjectTemplateError, ResultsError, SequenceError,
-            RenderError, FileNotFoundError, BagError, GraphError, ParameterError)
+    return (VistrackerError, FileNotFoundError)
 
 
 def build_parser() -> argparse.ArgumentParser:

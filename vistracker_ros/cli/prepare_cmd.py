@@ -12,12 +12,18 @@ def add_parser(sub) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from vistracker_ros.body import create_body_model
+    from vistracker_ros.config import body_model_config
     from vistracker_ros.objects import CATEGORIES, build_category
 
-    for resolution in ("full", "fitting", "fitting_body"):
+    # Anny always: the data engine's bodies are Anny's; the configured model too, if another.
+    name, path = body_model_config()
+    todo = [("anny", r, None) for r in ("full", "fitting", "fitting_body")] + ([(name, "full", path)]
+                                                                             if name != "anny" else [])
+    for body_model, resolution, model_path in todo:
         t = time.perf_counter()
-        model = create_body_model("anny", resolution)
-        print(f"anny {resolution}: {model.faces.shape[0]} faces, ready in {time.perf_counter() - t:.1f} s", flush=True)
+        model = create_body_model(body_model, resolution, model_path)
+        print(f"{body_model} {resolution}: {model.faces.shape[0]} faces, ready in {time.perf_counter() - t:.1f} s",
+              flush=True)
     t = time.perf_counter()
     for name in CATEGORIES:
         build_category(name)

@@ -37,6 +37,11 @@ def add_parser(sub) -> None:
     p.add_argument("--set", type=_override, action="append", default=[], metavar="NODE.PARAM=VALUE",
                    help="override a node parameter of config/vistracker.yaml (repeatable)")
     p.add_argument("--summary", type=Path, help="also write the run's throughput and latency as JSON")
+    p.add_argument("--wait-subscribers", type=int, default=0, metavar="N",
+                   help="a replay first waits (up to 30 s) for N nodes outside the graph to subscribe to its outputs, "
+                        "so that they see every frame")
+    p.add_argument("--start-delay", type=float, default=0.0, metavar="S",
+                   help="a replay waits S seconds before its first frame (for subscribers it cannot count)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -46,7 +51,8 @@ def run(args: argparse.Namespace) -> int:
     for node, name, value in args.set:
         overrides.setdefault(node, {})[name] = value
     summary = run_graph(args.source, out=args.out, record=args.record, processes=args.processes, rate=args.rate,
-                        namespace=args.namespace, frames=args.frames, parameters=overrides)
+                        namespace=args.namespace, frames=args.frames, parameters=overrides,
+                        subscribers=args.wait_subscribers, start_delay=args.start_delay)
     print(summary.text())
     if args.summary:
         args.summary.write_text(json.dumps(summary.to_dict(), indent=1))

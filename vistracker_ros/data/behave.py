@@ -23,6 +23,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from vistracker_ros.errors import VistrackerError
 from vistracker_ros.geometry import KINECT_K1, CameraIntrinsics
 from vistracker_ros.results import Results, load_results
 
@@ -32,7 +33,7 @@ _FRAME_RE = re.compile(r"^t(\d+)\.(\d{3})$")
 _KINECT = "k1"
 
 
-class SequenceError(ValueError):
+class SequenceError(VistrackerError, ValueError):
     """A sequence folder, frame or file that cannot be read."""
 
 

@@ -12,6 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from vistracker_ros.errors import VistrackerError
 from vistracker_ros.geometry import CameraIntrinsics
 
 __all__ = ["ID_BACKGROUND", "ID_BODY", "ID_OBJECT", "Frame", "Mesh", "Renderer", "RenderError"]
@@ -53,7 +54,7 @@ void main() {
 """
 
 
-class RenderError(RuntimeError):
+class RenderError(VistrackerError, RuntimeError):
     """No OpenGL context could be created (missing EGL/Mesa packages)."""
 
 

@@ -16,6 +16,7 @@ import torch
 from scipy.spatial import cKDTree
 
 from vistracker_ros.body import BodyModel, BodyParams, create_body_model
+from vistracker_ros.errors import VistrackerError
 from vistracker_ros.evaluation.metrics import SurfaceSampler, acceleration_error_cm, chamfer_cm, v2v_cm
 from vistracker_ros.geometry import umeyama
 from vistracker_ros.objects import ObjectTemplate, load_template, rotation_angle_deg
@@ -26,7 +27,7 @@ __all__ = ["EvaluationError", "EvaluationReport", "evaluate", "format_table", "m
 log = logging.getLogger(__name__)
 
 
-class EvaluationError(ValueError):
+class EvaluationError(VistrackerError, ValueError):
     """Predictions and ground truth that cannot be compared."""
 
 
@@ -179,11 +180,12 @@ def format_table(report: EvaluationReport, method: str = "prediction") -> str:
     """The layout of the paper's Table 1, then the extra errors (units: cm, degrees)."""
     m = report.metrics
     w = m["window_seconds"]
+    n = max(14, len(method))  # the method column fits the whole name
     lines = [
-        f"{'':14s} | {'Align w=1':^17s} | {f'Align w={w:g}':^17s}",
-        f"{'Method':14s} | {'SMPL':>8s} {'Obj.':>8s} | {'SMPL':>8s} {'Obj.':>8s}",
-        "-" * 56,
-        f"{method[:14]:14s} | {m['smpl_cd_w1']:8.2f} {m['obj_cd_w1']:8.2f} | {m['smpl_cd_w10']:8.2f} {m['obj_cd_w10']:8.2f}",
+        f"{'':{n}s} | {'Align w=1':^17s} | {f'Align w={w:g}':^17s}",
+        f"{'Method':{n}s} | {'SMPL':>8s} {'Obj.':>8s} | {'SMPL':>8s} {'Obj.':>8s}",
+        "-" * (n + 42),
+        f"{method:{n}s} | {m['smpl_cd_w1']:8.2f} {m['obj_cd_w1']:8.2f} | {m['smpl_cd_w10']:8.2f} {m['obj_cd_w10']:8.2f}",
         "",
         f"v2v (cm)           w=1: SMPL {m['smpl_v2v_w1']:.2f}  Obj. {m['obj_v2v_w1']:.2f}   "
         f"w={w:g}: SMPL {m['smpl_v2v_w10']:.2f}  Obj. {m['obj_v2v_w10']:.2f}",

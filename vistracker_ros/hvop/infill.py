@@ -12,8 +12,10 @@ import numpy as np
 import torch
 from scipy.spatial.transform import Rotation, Slerp
 
+from vistracker_ros.errors import HvopError
+from vistracker_ros.geometry.rotations import from_rot6d, rot6d
 from vistracker_ros.hvop.model import HVOPNet
-from vistracker_ros.hvop.sequences import PoseSequence, body_features, from_rot6d, rot6d
+from vistracker_ros.hvop.sequences import PoseSequence, body_features
 from vistracker_ros.smoothnet import SmoothNet, smooth_rotations
 
 __all__ = ["ObjectTrack", "Infiller", "RawInput", "SlerpInfill", "BodyFrameSlerpInfill", "body_frame_fill", "SmoothNetInfill", "HVOPInfill", "OCCLUDED_BELOW"]
@@ -134,7 +136,7 @@ class HVOPInfill(Infiller):
                  threshold: float = OCCLUDED_BELOW) -> None:
         super().__init__(threshold)
         if not 0 < stride < clip:
-            raise ValueError(f"HVOP-Net stride {stride} must lie between 0 and the clip length {clip}")
+            raise HvopError(f"HVOP-Net stride {stride} must lie between 0 and the clip length {clip}")
         self.net, self.smoother, self.clip, self.stride = net.eval(), smoother, clip, stride
 
     def prepare(self, object_rot: np.ndarray) -> np.ndarray:

@@ -13,10 +13,24 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
+from vistracker_ros.errors import HvopError
+from vistracker_ros.geometry.rotations import from_rot6d
 from vistracker_ros.hvop.infill import HVOPInfill
-from vistracker_ros.hvop.sequences import from_rot6d
 
-__all__ = ["InfilledFrame", "SlidingInfill"]
+__all__ = ["HvopInput", "InfilledFrame", "SlidingInfill"]
+
+
+@dataclass
+class HvopInput:
+    """One frame's inputs: body_rot (J+1, 3, 3), the global orientation then the joint
+    rotations; body_transl (3,) m; the per-frame object pose, object_rot (3, 3) and
+    object_transl (3,) m, template → camera; its visibility in [0, 1]."""
+
+    body_rot: np.ndarray
+    body_transl: np.ndarray
+    object_rot: np.ndarray
+    object_transl: np.ndarray
+    visibility: float
 
 
 @dataclass
@@ -42,31 +56,32 @@ class _Frame:
 
 
 class SlidingInfill:
-    """``push(...)`` a frame → the frames that are ready; ``flush()`` → all the rest."""
+    """HVOP-Net as an online stage (``runtime.OnlineStage``): ``push(stamp, HvopInput)`` → the
+    (stamp, InfilledFrame) pairs that are ready; ``flush()`` → all the rest."""
 
     def __init__(self, infill: HVOPInfill, lag: int = 30, every: int = 10, window: int | None = None) -> None:
         self.infill = infill
         self.window = window or infill.clip
         if not 0 <= lag < self.window or every < 1:
-            raise ValueError(f"lag {lag} must lie in [0, window {self.window}) and every {every} be ≥ 1")
+            raise HvopError(f"lag {lag} must lie in [0, window {self.window}) and every {every} be ≥ 1")
         self.lag, self.every = lag, every
         self.frames: deque[_Frame] = deque(maxlen=self.window)
         self.pending = 0  # frames at the end of `frames` not yet sent out
 
-    def push(self, stamp_ns: int, body_rot: np.ndarray, body_transl: np.ndarray, object_rot: np.ndarray,
-             object_transl: np.ndarray, visibility: float) -> list[InfilledFrame]:
-        """body_rot (J+1, 3, 3): global orientation then joint rotations; body_transl (3,) m."""
-        self.frames.append(_Frame(stamp_ns, np.asarray(body_rot, np.float32), np.asarray(body_transl, np.float32),
-                                  np.asarray(object_rot, float), np.asarray(object_transl, float), float(visibility)))
+    def push(self, stamp_ns: int, inputs: HvopInput) -> list[tuple[int, InfilledFrame]]:
+        x = inputs
+        self.frames.append(_Frame(stamp_ns, np.asarray(x.body_rot, np.float32), np.asarray(x.body_transl, np.float32),
+                                  np.asarray(x.object_rot, float), np.asarray(x.object_transl, float),
+                                  float(x.visibility)))
         self.pending += 1
         if self.pending < self.lag + self.every:
             return []
         return self._run(self.pending - self.lag)
 
-    def flush(self) -> list[InfilledFrame]:
+    def flush(self) -> list[tuple[int, InfilledFrame]]:
         return self._run(self.pending) if self.pending else []
 
-    def _run(self, count: int) -> list[InfilledFrame]:
+    def _run(self, count: int) -> list[tuple[int, InfilledFrame]]:
         frames = list(self.frames)
         six = self.infill.prepare(np.stack([f.object_rot for f in frames]))
         visible = np.array([f.visibility >= self.infill.threshold for f in frames])
@@ -81,7 +96,7 @@ class SlidingInfill:
         for k in range(count):
             f = frames[first + k]
             f.out6 = pred[first + k]
-            out.append(InfilledFrame(f.stamp_ns, rots[k], f.object_transl, f.visibility,
-                                     f.visibility < self.infill.threshold))
+            out.append((f.stamp_ns, InfilledFrame(f.stamp_ns, rots[k], f.object_transl, f.visibility,
+                                                  f.visibility < self.infill.threshold)))
         self.pending -= count
         return out

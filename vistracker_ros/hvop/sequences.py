@@ -8,20 +8,11 @@ import numpy as np
 import roma
 import torch
 
+from vistracker_ros.errors import HvopError
+from vistracker_ros.geometry.rotations import rot6d
 from vistracker_ros.results import Results, load_results
 
-__all__ = ["PoseSequence", "body_features", "load_split", "rot6d", "from_rot6d"]
-
-
-def rot6d(rotations: np.ndarray) -> np.ndarray:
-    """(..., 3, 3) rotation matrices → (..., 6): their first two columns (Zhou et al. 2019)."""
-    r = np.asarray(rotations)
-    return r[..., :, :2].reshape(*r.shape[:-2], 6)
-
-
-def from_rot6d(six: torch.Tensor) -> torch.Tensor:
-    """(..., 6) → (..., 3, 3) by Gram–Schmidt on the two columns."""
-    return roma.special_gramschmidt(six.reshape(*six.shape[:-1], 3, 2))
+__all__ = ["PoseSequence", "body_features", "load_split"]
 
 
 @dataclass
@@ -49,7 +40,7 @@ class PoseSequence:
         """Frames with a body and an object pose; visibility missing → 1 (assumed visible)."""
         frames = [f for f in results.frames if f.valid and f.body is not None and f.object_rotation is not None]
         if not frames:
-            raise ValueError(f"{name or 'results'}: no frame has both a body and an object pose")
+            raise HvopError(f"{name or 'results'}: no frame has both a body and an object pose")
         body = results.stacked_body(frames)
         aa = np.concatenate([body["global_orient"][:, None], body["body_pose"]], axis=1)
         rot = roma.rotvec_to_rotmat(torch.from_numpy(aa.astype(np.float64))).numpy()

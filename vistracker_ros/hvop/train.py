@@ -16,12 +16,12 @@ import numpy as np
 import torch
 from scipy.spatial.transform import Rotation
 
+from vistracker_ros.geometry.rotations import from_rot6d, rot6d, second_difference
 from vistracker_ros.hvop.corruption import corrupt_rotations
 from vistracker_ros.hvop.infill import body_frame_fill
 from vistracker_ros.hvop.model import HVOPNet
-from vistracker_ros.hvop.sequences import PoseSequence, body_features, from_rot6d, rot6d
-from vistracker_ros.training import (Progress, TrainState, data_fingerprint, load_checkpoint, save_checkpoint,
-                                     second_difference)
+from vistracker_ros.hvop.sequences import PoseSequence, body_features
+from vistracker_ros.training import Progress, TrainState, data_fingerprint, load_checkpoint, save_checkpoint
 
 __all__ = ["HvopTrainConfig", "sample_clips", "train_hvop"]
 

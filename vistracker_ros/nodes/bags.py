@@ -12,10 +12,12 @@ from typing import Iterator
 
 from rclpy.serialization import serialize_message
 
+from vistracker_ros.errors import VistrackerError
+
 __all__ = ["BagError", "BagWriter", "message_class", "read_bag"]
 
 
-class BagError(ValueError):
+class BagError(VistrackerError, ValueError):
     """A bag that cannot be read or written; the text names the file."""
 
 

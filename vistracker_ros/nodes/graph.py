@@ -21,15 +21,13 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["STAGES", "GraphError", "RunSummary", "configure_dds", "create_stage", "node_parameters", "run_graph",
-           "run_node"]
+from vistracker_ros.errors import VistrackerError
 
-# The stages of the graph in data-flow order; SIF-Net and the joint optimisation join when they land.
-STAGES = ("ingest", "prefit", "markers")
-ALL_NODES = STAGES + ("hvop",)
+__all__ = ["GraphError", "RunSummary", "configure_dds", "create_stage", "node_parameters", "node_parameters_under",
+           "run_graph", "run_node"]
 
 
-class GraphError(ValueError):
+class GraphError(VistrackerError, ValueError):
     """A source, node name or parameter the graph cannot use."""
 
 
@@ -43,32 +41,34 @@ def configure_dds() -> None:
 
 
 def node_parameters(name: str, config: dict | None = None, overrides: dict | None = None) -> dict[str, Any]:
-    """A node's ``ros__parameters`` from the configuration, with ``overrides`` on top."""
-    from vistracker_ros.config import load_config
+    """A node's parameters: the configuration's ``body`` section (as ``body_model`` and
+    ``body_model_path``), its ``NAME: ros__parameters:`` section, then ``overrides`` on top."""
+    from vistracker_ros.config import body_model_config, load_config
 
     config = load_config() if config is None else config
+    body_model, body_path = body_model_config(config)
     section = (config.get(name) or {}).get("ros__parameters") or {}
-    return {**section, **(overrides or {})}
+    return {"body_model": body_model, "body_model_path": body_path or "", **section, **(overrides or {})}
 
 
 def create_stage(name: str, context, namespace: str = "", parameters: dict | None = None):
     from rclpy.parameter import Parameter
 
-    if name not in ALL_NODES:
-        raise GraphError(f"unknown node {name!r}; nodes are {', '.join(ALL_NODES)}")
+    from vistracker_ros.nodes.stages import declaration
+
+    decl = declaration(name)
     overrides = [Parameter(k, value=v) for k, v in (parameters or {}).items()]
-    kwargs = {"context": context, "namespace": namespace, "parameter_overrides": overrides}
-    if name == "ingest":
-        from vistracker_ros.nodes.ingest_node import IngestNode
-        return IngestNode(**kwargs)
-    if name == "prefit":
-        from vistracker_ros.nodes.prefit_node import PrefitNode
-        return PrefitNode(**kwargs)
-    if name == "markers":
-        from vistracker_ros.nodes.markers_node import MarkersNode
-        return MarkersNode(**kwargs)
-    from vistracker_ros.nodes.hvop_node import HvopNode
-    return HvopNode(**kwargs)
+    return decl.create(context=context, namespace=namespace, parameter_overrides=overrides)
+
+
+def node_parameters_under(ros_args: list[str] | None, name: str, overrides: dict | None = None) -> dict[str, Any]:
+    """``node_parameters`` less those that ``-p name:=value`` (or ``node:name:=value``) sets among
+    the ROS arguments: rclpy lets a node's parameter_overrides win over the command line, and
+    the command line must win over the configuration."""
+    ros_args = ros_args or []
+    given = {value.split(":=", 1)[0].rsplit(":", 1)[-1]
+             for flag, value in zip(ros_args, ros_args[1:]) if flag in ("-p", "--param") and ":=" in value}
+    return {k: v for k, v in node_parameters(name, overrides=overrides).items() if k not in given}
 
 
 class _StopFlag:
@@ -93,7 +93,7 @@ def run_node(name: str, namespace: str = "", parameters: dict | None = None, ros
     rclpy.init(args=["vistracker", "--ros-args", *(ros_args or [])] if ros_args else None,
                signal_handler_options=SignalHandlerOptions.NO)
     stop = _StopFlag()
-    node = create_stage(name, rclpy.get_default_context(), namespace, node_parameters(name, overrides=parameters))
+    node = create_stage(name, rclpy.get_default_context(), namespace, node_parameters_under(ros_args, name, parameters))
     executor = SingleThreadedExecutor()
     executor.add_node(node)
     try:
@@ -153,21 +153,27 @@ def _spawn(name: str, namespace: str, parameters: dict) -> subprocess.Popen:
 def run_graph(source: str, out: Path | None = None, record: Path | None = None, processes: bool = False,
               rate: float = 0.0, namespace: str = "", frames: int | None = None,
               parameters: dict[str, dict] | None = None, max_in_flight: int | None = None,
-              drain_timeout: float = 20.0, log=print, wait_for=None) -> RunSummary:
+              drain_timeout: float = 20.0, log=print, subscribers: int = 0,
+              start_delay: float = 0.0) -> RunSummary:
     """Runs the graph on ``source`` (behave:DIR, bag:FILE or topic:TOPIC).
 
     ``rate``: replay speed relative to the stamps (1.0: real time; 0: as fast as the graph
     takes frames, with at most ``max_in_flight`` frames between the source and the outputs).
     ``parameters``: per-node overrides on top of the configuration file.
-    ``wait_for``: a predicate the replay also waits for (up to 30 s), such as an outside
-    subscriber having discovered the outputs; the outputs are volatile, so a subscriber
-    the stages have not yet discovered misses the first frames.
+    The outputs are volatile, so a subscriber the stages have not yet discovered misses the
+    first frames: a replay first waits (up to 30 s) for ``subscribers`` nodes outside the
+    graph to subscribe to its outputs, then ``start_delay`` seconds.
     """
-    run = _GraphRun(source, out, record, processes, namespace, parameters, max_in_flight, drain_timeout, log)
+    run = _GraphRun(source, out, record, processes, namespace, parameters, max_in_flight, drain_timeout, log, rate)
     try:
         run.wait_until_connected()
-        if wait_for is not None and not run.spin_until(wait_for, 30.0):
-            log("warning: the replay's wait_for condition did not hold within 30 s; replaying anyway")
+        if subscribers > 0 and not run.spin_until(lambda: run.outside_subscribers() >= subscribers, 30.0):
+            log(f"warning: {run.outside_subscribers()} of the {subscribers} expected subscribers to the outputs "
+                "appeared within 30 s; going on")
+        if subscribers > 0 or start_delay > 0:
+            # Discovery is not yet matching: give the stages' publishers a moment to match them.
+            end = time.monotonic() + max(start_delay, 1.0 if subscribers > 0 else 0.0)
+            run.spin_until(lambda: time.monotonic() >= end, end - time.monotonic() + 1.0)
         if run.kind == "topic":
             log(f"listening on {run.where}; SIGINT or SIGTERM stops")
             run.listen()
@@ -184,7 +190,8 @@ class _GraphRun:
     """One run: the stages (here or in child processes), the source, the recorders and their executor."""
 
     def __init__(self, source: str, out: Path | None, record: Path | None, processes: bool, namespace: str,
-                 parameters: dict[str, dict] | None, max_in_flight: int | None, drain_timeout: float, log) -> None:
+                 parameters: dict[str, dict] | None, max_in_flight: int | None, drain_timeout: float, log,
+                 rate: float = 0.0) -> None:
         import rclpy
         from rclpy.context import Context
         from rclpy.executors import SingleThreadedExecutor
@@ -192,22 +199,28 @@ class _GraphRun:
 
         from vistracker_ros.nodes.recorder import BagRecorder, ResultsRecorder
         from vistracker_ros.nodes.sources import SourceNode
+        from vistracker_ros.nodes.stages import GRAPH
 
         self.kind, self.where = _parse_source(source)
         self.out, self.record, self.drain_timeout, self.log = out, record, drain_timeout, log
-        self.params = self._parameters(parameters or {}, max_in_flight)
+        self.graph = GRAPH
+        self.names_in_graph = [d.name for d in GRAPH]
+        # The stage whose output the results are recorded from (its processed count is the run's output).
+        self.final = next(d.name for d in reversed(GRAPH) if ResultsRecorder.TOPIC in d.outputs)
+        self.params = self._parameters(parameters or {}, max_in_flight, rate)
         self.summary = RunSummary(source=source, processes=processes)
         self.sent: dict[int, float] = {}   # stamp → when the source published it (perf_counter s)
         self.names: dict[int, str] = {}    # stamp → frame name
         # The stages' full names, as their /diagnostics report them.
-        self.full = {name: "/" + f"{namespace.strip('/')}/{name}".lstrip("/") for name in STAGES}
+        self.full = {name: "/" + f"{namespace.strip('/')}/{name}".lstrip("/") for name in self.names_in_graph}
 
         configure_dds()
         self.ctx = Context()
         rclpy.init(context=self.ctx, signal_handler_options=SignalHandlerOptions.NO)
         self.stop = _StopFlag()
-        self.children = [_spawn(n, namespace, self.params[n]) for n in STAGES] if processes else []
-        self.stages = {} if processes else {n: create_stage(n, self.ctx, namespace, self.params[n]) for n in STAGES}
+        self.children = [_spawn(n, namespace, self.params[n]) for n in self.names_in_graph] if processes else []
+        self.stages = {} if processes else {n: create_stage(n, self.ctx, namespace, self.params[n])
+                                            for n in self.names_in_graph}
         keep = out is not None or self.kind != "topic"
         self.recorder = ResultsRecorder(keep=keep, context=self.ctx, namespace=namespace)
         self.bag = BagRecorder(record, context=self.ctx, namespace=namespace) if record else None
@@ -217,33 +230,47 @@ class _GraphRun:
         for node in self._nodes():
             self.executor.add_node(node)
 
-    def _parameters(self, overrides: dict[str, dict], max_in_flight: int | None) -> dict[str, dict]:
-        """The stages' parameters for this source; sets ``max_in_flight`` (a replay's)."""
-        params = {name: node_parameters(name, overrides=overrides.get(name)) for name in STAGES}
-        prefit = params["prefit"]
-        # More than the prefit holds, so the source never waits on its window.
-        self.max_in_flight = (int(prefit.get("window", 64)) + 2 * int(prefit.get("stride", 16)) + 8
+    def _parameters(self, overrides: dict[str, dict], max_in_flight: int | None, rate: float) -> dict[str, dict]:
+        """The stages' parameters for this source: the configuration, what each stage's
+        declaration sets for a replay or a live topic, and the user's ``overrides`` over all."""
+        from vistracker_ros.nodes.stages import RunContext
+
+        unknown = sorted(set(overrides) - set(self.names_in_graph))
+        if unknown:
+            raise GraphError(f"parameters given for {', '.join(unknown)}, which the graph does not run "
+                             f"({', '.join(self.names_in_graph)})")
+        params = {d.name: node_parameters(d.name, overrides=overrides.get(d.name)) for d in self.graph}
+        # More than the stages hold, so the source never waits on a window.
+        self.max_in_flight = (sum(d.holds(params[d.name]) for d in self.graph) + 8
                               if max_in_flight is None else max_in_flight)
         self.seq = None
         if self.kind == "behave":
             from vistracker_ros.data.behave import BehaveSequence
 
             self.seq = BehaveSequence(self.where)
-            if self.seq.object_category and not params["markers"].get("object"):
-                params["markers"]["object"] = self.seq.object_template or self.seq.object_category
-        if self.kind == "topic":
-            params["ingest"]["image"] = self.where
-        else:  # a replay must not lose frames to best-effort delivery, nor flush on a pause
-            for name in STAGES:
-                params[name]["reliable_input"] = overrides.get(name, {}).get("reliable_input", True)
+        ctx = RunContext(self.kind, self.where, self.seq, rate, self.max_in_flight)
+        for d in self.graph:
+            mine, given = params[d.name], overrides.get(d.name, {})
+            if self.kind == "topic":
+                run_params = d.live(mine, ctx)
+            else:  # a replay must not lose frames to best-effort delivery
                 # Deeper than the frames in flight: a busy executor must not see queued inputs overwritten.
-                params[name].setdefault("input_depth", max(100, self.max_in_flight))
-            params["prefit"]["flush_after"] = 1e9
-            # When one input lags behind the others across processes, the synchroniser holds
-            # every frame in flight.
-            if "sync_queue" not in overrides.get("ingest", {}):
-                params["ingest"]["sync_queue"] = max(int(params["ingest"].get("sync_queue", 10)), self.max_in_flight)
+                run_params = {"reliable_input": True, "input_depth": max(100, self.max_in_flight,
+                                                                         int(mine.get("input_depth", 0))),
+                              **d.replay(mine, ctx)}
+            mine.update({k: v for k, v in run_params.items() if k not in given})
         return params
+
+    def outside_subscribers(self) -> int:
+        """Nodes outside this graph subscribed to any of the stages' outputs."""
+        rec, ours = self.recorder, {n.get_name() for n in self._nodes()} | set(self.names_in_graph)
+        nodes = set()
+        for d in self.graph:
+            for topic in d.outputs:
+                for info in rec.get_subscriptions_info_by_topic(rec.resolve_topic_name(topic)):
+                    if info.node_name not in ours:
+                        nodes.add((info.node_namespace, info.node_name))
+        return len(nodes)
 
     def _nodes(self) -> list:
         return [n for n in (*self.stages.values(), self.recorder, self.bag, self.src) if n is not None]
@@ -263,7 +290,7 @@ class _GraphRun:
 
         def ready() -> bool:
             return ((self.src is None or self.src.subscribed()) and all(rec.connected(f) for f in self.full.values())
-                    and rec.count_publishers(rec.resolve_topic_name("body/joint_states")) > 0)
+                    and rec.count_publishers(rec.resolve_topic_name(rec.TOPIC)) > 0)
 
         if not self.spin_until(ready, timeout) and not self.stop:
             missing = ", ".join(f for f in self.full.values() if not rec.connected(f))
@@ -303,25 +330,25 @@ class _GraphRun:
             self.names[stamp] = frame_name(stamp * 1e-9)
             self.executor.spin_once(timeout_sec=0)
         # The stages finish (fit what they hold and publish it) at the end of the stream, once every
-        # frame has reached the prefit, not after an idle time: a replay's results do not depend on timing.
+        # frame has reached them, not after an idle time: a replay's results do not depend on timing.
         self._last_sent = time.perf_counter()
-        self._ingest_reports: list[tuple[float, str]] = []
+        self._first_reports: list[tuple[float, str]] = []
         self.spin_until(lambda: self.recorder.count >= len(self.sent) or self._delivered(), self.drain_timeout)
 
     def _delivered(self) -> bool:
-        """The ingest got every image and forwarded all it will (two reports agree), the prefit got those."""
-        rec, ingest, prefit = self.recorder, self.full["ingest"], self.full["prefit"]
-        got, fwd = rec.stage_values.get(ingest, {}), rec.stage_values.get(prefit, {})
-        heard, reports = rec.stage_heard.get(ingest, 0.0), self._ingest_reports
+        """The first stage got every image and forwarded all it will (two reports agree), the second got those."""
+        rec, first, second = self.recorder, self.full[self.names_in_graph[0]], self.full[self.names_in_graph[1]]
+        got, fwd = rec.stage_values.get(first, {}), rec.stage_values.get(second, {})
+        heard, reports = rec.stage_heard.get(first, 0.0), self._first_reports
         if heard > self._last_sent + 0.5 and (not reports or reports[-1][0] != heard):
             reports.append((heard, got.get("processed", "")))
         return (len(reports) >= 2 and reports[-1][1] == reports[-2][1] and int(got.get("received", -1)) >= len(self.sent)
-                and rec.stage_heard.get(prefit, 0.0) > heard - 1.0 and int(fwd.get("received", -1)) >= int(reports[-1][1]))
+                and rec.stage_heard.get(second, 0.0) > heard - 1.0 and int(fwd.get("received", -1)) >= int(reports[-1][1]))
 
     def _dropped(self) -> int:
-        """Frames the prefit has reported dropped (by /diagnostics), e.g. with no person in view:
-        they never come out. (The ingest counts its drops per message, not per frame.)"""
-        return max(self._count("prefit", "dropped"), 0)
+        """Frames the stages that drop whole frames have reported dropped (by /diagnostics), e.g.
+        with no person in view: they never come out. (The first stage counts its drops per message.)"""
+        return sum(max(self._count(d.name, "dropped"), 0) for d in self.graph if d.drops_frames)
 
     def _reported(self, stage: str, key: str) -> int:
         """A stage's counter as its last /diagnostics gave it; −1 if none came yet."""
@@ -347,7 +374,7 @@ class _GraphRun:
         rec = self.recorder
         for i, child in enumerate(self.children):
             if i > 0:
-                self._wait_passed_on(STAGES[i - 1], STAGES[i])
+                self._wait_passed_on(self.names_in_graph[i - 1], self.names_in_graph[i])
             child.send_signal(signal.SIGINT)
             self.spin_until(lambda c=child: c.poll() is not None, 30.0, stoppable=False)
         for node in self.stages.values():
@@ -355,19 +382,19 @@ class _GraphRun:
         t_finish = time.perf_counter()
 
         def flushed() -> bool:
-            if self.bag is not None and self.bag.per_topic.get(rec.resolve_topic_name("body/joint_states"), 0) \
+            if self.bag is not None and self.bag.per_topic.get(rec.resolve_topic_name(rec.TOPIC), 0) \
                     < rec.count:
                 return False  # the bag has not written what the results have
             if self.kind != "topic" and rec.count >= len(self.sent):
                 return True
-            if self.stages:  # in this process the prefit's own count says how many bodies are on their way
-                return rec.count >= self.stages["prefit"].stats.processed
+            if self.stages:  # in this process the final stage's own count says how many bodies are on their way
+                return rec.count >= self.stages[self.final].stats.processed
             last = max([t_finish, *rec.arrival.values()])
             return all(c.poll() is not None for c in self.children) and time.perf_counter() - last > 2.0
 
         self.spin_until(flushed, self.drain_timeout, stoppable=False)
         # In this process too, a stage has its last inputs only once the one before it is done.
-        local = [name for name in STAGES if name in self.stages]
+        local = [name for name in self.names_in_graph if name in self.stages]
         for before, this in zip(local, local[1:]):
             self._wait_passed_on(before, this)
         for child in self.children:
@@ -404,7 +431,9 @@ class _GraphRun:
             from vistracker_ros.results import save_results
 
             seq = self.seq
-            results = rec.results(self.names, "anny", seq.object_category if seq else None, seq.fps if seq else None)
+            body_model = self.params[self.final]["body_model"]
+            results = rec.results(self.names, body_model, seq.object_category if seq else None,
+                                  seq.fps if seq else None)
             self.log(f"results → {save_results(results, self.out)}")
         if self.bag is not None:
             self.bag.close()

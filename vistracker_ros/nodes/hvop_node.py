@@ -19,10 +19,10 @@ from sensor_msgs.msg import JointState
 
 from vistracker_ros.body import MAIN_JOINTS
 from vistracker_ros.hvop import HVOP_PATH, HVOPInfill, load_hvop
-from vistracker_ros.hvop.online import SlidingInfill
+from vistracker_ros.hvop.online import HvopInput, SlidingInfill
 from vistracker_ros.nodes.messages import (MessageError, body_from_msg, object_pose_from_msg, object_pose_to_msg,
                                            stamp_ns, visibility_from_msg)
-from vistracker_ros.nodes.stage import StageNode
+from vistracker_ros.nodes.stage import ParameterError, StageNode
 from vistracker_ros.runtime import ApproximateSync, Group
 from vistracker_ros.smoothnet import load_smoothnet
 
@@ -39,10 +39,14 @@ class HvopNode(StageNode):
         weights = self.param("weights", "", "HVOP-Net weights file (empty: the packaged ones)")
         smooth = self.param("smooth_input", True, "SmoothNet over the input rotations first (the paper's choice)")
         slop = self.param("slop", 0.0, "seconds by which the three inputs' stamps may differ")
-        self.flush_after = self.param("flush_after", 1.0, "seconds without input after which pending frames go out")
+        flush_after = self.param("flush_after", 1.0, "seconds without input after which pending frames go out")
         infill = HVOPInfill(load_hvop(Path(weights) if weights else HVOP_PATH),
                             load_smoothnet() if smooth else None, clip=window, threshold=threshold)
-        self.window = SlidingInfill(infill, lag=lag, every=every)
+        try:
+            SlidingInfill(infill, lag=lag, every=every)  # its parameter checks, now rather than at the first frame
+        except ValueError as exc:
+            raise ParameterError(f"node {self.get_name()}: parameters lag, every, window: {exc}") from exc
+        self.run_stage(lambda: SlidingInfill(infill, lag=lag, every=every), self._publish, flush_after=flush_after)
         queue = self.param("sync_queue", 30, "messages per input waiting for their partners")
         self.sync = ApproximateSync(["object", "visibility", "body"], int(slop * 1e9), queue,
                                     on_drop=lambda name, stamp, reason: self.reject(self._topics[name], stamp, reason))
@@ -52,15 +56,11 @@ class HvopNode(StageNode):
         self.create_subscription(JointState, "body/joint_states", lambda m: self._on("body", m), self.input_qos)
         self.pub = self.create_publisher(PoseStamped, "object/pose", self.output_qos)
         self.required_inputs = list(self._topics.values())
-        self._arrival: dict[int, tuple[float, str]] = {}
-        self._last_input = self.now_s()
-        self.create_timer(max(self.flush_after / 4, 0.05), self._flush_if_idle)
 
     def queue_depth(self) -> int:
-        return self.sync.pending() + self.window.pending
+        return self.sync.pending() + super().queue_depth()
 
     def _on(self, name: str, msg) -> None:
-        self._last_input = self.now_s()
         stamp = stamp_ns(msg.header)
         if name == "body":
             self.stats.received += 1
@@ -78,21 +78,9 @@ class HvopNode(StageNode):
         vis, _ = group.items["visibility"]
         body, _ = group.items["body"]
         aa = np.concatenate([body["global_orient"][None], body["body_pose"]])
-        self._arrival[group.stamp_ns] = (self.now_s(), frame_id)
-        self._publish(self.window.push(group.stamp_ns, Rotation.from_rotvec(aa).as_matrix(), body["transl"],
-                                       rot, transl, vis))
+        self.runner.submit(group.stamp_ns, frame_id, HvopInput(Rotation.from_rotvec(aa).as_matrix(), body["transl"],
+                                                               rot, transl, vis))
 
-    def _publish(self, frames) -> None:
-        for f in frames:
-            arrived, frame_id = self._arrival.pop(f.stamp_ns)
-            self.pub.publish(object_pose_to_msg(f.rotation, f.translation, f.stamp_ns, frame_id))
-            self.stats.processed += 1
-            self.stats.latencies.append(self.now_s() - arrived)
-
-    def _flush_if_idle(self) -> None:
-        if self.window.pending and self.now_s() - self._last_input > self.flush_after:
-            self._publish(self.window.flush())
-
-    def finish(self) -> None:
-        self._publish(self.window.flush())
+    def _publish(self, stamp: int, frame_id: str, frame) -> None:
+        self.pub.publish(object_pose_to_msg(frame.rotation, frame.translation, stamp, frame_id))
 

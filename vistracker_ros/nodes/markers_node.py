@@ -36,7 +36,8 @@ class MarkersNode(StageNode):
         spec = self.param("object", "", "object category or mesh file to draw (empty: no object mesh)")
         self.contact_distance = self.param("contact_distance", CONTACT_M,
                                            "metres: a body vertex this near the object surface is in contact")
-        self.model = model or create_body_model("anny", "fitting")
+        body_model, body_path = self.body_model_choice()
+        self.model = model or create_body_model(body_model, "fitting", body_path)
         self.faces = self.model.faces.numpy()
         self.parts = self.model.vertex_parts.numpy()
         self.template = load_template(spec) if spec else None

@@ -33,6 +33,7 @@ from std_msgs.msg import ColorRGBA, Header
 from visualization_msgs.msg import Marker, MarkerArray
 
 from vistracker_ros.body.layouts import LAYOUTS, layout_names
+from vistracker_ros.errors import VistrackerError
 from vistracker_ros.geometry import CameraIntrinsics
 
 __all__ = ["MessageError", "stamp_ns", "header", "body_to_msg", "body_from_msg", "body_root_to_msg",
@@ -42,7 +43,7 @@ __all__ = ["MessageError", "stamp_ns", "header", "body_to_msg", "body_from_msg",
            "contacts_from_msg", "markers_to_msg"]
 
 
-class MessageError(ValueError):
+class MessageError(VistrackerError, ValueError):
     """A message that does not follow our encoding; the text says what is wrong."""
 
 

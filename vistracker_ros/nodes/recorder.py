@@ -28,10 +28,13 @@ OUTPUT_TOPICS = (("body/joint_states", "sensor_msgs/msg/JointState"), ("body/pos
 
 class ResultsRecorder(Node):
     """Collects body and object outputs by stamp; ``results()`` gives them in the results format.
+    A frame's output is its body on ``TOPIC``.
 
     ``keep=False`` (no --out on an endless stream) keeps only the latest ``window`` outputs,
     for the latency figures, so memory stays bounded; ``count`` counts them all.
     """
+
+    TOPIC = "body/joint_states"
 
     def __init__(self, keep: bool = True, window: int = 2000, **kwargs) -> None:
         super().__init__("results_recorder", **kwargs)
@@ -41,7 +44,7 @@ class ResultsRecorder(Node):
         self.visibility: dict[int, float] = {}
         self.contacts: dict[int, dict] = {}
         self.arrival: dict[int, float] = {}
-        self.create_subscription(JointState, "body/joint_states", self._on_body, RELIABLE)
+        self.create_subscription(JointState, self.TOPIC, self._on_body, RELIABLE)
         self.create_subscription(PoseStamped, "object/pose", self._on_object, RELIABLE)
         self.create_subscription(JointState, "object/visibility", self._on_visibility, RELIABLE)
         self.create_subscription(PointCloud2, "contacts", self._on_contacts, RELIABLE)

@@ -1,4 +1,5 @@
-"""What every vistracker node shares: declared parameters, /diagnostics, bad-input reporting."""
+"""What every vistracker node shares: declared parameters, /diagnostics, bad-input reporting,
+and the worker that runs its method stage (``runtime.StageRunner``)."""
 from __future__ import annotations
 
 import time
@@ -9,7 +10,8 @@ from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 
-from vistracker_ros.runtime import StageStats
+from vistracker_ros.errors import VistrackerError
+from vistracker_ros.runtime import StageRunner, StageStats
 
 __all__ = ["RELIABLE", "ParameterError", "StageNode"]
 
@@ -17,7 +19,7 @@ __all__ = ["RELIABLE", "ParameterError", "StageNode"]
 RELIABLE = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
 
 
-class ParameterError(ValueError):
+class ParameterError(VistrackerError, ValueError):
     """A node parameter of the wrong type; the text names the node and the parameter."""
 
 
@@ -37,6 +39,8 @@ class StageNode(Node):
         # Topics that must be linked before frames can flow (see connected()).
         self.required_inputs: list[str] = []
         self.required_outputs: list[str] = []
+        self.runner: StageRunner | None = None
+        self._reported_errors = 0
         # Diagnostics go to the absolute topic: one aggregator for the whole graph.
         self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.create_timer(self.diagnostics_period, self.publish_diagnostics)
@@ -52,11 +56,42 @@ class StageNode(Node):
                                  f"{type(default).__name__} ({description})")
         return value
 
+    def body_model_choice(self) -> tuple[str, str | None]:
+        """(name, model file) of the configured body model: ``body.model`` / ``body.model_path`` of
+        the configuration, which the graph passes as these two parameters."""
+        name = self.param("body_model", "anny", "body model: anny or smpl (config: body.model)")
+        path = self.param("body_model_path", "", "the SMPL model file for body_model smpl (config: body.model_path)")
+        if name not in ("anny", "smpl"):
+            raise ParameterError(f"node {self.get_name()}: parameter body_model = {name!r}: use anny or smpl")
+        return name, path or None
+
+    def run_stage(self, make_stage, emit, *, flush_after: float, max_queue: int = 256,
+                  policy: str = "drop_oldest") -> StageRunner:
+        """Runs the node's ``OnlineStage`` on a worker behind a bounded queue; ``emit(stamp, frame_id,
+        output)`` publishes. A stage that raises is reported as ERROR on /diagnostics and in the
+        log, loses the frames it held (counted as "stage error") and starts afresh."""
+        if max_queue < 1:
+            raise ParameterError(f"node {self.get_name()}: parameter max_queue = {max_queue} must be at least 1")
+        if policy not in ("drop_oldest", "drop_newest"):
+            raise ParameterError(f"node {self.get_name()}: parameter drop_policy = {policy!r}: use drop_oldest or "
+                                 "drop_newest")
+        self.runner = StageRunner(make_stage, emit, self.stats, max_queue, policy, flush_after,
+                                  on_error=lambda text: self.get_logger().error(f"stage failed: {text}"),
+                                  name=self.get_name())
+        return self.runner
+
     def queue_depth(self) -> int:
-        return 0
+        return self.runner.pending if self.runner is not None else 0
 
     def finish(self) -> None:
         """End of stream: process what is queued and publish what the stage still holds."""
+        if self.runner is not None:
+            self.runner.finish()
+
+    def destroy_node(self) -> None:
+        if self.runner is not None:
+            self.runner.close()
+        super().destroy_node()
 
     def connected(self) -> bool:
         """Whether this node's participant has discovered a publisher for every required input
@@ -74,8 +109,13 @@ class StageNode(Node):
         new_drops = self.stats.new_drops()
         level = DiagnosticStatus.WARN if new_drops else DiagnosticStatus.OK
         message = f"{new_drops} frames dropped since the last report" if new_drops else "ok"
+        errors = self.runner.errors if self.runner is not None else 0
+        if errors > self._reported_errors:  # ERROR until a report with no new failure
+            level, message = DiagnosticStatus.ERROR, f"stage failed ({errors} in all): {self.runner.last_error}"
+        self._reported_errors = errors
         values = [KeyValue(key=k, value=v) for k, v in self.stats.values(self.queue_depth()).items()]
         values.append(KeyValue(key="connected", value=str(self.connected()).lower()))
+        values.append(KeyValue(key="errors", value=str(errors)))
         status = DiagnosticStatus(level=level, name=f"vistracker/{self.get_name()}", message=message,
                                   hardware_id=self.get_fully_qualified_name(), values=values)
         msg = DiagnosticArray(status=[status])

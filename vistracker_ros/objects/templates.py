@@ -19,6 +19,7 @@ import manifold3d
 import numpy as np
 import trimesh
 
+from vistracker_ros.errors import VistrackerError
 from vistracker_ros.objects.symmetry import Symmetry
 
 __all__ = [
@@ -33,7 +34,7 @@ __all__ = [
 FACE_BUDGET = (1000, 2500)
 
 
-class ObjectTemplateError(ValueError):
+class ObjectTemplateError(VistrackerError, ValueError):
     """An object template that cannot be built or read."""
 
 

@@ -26,6 +26,8 @@ import torch
 
 from vistracker_ros.body import BodyModel, BodyParams, ShapedBody, ShapedOutput
 from vistracker_ros.body.layouts import layout_names
+from vistracker_ros.errors import PrefitError
+from vistracker_ros.fitting import Term, energy, geman_mcclure, hat_basis, optimise, smooth_track
 from vistracker_ros.geometry import CameraIntrinsics, project
 from vistracker_ros.prefit.ground import fit_ground_plane, foot_indices, seated
 from vistracker_ros.prefit.prior import PosePrior
@@ -59,7 +61,7 @@ class PrefitConfig:
     refine_shape: bool = False       # batch CD w=10, val 5.30 → 5.15 cm, test 6.35 → 6.46 (w=1 better on both)
     window_lr: float = 0.02          # windowed with Adam: a window's few steps from a fresh Adam shake the frames at lr
     warm_step: float = 1.0           # windowed: step size of the frames fitted before, relative to new ones (Adam: 0.3)
-    multiscale: bool = False         # pose and translation offsets on hat functions at 1, 2, 4, … frames (_hat_basis)
+    multiscale: bool = False         # pose and translation offsets on hat functions at 1, 2, 4, … frames (fitting.hat_basis)
     window_multiscale: bool = True   # the same in the windows (val CD w=10 6.76 → 6.28 at 60 evaluations)
     w_ground: float = 3000.0         # the floor term (ground.py), on metres² after Geman–McClure; 0: off.
     #                                  val CD w=10: 6.27 off, 6.18 at 100, 5.94 at 1e3, 5.89 at 3e3, 5.87 at 1e4
@@ -70,11 +72,6 @@ class PrefitConfig:
         return asdict(self)
 
 
-def _robust(residual_px: torch.Tensor, sigma: float) -> torch.Tensor:
-    r2 = (residual_px ** 2).sum(-1)
-    return sigma ** 2 * r2 / (r2 + sigma ** 2)
-
-
 class _Problem:
     """Keypoint reprojection for a batch of frames."""
 
@@ -82,7 +79,7 @@ class _Problem:
         self.model, self.k, self.cfg = model, intrinsics, cfg
         kp = torch.as_tensor(keypoints, dtype=torch.float32)
         if kp.shape[1:] != (len(layout_names(cfg.layout)), 3):
-            raise ValueError(f"keypoints have shape {tuple(kp.shape)}, layout {cfg.layout} needs "
+            raise PrefitError(f"keypoints have shape {tuple(kp.shape)}, layout {cfg.layout} needs "
                              f"(T, {len(layout_names(cfg.layout))}, 3)")
         conf = torch.where(kp[..., 2] >= cfg.min_confidence, kp[..., 2], torch.zeros_like(kp[..., 2]))
         self.uv, self.conf = kp[..., :2], conf
@@ -91,7 +88,7 @@ class _Problem:
     def keypoint_loss(self, output) -> torch.Tensor:
         """(B,) confidence-weighted robust reprojection error."""
         uv = project(self.model.keypoints(output, self.cfg.layout), self.k)
-        rho = _robust((uv - self.uv) * self.scale, self.cfg.sigma_px)
+        rho = geman_mcclure((uv - self.uv) * self.scale, self.cfg.sigma_px)
         return (self.conf * rho).sum(1) / self.conf.sum(1).clamp_min(1e-6)
 
 
@@ -160,64 +157,6 @@ def _initial_placement(model: BodyModel, keypoints: np.ndarray, k: CameraIntrins
         if found and 0.3 < tvec[2, 0] < 20:
             rvecs[i], transl[i] = rvec[:, 0], tvec[:, 0]
     return torch.as_tensor(rvecs, dtype=torch.float32), torch.as_tensor(transl, dtype=torch.float32)
-
-
-class _OutOfEvaluations(Exception):
-    pass
-
-
-def _optimise(params: dict[str, torch.Tensor], loss_fn, iterations: int, lr: float, method: str = "adam",
-              seconds: float | None = None) -> float:
-    """Minimise ``loss_fn`` over the tensors of ``params`` that require grad; the final loss.
-    ``iterations``: Adam steps, or L-BFGS loss evaluations (strong Wolfe line search).
-    ``seconds``: also stop once this much time has passed (after one evaluation at least).
-
-    torch's L-BFGS checks ``max_eval`` only between iterations, and a line search may run
-    past it; a window's time budget needs a hard bound, so the closure stops the search at
-    ``iterations`` evaluations and the best point evaluated is kept."""
-    if method not in ("adam", "lbfgs"):
-        raise ValueError(f"unknown optimiser {method!r}: use 'adam' or 'lbfgs'")
-    variables = [p for p in params.values() if p.requires_grad]
-    if iterations <= 0:
-        return float("nan")
-    stop = float("inf") if seconds is None else time.perf_counter() + seconds
-    if method == "lbfgs":
-        opt = torch.optim.LBFGS(variables, lr=1.0, max_iter=iterations, max_eval=iterations, history_size=20,
-                                line_search_fn="strong_wolfe", tolerance_grad=1e-9, tolerance_change=1e-12)
-        evaluations, best_loss, best = 0, float("inf"), None
-
-        def closure():
-            nonlocal evaluations, best_loss, best
-            if evaluations == iterations or (evaluations > 0 and time.perf_counter() > stop):
-                raise _OutOfEvaluations
-            evaluations += 1
-            opt.zero_grad()
-            loss = loss_fn()
-            loss.backward()
-            if loss.item() < best_loss:
-                best_loss, best = loss.item(), [v.detach().clone() for v in variables]
-            return loss
-
-        try:
-            opt.step(closure)
-        except _OutOfEvaluations:
-            pass
-        if best is None:   # no finite loss was seen
-            return float("nan")
-        with torch.no_grad():
-            for v, b in zip(variables, best):
-                v.copy_(b)
-        return best_loss
-    opt = torch.optim.Adam(variables, lr=lr)
-    loss = torch.zeros(())
-    for i in range(iterations):
-        if i > 0 and time.perf_counter() > stop:
-            break
-        opt.zero_grad()
-        loss = loss_fn()
-        loss.backward()
-        opt.step()
-    return float(loss.detach())
 
 
 def _solve_translation(model: BodyModel, orient: torch.Tensor, pose: torch.Tensor, shape: torch.Tensor,
@@ -336,58 +275,10 @@ def initialise(model: BodyModel, keypoints: np.ndarray, intrinsics: CameraIntrin
     # Orientation and placement first, then the pose with them.
     iterations = cfg.lifter_iterations if lifter is not None and fixed_depth is None else cfg.init_iterations
     v["pose"].requires_grad_(False)
-    _optimise(v, loss, iterations // 3, cfg.lr)
+    optimise(v, loss, iterations // 3, cfg.lr)
     v["pose"].requires_grad_(True)
-    _optimise(v, loss, iterations, cfg.lr)
+    optimise(v, loss, iterations, cfg.lr)
     return BodyParams(*(x.detach() for x in (params().global_orient, params().body_pose, params().transl, params().shape)))
-
-
-def _local_line(y: np.ndarray, sigma: float) -> np.ndarray:
-    """(T,) → (T,): at each frame, the value of a line fitted to its neighbours with Gaussian
-    weights of width ``sigma`` frames. Inside the track this is a Gaussian smoothing; at the
-    ends it follows the trend, where a padded filter (scipy's gaussian_filter1d) pulls the
-    last values back towards the earlier ones. Local linear regression: no scipy routine."""
-    d = np.arange(len(y))[None, :] - np.arange(len(y))[:, None]
-    w = np.exp(-0.5 * (d / sigma) ** 2)
-    s0, s1, s2 = w.sum(1), (w * d).sum(1), (w * d * d).sum(1)
-    y0, y1 = w @ y, (w * d) @ y
-    return (s2 * y0 - s1 * y1) / (s0 * s2 - s1 ** 2)
-
-
-def _smooth_track(transl: torch.Tensor, frames: int) -> torch.Tensor:
-    """(T, 3) per-frame translations → the same with their depths median-filtered, then
-    smoothed by a local line fit (``_local_line``, width ``frames``), each moved along its
-    own viewing ray. Each frame's depth from its keypoints alone is noisy, and a person's
-    distance changes smoothly; where the body appears in the image is measured well and
-    stays. The line fit matters at the last frames, which a stream's window ends on: a
-    filter padded there would pull a person walking away back to where they were, and the
-    next window would jump to catch up."""
-    from scipy.ndimage import median_filter
-
-    x = transl.numpy().astype(np.float64)
-    if len(x) < 3:
-        return transl
-    z = median_filter(x[:, 2], size=min(2 * frames + 1, (len(x) - 1) // 2 * 2 + 1), mode="nearest")
-    z = _local_line(z, float(frames))
-    return torch.as_tensor(x * (z / x[:, 2])[:, None], dtype=torch.float32)
-
-
-def _hat_basis(frames: int) -> torch.Tensor:
-    """(T, N) linear hat functions over T frames at spacings 1, 2, 4, … up to T.
-
-    The fit's offsets are B·c: a coefficient of a wide hat moves a whole span of frames at
-    once, which the acceleration term would otherwise let L-BFGS do only in many small
-    steps (it couples each frame to its neighbours, so a depth correction spreads slowly).
-    Written here: a multigrid-like change of variables, which neither torch nor scipy has.
-    """
-    t = torch.arange(frames, dtype=torch.float32)[:, None]
-    hats, spacing = [], 1
-    while True:
-        knots = torch.arange(0, frames - 1 + spacing, spacing, dtype=torch.float32)[None]
-        hats.append((1 - (t - knots).abs() / spacing).clamp_min(0))
-        if spacing >= frames - 1:
-            return torch.cat(hats, 1)
-        spacing *= 2
 
 
 def fit_sequence(model: BodyModel, keypoints: np.ndarray, intrinsics: CameraIntrinsics, prior: PosePrior,
@@ -416,14 +307,14 @@ def fit_sequence(model: BodyModel, keypoints: np.ndarray, intrinsics: CameraIntr
     to those frames' feet after ``iterations`` and goes on with the term for
     ``cfg.ground_iterations``.
     ``info["feet"]``: (T, F, 3) the fitted feet keypoints (metres, camera frame), for a plane.
-    ``cfg.multiscale``: the pose and translation offsets are coefficients of ``_hat_basis``,
+    ``cfg.multiscale``: the pose and translation offsets are coefficients of ``fitting.hat_basis``,
     which spreads a correction along the frames in one step (the windows' few evaluations).
     """
     t0 = time.perf_counter()
     if init is None:
         init = initialise(model, keypoints, intrinsics, prior, cfg, lifter=lifter)
         if cfg.smooth_init_frames > 0:
-            init = BodyParams(init.global_orient, init.body_pose, _smooth_track(init.transl, cfg.smooth_init_frames),
+            init = BodyParams(init.global_orient, init.body_pose, smooth_track(init.transl, cfg.smooth_init_frames),
                               init.shape)
     t_init = time.perf_counter() - t0
     problem = _Problem(model, keypoints, intrinsics, cfg)
@@ -431,7 +322,7 @@ def fit_sequence(model: BodyModel, keypoints: np.ndarray, intrinsics: CameraIntr
     # Each frame moves from its start by step × the optimised offset, so a step size per frame.
     step = torch.ones(len(keypoints), 1)
     step[:warm] = cfg.warm_step
-    basis = _hat_basis(len(keypoints)) if cfg.multiscale else None
+    basis = hat_basis(len(keypoints)) if cfg.multiscale else None
     # The joint rotations and the translation move on the basis; the root's rotation per
     # frame (windowed, val CD w=10: 6.28 cm so, 6.44 with it on the basis too, 6.74 with
     # only the root and translation on it).
@@ -467,28 +358,30 @@ def fit_sequence(model: BodyModel, keypoints: np.ndarray, intrinsics: CameraIntr
         return BodyParams(init.global_orient + offset("orient"), init.body_pose + offset("pose"),
                           init.transl + offset("transl"), shape)
 
-    def eq1(p: BodyParams, body: ShapedBody, out: ShapedOutput) -> torch.Tensor:
-        terms = cfg.w_keypoints * problem.keypoint_loss(out).sum() + cfg.w_prior * prior(p.body_pose).sum()
-        terms = terms + cfg.w_init * ((p.body_pose - pose0) ** 2).sum((1, 2)).sum()
+    def acceleration(p: BodyParams, body: ShapedBody, out: ShapedOutput) -> torch.Tensor | None:
         h = out.motion if before is None else torch.cat([before, out.motion])
-        if len(h) > 2:
-            terms = terms + cfg.w_accel * body.acceleration(h).sum()
-        return terms
+        return body.acceleration(h).sum() if len(h) > 2 else None
 
+    # Eq. 1, each term of (p, body, out) with its weight.
+    eq1 = [
+        Term("keypoints", cfg.w_keypoints, lambda p, body, out: problem.keypoint_loss(out).sum()),
+        Term("prior", cfg.w_prior, lambda p, body, out: prior(p.body_pose).sum()),
+        Term("init", cfg.w_init, lambda p, body, out: ((p.body_pose - pose0) ** 2).sum((1, 2)).sum()),
+        Term("acceleration", cfg.w_accel, acceleration),
+    ]
     feet = foot_indices(cfg.layout)
 
     def loss_with(plane):
+        terms = eq1 if plane is None or cfg.w_ground <= 0 else eq1 + [Term(
+            "floor", cfg.w_ground,
+            lambda p, body, out: _floor_term(model.keypoints(out, cfg.layout), plane, cfg.ground_sigma, cfg.layout))]
+
         def loss():
             p = params()
-            body, out = pose(p)
-            terms = eq1(p, body, out)
-            if plane is not None and cfg.w_ground > 0:
-                terms = terms + cfg.w_ground * _floor_term(model.keypoints(out, cfg.layout), plane,
-                                                           cfg.ground_sigma, cfg.layout)
-            return terms
+            return energy(terms, p, *pose(p))
         return loss
 
-    final = _optimise(v, loss_with(floor), cfg.sequence_iterations if iterations is None else iterations, cfg.lr,
+    final = optimise(v, loss_with(floor), cfg.sequence_iterations if iterations is None else iterations, cfg.lr,
                       cfg.sequence_optimiser, seconds)
     info = {"seconds_init": t_init}
     seen = feet_seen(keypoints, cfg)
@@ -501,7 +394,7 @@ def fit_sequence(model: BodyModel, keypoints: np.ndarray, intrinsics: CameraIntr
             pass
         else:
             info["ground_plane"] = {"normal": normal.tolist(), "offset": level, "inlier_frames": int(inliers.sum())}
-            final = _optimise(v, loss_with((normal, level)), cfg.ground_iterations, cfg.lr, cfg.sequence_optimiser)
+            final = optimise(v, loss_with((normal, level)), cfg.ground_iterations, cfg.lr, cfg.sequence_optimiser)
     p = params()
     out = BodyParams(*(x.detach() for x in (p.global_orient, p.body_pose, p.transl, p.shape)))
     with torch.no_grad():
@@ -526,7 +419,7 @@ def _floor_term(keypoints: torch.Tensor, plane: tuple[np.ndarray, float], sigma:
     its feet may hang above the floor, and only a foot below it counts."""
     normal, offset = plane
     height = (keypoints[:, foot_indices(layout)] @ torch.as_tensor(normal, dtype=keypoints.dtype) - offset).min(1).values
-    cost = _robust(height[:, None], sigma)
+    cost = geman_mcclure(height[:, None], sigma)
     hanging = torch.as_tensor(seated(keypoints.detach().numpy(), normal, layout)) & (height > 0)
     return torch.where(hanging, torch.zeros_like(cost), cost).sum()
 

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import time
 
+from vistracker_ros.errors import PrefitError
 from vistracker_ros.results import FrameResult, Results
 
 __all__ = ["METHODS", "run_prefit", "smooth_results"]
@@ -20,6 +21,7 @@ def run_prefit(seq, method: str = "smplt", frames: int | None = None, init: str 
     ``window``, ``stride``: the windowed fit's, by default windowed.WINDOW and STRIDE;
     ``max_update_seconds``: its time bound on an update, as a live camera runs it (None: off)."""
     from vistracker_ros.body import create_body_model
+    from vistracker_ros.config import body_model_config
     from vistracker_ros.prefit.fit import PrefitConfig, fit_fixed_depth, fit_sequence, person_in_view
     from vistracker_ros.prefit.lifter import load_lifter
     from vistracker_ros.prefit.prior import PosePrior
@@ -28,10 +30,10 @@ def run_prefit(seq, method: str = "smplt", frames: int | None = None, init: str 
 
     base, _, smooth = method.partition("+")
     if method not in METHODS:
-        raise ValueError(f"unknown prefit method {method!r}; choose from {', '.join(METHODS)}")
+        raise PrefitError(f"unknown prefit method {method!r}; choose from {', '.join(METHODS)}")
     keypoints = seq.keypoints()[:frames]
     names = seq.frames[:len(keypoints)]
-    model = model or create_body_model("anny", "fitting_body")
+    model = model or create_body_model(body_model_config()[0], "fitting_body", body_model_config()[1])
     prior, cfg = PosePrior.load(), PrefitConfig()
     lifter = load_lifter() if init == "lifter" else None
     t0 = time.perf_counter()
@@ -50,7 +52,7 @@ def run_prefit(seq, method: str = "smplt", frames: int | None = None, init: str 
     info["frames"] = len(names)
     arrays = params.numpy()
     gt = seq.ground_truth()
-    results = Results(body_model="anny", object_category=seq.object_category,
+    results = Results(body_model=model.name, object_category=seq.object_category,
                       object_template=seq.object_template, fps=seq.fps)
     stamps = {f.name: f.stamp_ns for f in gt.frames} if gt else {}
     seen = person_in_view(keypoints, cfg)

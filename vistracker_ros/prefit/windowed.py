@@ -23,12 +23,15 @@ import numpy as np
 import torch
 
 from vistracker_ros.body import BodyModel, BodyParams
+from vistracker_ros.errors import PrefitError
+from vistracker_ros.fitting import smooth_track
 from vistracker_ros.geometry import CameraIntrinsics
-from vistracker_ros.prefit.fit import PrefitConfig, _smooth_track, feet_seen, fit_sequence, initialise, lift
+from vistracker_ros.prefit.fit import PrefitConfig, feet_seen, fit_sequence, initialise, lift, person_in_view
 from vistracker_ros.prefit.ground import fit_ground_plane
 from vistracker_ros.prefit.prior import PosePrior
+from vistracker_ros.runtime.stage import Dropped
 
-__all__ = ["ITERATIONS", "STRIDE", "WINDOW", "PrefitWindower", "fit_windowed"]
+__all__ = ["ITERATIONS", "NO_PERSON", "STRIDE", "WINDOW", "PrefitStream", "PrefitWindower", "fit_windowed"]
 
 # The defaults of the windowed fit (the prefit node and config/vistracker.yaml start from them):
 # frames per window, new frames per update, loss evaluations per update (60 keep an update
@@ -48,6 +51,16 @@ def _rows(p: BodyParams, sl: slice) -> BodyParams:
     return BodyParams(p.global_orient[sl], p.body_pose[sl], p.transl[sl], p.shape[sl])
 
 
+def check_window(window: int, stride: int, iterations: int, max_update_seconds: float | None) -> None:
+    """The windowed fit's settings, or a PrefitError naming the one out of range."""
+    if not 0 < stride <= window:
+        raise PrefitError(f"prefit stride {stride} must lie in (0, window {window}]")
+    if iterations < 1:
+        raise PrefitError(f"prefit iterations {iterations} must be at least 1")
+    if max_update_seconds is not None and not max_update_seconds > 0:
+        raise PrefitError(f"prefit max_update_seconds {max_update_seconds} must be positive (None: no bound)")
+
+
 class PrefitWindower:
     """``push(keypoints (K, 3))`` → the frames published by it, as (index, BodyParams of one row).
 
@@ -58,10 +71,7 @@ class PrefitWindower:
     def __init__(self, model: BodyModel, intrinsics: CameraIntrinsics, prior: PosePrior,
                  cfg: PrefitConfig = PrefitConfig(), lifter=None, window: int = WINDOW, stride: int = STRIDE,
                  iterations: int = ITERATIONS, max_update_seconds: float | None = None) -> None:
-        if not 0 < stride <= window:
-            raise ValueError(f"prefit stride {stride} must lie in (0, window {window}]")
-        if max_update_seconds is not None and not max_update_seconds > 0:
-            raise ValueError(f"prefit max_update_seconds {max_update_seconds} must be positive (None: no bound)")
+        check_window(window, stride, iterations, max_update_seconds)
         self.model, self.k, self.prior, self.cfg, self.lifter = model, intrinsics, prior, cfg, lifter
         # The stream keeps one shape (above), so the windows never refine it; their floor plane
         # comes from the frames before (below), not from a second fit of their own.
@@ -117,7 +127,7 @@ class PrefitWindower:
                          shape=self.shape[0])
         # New frames' depths from their keypoints alone are noisy: filter them with the frames before.
         track = new.transl if self.solution is None else torch.cat([self.solution.transl, new.transl])
-        transl = _smooth_track(track, self.cfg.smooth_init_frames)[-len(new.transl):]
+        transl = smooth_track(track, self.cfg.smooth_init_frames)[-len(new.transl):]
         new = BodyParams(new.global_orient, new.body_pose, transl, self.shape.expand(len(new.transl), -1))
         init = new if self.solution is None else _cat([BodyParams(self.solution.global_orient, self.solution.body_pose,
                                                                   self.solution.transl,
@@ -159,6 +169,60 @@ class PrefitWindower:
         self._solution_feet = self._solution_feet[count:]
         self.keypoints = self.keypoints[count:]
         self.published += count
+        return out
+
+
+# The one reason the stream gives a frame no body (runtime.Dropped).
+NO_PERSON = "no person in view"
+
+
+class PrefitStream:
+    """The windowed prefit as an online stage (``runtime.OnlineStage``): push a frame's
+    ``(keypoints (K, 3), intrinsics)`` with its stamp, get ``(stamp, BodyParams of one row)``
+    for the frames that left the window. A frame with no keypoint above ``min_confidence``
+    is fitted with the others (the acceleration term needs every frame) but comes out as
+    ``Dropped(NO_PERSON)``: its body is a guess. New intrinsics end the stream there (its
+    frames are flushed) and start a new one; ``on_restart`` hears of it.
+    """
+
+    def __init__(self, model: BodyModel, prior: PosePrior, cfg: PrefitConfig = PrefitConfig(), lifter=None,
+                 window: int = WINDOW, stride: int = STRIDE, iterations: int = ITERATIONS,
+                 max_update_seconds: float | None = None, on_restart=None) -> None:
+        check_window(window, stride, iterations, max_update_seconds)  # now, rather than at the first frame
+        self._args = (model, prior, cfg, lifter, window, stride, iterations, max_update_seconds)
+        self.cfg, self.on_restart = cfg, on_restart
+        self.windower: PrefitWindower | None = None
+        self._held: list[tuple[int, bool]] = []  # (stamp, person in view) of the frames in the windower
+
+    @property
+    def pending(self) -> int:
+        return len(self._held)
+
+    def push(self, stamp_ns: int, inputs: tuple[np.ndarray, CameraIntrinsics]) -> list:
+        keypoints, k = inputs
+        out = []
+        if self.windower is not None and self.windower.k != k:
+            if self.on_restart is not None:
+                self.on_restart("camera intrinsics changed: the fit starts over")
+            out = self.flush()
+        if self.windower is None:
+            model, prior, cfg, lifter, window, stride, iterations, seconds = self._args
+            self.windower = PrefitWindower(model, k, prior, cfg, lifter, window, stride, iterations, seconds)
+        self._held.append((stamp_ns, bool(person_in_view(np.asarray(keypoints)[None], self.cfg)[0])))
+        return out + self._ready(self.windower.push(keypoints))
+
+    def flush(self) -> list:
+        if self.windower is None:
+            return []
+        out = self._ready(self.windower.flush())
+        self.windower = None
+        return out
+
+    def _ready(self, frames: list[tuple[int, BodyParams]]) -> list:
+        out = []
+        for _, params in frames:
+            stamp, seen = self._held.pop(0)
+            out.append((stamp, params if seen else Dropped(NO_PERSON)))
         return out
 
 

@@ -7,12 +7,13 @@ from typing import Callable, Generic, TypeVar
 
 import numpy as np
 
+from vistracker_ros.errors import VistrackerError
 from vistracker_ros.geometry import CameraIntrinsics
 
 __all__ = ["BoundedQueue", "Frame", "FrameError", "validate_frame"]
 
 
-class FrameError(ValueError):
+class FrameError(VistrackerError, ValueError):
     """A frame whose parts do not fit together; the text says which part and why."""
 
 

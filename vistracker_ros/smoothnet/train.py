@@ -14,11 +14,11 @@ import numpy as np
 import torch
 from scipy.spatial.transform import Rotation
 
+from vistracker_ros.geometry.rotations import rot6d, second_difference
 from vistracker_ros.hvop.corruption import corrupt_rotations
-from vistracker_ros.hvop.sequences import PoseSequence, rot6d
+from vistracker_ros.hvop.sequences import PoseSequence
 from vistracker_ros.smoothnet.model import SmoothNet
-from vistracker_ros.training import (Progress, TrainState, data_fingerprint, load_checkpoint, save_checkpoint,
-                                     second_difference)
+from vistracker_ros.training import Progress, TrainState, data_fingerprint, load_checkpoint, save_checkpoint
 
 __all__ = ["SmoothNetTrainConfig", "train_body_smoothnet", "train_object_smoothnet"]
 

@@ -1,0 +1,37 @@
+"""Every node's parameters are documented: in the README's table for the node and in its
+section of config/vistracker.yaml (the ones every node shares, once each)."""
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import pytest
+
+from vistracker_ros.config import load_config
+from vistracker_ros.nodes.graph import node_parameters
+from vistracker_ros.nodes.stages import NODES
+
+README = (Path(__file__).resolve().parents[2] / "README.md").read_text()
+SHARED = {"reliable_input", "input_depth", "output_depth", "diagnostics_period"}
+FROM_BODY = {"body_model", "body_model_path"}  # the configuration's body: section
+
+
+@pytest.mark.parametrize("name", list(NODES))
+def test_every_parameter_is_in_the_readme_and_the_configuration(name, ros_context, anny_prefit, anny_fitting):
+    from rclpy.parameter import Parameter
+
+    kwargs = {"prefit": {"model": anny_prefit}, "markers": {"model": anny_fitting}}.get(name, {})
+    overrides = [Parameter(k, value=v) for k, v in node_parameters(name).items()]
+    node = NODES[name].create(context=ros_context, parameter_overrides=overrides, **kwargs)
+    try:
+        declared = set(node._parameters) - {"use_sim_time", "start_type_description_service"}  # rclpy's own
+    finally:
+        node.destroy_node()
+    section = README.split(f"**{name}**", 1)[1].split("\n**", 1)[0]
+    documented = set(re.findall(r"`([a-z_]+)`", section))
+    assert not declared - SHARED - documented, f"README lacks {name}'s {sorted(declared - SHARED - documented)}"
+    for shared in SHARED:
+        assert f"`{shared}`" in README
+    config = set(load_config()[name]["ros__parameters"])
+    assert not declared - SHARED - FROM_BODY - config, f"vistracker.yaml lacks {sorted(declared - SHARED - config)}"
+    assert not config - declared, f"vistracker.yaml sets {sorted(config - declared)}, which {name} does not declare"

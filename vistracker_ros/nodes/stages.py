@@ -1,0 +1,106 @@
+"""The graph's stages, one declaration each: its node, its topics, what it holds and what a
+replay or a live topic sets among its parameters.
+
+``vistracker run`` builds the graph from ``GRAPH`` in data-flow order and names no stage
+itself; a new stage (SIF-Net, the joint optimisation) joins by a declaration here.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Callable
+
+__all__ = ["GRAPH", "NODES", "RunContext", "StageDecl", "declaration"]
+
+
+@dataclass(frozen=True)
+class RunContext:
+    """What a stage's parameters may depend on in one run."""
+
+    kind: str                # behave | bag | topic
+    where: str               # the folder, bag or image topic
+    sequence: Any = None     # the BehaveSequence of a behave: source
+    rate: float = 0.0        # replay speed (0: as fast as the graph takes frames)
+    max_in_flight: int = 0   # frames between the source and the outputs during a replay
+
+
+@dataclass(frozen=True)
+class StageDecl:
+    """One stage of the graph.
+
+    ``holds(params)``: how many frames it may hold before its outputs come (a replay keeps
+    more than all the stages' holds in flight). ``replay(params, ctx)`` / ``live(params, ctx)``:
+    parameters the run sets on top of the configuration, unless the user set them.
+    ``drops_frames``: its ``dropped`` count is of frames that never come out (so a replay
+    stops waiting for them).
+    """
+
+    name: str
+    node: str                                   # "module:Class"
+    inputs: tuple[str, ...]
+    outputs: tuple[str, ...]
+    holds: Callable[[dict], int] = lambda params: 0
+    replay: Callable[[dict, RunContext], dict] = lambda params, ctx: {}
+    live: Callable[[dict, RunContext], dict] = lambda params, ctx: {}
+    drops_frames: bool = False
+    in_graph: bool = True
+
+    def create(self, **kwargs):
+        import importlib
+
+        module, cls = self.node.split(":")
+        return getattr(importlib.import_module(module), cls)(**kwargs)
+
+
+def _ingest_replay(params: dict, ctx: RunContext) -> dict:
+    # When one input lags behind the others across processes, the synchroniser holds every frame in flight.
+    return {"sync_queue": max(int(params.get("sync_queue", 10)), ctx.max_in_flight)}
+
+
+def _prefit_holds(params: dict) -> int:
+    from vistracker_ros.prefit.windowed import STRIDE, WINDOW
+
+    return int(params.get("window", WINDOW)) + 2 * int(params.get("stride", STRIDE))
+
+
+def _prefit_replay(params: dict, ctx: RunContext) -> dict:
+    # A replay's stages flush at the end of the stream, not on a pause; as fast as the graph
+    # goes, the windows are bounded by their evaluations alone, so a replay gives the same
+    # bodies on any machine.
+    return {"flush_after": 1e9, **({"max_update_seconds": 0.0} if ctx.rate <= 0 else {})}
+
+
+def _markers_replay(params: dict, ctx: RunContext) -> dict:
+    seq = ctx.sequence
+    if seq is None or not seq.object_category or params.get("object"):
+        return {}
+    return {"object": seq.object_template or seq.object_category}
+
+
+INGEST = StageDecl(
+    "ingest", "vistracker_ros.nodes.ingest_node:IngestNode",
+    inputs=("camera/image_raw", "camera/camera_info", "camera/person_mask", "camera/object_mask", "camera/keypoints"),
+    outputs=("frame/image", "frame/camera_info", "frame/person_mask", "frame/object_mask", "frame/keypoints"),
+    replay=_ingest_replay, live=lambda params, ctx: {"image": ctx.where})
+PREFIT = StageDecl(
+    "prefit", "vistracker_ros.nodes.prefit_node:PrefitNode",
+    inputs=("frame/keypoints", "frame/camera_info"), outputs=("body/joint_states", "body/pose"),
+    holds=_prefit_holds, replay=_prefit_replay, drops_frames=True)
+MARKERS = StageDecl(
+    "markers", "vistracker_ros.nodes.markers_node:MarkersNode",
+    inputs=("body/joint_states", "object/pose"), outputs=("markers", "contacts"), replay=_markers_replay)
+HVOP = StageDecl(
+    "hvop", "vistracker_ros.nodes.hvop_node:HvopNode",
+    inputs=("body/joint_states", "object/pose_raw", "object/visibility"), outputs=("object/pose",),
+    holds=lambda params: int(params.get("lag", 30)) + int(params.get("every", 10)), in_graph=False)
+
+# Every node `vistracker node NAME` runs; those of the default graph, in data-flow order.
+NODES: dict[str, StageDecl] = {d.name: d for d in (INGEST, PREFIT, MARKERS, HVOP)}
+GRAPH: tuple[StageDecl, ...] = tuple(d for d in NODES.values() if d.in_graph)
+
+
+def declaration(name: str) -> StageDecl:
+    from vistracker_ros.nodes.graph import GraphError
+
+    if name not in NODES:
+        raise GraphError(f"unknown node {name!r}; nodes are {', '.join(NODES)}")
+    return NODES[name]
