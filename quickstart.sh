@@ -51,8 +51,19 @@ resolve_lock() {
     echo "# Exact versions of every Python dependency, direct and transitive, installed by ./quickstart.sh."
     echo "# Refresh: ./quickstart.sh lock (resolves setup.py's loose requirements anew, then runs the suite on them)."
     echo "# Resolved $(date +%F) on $(. /etc/os-release && echo "$PRETTY_NAME") / Python $("$scratch/bin/python" -c 'import platform; print(platform.python_version())') ($(uname -m)); torch is the CPU build 2.13.0."
-    # The CPU build's local label (+cpu) is dropped: `torch==2.13.0` is what takes it from the local disk.
-    "$scratch/bin/python" -m pip freeze --exclude-editable | grep -v -i '^vistracker[-_]ros' | sed -E 's/^torch==([0-9.]+)\+cpu$/torch==\1/'
+    "$scratch/bin/python" - <<'PY'
+# Every distribution pip installed, as name==version. Left out: the ROS packages' own
+# egg-info records inside the ros-* wheels (no INSTALLER: no index serves them), pip's
+# tooling, and the project; the CPU build's local label (+cpu) is dropped, since
+# `torch==2.13.0` is what takes it from the local disk.
+from importlib.metadata import distributions
+lines = set()
+for d in distributions():
+    name = d.metadata["Name"]
+    if d.read_text("INSTALLER") and name.lower() not in ("pip", "setuptools", "wheel", "vistracker_ros", "vistracker-ros"):
+        lines.add(f"{name}=={d.version.split('+')[0] if name == 'torch' else d.version}")
+print("\n".join(sorted(lines, key=str.lower)))
+PY
   } > requirements.lock.new
   rm -rf "$scratch"
 }

@@ -17,7 +17,8 @@ import torch
 
 from vistracker_ros.errors import TrainingError
 
-__all__ = ["TrainState", "data_fingerprint", "save_checkpoint", "load_checkpoint", "Progress"]
+__all__ = ["Progress", "TrainState", "data_fingerprint", "load_checkpoint", "load_network", "save_checkpoint",
+           "save_network", "train_network"]
 
 
 class TrainState:
@@ -100,3 +101,45 @@ def load_network(cls, path: str | Path, train_command: str):
     net = cls(**ckpt["config"])
     net.load_state_dict(ckpt["state_dict"])
     return net.eval()
+
+
+def train_network(net: torch.nn.Module, opt: torch.optim.Optimizer, state: TrainState, loss_fn, *, what: str,
+                  iterations: int, lr: float, report_every: int, run_config: dict, checkpoint: Path | None = None,
+                  warmup: int = 0, clip_grad: float | None = None, validate=None, on_best=None) -> None:
+    """The one training loop: cosine-decayed ``lr`` (after a linear ``warmup``), one
+    ``loss_fn(rng)`` step at a time, a progress line and a checkpoint every ``report_every``
+    steps. ``validate() -> {"val": error, ...}`` runs at each report with the net in eval
+    mode; ``on_best(step, error)`` hears of each new best (to write those weights). Resumes
+    from ``checkpoint`` when it was written with ``run_config``; a stale one is refused."""
+    if checkpoint is not None and load_checkpoint(checkpoint, net, opt, state, run_config):
+        print(f"resumed from {checkpoint} at step {state.step}"
+              + (f" (best validation {state.best:.3f})" if validate is not None else ""))
+    progress = Progress(iterations, what, state.step)
+    running: list[float] = []
+    while state.step < iterations:
+        net.train()
+        warm = min(1.0, (state.step + 1) / warmup) if warmup > 0 else 1.0
+        for group in opt.param_groups:  # a function of the step, so resuming keeps it
+            group["lr"] = lr * warm * 0.5 * (1 + np.cos(np.pi * state.step / iterations))
+        loss = loss_fn(state.rng)
+        opt.zero_grad()
+        loss.backward()
+        if clip_grad is not None:
+            torch.nn.utils.clip_grad_norm_(net.parameters(), clip_grad)
+        opt.step()
+        state.step += 1
+        running.append(loss.item())
+        if state.step % report_every == 0 or state.step == iterations:
+            metrics = {"loss": float(np.mean(running))}
+            running = []
+            if validate is not None:
+                net.eval()
+                metrics.update(validate())
+                if metrics["val"] < state.best:
+                    state.best = metrics["val"]
+                    if on_best is not None:
+                        on_best(state.step, state.best)
+            progress.report(state.step, **metrics)
+            if checkpoint is not None:
+                save_checkpoint(checkpoint, net, opt, state, run_config)
+    net.eval()

@@ -21,7 +21,7 @@ from vistracker_ros.hvop.corruption import corrupt_rotations
 from vistracker_ros.hvop.infill import body_frame_fill
 from vistracker_ros.hvop.model import HVOPNet
 from vistracker_ros.hvop.sequences import PoseSequence, body_features
-from vistracker_ros.training import Progress, TrainState, data_fingerprint, load_checkpoint, save_checkpoint
+from vistracker_ros.training import TrainState, data_fingerprint, train_network
 
 __all__ = ["HvopTrainConfig", "sample_clips", "train_hvop"]
 
@@ -101,38 +101,16 @@ def train_hvop(seqs: list[PoseSequence], out: Path, cfg: HvopTrainConfig, checkp
     opt = torch.optim.AdamW(net.parameters(), lr=cfg.lr, weight_decay=1e-4)
     run = dict(asdict(cfg), data=data_fingerprint(
         a for s in seqs for a in (s.body_rot, s.body_transl, s.object_rot, s.visibility)))
-    if checkpoint is not None and load_checkpoint(checkpoint, net, opt, state, run):
-        print(f"resumed from {checkpoint} at step {state.step} (best validation {state.best:.3f})")
-    progress = Progress(cfg.iterations, "hvop", state.step)
-    running = []
-    while state.step < cfg.iterations:
-        net.train()
-        warm = min(1.0, (state.step + 1) / 500)
-        for group in opt.param_groups:
-            group["lr"] = cfg.lr * warm * 0.5 * (1 + np.cos(np.pi * state.step / cfg.iterations))
-        body, obj, visible, target, base = sample_clips(seqs, cfg, state.rng)
-        loss = _loss(net(body, obj, visible, base), target, visible, cfg)
-        opt.zero_grad()
-        loss.backward()
-        torch.nn.utils.clip_grad_norm_(net.parameters(), 1.0)
-        opt.step()
-        state.step += 1
-        running.append(loss.item())
-        if state.step % cfg.validate_every == 0 or state.step == cfg.iterations:
-            metrics = {"loss": float(np.mean(running))}
-            running = []
-            if validate is not None:
-                net.eval()
-                err = float(validate(net))
-                metrics["val"] = err
-                if err < state.best:
-                    state.best = err
-                    net.save(out, step=state.step, val=err, trained_on=len(seqs), **asdict(cfg))
-            progress.report(state.step, **metrics)
-            if checkpoint is not None:
-                save_checkpoint(checkpoint, net, opt, state, run)
+
+    def loss_fn(rng: np.random.Generator) -> torch.Tensor:
+        body, obj, visible, target, base = sample_clips(seqs, cfg, rng)
+        return _loss(net(body, obj, visible, base), target, visible, cfg)
+
+    train_network(net, opt, state, loss_fn, what="hvop", iterations=cfg.iterations, lr=cfg.lr,
+                  report_every=cfg.validate_every, run_config=run, checkpoint=checkpoint, warmup=500, clip_grad=1.0,
+                  validate=None if validate is None else (lambda: {"val": float(validate(net))}),
+                  on_best=lambda step, err: net.save(out, step=step, val=err, trained_on=len(seqs), **asdict(cfg)))
     if validate is None:
-        net.eval()
         net.save(out, step=state.step, trained_on=len(seqs), **asdict(cfg))
     from vistracker_ros.hvop.model import load_hvop
     return load_hvop(out)

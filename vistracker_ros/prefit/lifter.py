@@ -23,8 +23,7 @@ import torch
 from torch import nn
 
 from vistracker_ros.geometry import CameraIntrinsics
-from vistracker_ros.training import (Progress, TrainState, data_fingerprint, load_checkpoint, load_network,
-                                     save_checkpoint, save_network)
+from vistracker_ros.training import TrainState, data_fingerprint, load_network, save_network, train_network
 
 __all__ = ["LIFTER_PATH", "KeypointLifter", "LifterData", "LifterTrainConfig", "TurnedViews", "keypoint_features",
            "load_lifter", "load_lifter_data", "train_lifter"]
@@ -236,48 +235,31 @@ def train_lifter(train: LifterData, val: LifterData | None, out: Path, cfg: Lift
     net = KeypointLifter(x.shape[1], rot.shape[1] - 1, shape.shape[1])
     opt = torch.optim.AdamW(net.parameters(), lr=cfg.lr, weight_decay=1e-4)
     run = dict(asdict(cfg), data=data_fingerprint([x.numpy(), rot.numpy(), shape.numpy(), train.cameras]))
-    if checkpoint is not None and load_checkpoint(checkpoint, net, opt, state, run):
-        print(f"resumed from {checkpoint} at step {state.step}")
     if val is not None:
         xv = torch.as_tensor(val.features)
         rv, sv = _targets(val.bodies)
-    progress = Progress(cfg.iterations, "lifter", state.step)
-    running = []
-    while state.step < cfg.iterations:
-        net.train()
-        for g in opt.param_groups:
-            g["lr"] = cfg.lr * 0.5 * (1 + np.cos(np.pi * state.step / cfg.iterations))
-        idx = state.rng.integers(0, len(x), cfg.batch)
+
+    def loss_fn(rng: np.random.Generator) -> torch.Tensor:
+        idx = rng.integers(0, len(x), cfg.batch)
         xb, rb, sb = x[idx], rot[idx], shape[idx]
         if views is not None and turned > 0:
-            det, bt, cams = views.sample(state.rng, idx[:turned])
+            det, bt, cams = views.sample(rng, idx[:turned])
             xt, (rt, st) = keypoint_features(det, cams), _targets(bt)
             xb, rb, sb = (torch.cat([torch.as_tensor(a), c[turned:]]) for a, c in ((xt, xb), (rt, rb), (st, sb)))
-        loss, _ = _loss(net, xb, rb, sb, cfg)
-        opt.zero_grad()
-        loss.backward()
-        opt.step()
-        state.step += 1
-        running.append(loss.item())
-        if state.step % cfg.validate_every == 0 or state.step == cfg.iterations:
-            metrics = {"loss": float(np.mean(running))}
-            running = []
-            if val is not None:
-                net.eval()
-                with torch.no_grad():
-                    vloss, pred = _loss(net, xv, rv, sv, cfg)
-                    angle = torch.rad2deg(roma.rotmat_geodesic_distance(pred, rv))
-                metrics["val"] = vloss.item()
-                metrics["val_root_deg"] = angle[:, 0].mean().item()
-                metrics["val_joint_deg"] = angle[:, 1:].mean().item()
-                if vloss.item() < state.best:
-                    state.best = vloss.item()
-                    net.save(out, step=state.step, val=state.best, **asdict(cfg))
-            progress.report(state.step, **metrics)
-            if checkpoint is not None:
-                save_checkpoint(checkpoint, net, opt, state, run)
+        return _loss(net, xb, rb, sb, cfg)[0]
+
+    def validate() -> dict[str, float]:
+        with torch.no_grad():
+            vloss, pred = _loss(net, xv, rv, sv, cfg)
+            angle = torch.rad2deg(roma.rotmat_geodesic_distance(pred, rv))
+        return {"val": vloss.item(), "val_root_deg": angle[:, 0].mean().item(),
+                "val_joint_deg": angle[:, 1:].mean().item()}
+
+    train_network(net, opt, state, loss_fn, what="lifter", iterations=cfg.iterations, lr=cfg.lr,
+                  report_every=cfg.validate_every, run_config=run, checkpoint=checkpoint,
+                  validate=validate if val is not None else None,
+                  on_best=lambda step, best: net.save(out, step=step, val=best, **asdict(cfg)))
     if val is None:
-        net.eval()
         net.save(out, step=state.step, **asdict(cfg))
     return load_lifter(out)
 

@@ -18,7 +18,7 @@ from vistracker_ros.geometry.rotations import rot6d, second_difference
 from vistracker_ros.hvop.corruption import corrupt_rotations
 from vistracker_ros.hvop.sequences import PoseSequence
 from vistracker_ros.smoothnet.model import SmoothNet
-from vistracker_ros.training import Progress, TrainState, data_fingerprint, load_checkpoint, save_checkpoint
+from vistracker_ros.training import TrainState, data_fingerprint, train_network
 
 __all__ = ["SmoothNetTrainConfig", "train_body_smoothnet", "train_object_smoothnet"]
 
@@ -45,33 +45,25 @@ def _batch(seqs: list[PoseSequence], window: int, cfg: SmoothNetTrainConfig, rng
     return torch.tensor(np.stack(xs), dtype=torch.float32), torch.tensor(np.stack(ys), dtype=torch.float32)
 
 
+def _loss(pred: torch.Tensor, target: torch.Tensor, cfg: SmoothNetTrainConfig) -> torch.Tensor:
+    """L1 on the values plus ``w_accel`` × L1 on their acceleration along time."""
+    return (pred - target).abs().mean() + cfg.w_accel * (second_difference(pred) - second_difference(target)).abs().mean()
+
+
 def train_object_smoothnet(seqs: list[PoseSequence], out: Path, cfg: SmoothNetTrainConfig,
                            checkpoint: Path | None = None) -> SmoothNet:
     """Train, resumably through ``checkpoint``, and write the weights to ``out``."""
     state = TrainState(cfg.seed)
     net = SmoothNet()
     opt = torch.optim.AdamW(net.parameters(), lr=cfg.lr, weight_decay=1e-4)
-    sched_total = cfg.iterations
     run = dict(asdict(cfg), data=data_fingerprint(a for s in seqs for a in (s.object_rot, s.visibility)))
-    if checkpoint is not None and load_checkpoint(checkpoint, net, opt, state, run):
-        print(f"resumed from {checkpoint} at step {state.step}")
-    progress = Progress(cfg.iterations, "smoothnet object", state.step)
-    net.train()
-    while state.step < cfg.iterations:
-        for group in opt.param_groups:  # cosine decay, a function of the step so resuming keeps it
-            group["lr"] = cfg.lr * 0.5 * (1 + np.cos(np.pi * state.step / sched_total))
-        x, y = _batch(seqs, net.window, cfg, state.rng)
-        pred = net(x)
-        loss = (pred - y).abs().mean() + cfg.w_accel * (second_difference(pred) - second_difference(y)).abs().mean()
-        opt.zero_grad()
-        loss.backward()
-        opt.step()
-        state.step += 1
-        if state.step % 200 == 0 or state.step == cfg.iterations:
-            progress.report(state.step, loss=loss.item())
-            if checkpoint is not None:
-                save_checkpoint(checkpoint, net, opt, state, run)
-    net.eval()
+
+    def loss_fn(rng: np.random.Generator) -> torch.Tensor:
+        x, y = _batch(seqs, net.window, cfg, rng)
+        return _loss(net(x), y, cfg)
+
+    train_network(net, opt, state, loss_fn, what="smoothnet object", iterations=cfg.iterations, lr=cfg.lr,
+                  report_every=200, run_config=run, checkpoint=checkpoint)
     net.save(out, trained_on=len(seqs), **asdict(cfg))
     return net
 
@@ -98,24 +90,12 @@ def train_body_smoothnet(pairs: list[tuple[np.ndarray, np.ndarray, np.ndarray, n
     net = SmoothNet(residual=True)  # translations move by metres within a window
     opt = torch.optim.AdamW(net.parameters(), lr=cfg.lr, weight_decay=1e-4)
     run = dict(asdict(cfg), data=data_fingerprint(a for pair in pairs for a in pair))
-    if checkpoint is not None and load_checkpoint(checkpoint, net, opt, state, run):
-        print(f"resumed from {checkpoint} at step {state.step}")
-    progress = Progress(cfg.iterations, "smoothnet body", state.step)
-    net.train()
-    while state.step < cfg.iterations:
-        for group in opt.param_groups:
-            group["lr"] = cfg.lr * 0.5 * (1 + np.cos(np.pi * state.step / cfg.iterations))
-        x, y = _body_batch(pairs, net.window, max(1, cfg.batch // 8), state.rng)
-        pred = net(x)
-        loss = (pred - y).abs().mean() + cfg.w_accel * (second_difference(pred) - second_difference(y)).abs().mean()
-        opt.zero_grad()
-        loss.backward()
-        opt.step()
-        state.step += 1
-        if state.step % 200 == 0 or state.step == cfg.iterations:
-            progress.report(state.step, loss=loss.item())
-            if checkpoint is not None:
-                save_checkpoint(checkpoint, net, opt, state, run)
-    net.eval()
+
+    def loss_fn(rng: np.random.Generator) -> torch.Tensor:
+        x, y = _body_batch(pairs, net.window, max(1, cfg.batch // 8), rng)
+        return _loss(net(x), y, cfg)
+
+    train_network(net, opt, state, loss_fn, what="smoothnet body", iterations=cfg.iterations, lr=cfg.lr,
+                  report_every=200, run_config=run, checkpoint=checkpoint)
     net.save(out, trained_on=len(pairs), **asdict(cfg))
     return net
