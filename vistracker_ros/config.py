@@ -14,7 +14,7 @@ import yaml
 
 from vistracker_ros.errors import VistrackerError
 
-__all__ = ["ConfigError", "body_model_config", "config_dir", "load_config"]
+__all__ = ["ConfigError", "body_model_config", "config_dir", "load_config", "stage_parameters"]
 
 PACKAGE = "vistracker_ros"
 
@@ -67,3 +67,13 @@ def body_model_config(config: dict[str, Any] | None = None) -> tuple[str, str | 
     if name == "smpl" and not path:
         raise ConfigError("config: body.model is smpl but body.model_path is empty: give your SMPL model file")
     return name, None if path is None else str(path)
+
+
+def stage_parameters(name: str, config: dict[str, Any] | None = None) -> dict[str, Any]:
+    """A stage's ``NAME: ros__parameters:`` section: what its node and the CLI commands that
+    run the same stage start from."""
+    config = load_config() if config is None else config
+    section = (config.get(name) or {}).get("ros__parameters") or {}
+    if not isinstance(section, dict):
+        raise ConfigError(f"config: {name}.ros__parameters must be a mapping, not {section!r}")
+    return dict(section)

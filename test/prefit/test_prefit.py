@@ -371,3 +371,23 @@ def test_turned_views_are_detections_of_the_bodies_they_return(walking, anny_pre
         assert seen.mean() > 0.5 and np.median(err) < 8.0
     # Some keypoints are hidden behind the body or an occluder: low confidence or none.
     assert 0.02 < (det[..., 2] < 0.3).mean() < 0.6
+
+
+def test_the_cli_fit_takes_the_window_from_the_configuration(generated, anny_prefit, monkeypatch):
+    import copy
+
+    import vistracker_ros.config as config
+    from vistracker_ros.data.behave import BehaveSequence
+    from vistracker_ros.prefit.run import run_prefit
+
+    folder, _ = generated
+    seq = BehaveSequence(folder)
+    doc = copy.deepcopy(config.load_config())
+    doc["prefit"]["ros__parameters"].update(window=8, stride=4, iterations=5)
+    monkeypatch.setattr(config, "load_config", lambda path=None: doc)
+    _, info = run_prefit(seq, "windowed", model=anny_prefit)
+    assert info["updates"] == 4  # 16 frames in updates of 4 new frames each
+    doc["prefit"]["ros__parameters"].update(stride=8)
+    assert run_prefit(seq, "windowed", model=anny_prefit)[1]["updates"] == 2
+    # Arguments win over the configuration.
+    assert run_prefit(seq, "windowed", model=anny_prefit, stride=4)[1]["updates"] == 4

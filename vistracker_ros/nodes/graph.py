@@ -43,12 +43,12 @@ def configure_dds() -> None:
 def node_parameters(name: str, config: dict | None = None, overrides: dict | None = None) -> dict[str, Any]:
     """A node's parameters: the configuration's ``body`` section (as ``body_model`` and
     ``body_model_path``), its ``NAME: ros__parameters:`` section, then ``overrides`` on top."""
-    from vistracker_ros.config import body_model_config, load_config
+    from vistracker_ros.config import body_model_config, load_config, stage_parameters
 
     config = load_config() if config is None else config
     body_model, body_path = body_model_config(config)
-    section = (config.get(name) or {}).get("ros__parameters") or {}
-    return {"body_model": body_model, "body_model_path": body_path or "", **section, **(overrides or {})}
+    return {"body_model": body_model, "body_model_path": body_path or "", **stage_parameters(name, config),
+            **(overrides or {})}
 
 
 def create_stage(name: str, context, namespace: str = "", parameters: dict | None = None):

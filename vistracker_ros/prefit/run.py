@@ -18,14 +18,16 @@ def run_prefit(seq, method: str = "smplt", frames: int | None = None, init: str 
                max_update_seconds: float | None = None) -> tuple[Results, dict]:
     """``seq``: a BehaveSequence. Returns its results (bodies only) and timings. A frame with
     no person in view (``fit.person_in_view``) keeps the fit's body but is marked not valid.
-    ``window``, ``stride``: the windowed fit's, by default windowed.WINDOW and STRIDE;
-    ``max_update_seconds``: its time bound on an update, as a live camera runs it (None: off)."""
+    ``window``, ``stride``: the windowed fit's, by default the configuration's (its ``prefit:``
+    section, as the prefit node has them), as are its ``iterations`` and ``floor``;
+    ``max_update_seconds``: its time bound on an update, as a live camera runs it (None: off;
+    never the configuration's, so that a benchmark does not depend on the machine's speed)."""
     from vistracker_ros.body import create_body_model
-    from vistracker_ros.config import body_model_config
+    from vistracker_ros.config import body_model_config, stage_parameters
     from vistracker_ros.prefit.fit import PrefitConfig, fit_fixed_depth, fit_sequence, person_in_view
     from vistracker_ros.prefit.lifter import load_lifter
     from vistracker_ros.prefit.prior import PosePrior
-    from vistracker_ros.prefit.windowed import STRIDE, WINDOW, fit_windowed
+    from vistracker_ros.prefit.windowed import ITERATIONS, STRIDE, WINDOW, fit_windowed
     from vistracker_ros.smoothnet import SMOOTHNET_BODY_PATH, load_smoothnet, smooth_body
 
     base, _, smooth = method.partition("+")
@@ -34,7 +36,8 @@ def run_prefit(seq, method: str = "smplt", frames: int | None = None, init: str 
     keypoints = seq.keypoints()[:frames]
     names = seq.frames[:len(keypoints)]
     model = model or create_body_model(body_model_config()[0], "fitting_body", body_model_config()[1])
-    prior, cfg = PosePrior.load(), PrefitConfig()
+    section = stage_parameters("prefit")
+    prior, cfg = PosePrior.load(), PrefitConfig() if section.get("floor", True) else PrefitConfig(w_ground=0.0)
     lifter = load_lifter() if init == "lifter" else None
     t0 = time.perf_counter()
     info: dict = {}
@@ -42,8 +45,9 @@ def run_prefit(seq, method: str = "smplt", frames: int | None = None, init: str 
         params = fit_fixed_depth(model, keypoints, seq.intrinsics, prior, cfg, lifter)
     elif base == "windowed":
         params, info = fit_windowed(model, keypoints, seq.intrinsics, prior, cfg, lifter,
-                                    WINDOW if window is None else window, STRIDE if stride is None else stride,
-                                    max_update_seconds=max_update_seconds)
+                                    int(section.get("window", WINDOW)) if window is None else window,
+                                    int(section.get("stride", STRIDE)) if stride is None else stride,
+                                    int(section.get("iterations", ITERATIONS)), max_update_seconds=max_update_seconds)
     else:
         params, info = fit_sequence(model, keypoints, seq.intrinsics, prior, cfg, lifter=lifter)
     if smooth:
