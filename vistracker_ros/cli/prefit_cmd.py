@@ -30,8 +30,10 @@ def add_parser(sub) -> None:
     p.add_argument("--baseline", choices=("fixed-depth",), help="run the per-frame fixed-depth baseline instead")
     p.add_argument("--frames", type=int, help="only the first N frames")
     p.add_argument("--windowed", action="store_true", help="fit over overlapping windows, as online")
-    p.add_argument("--window", type=int, help="windowed: frames per window (default: the prefit section of vistracker.yaml)")
-    p.add_argument("--stride", type=int, help="windowed: new frames per update (default: the prefit section of vistracker.yaml)")
+    p.add_argument("--window", type=int,
+                   help="windowed: frames per window (default: the prefit section of vistracker.yaml)")
+    p.add_argument("--stride", type=int,
+                   help="windowed: new frames per update (default: the prefit section of vistracker.yaml)")
     p.add_argument("--max-update-seconds", type=positive_seconds,
                    help="windowed: stop each update's fit at this time, as a live camera does (default: off, "
                         "the evaluations alone bound it and the result does not depend on the machine)")
