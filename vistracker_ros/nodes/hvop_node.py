@@ -22,7 +22,7 @@ from vistracker_ros.hvop import HVOP_PATH, HVOPInfill, load_hvop
 from vistracker_ros.hvop.online import HvopInput, SlidingInfill
 from vistracker_ros.nodes.messages import (MessageError, body_from_msg, object_pose_from_msg, object_pose_to_msg,
                                            stamp_ns, visibility_from_msg)
-from vistracker_ros.nodes.stage import ParameterError, StageNode
+from vistracker_ros.nodes.stage import StageNode
 from vistracker_ros.runtime import ApproximateSync, Group
 from vistracker_ros.smoothnet import load_smoothnet
 
@@ -42,10 +42,6 @@ class HvopNode(StageNode):
         flush_after = self.param("flush_after", 1.0, "seconds without input after which pending frames go out")
         infill = HVOPInfill(load_hvop(Path(weights) if weights else HVOP_PATH),
                             load_smoothnet() if smooth else None, clip=window, threshold=threshold)
-        try:
-            SlidingInfill(infill, lag=lag, every=every)  # its parameter checks, now rather than at the first frame
-        except ValueError as exc:
-            raise ParameterError(f"node {self.get_name()}: parameters lag, every, window: {exc}") from exc
         self.run_stage(lambda: SlidingInfill(infill, lag=lag, every=every), self._publish, flush_after=flush_after)
         queue = self.param("sync_queue", 30, "messages per input waiting for their partners")
         self.sync = ApproximateSync(["object", "visibility", "body"], int(slop * 1e9), queue,

@@ -58,10 +58,6 @@ class PrefitNode(StageNode):
             return PrefitStream(model, prior, self.cfg, lifter, window, stride, iterations,
                                 max_update_seconds or None, on_restart=log.warning)
 
-        try:
-            make_stage()  # its parameter checks, now rather than at the first frame
-        except ValueError as exc:
-            raise ParameterError(f"node {self.get_name()}: {exc}") from exc
         self.sync = ApproximateSync(["keypoints", "camera_info"], 0, 10,
                                     on_drop=lambda name, stamp, reason: self.reject(f"frame/{name}", stamp, reason))
         self.run_stage(make_stage, self._publish, flush_after=flush_after, max_queue=max_queue, policy=policy)

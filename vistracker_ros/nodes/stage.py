@@ -68,16 +68,21 @@ class StageNode(Node):
     def run_stage(self, make_stage, emit, *, flush_after: float, max_queue: int = 256,
                   policy: str = "drop_oldest") -> StageRunner:
         """Runs the node's ``OnlineStage`` on a worker behind a bounded queue; ``emit(stamp, frame_id,
-        output)`` publishes. A stage that raises is reported as ERROR on /diagnostics and in the
-        log, loses the frames it held (counted as "stage error") and starts afresh."""
-        if max_queue < 1:
-            raise ParameterError(f"node {self.get_name()}: parameter max_queue = {max_queue} must be at least 1")
-        if policy not in ("drop_oldest", "drop_newest"):
-            raise ParameterError(f"node {self.get_name()}: parameter drop_policy = {policy!r}: use drop_oldest or "
-                                 "drop_newest")
-        self.runner = StageRunner(make_stage, emit, self.stats, max_queue, policy, flush_after,
-                                  on_error=lambda text: self.get_logger().error(f"stage failed: {text}"),
-                                  name=self.get_name())
+        output)`` publishes. The first stage is made here, so that the stage's own checks of its
+        settings fail the node at start, naming it. A stage that raises later is reported as
+        ERROR on /diagnostics and in the log, loses the frames it held (counted as "stage
+        error") and starts afresh."""
+        try:
+            first = make_stage()
+        except ValueError as exc:
+            raise ParameterError(f"node {self.get_name()}: {exc}") from exc
+        try:
+            self.runner = StageRunner(make_stage, emit, self.stats, max_queue, policy, flush_after,
+                                      on_error=lambda text: self.get_logger().error(f"stage failed: {text}"),
+                                      name=self.get_name(), stage=first)
+        except ValueError as exc:  # the queue's own checks
+            raise ParameterError(f"node {self.get_name()}: parameter max_queue = {max_queue} / drop_policy = "
+                                 f"{policy!r}: {exc}") from exc
         return self.runner
 
     def queue_depth(self) -> int:

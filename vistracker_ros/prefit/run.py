@@ -23,7 +23,7 @@ def run_prefit(seq, method: str = "smplt", frames: int | None = None, init: str 
     ``max_update_seconds``: its time bound on an update, as a live camera runs it (None: off;
     never the configuration's, so that a benchmark does not depend on the machine's speed)."""
     from vistracker_ros.body import create_body_model
-    from vistracker_ros.config import body_model_config, stage_parameters
+    from vistracker_ros.config import body_model_config, load_config, stage_parameters
     from vistracker_ros.prefit.fit import PrefitConfig, fit_fixed_depth, fit_sequence, person_in_view
     from vistracker_ros.prefit.lifter import load_lifter
     from vistracker_ros.prefit.prior import PosePrior
@@ -35,8 +35,11 @@ def run_prefit(seq, method: str = "smplt", frames: int | None = None, init: str 
         raise PrefitError(f"unknown prefit method {method!r}; choose from {', '.join(METHODS)}")
     keypoints = seq.keypoints()[:frames]
     names = seq.frames[:len(keypoints)]
-    model = model or create_body_model(body_model_config()[0], "fitting_body", body_model_config()[1])
-    section = stage_parameters("prefit")
+    config = load_config()
+    if model is None:
+        body_model, body_path = body_model_config(config)
+        model = create_body_model(body_model, "fitting_body", body_path)
+    section = stage_parameters("prefit", config)
     prior, cfg = PosePrior.load(), PrefitConfig() if section.get("floor", True) else PrefitConfig(w_ground=0.0)
     lifter = load_lifter() if init == "lifter" else None
     t0 = time.perf_counter()

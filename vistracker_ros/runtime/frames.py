@@ -84,3 +84,7 @@ class BoundedQueue(Generic[T]):
 
     def __len__(self) -> int:
         return len(self._items)
+
+    def __iter__(self):
+        """The queued items, oldest first."""
+        return iter(self._items)

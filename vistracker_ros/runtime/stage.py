@@ -55,18 +55,21 @@ class StageRunner(Generic[I, O]):
 
     ``meta`` travels with a frame from ``submit`` to ``emit`` (a frame_id, say). ``stats``
     counts processed (emitted), dropped (by reason) and latency (seconds from submit to
-    emit); what was received is the node's to count, as messages arrive. ``flush_after``: seconds without input after which the
-    stage flushes what it holds (a paused stream); 0 or less: only ``finish`` flushes.
+    emit); what was received is the node's to count, as messages arrive. ``flush_after``:
+    seconds without input after which the stage flushes what it holds (a paused stream); 0
+    or less: only ``finish`` flushes. ``stage``: one already made (by a node checking its
+    parameters), used until it fails.
     """
 
     def __init__(self, make_stage: Callable[[], OnlineStage[I, O]], emit: Callable[[int, Any, O], None],
                  stats: StageStats, max_queue: int = 256, policy: str = "drop_oldest", flush_after: float = 1.0,
-                 on_error: Callable[[str], None] | None = None, name: str = "stage") -> None:
+                 on_error: Callable[[str], None] | None = None, name: str = "stage",
+                 stage: OnlineStage[I, O] | None = None) -> None:
         self.make_stage, self.emit, self.stats, self.flush_after = make_stage, emit, stats, flush_after
         self.on_error = on_error
-        self.queue: BoundedQueue[tuple[int, Any, Any]] = BoundedQueue(
+        self.queue: BoundedQueue[tuple[int, Any]] = BoundedQueue(  # (stamp, inputs)
             max_queue, policy, on_drop=lambda item: self._lose(item[0], f"queue full ({policy})"))
-        self.stage: OnlineStage[I, O] | None = None
+        self.stage = stage
         self.errors, self.last_error = 0, ""
         self._meta: dict[int, tuple[Any, float]] = {}  # stamp → (meta, submitted at) of frames in flight
         self._lock = threading.Lock()
@@ -85,7 +88,7 @@ class StageRunner(Generic[I, O]):
         """One frame's inputs (thread-safe); the queue's policy drops a frame when it is full."""
         with self._lock:
             self._meta[stamp_ns] = (meta, time.perf_counter())
-            self.queue.put((stamp_ns, meta, inputs))
+            self.queue.put((stamp_ns, inputs))
             self._last_input = time.perf_counter()
 
     def _lose(self, stamp_ns: int, reason: str) -> None:
@@ -98,7 +101,7 @@ class StageRunner(Generic[I, O]):
                 item = self.queue.get()
                 idle = self.flush_after > 0 and time.perf_counter() - self._last_input > self.flush_after
             if item is not None:
-                self._call(lambda: self._stage().push(item[0], item[2]))
+                self._call(lambda: self._stage().push(*item))
             elif idle and self.stage is not None and self.stage.pending:
                 self._call(self.stage.flush)
             else:
@@ -117,7 +120,7 @@ class StageRunner(Generic[I, O]):
             self.errors += 1
             self.last_error = f"{type(exc).__name__}: {exc}"
             with self._lock:
-                queued = {stamp for stamp, _, _ in self.queue._items}
+                queued = {stamp for stamp, _ in self.queue}
                 for stamp in [s for s in self._meta if s not in queued]:
                     self._lose(stamp, "stage error")
             self.stage = None
