@@ -81,3 +81,31 @@ def with_keypoint_confidence():
     ``frames`` frames have every keypoint's confidence set to ``confidence`` (a detector
     unsure of, or blind to, the person)."""
     return _with_keypoint_confidence
+
+
+@pytest.fixture(scope="session")
+def tiny_sifnet(generated, tmp_path_factory):
+    """(weights, training arrays, loss before, loss after) of a SIF-Net trained 60 steps on the
+    16-frame generated sequence."""
+    import numpy as np
+    import torch
+
+    from vistracker_ros.sifnet.dataset import build_cache, load_cache
+    from vistracker_ros.sifnet.model import SIFNet
+    from vistracker_ros.sifnet.train import SifNetTrainConfig, _Batches, _Query, sifnet_loss, train_sifnet
+
+    folder, _ = generated
+    tmp = tmp_path_factory.mktemp("sifnet")
+    files = build_cache(folder.parent, tmp / "cache", every=2, points=1024, workers=1)
+    data = load_cache(files)
+    cfg = SifNetTrainConfig(iterations=60, batch=4, points=256, validate_every=20)
+    batch = _Batches(data).sample(np.random.default_rng(5), 8, 512)
+
+    def loss_of(net):
+        with torch.no_grad():
+            return sifnet_loss(_Query(net)(batch), batch, cfg)[0].item()
+
+    torch.manual_seed(cfg.seed)
+    before = loss_of(SIFNet(cfg.encoder, cfg.conditioning, cfg.width).eval())
+    net = train_sifnet(data, None, tmp / "sifnet.pt", cfg, checkpoint=tmp / "sifnet.ckpt")
+    return tmp / "sifnet.pt", data, before, loss_of(net)

@@ -135,3 +135,19 @@ def test_body_features_are_translation_invariant():
     b = body_features(rot, transl + 3.0)
     assert a.shape == (2, 123)
     torch.testing.assert_close(a, b)
+
+
+def test_sliding_infill_carries_the_last_pose_with_the_body_through_frames_without_one():
+    from vistracker_ros.body import MAIN_JOINTS
+    from vistracker_ros.runtime import Dropped
+
+    torch.manual_seed(0)
+    body_dim = (1 + len(MAIN_JOINTS)) * 6 + 3
+    stage = SlidingInfill(HVOPInfill(HVOPNet(body_dim)), lag=2, every=1, window=8)
+    rot = np.tile(np.eye(3), (len(MAIN_JOINTS) + 1, 1, 1))
+    assert isinstance(stage.push(0, HvopInput(rot, np.zeros(3), None, None, 0.0))[0][1], Dropped)
+    stage.push(1, HvopInput(rot, np.zeros(3), np.eye(3), np.array([0.0, 0.0, 2.0]), 0.9))
+    stage.push(2, HvopInput(rot, np.array([0.5, 0.0, 0.0]), None, None, 0.7))
+    out = dict(stage.push(3, HvopInput(rot, np.zeros(3), np.eye(3), np.array([0.0, 0.0, 2.0]), 0.9)) + stage.flush())
+    assert out[2].occluded and out[2].visibility == 0.0
+    assert np.allclose(out[2].translation, [0.5, 0.0, 2.0])   # moved with the body's root

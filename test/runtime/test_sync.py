@@ -45,3 +45,25 @@ def test_out_of_order_repeated_and_overflow_are_counted():
     assert sync.dropped["no match within slop"] == 1  # a@20 can never match now
     sync.flush()
     assert sync.dropped["unmatched at end of stream"] == 1 and sync.pending() == 0
+
+
+def test_pose_join_pairs_poses_by_stamp_and_lets_frames_without_one_go_in_order():
+    from vistracker_ros.runtime import Group, PoseJoin
+
+    dropped, missing = [], []
+    join = PoseJoin(0, 4, on_drop=lambda s, r: dropped.append((s, r)), on_missing=missing.append)
+    g = lambda s: Group(s, {})  # noqa: E731
+    assert join.add_pose(1, "p1") == []
+    assert [(x.stamp_ns, p) for x, p in join.add_frame(g(1), True)] == [(1, "p1")]
+    # A frame that needs no pose goes at once; one that needs it waits, and so does what follows it.
+    assert [(x.stamp_ns, p) for x, p in join.add_frame(g(2), False)] == [(2, None)]
+    assert join.add_frame(g(3), True) == []
+    assert join.add_frame(g(4), False) == []
+    # A later pose: frame 3's never came, so 3 goes without one (counted) and 4 after it.
+    assert [(x.stamp_ns, p) for x, p in join.add_pose(5, "p5")] == [(3, None), (4, None)]
+    assert missing == [3] and join.pending() == 1
+    # A pose whose frame never comes is dropped once a later frame has gone.
+    assert [(x.stamp_ns, p) for x, p in join.add_frame(g(6), False)] == [(6, None)]
+    assert dropped == [(5, "no frame for this pose")]
+    assert join.add_frame(g(7), True) == []
+    assert [(x.stamp_ns, p) for x, p in join.flush()] == [(7, None)] and missing == [3, 7]

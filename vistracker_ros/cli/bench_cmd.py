@@ -2,6 +2,7 @@
 
   hvop     object rotation error vs visibility for HVOP-Net, SLERP, SmoothNet and the raw input
   prefit   SMPL-T (batch, windowed, with SmoothNet) and the fixed-depth baseline: Chamfer, accel, speed
+  sifnet   SIF-Net's object pose, visibility and contacts from the image, with and without SMPL-T
 """
 from __future__ import annotations
 
@@ -36,6 +37,17 @@ def add_parser(sub) -> None:
                     help="windowed methods: stop each update's fit at this time, as a live camera does; the "
                          "figures then depend on the machine's speed (run with --workers 1, into a new --out)")
     pf.add_argument("--json", type=Path, help="write the figures here (default OUT/prefit_bench.json)")
+    sf = bsub.add_parser("sifnet", help="SIF-Net (and HVOP-Net after it) over a split, with the ablation")
+    sf.add_argument("--data", type=Path, required=True, help="a split folder of generated sequences")
+    sf.add_argument("--out", type=Path, help="folder for the prefit's and SIF-Net's results (resumes from it; "
+                                             "default: DATA_sifnet_bench)")
+    sf.add_argument("--weights", type=Path, help="SIF-Net weights (default: the packaged ones)")
+    sf.add_argument("--ablation", type=Path, help="weights without SMPL-T conditioning (default: the packaged "
+                                                  "ones; 'none' to skip)")
+    sf.add_argument("--sequences", type=int, help="only the first N sequences")
+    sf.add_argument("--frames", type=int, help="only the first N frames of each")
+    sf.add_argument("--json", type=Path, help="write the figures here (default OUT/sifnet_bench.json)")
+    sf.add_argument("--plot", type=Path, help="rotation error vs visibility PNG (default: next to the JSON)")
 
 
 def _hvop(args) -> int:
@@ -78,5 +90,25 @@ def _prefit(args) -> int:
     return 0
 
 
+def _sifnet(args) -> int:
+    import torch
+
+    from vistracker_ros.sifnet.benchmark import format_sifnet_table, plot_sifnet, run_sifnet_benchmark
+    from vistracker_ros.sifnet.model import SIFNET_ABLATION_PATH, SIFNET_PATH
+
+    torch.set_num_threads(2)  # the stage's time per frame at 2 threads, as the issue measures it
+    out = args.out or args.data.parent / f"{args.data.name}_sifnet_bench"
+    weights = {"sifnet": args.weights or SIFNET_PATH}
+    if str(args.ablation) != "none":
+        weights["no_smplt"] = args.ablation or SIFNET_ABLATION_PATH
+    report = run_sifnet_benchmark(args.data, out, weights, args.sequences, args.frames)
+    print(format_sifnet_table(report))
+    path = args.json or out / "sifnet_bench.json"
+    path.write_text(json.dumps(report, indent=1))
+    plot = plot_sifnet(report, args.plot or path.with_suffix(".png"))
+    print(f"figures written to {path}, plot to {plot}")
+    return 0
+
+
 def run(args: argparse.Namespace) -> int:
-    return {"hvop": _hvop, "prefit": _prefit}[args.bench_command](args)
+    return {"hvop": _hvop, "prefit": _prefit, "sifnet": _sifnet}[args.bench_command](args)

@@ -4,6 +4,7 @@
   smoothnet   SmoothNet for object rotation, on predictor-like rotations of a training split
   hvop        HVOP-Net, on a training split's pose sequences, picked on a validation split
   lifter      the prefit's per-frame initialiser, 2D keypoints → body, on a training split's detections
+  sifnet      SIF-Net, on a training split's frames (labels precomputed once), picked on a validation split
 
 Each writes the packaged file unless --out says otherwise. The networks resume from
 --checkpoint when it exists and are deterministic for a seed.
@@ -48,6 +49,24 @@ def add_parser(sub) -> None:
     li.add_argument("--iterations", type=int, default=12000)
     li.add_argument("--seed", type=int, default=0)
     li.add_argument("--checkpoint", type=Path, help="resumable training state (default: OUT.ckpt)")
+
+
+    sf = tsub.add_parser("sifnet", help="SIF-Net (object pose, visibility and contacts per frame)")
+    sf.add_argument("--data", type=Path, required=True, help="training split folder (BEHAVE layout with gt.json)")
+    sf.add_argument("--val", type=Path, help="validation split folder; the weights with the lowest loss on it are kept")
+    sf.add_argument("--out", type=Path, help="where to write the weights (default: the packaged file; "
+                                             "with --no-conditioning: the packaged ablation file)")
+    sf.add_argument("--cache", type=Path, help="folder of the precomputed frames (default: next to --data, "
+                                               "DATA_sifnet_ENCODER; reused when it exists)")
+    sf.add_argument("--pred", type=Path, help="prefit results of the training split (PRED/SEQUENCE/results.json) "
+                                              "as the conditioning bodies (default: ground truth perturbed like them)")
+    sf.add_argument("--encoder", choices=("lite0", "scratch"), default="lite0")
+    sf.add_argument("--no-conditioning", action="store_true", help="the ablation: no SMPL-T triplane")
+    sf.add_argument("--every", type=int, default=5, help="use every N-th frame of each training sequence (default 5)")
+    sf.add_argument("--iterations", type=int, default=6000)
+    sf.add_argument("--seed", type=int, default=0)
+    sf.add_argument("--workers", type=int, default=2, help="processes preparing the frames")
+    sf.add_argument("--checkpoint", type=Path, help="resumable training state (default: OUT.ckpt)")
 
 
 def _prior(args) -> int:
@@ -142,5 +161,39 @@ def _lifter(args) -> int:
     return 0
 
 
+def _sifnet(args) -> int:
+    import time
+
+    import torch
+
+    from vistracker_ros.sifnet.dataset import build_cache, load_cache
+    from vistracker_ros.sifnet.model import SIFNET_ABLATION_PATH, SIFNET_PATH
+    from vistracker_ros.sifnet.train import SifNetTrainConfig, train_sifnet
+
+    torch.set_num_threads(int(os.environ.get("VISTRACKER_THREADS", "2")))
+    out = args.out or (SIFNET_ABLATION_PATH if args.no_conditioning else SIFNET_PATH)
+    rank = int(os.environ.get("RANK", "0"))
+
+    def prepared(split: Path, every: int) -> list[Path]:
+        cache = args.cache if args.cache and split == args.data else None
+        cache = cache or split.parent / f"{split.name}_sifnet_{args.encoder}"
+        if rank == 0:  # under torchrun the others wait for rank 0's files
+            return build_cache(split, cache, args.encoder, every, pred=args.pred if split == args.data else None,
+                               seed=args.seed, workers=args.workers)
+        while not (cache / "done").exists():
+            time.sleep(5)
+        return sorted(cache.glob("*.npz"))
+
+    train_files = prepared(args.data, args.every)
+    val = load_cache(prepared(args.val, 2 * args.every)) if args.val else None
+    train = load_cache(train_files)
+    cfg = SifNetTrainConfig(iterations=args.iterations, seed=args.seed, encoder=args.encoder,
+                            conditioning=not args.no_conditioning)
+    train_sifnet(train, val, out, cfg, checkpoint=args.checkpoint or out.with_suffix(".ckpt"))
+    print(f"SIF-Net from {len(train['points'])} frames written to {out}")
+    return 0
+
+
 def run(args: argparse.Namespace) -> int:
-    return {"prior": _prior, "smoothnet": _smoothnet, "hvop": _hvop, "lifter": _lifter}[args.train_command](args)
+    return {"prior": _prior, "smoothnet": _smoothnet, "hvop": _hvop, "lifter": _lifter,
+            "sifnet": _sifnet}[args.train_command](args)

@@ -16,6 +16,7 @@ import torch
 from vistracker_ros.errors import HvopError
 from vistracker_ros.geometry.rotations import from_rot6d
 from vistracker_ros.hvop.infill import HVOPInfill
+from vistracker_ros.runtime.stage import Dropped
 
 __all__ = ["HvopInput", "InfilledFrame", "SlidingInfill"]
 
@@ -24,12 +25,14 @@ __all__ = ["HvopInput", "InfilledFrame", "SlidingInfill"]
 class HvopInput:
     """One frame's inputs: body_rot (J+1, 3, 3), the global orientation then the joint
     rotations; body_transl (3,) m; the per-frame object pose, object_rot (3, 3) and
-    object_transl (3,) m, template → camera; its visibility in [0, 1]."""
+    object_transl (3,) m, template → camera, or None for a frame with no estimate (then it
+    counts as occluded whatever ``visibility`` says, and the last pose, carried with the
+    body's root, stands in for it); its visibility in [0, 1]."""
 
     body_rot: np.ndarray
     body_transl: np.ndarray
-    object_rot: np.ndarray
-    object_transl: np.ndarray
+    object_rot: np.ndarray | None
+    object_transl: np.ndarray | None
     visibility: float
 
 
@@ -70,9 +73,14 @@ class SlidingInfill:
 
     def push(self, stamp_ns: int, inputs: HvopInput) -> list[tuple[int, InfilledFrame]]:
         x = inputs
+        rot, transl, vis = x.object_rot, x.object_transl, float(x.visibility)
+        if rot is None:
+            if not self.frames:
+                return [(stamp_ns, Dropped("no object pose yet"))]
+            last = self.frames[-1]
+            rot, transl, vis = last.object_rot, last.object_transl - last.body_transl + x.body_transl, 0.0
         self.frames.append(_Frame(stamp_ns, np.asarray(x.body_rot, np.float32), np.asarray(x.body_transl, np.float32),
-                                  np.asarray(x.object_rot, float), np.asarray(x.object_transl, float),
-                                  float(x.visibility)))
+                                  np.asarray(rot, float), np.asarray(transl, float), vis))
         self.pending += 1
         if self.pending < self.lag + self.every:
             return []

@@ -207,6 +207,7 @@ class _GraphRun:
         self.names_in_graph = [d.name for d in GRAPH]
         # The stage whose output the results are recorded from (its processed count is the run's output).
         self.final = next(d.name for d in reversed(GRAPH) if ResultsRecorder.TOPIC in d.outputs)
+        self.object_stage = next((d.name for d in reversed(GRAPH) if ResultsRecorder.OBJECT_TOPIC in d.outputs), None)
         self.params = self._parameters(parameters or {}, max_in_flight, rate)
         self.summary = RunSummary(source=source, processes=processes)
         self.sent: dict[int, float] = {}   # stamp → when the source published it (perf_counter s)
@@ -377,8 +378,12 @@ class _GraphRun:
                 self._wait_passed_on(self.names_in_graph[i - 1], self.names_in_graph[i])
             child.send_signal(signal.SIGINT)
             self.spin_until(lambda c=child: c.poll() is not None, 30.0, stoppable=False)
-        for node in self.stages.values():
-            node.finish()
+        # In this process too, a stage finishes once the one before it has passed on all it held.
+        local = [name for name in self.names_in_graph if name in self.stages]
+        for i, name in enumerate(local):
+            if i > 0:
+                self._wait_passed_on(local[i - 1], name)
+            self.stages[name].finish()
         t_finish = time.perf_counter()
 
         def flushed() -> bool:
@@ -393,10 +398,9 @@ class _GraphRun:
             return all(c.poll() is not None for c in self.children) and time.perf_counter() - last > 2.0
 
         self.spin_until(flushed, self.drain_timeout, stoppable=False)
-        # In this process too, a stage has its last inputs only once the one before it is done.
-        local = [name for name in self.names_in_graph if name in self.stages]
-        for before, this in zip(local, local[1:]):
-            self._wait_passed_on(before, this)
+        if self.object_stage is not None:  # its poses come after the bodies
+            self.spin_until(lambda: len(rec.objects) >= self._count(self.object_stage, "processed"),
+                            self.drain_timeout, stoppable=False)
         for child in self.children:
             try:
                 child.wait(timeout=30)

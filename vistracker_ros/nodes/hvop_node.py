@@ -4,6 +4,10 @@ Subscribes (relative names, so a namespace moves them):
   ``body/joint_states``   sensor_msgs/JointState, the body encoding of ``messages``
   ``object/pose_raw``     geometry_msgs/PoseStamped, per-frame object poses
   ``object/visibility``   sensor_msgs/JointState, the object's visibility
+A frame is its body and visibility; its pose joins them by stamp. A visibility of 0 comes
+without a pose (SIF-Net saw no object): the frame counts as occluded. A frame with a
+visibility above 0 waits for its pose, and goes on as occluded (counted) once a later pose
+has arrived or ``sync_queue`` frames wait.
 Publishes ``object/pose`` (PoseStamped) with each input's stamp and frame_id, ``lag``
 frames after it arrived; after ``flush_after`` seconds without input the rest follows.
 Run it alone with ``vistracker node hvop``.
@@ -23,7 +27,7 @@ from vistracker_ros.hvop.online import HvopInput, SlidingInfill
 from vistracker_ros.nodes.messages import (MessageError, body_from_msg, object_pose_from_msg, object_pose_to_msg,
                                            stamp_ns, visibility_from_msg)
 from vistracker_ros.nodes.stage import StageNode
-from vistracker_ros.runtime import ApproximateSync, Group
+from vistracker_ros.runtime import ApproximateSync, Group, PoseJoin
 from vistracker_ros.smoothnet import load_smoothnet
 
 __all__ = ["HvopNode"]
@@ -44,8 +48,11 @@ class HvopNode(StageNode):
                             load_smoothnet() if smooth else None, clip=window, threshold=threshold)
         self.run_stage(lambda: SlidingInfill(infill, lag=lag, every=every), self._publish, flush_after=flush_after)
         queue = self.param("sync_queue", 30, "messages per input waiting for their partners")
-        self.sync = ApproximateSync(["object", "visibility", "body"], int(slop * 1e9), queue,
+        self.sync = ApproximateSync(["visibility", "body"], int(slop * 1e9), queue,
                                     on_drop=lambda name, stamp, reason: self.reject(self._topics[name], stamp, reason))
+        self.poses = PoseJoin(int(slop * 1e9), queue,
+                              on_drop=lambda stamp, reason: self.reject("object/pose_raw", stamp, reason),
+                              on_missing=lambda stamp: self.stats.note("no object pose for a visible frame: occluded"))
         self._topics = {"object": "object/pose_raw", "visibility": "object/visibility", "body": "body/joint_states"}
         self.create_subscription(PoseStamped, "object/pose_raw", lambda m: self._on("object", m), self.input_qos)
         self.create_subscription(JointState, "object/visibility", lambda m: self._on("visibility", m), self.input_qos)
@@ -54,11 +61,16 @@ class HvopNode(StageNode):
         self.required_inputs = list(self._topics.values())
 
     def queue_depth(self) -> int:
-        return self.sync.pending() + super().queue_depth()
+        return self.sync.pending() + self.poses.pending() + super().queue_depth()
+
+    def finish(self) -> None:
+        for group, pose in self.poses.flush():
+            self._process(group, pose)
+        super().finish()
 
     def _on(self, name: str, msg) -> None:
         stamp = stamp_ns(msg.header)
-        if name == "body":
+        if name == "visibility":  # one per frame, the last of a frame's inputs from SIF-Net
             self.stats.received += 1
         try:
             item = {"object": object_pose_from_msg, "visibility": visibility_from_msg,
@@ -66,12 +78,17 @@ class HvopNode(StageNode):
         except MessageError as exc:
             self.reject(self._topics[name], stamp, str(exc))
             return
-        for group in self.sync.add(name, stamp, (item, msg.header.frame_id)):
-            self._process(group)
+        if name == "object":
+            ready = self.poses.add_pose(stamp, item)
+        else:
+            ready = [r for group in self.sync.add(name, stamp, (item, msg.header.frame_id))
+                     for r in self.poses.add_frame(group, needs_pose=group.items["visibility"][0] > 0)]
+        for group, pose in ready:
+            self._process(group, pose)
 
-    def _process(self, group: Group) -> None:
-        (rot, transl), frame_id = group.items["object"]
-        vis, _ = group.items["visibility"]
+    def _process(self, group: Group, pose) -> None:
+        rot, transl = pose if pose is not None else (None, None)
+        vis, frame_id = group.items["visibility"]
         body, _ = group.items["body"]
         aa = np.concatenate([body["global_orient"][None], body["body_pose"]])
         self.runner.submit(group.stamp_ns, frame_id, HvopInput(Rotation.from_rotvec(aa).as_matrix(), body["transl"],

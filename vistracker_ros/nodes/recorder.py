@@ -35,6 +35,7 @@ class ResultsRecorder(Node):
     """
 
     TOPIC = "body/joint_states"
+    OBJECT_TOPIC = "object/pose"
 
     def __init__(self, keep: bool = True, window: int = 2000, **kwargs) -> None:
         super().__init__("results_recorder", **kwargs)
@@ -45,7 +46,7 @@ class ResultsRecorder(Node):
         self.contacts: dict[int, dict] = {}
         self.arrival: dict[int, float] = {}
         self.create_subscription(JointState, self.TOPIC, self._on_body, RELIABLE)
-        self.create_subscription(PoseStamped, "object/pose", self._on_object, RELIABLE)
+        self.create_subscription(PoseStamped, self.OBJECT_TOPIC, self._on_object, RELIABLE)
         self.create_subscription(JointState, "object/visibility", self._on_visibility, RELIABLE)
         self.create_subscription(PointCloud2, "contacts", self._on_contacts, RELIABLE)
         # Each stage's last /diagnostics values and when they came (perf_counter s), by its full name.

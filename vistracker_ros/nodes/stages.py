@@ -88,13 +88,21 @@ PREFIT = StageDecl(
 MARKERS = StageDecl(
     "markers", "vistracker_ros.nodes.markers_node:MarkersNode",
     inputs=("body/joint_states", "object/pose"), outputs=("markers", "contacts"), replay=_markers_replay)
+SIFNET = StageDecl(
+    "sifnet", "vistracker_ros.nodes.sifnet_node:SifNetNode",
+    inputs=("frame/image", "frame/camera_info", "frame/person_mask", "frame/object_mask", "body/joint_states"),
+    outputs=("object/pose_raw", "object/visibility", "contacts"),
+    # A frame waits for its body: the prefit's hold, which a replay's in-flight count covers.
+    replay=lambda params, ctx: {"max_waiting": max(int(params.get("max_waiting", 160)), ctx.max_in_flight)})
 HVOP = StageDecl(
     "hvop", "vistracker_ros.nodes.hvop_node:HvopNode",
     inputs=("body/joint_states", "object/pose_raw", "object/visibility"), outputs=("object/pose",),
-    holds=lambda params: int(params.get("lag", 30)) + int(params.get("every", 10)), in_graph=False)
+    holds=lambda params: int(params.get("lag", 30)) + int(params.get("every", 10)),
+    replay=lambda params, ctx: {"flush_after": 1e9, "sync_queue": max(int(params.get("sync_queue", 30)),
+                                                                      ctx.max_in_flight)})
 
 # Every node `vistracker node NAME` runs; those of the default graph, in data-flow order.
-NODES: dict[str, StageDecl] = {d.name: d for d in (INGEST, PREFIT, MARKERS, HVOP)}
+NODES: dict[str, StageDecl] = {d.name: d for d in (INGEST, PREFIT, SIFNET, HVOP, MARKERS)}
 GRAPH: tuple[StageDecl, ...] = tuple(d for d in NODES.values() if d.in_graph)
 
 

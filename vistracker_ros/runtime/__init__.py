@@ -2,7 +2,7 @@
 from vistracker_ros.runtime.frames import BoundedQueue, Frame, FrameError, validate_frame
 from vistracker_ros.runtime.stage import Dropped, OnlineStage, StageRunner
 from vistracker_ros.runtime.stats import StageStats
-from vistracker_ros.runtime.sync import ApproximateSync, Group
+from vistracker_ros.runtime.sync import ApproximateSync, Group, PoseJoin
 
-__all__ = ["ApproximateSync", "BoundedQueue", "Dropped", "Frame", "FrameError", "Group", "OnlineStage", "StageRunner",
-           "StageStats", "validate_frame"]
+__all__ = ["ApproximateSync", "BoundedQueue", "Dropped", "Frame", "FrameError", "Group", "OnlineStage", "PoseJoin",
+           "StageRunner", "StageStats", "validate_frame"]

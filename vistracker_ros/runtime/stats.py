@@ -16,11 +16,17 @@ class StageStats:
         self.received = 0
         self.processed = 0
         self.dropped: Counter[str] = Counter()
+        self.noted: Counter[str] = Counter()   # frames that came out with less than a full output, by reason
         self.latencies = deque(maxlen=latency_window)
         self._reported_drops = 0
 
     def drop(self, reason: str, count: int = 1) -> None:
         self.dropped[reason] += count
+
+    def note(self, reason: str) -> int:
+        """Count a frame that came out incomplete (say, visibility 0 and no pose); returns its count so far."""
+        self.noted[reason] += 1
+        return self.noted[reason]
 
     def latency_percentiles(self) -> dict[str, float]:
         """p50/p90/p99/max of the recent latencies, milliseconds (NaN before any output)."""
@@ -41,4 +47,5 @@ class StageStats:
                "dropped": str(sum(self.dropped.values())), "queue depth": str(queue_depth)}
         out.update({f"latency {k} (ms)": f"{v:.2f}" for k, v in self.latency_percentiles().items()})
         out.update({f"dropped: {reason}": str(n) for reason, n in sorted(self.dropped.items())})
+        out.update({f"noted: {reason}": str(n) for reason, n in sorted(self.noted.items())})
         return out

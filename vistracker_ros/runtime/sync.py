@@ -12,7 +12,7 @@ from collections import Counter, deque
 from dataclasses import dataclass
 from typing import Any, Callable
 
-__all__ = ["ApproximateSync", "Group"]
+__all__ = ["ApproximateSync", "Group", "PoseJoin"]
 
 
 @dataclass
@@ -96,3 +96,60 @@ class ApproximateSync:
             while queue:
                 stamp, _ = queue.popleft()
                 self._drop(name, stamp, "unmatched at end of stream")
+
+
+class PoseJoin:
+    """Joins an optional per-frame item (an object pose) to complete frames by stamp, in order.
+
+    ``add_frame(group, needs_pose)`` and ``add_pose(stamp, pose)`` → the (group, pose or None)
+    pairs ready to go, in frame order. A frame that needs no pose goes as soon as the frames
+    before it have; one that needs a pose waits for it, and goes without one (``on_missing``)
+    once a later pose has come, or ``queue_size`` frames wait. A pose no frame takes is dropped
+    (``on_drop``) once a later frame has gone or ``queue_size`` poses wait.
+    """
+
+    def __init__(self, slop_ns: int, queue_size: int, on_drop: Callable[[int, str], None] | None = None,
+                 on_missing: Callable[[int], None] | None = None) -> None:
+        self.slop_ns, self.queue_size = int(slop_ns), int(queue_size)
+        self.frames: deque[tuple[Group, bool]] = deque()
+        self.poses: deque[tuple[int, Any]] = deque()
+        self.on_drop, self.on_missing = on_drop, on_missing
+
+    def pending(self) -> int:
+        return len(self.frames) + len(self.poses)
+
+    def add_frame(self, group: Group, needs_pose: bool) -> list[tuple[Group, Any]]:
+        self.frames.append((group, needs_pose))
+        return self._release()
+
+    def add_pose(self, stamp_ns: int, pose: Any) -> list[tuple[Group, Any]]:
+        self.poses.append((stamp_ns, pose))
+        return self._release()
+
+    def flush(self) -> list[tuple[Group, Any]]:
+        """Everything still waiting goes (the end of a stream)."""
+        return self._release(final=True)
+
+    def _release(self, final: bool = False) -> list[tuple[Group, Any]]:
+        out = []
+        while self.frames:
+            group, needs = self.frames[0]
+            stamp = group.stamp_ns
+            while self.poses and self.poses[0][0] < stamp - self.slop_ns:  # older than any frame left
+                old, _ = self.poses.popleft()
+                if self.on_drop is not None:
+                    self.on_drop(old, "no frame for this pose")
+            pose = None
+            if self.poses and abs(self.poses[0][0] - stamp) <= self.slop_ns:
+                pose = self.poses.popleft()[1]
+            elif needs and not (final or self.poses or len(self.frames) > self.queue_size):
+                break  # its pose may still come
+            elif needs and self.on_missing is not None:
+                self.on_missing(stamp)
+            self.frames.popleft()
+            out.append((group, pose))
+        while len(self.poses) > self.queue_size:
+            old, _ = self.poses.popleft()
+            if self.on_drop is not None:
+                self.on_drop(old, "queue full")
+        return out

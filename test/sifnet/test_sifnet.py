@@ -1,0 +1,163 @@
+"""SIF-Net: its labels against analytic distances, its inputs' geometry, the surface search on
+an analytic field, the symmetry-aware rotation loss, and a tiny network that learns."""
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+import torch
+import trimesh
+
+from vistracker_ros.objects import Symmetry
+from vistracker_ros.sifnet.dataset import rotation_equivalents
+from vistracker_ros.sifnet.inputs import (HALF_EXTENT, Crop, MeshSampler, SifNetInputError, TriplaneRenderer,
+                                          crop_box, crop_image, image_coords, triplane_coords)
+from vistracker_ros.sifnet.labels import SIGMAS, SurfaceSamples, sample_queries
+from vistracker_ros.sifnet.predict import surface_search
+
+
+def _samples(mesh: trimesh.Trimesh, n: int = 20000) -> SurfaceSamples:
+    sampler = MeshSampler(mesh.faces, mesh.vertices, n)
+    return SurfaceSamples(sampler.points(mesh.vertices), sampler.normals(mesh.vertices), float(mesh.area))
+
+
+def test_labels_match_the_analytic_distances_of_a_sphere_and_a_box():
+    rng = np.random.default_rng(0)
+    sphere = trimesh.creation.icosphere(subdivisions=5, radius=0.3)
+    q = rng.normal(size=(3000, 3))
+    q = q / np.linalg.norm(q, axis=1, keepdims=True) * rng.uniform(0.2, 0.45, (3000, 1))
+    d, _ = _samples(sphere).distance(q)
+    truth = np.abs(np.linalg.norm(q, axis=1) - 0.3)
+    assert np.abs(d - truth).max() < 4e-3 and np.abs(d - truth).mean() < 1e-3
+
+    box = trimesh.creation.box(extents=(0.4, 0.3, 0.2))
+    q = rng.uniform(-0.35, 0.35, (3000, 3))
+    half = np.array([0.2, 0.15, 0.1])
+    outside = np.linalg.norm(np.maximum(np.abs(q) - half, 0), axis=1)
+    inside = np.min(half - np.abs(q), axis=1)
+    truth = np.minimum(np.where(outside > 0, outside, inside), 0.25)  # the search bound
+    d, _ = _samples(box).distance(q)
+    assert np.median(np.abs(d - truth)) < 1e-3 and np.quantile(np.abs(d - truth), 0.95) < 6e-3
+    # Beyond the search bound the distance is the bound.
+    far, idx = _samples(box).distance(np.array([[2.0, 0, 0]]), up_to=0.25)
+    assert far[0] == 0.25 and idx[0] == -1
+
+
+def test_queries_sit_in_shells_around_the_surfaces_and_a_few_in_the_box():
+    rng = np.random.default_rng(1)
+    body, obj, centre = rng.normal(0, 0.3, (500, 3)), rng.normal([0.5, 0, 0], 0.1, (500, 3)), np.zeros(3)
+    q = sample_queries(rng, body, obj, centre, 10000)
+    assert q.shape == (10000, 3) and q.dtype == np.float32
+    box = q[:400]
+    assert np.all(np.abs(box - centre) <= HALF_EXTENT)
+    near_obj = q[400:400 + 5760]
+    d = np.min(np.linalg.norm(near_obj[:, None] - obj[None, ::5], axis=-1), axis=1)
+    assert np.median(d) < 2 * SIGMAS[1] + 0.05
+    # An empty object: all near-surface points go to the body.
+    assert sample_queries(rng, body, np.zeros((0, 3)), centre, 1000).shape == (1000, 3)
+
+
+def test_a_point_projects_into_the_crop_pixel_that_holds_it():
+    h, w = 240, 320
+    image = np.zeros((h, w, 3), np.uint8)
+    person = np.zeros((h, w), bool)
+    person[60:200, 100:160] = True
+    obj = np.zeros((h, w), bool)
+    obj[150:190, 150:230] = True
+    image[170, 200] = (255, 255, 255)
+    box = crop_box(person, obj)
+    crop = crop_image(image, person, obj, box, 160)
+    assert crop.shape == (5, 160, 160)
+    # A camera-frame point on the ray through pixel (200, 170) lands on the bright crop pixel.
+    k = torch.tensor([[300.0, 300.0, 160.0, 120.0]])
+    z = 2.0
+    p = torch.tensor([[[(200 - 160) / 300 * z, (170 - 120) / 300 * z, z]]])
+    g = image_coords(p, k, torch.tensor([[box.x0, box.y0, box.size]]))
+    sampled = torch.nn.functional.grid_sample(torch.from_numpy(crop[None, :1]), g[:, :, None], align_corners=False)
+    peak = crop[0].max()
+    assert float(sampled) > 0.5 * peak
+    with pytest.raises(SifNetInputError):
+        crop_box(np.zeros((h, w), bool), np.zeros((h, w), bool))
+
+
+def test_the_triplane_splats_match_rasterised_silhouettes(anny_fitting):
+    with torch.no_grad():
+        verts = anny_fitting(anny_fitting.rest_params()).vertices[0].numpy()
+    faces = anny_fitting.faces.numpy()
+    centre = verts.mean(0)
+    sil = TriplaneRenderer(faces, verts)(verts, centre)
+    # The same views rasterised triangle by triangle.
+    rel = torch.from_numpy((verts - centre)[None].astype(np.float32))
+    uv = triplane_coords(rel)[:, 0].numpy()
+    for view in range(3):
+        exact = np.zeros((64, 64), np.uint8)
+        px = (uv[view] + 1) * 0.5 * 64 - 0.5
+        for tri in faces:
+            cv2.fillConvexPoly(exact, np.round(px[tri] * 16).astype(np.int32), 1, shift=4)
+        inter = np.logical_and(exact, sil[view]).sum()
+        union = np.logical_or(exact, sil[view]).sum()
+        assert inter / union > 0.85, (view, inter / union)
+
+
+def test_the_surface_search_lands_on_an_analytic_surface():
+    centre, radius = torch.tensor([0.1, -0.2, 2.0]), 0.25
+    field = lambda p: ((p - centre).norm(dim=1) - radius).abs().clamp(max=0.1)  # noqa: E731 - a clamped UDF
+    gen = torch.Generator().manual_seed(0)
+    start = centre + (torch.rand(500, 3, generator=gen) - 0.5) * 0.6
+    found = surface_search(field, start, steps=6)
+    d = ((found - centre).norm(dim=1) - radius).abs()
+    near = field(start) < 0.1     # where the clamped field has a gradient
+    assert near.sum() > 100
+    assert float(d[near].max()) < 1e-4
+
+
+@pytest.mark.parametrize("symmetry", [Symmetry.none(), Symmetry.box(), Symmetry.axial((0, 1, 0), flip=True),
+                                      Symmetry.spherical()])
+def test_the_rotation_loss_is_zero_exactly_on_the_equivalent_poses(symmetry):
+    from scipy.spatial.transform import Rotation
+
+    g, m = rotation_equivalents(symmetry)
+    r_gt = Rotation.from_rotvec([0.3, -0.5, 0.2]).as_matrix()
+
+    def loss(r_pred):
+        diff = (r_pred[None] - r_gt[None] @ g) @ m
+        return float((diff ** 2).sum((-1, -2)).min())
+
+    assert loss(r_gt) < 1e-10
+    equivalents = {"none": [], "discrete": list(symmetry.rotations[1:]),
+                   "axial": [Rotation.from_rotvec([0, 1.0, 0]).as_matrix(), np.diag([1.0, -1, -1])],
+                   "spherical": [Rotation.random(random_state=0).as_matrix()]}[symmetry.kind]
+    for s in equivalents:
+        assert loss(r_gt @ s) < 1e-8
+    other = Rotation.from_rotvec([0.4, 0.0, 0.0]).as_matrix()
+    assert (loss(r_gt @ other) > 1e-3) == (symmetry.kind != "spherical")
+
+
+def test_the_training_frames_hold_labelled_points_and_a_tiny_network_learns_from_them(tiny_sifnet):
+    weights, data, before, after = tiny_sifnet
+    assert data["points"].shape == (8, 1024, 3) and data["maps0"].shape[1:] == (40, 20, 20)
+    assert data["triplane"].shape == (8, 3, 64, 64) and 0.02 < data["triplane"].mean() < 0.4
+    assert np.all(data["udf_o"] <= 0.25) and (data["udf_o"] < 0.01).mean() > 0.1
+    assert after < 0.7 * before, (before, after)
+    assert weights.stat().st_size < 2_000_000  # the frozen encoder comes from its wheel, not the file
+
+
+def test_the_predictor_gives_a_pose_or_visibility_zero(tiny_sifnet, generated, anny_fitting):
+    from vistracker_ros.data.behave import BehaveSequence
+    from vistracker_ros.sifnet import SifNetPredictor, load_sifnet
+
+    weights, *_ = tiny_sifnet
+    seq = BehaveSequence(generated[0])
+    f, g = seq.frame(3), seq.ground_truth().frames[3]
+    predictor = SifNetPredictor(load_sifnet(weights), anny_fitting, points=1000, keep=200)
+    out = predictor.predict(predictor.prepare(f.image, f.person_mask, f.object_mask, seq.intrinsics), g.body)
+    assert out.rotation.shape == (3, 3) and abs(np.linalg.det(out.rotation) - 1) < 1e-5
+    assert 0.0 <= out.visibility <= 1.0 and len(out.object_points) >= 10
+    assert np.linalg.norm(out.translation - g.body["transl"]) < 3.0
+    assert out.human_points.shape == (len(anny_fitting.vertex_parts), 3)
+    # The same frame gives the same output.
+    again = predictor.predict(predictor.prepare(f.image, f.person_mask, f.object_mask, seq.intrinsics), g.body)
+    assert np.allclose(again.rotation, out.rotation) and np.allclose(again.translation, out.translation)
+    empty = predictor.predict(predictor.prepare(f.image, f.person_mask, np.zeros_like(f.object_mask), seq.intrinsics),
+                              g.body)
+    assert empty.rotation is None and empty.visibility == 0.0 and empty.contacts is None

@@ -1,0 +1,257 @@
+"""`vistracker bench sifnet`: SIF-Net's raw predictions on a split, then HVOP-Net on them.
+
+Per sequence: the SMPL-T prefit (batch, with SmoothNet, as the paper conditions SIF-Net),
+then each SIF-Net variant frame by frame, then HVOP-Net and SLERP over its rotations. The
+figures (supplementary table "Importance of SMPL-T conditioning", plus what a robot needs):
+  - object Chamfer and v2v after centring prediction and ground truth at the origin, cm;
+  - the object translation relative to the body root (predicted object − predicted body
+    against the same in the ground truth), and absolute in the camera frame beside the
+    body root's own absolute error, cm;
+  - the symmetry-aware rotation error in bins of the true visibility, raw and after
+    HVOP-Net / SLERP; the visibility's mean absolute error;
+  - contact precision and recall over (frame, body part) pairs against the ground truth's.
+Results go to OUT/METHOD/SEQUENCE/results.json (resumable: a finished sequence is read back).
+"""
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+from vistracker_ros.results import FrameResult, Results, load_results, save_results
+
+__all__ = ["VIS_BINS", "format_sifnet_table", "plot_sifnet", "predict_sequence", "run_sifnet_benchmark"]
+
+VIS_BINS = ((0.0, 0.3), (0.3, 0.5), (0.5, 1.01))
+
+
+def predict_sequence(seq, prefit: Results, predictor, frames: int | None = None) -> tuple[Results, dict]:
+    """SIF-Net over a sequence's frames with the prefit's bodies: results with object poses,
+    visibilities and contact parts; and the time spent per frame (seconds)."""
+    from vistracker_ros.sifnet.inputs import SifNetInputError
+
+    out = Results(body_model=prefit.body_model, object_category=seq.object_category,
+                  object_template=seq.object_template, fps=seq.fps)
+    bodies = {f.name: f for f in prefit.frames}
+    times = {"prepare": [], "predict": []}
+    for i in range(len(seq) if frames is None else min(frames, len(seq))):
+        f = seq.frame(i)
+        body = bodies.get(f.name)
+        result = FrameResult(name=f.name, stamp_ns=f.stamp_ns, valid=False)
+        if body is not None and body.valid:
+            result = FrameResult(name=f.name, stamp_ns=f.stamp_ns, body=body.body, object_visibility=0.0)
+            t0 = time.perf_counter()
+            try:
+                prepared = predictor.prepare(f.image, f.person_mask, f.object_mask, seq.intrinsics)
+            except SifNetInputError:
+                prepared = None
+            t1 = time.perf_counter()
+            if prepared is not None:
+                pred = predictor.predict(prepared, body.body)
+                times["prepare"].append(t1 - t0)
+                times["predict"].append(time.perf_counter() - t1)
+                result.object_visibility = pred.visibility
+                if pred.rotation is not None:
+                    result.object_rotation, result.object_translation = pred.rotation, pred.translation
+                result.contacts = {"parts": pred.contact_parts()}
+        out.frames.append(result)
+    return out, times
+
+
+def _filled(results: Results):
+    """Rotations (T, 3, 3) with frames without a prediction filled from the previous one, and
+    visibility (T,) 0 there; None when no frame has a prediction."""
+    rots, vis, last = [], [], None
+    for f in results.frames:
+        if f.object_rotation is not None:
+            last = f.object_rotation
+        rots.append(last)
+        vis.append(f.object_visibility or 0.0 if f.object_rotation is not None else 0.0)
+    first = next((r for r in rots if r is not None), None)
+    if first is None:
+        return None, None
+    return np.stack([first if r is None else r for r in rots]), np.asarray(vis)
+
+
+def _sequence_metrics(pred: Results, gt: Results, template, infillers: dict) -> dict:
+    import roma
+    import torch
+
+    from vistracker_ros.evaluation.metrics import SurfaceSampler, chamfer_cm, v2v_cm
+    from vistracker_ros.hvop.infill import ObjectTrack
+
+    sampler = SurfaceSampler(template.faces, 2000)
+    gt_by = {f.name: f for f in gt.frames}
+    rows = []
+    for i, f in enumerate(pred.frames):
+        g = gt_by.get(f.name)
+        if g is None or f.body is None:
+            continue
+        row = {"index": i, "vis_gt": float(g.object_visibility or 0.0), "vis": f.object_visibility,
+               "parts": sorted((f.contacts or {}).get("parts", [])), "parts_gt": sorted((g.contacts or {}).get("parts", [])),
+               "body_abs_cm": 100 * float(np.linalg.norm(f.body["transl"] - g.body["transl"]))}
+        if f.object_rotation is not None:
+            vp = template.posed(f.object_rotation, np.zeros(3))
+            vg = template.posed(g.object_rotation, np.zeros(3))
+            row.update(
+                cd_cm=chamfer_cm(sampler.sample(vp, i), sampler.sample(vg, i)), v2v_cm=v2v_cm(vp, vg),
+                rel_cm=100 * float(np.linalg.norm((f.object_translation - f.body["transl"])
+                                                  - (g.object_translation - g.body["transl"]))),
+                abs_cm=100 * float(np.linalg.norm(f.object_translation - g.object_translation)),
+                rot_deg=float(template.symmetry.error_deg(g.object_rotation[None], f.object_rotation[None])[0]))
+        rows.append(row)
+    # HVOP-Net and SLERP over the predicted rotations, with the prefit's bodies and SIF-Net's visibility.
+    rot, vis = _filled(pred)
+    if rot is not None:
+        body = pred.stacked_body([pred.frames[r["index"]] for r in rows])
+        aa = np.concatenate([body["global_orient"][:, None], body["body_pose"]], 1)
+        body_rot = roma.rotvec_to_rotmat(torch.from_numpy(aa.astype(np.float64))).numpy().astype(np.float32)
+        idx = [r["index"] for r in rows]
+        track = ObjectTrack(body_rot, body["transl"], rot[idx], vis[idx])
+        gt_rot = np.stack([gt_by[pred.frames[i].name].object_rotation for i in idx])
+        for name, method in infillers.items():
+            err = template.symmetry.error_deg(gt_rot, method(track))
+            for r, e in zip(rows, err):
+                r[f"rot_{name}_deg"] = float(e)
+    return {"rows": rows}
+
+
+def _summary(rows: list[dict], infillers) -> dict:
+    def med(key, sel=lambda r: True):
+        vals = [r[key] for r in rows if key in r and sel(r)]
+        return (float(np.median(vals)) if vals else float("nan")), len(vals)
+
+    s = {}
+    for key in ("cd_cm", "v2v_cm", "rel_cm", "abs_cm", "body_abs_cm", "rot_deg"):
+        vals = [r[key] for r in rows if key in r]
+        s[key + "_mean"] = float(np.mean(vals)) if vals else float("nan")
+        s[key + "_median"] = float(np.median(vals)) if vals else float("nan")
+    s["frames"] = len(rows)
+    s["frames_with_pose"] = sum("rot_deg" in r for r in rows)
+    for lo, hi in VIS_BINS:
+        tag = f"vis_{lo:.1f}_{min(hi, 1.0):.1f}"
+        inbin = lambda r, lo=lo, hi=hi: lo <= r["vis_gt"] < hi  # noqa: E731
+        s[f"rot_deg_median_{tag}"], s[f"frames_{tag}"] = med("rot_deg", inbin)
+        for name in infillers:
+            s[f"rot_{name}_deg_median_{tag}"], _ = med(f"rot_{name}_deg", inbin)
+            vals = [r[f"rot_{name}_deg"] for r in rows if f"rot_{name}_deg" in r and inbin(r)]
+            s[f"rot_{name}_deg_mean_{tag}"] = float(np.mean(vals)) if vals else float("nan")
+    vis = [abs(r["vis"] - r["vis_gt"]) for r in rows if r["vis"] is not None]
+    s["visibility_mae"] = float(np.mean(vis)) if vis else float("nan")
+    tp = sum(len(set(r["parts"]) & set(r["parts_gt"])) for r in rows)
+    n_pred = sum(len(r["parts"]) for r in rows)
+    n_gt = sum(len(r["parts_gt"]) for r in rows)
+    s["contact_precision"] = tp / n_pred if n_pred else float("nan")
+    s["contact_recall"] = tp / n_gt if n_gt else float("nan")
+    return s
+
+
+def run_sifnet_benchmark(split: Path, out: Path, weights: dict[str, Path], sequences: int | None = None,
+                         frames: int | None = None, progress=print) -> dict:
+    """Every method of ``weights`` (name → SIF-Net weights file) over the split's sequences."""
+    import torch
+
+    from vistracker_ros.body import create_body_model
+    from vistracker_ros.data.behave import BehaveSequence
+    from vistracker_ros.hvop import HVOP_PATH, HVOPInfill, SlerpInfill, load_hvop
+    from vistracker_ros.objects import load_template
+    from vistracker_ros.prefit.run import run_prefit
+    from vistracker_ros.sifnet.model import load_sifnet
+    from vistracker_ros.sifnet.predict import SifNetPredictor
+    from vistracker_ros.smoothnet import load_smoothnet
+
+    seqs = sorted(p.parent for p in Path(split).glob("*/gt.json"))[:sequences]
+    if not seqs:
+        raise FileNotFoundError(f"{split}: no sequence folders with gt.json")
+    body_model = create_body_model("anny", "fitting")
+    predictors = {name: SifNetPredictor(load_sifnet(path), body_model) for name, path in weights.items()}
+    infillers = {"hvop": HVOPInfill(load_hvop(HVOP_PATH), load_smoothnet()), "slerp": SlerpInfill()}
+    rows: dict[str, list] = {name: [] for name in weights}
+    times: dict[str, dict[str, list]] = {name: {"prepare": [], "predict": []} for name in weights}
+    t_start = time.perf_counter()
+    for n, seq_dir in enumerate(seqs, 1):
+        seq = BehaveSequence(seq_dir)
+        gt = seq.ground_truth()
+        prefit_file = out / "prefit" / seq_dir.name / "results.json"
+        if prefit_file.exists():
+            prefit = load_results(prefit_file)
+        else:
+            prefit, _ = run_prefit(seq, "smplt+smooth", frames)
+            save_results(prefit, prefit_file)
+        template = load_template(seq.object_template or seq.object_category)
+        for name, predictor in predictors.items():
+            file = out / name / seq_dir.name / "results.json"
+            timing = file.with_name("times.json")
+            if file.exists() and timing.exists():
+                pred, t = load_results(file), json.loads(timing.read_text())
+            else:
+                pred, t = predict_sequence(seq, prefit, predictor, frames)
+                save_results(pred, file)
+                timing.write_text(json.dumps(t))
+            for key in times[name]:
+                times[name][key] += t[key]
+            seq_rows = _sequence_metrics(pred, gt, template, infillers)["rows"]
+            for r in seq_rows:
+                r["sequence"] = seq_dir.name
+            rows[name] += seq_rows
+            s = _summary(seq_rows, infillers)
+            progress(f"[{n}/{len(seqs)}] {name} {seq_dir.name}: CD {s['cd_cm_mean']:.2f} cm, rel. transl. "
+                     f"{s['rel_cm_mean']:.1f} cm, rotation median {s['rot_deg_median']:.1f}°, visibility MAE "
+                     f"{s['visibility_mae']:.3f} ({time.perf_counter() - t_start:.0f} s elapsed)")
+    report = {"split": str(split), "sequences": [s.name for s in seqs], "threads": torch.get_num_threads(),
+              "methods": {}}
+    for name in weights:
+        summary = _summary(rows[name], infillers)
+        for key, vals in times[name].items():
+            summary[f"{key}_ms_median"] = 1000 * float(np.median(vals)) if vals else float("nan")
+        summary["stage_ms_median"] = 1000 * float(np.median(np.add(times[name]["prepare"], times[name]["predict"])))
+        report["methods"][name] = summary
+    return report
+
+
+def format_sifnet_table(report: dict) -> str:
+    lines = ["| method | CD (cm) | v2v (cm) | transl. rel. body (cm) | transl. abs (cm) | body root abs (cm) | "
+             "rot. median vis ≥ 0.5 | vis. MAE | contact P / R | ms / frame |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
+    for name, s in report["methods"].items():
+        lines.append(f"| {name} | {s['cd_cm_mean']:.2f} | {s['v2v_cm_mean']:.2f} | {s['rel_cm_mean']:.2f} | "
+                     f"{s['abs_cm_mean']:.2f} | {s['body_abs_cm_mean']:.2f} | {s['rot_deg_median_vis_0.5_1.0']:.1f}° | "
+                     f"{s['visibility_mae']:.3f} | {s['contact_precision']:.2f} / {s['contact_recall']:.2f} | "
+                     f"{s['stage_ms_median']:.0f} |")
+    lines += ["", "| method | vis < 0.3: raw | HVOP-Net | SLERP | 0.3–0.5: raw | HVOP-Net | SLERP | ≥ 0.5: raw | frames < 0.3 |",
+              "|---|---|---|---|---|---|---|---|---|"]
+    for name, s in report["methods"].items():
+        cells = []
+        for tag in ("vis_0.0_0.3", "vis_0.3_0.5"):
+            cells += [f"{s[f'rot_deg_median_{tag}']:.1f}°", f"{s[f'rot_hvop_deg_median_{tag}']:.1f}°",
+                      f"{s[f'rot_slerp_deg_median_{tag}']:.1f}°"]
+        lines.append(f"| {name} | " + " | ".join(cells) + f" | {s['rot_deg_median_vis_0.5_1.0']:.1f}° | "
+                     f"{s['frames_vis_0.0_0.3']} |")
+    return "\n".join(lines)
+
+
+def plot_sifnet(report: dict, path: Path) -> Path:
+    """Median rotation error per visibility bin: each method raw, after HVOP-Net and after SLERP."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    tags = [f"vis_{lo:.1f}_{min(hi, 1.0):.1f}" for lo, hi in VIS_BINS]
+    labels = [f"[{lo:.1f}, {min(hi, 1.0):.1f})" for lo, hi in VIS_BINS]
+    fig, ax = plt.subplots(figsize=(6, 3.5))
+    x = np.arange(len(tags))
+    for name, s in report["methods"].items():
+        for kind, style in (("", "-o"), ("hvop_", "--s"), ("slerp_", ":^")):
+            ax.plot(x, [s[f"rot_{kind}deg_median_{t}"] for t in tags], style, label=f"{name} {kind.rstrip('_') or 'raw'}")
+    ax.set_xticks(x, labels)
+    ax.set_xlabel("true visibility")
+    ax.set_ylabel("rotation error, median (°)")
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path

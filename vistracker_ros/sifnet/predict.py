@@ -1,0 +1,210 @@
+"""SIF-Net at test time: one frame and its SMPL-T body → the object pose, visibility and contacts.
+
+As the authors' code: query points around the body centre are moved onto the object
+surface along the predicted distance's gradient (p ← p − f·∇f/|∇f|), those that land within
+``keep_below`` of it are kept, and their rotations (averaged, then projected to SO(3)),
+object centres and visibilities are averaged. On this CPU the search starts from fewer
+points, chosen well: half on the rays of the object mask's pixels (depth within ±1 m of the
+body centre), half in the box around the body; only the ``keep`` nearest to the object
+(one forward pass, no gradient) are moved.
+
+Contacts: SMPL-T vertices whose predicted object distance is under ``contact_below`` and
+found object points whose predicted human distance is under it, paired by body part.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import roma
+import torch
+
+from vistracker_ros.body import BodyParams
+from vistracker_ros.geometry import CameraIntrinsics
+from vistracker_ros.objects.contacts import Contacts
+from vistracker_ros.sifnet.dataset import FramePreparer
+from vistracker_ros.sifnet.inputs import HALF_EXTENT, Crop
+from vistracker_ros.sifnet.model import SIFNet
+
+__all__ = ["PreparedFrame", "SifNetOutput", "SifNetPredictor", "surface_search"]
+
+CONTACT_M = 0.08
+
+
+@dataclass
+class PreparedFrame:
+    """A frame's image side, computed when it arrives (before its body): maps from the encoder
+    [(1, C, h, w), ...], masks (1, 2, h, w), the crop, the intrinsics, and the object mask's
+    pixel coordinates (M, 2) (x, y) for the search's starting rays."""
+
+    maps: list[torch.Tensor]
+    masks: torch.Tensor
+    crop: Crop
+    k: CameraIntrinsics
+    object_pixels: np.ndarray
+
+
+@dataclass
+class SifNetOutput:
+    """One frame's predictions, camera frame, metres.
+
+    rotation (3, 3), translation (3,): the template → camera pose, None where the object mask
+    is empty (visibility 0) or the search found no object surface; visibility in [0, 1];
+    object_points (N, 3) found on the object surface, with the predicted human distance
+    object_udf_h (N,) and body part object_parts (N,); human_points (M, 3) the SMPL-T vertices
+    moved onto the predicted human surface, with human_parts (M,) and their predicted object
+    distance human_udf_o (M,); contacts: the body–object pairs (objects.contacts.Contacts)."""
+
+    rotation: np.ndarray | None
+    translation: np.ndarray | None
+    visibility: float
+    object_points: np.ndarray
+    object_udf_h: np.ndarray
+    object_parts: np.ndarray
+    human_points: np.ndarray
+    human_parts: np.ndarray
+    human_udf_o: np.ndarray
+    contacts: Contacts | None
+
+    def contact_parts(self) -> list[str]:
+        return [] if self.contacts is None else self.contacts.part_names()
+
+
+def surface_search(field, points: torch.Tensor, steps: int) -> torch.Tensor:
+    """Move points (N, 3) onto the zero level set of an unsigned distance field: ``steps`` times
+    p ← p − f(p)·∇f/|∇f|. ``field``: (N, 3) → (N,) differentiable distances."""
+    p = points.detach().clone()
+    for _ in range(steps):
+        p.requires_grad_(True)
+        f = field(p)
+        (grad,) = torch.autograd.grad(f.sum(), p)
+        step = f.clamp(min=0)[:, None] * grad / grad.norm(dim=1, keepdim=True).clamp(min=1e-8)
+        p = (p - step).detach()
+    return p
+
+
+class SifNetPredictor:
+    """SIF-Net with its inputs and its surface search, for one frame at a time.
+
+    Args:
+        net: a trained SIFNet (eval mode).
+        body_model: the body model the SMPL-T bodies are for (its 'fitting' topology: the
+            triplane silhouettes and the contact vertices).
+        points: search starting points; keep: how many of them are moved; steps: moves.
+        keep_below: metres from the predicted surface within which a point counts (4 mm).
+        seed: the starting points' random stream (the same frame gives the same output).
+    """
+
+    def __init__(self, net: SIFNet, body_model, points: int = 4000, keep: int = 600, steps: int = 6,
+                 keep_below: float = 0.004, contact_below: float = CONTACT_M, seed: int = 0) -> None:
+        self.net, self.body_model = net, body_model
+        self.preparer = FramePreparer(body_model, net.config["crop"])
+        self.points, self.keep, self.steps = points, keep, steps
+        self.keep_below, self.contact_below, self.seed = keep_below, contact_below, seed
+        self.vertex_parts = body_model.vertex_parts.numpy()
+
+    def prepare(self, image: np.ndarray, person_mask: np.ndarray, object_mask: np.ndarray,
+                k: CameraIntrinsics) -> PreparedFrame:
+        """image (H, W, 3) uint8 RGB, masks (H, W) bool. Raises SifNetInputError when both masks are empty."""
+        crop, masks, box = self.preparer.image(image, person_mask, object_mask)
+        with torch.no_grad():
+            maps = self.net.encode_image(torch.from_numpy(crop[None]))
+        ys, xs = np.nonzero(object_mask)
+        return PreparedFrame(maps, torch.from_numpy(masks[None]), box, k, np.stack([xs, ys], 1).astype(np.float32))
+
+    def predict(self, frame: PreparedFrame, body: dict[str, np.ndarray]) -> SifNetOutput:
+        """body: one SMPL-T body (BodyParams arrays without the batch axis)."""
+        with torch.no_grad():
+            verts = self.body_model(BodyParams.from_numpy({k: np.asarray(v)[None] for k, v in body.items()})).vertices[0]
+        centre = np.asarray(body["transl"], np.float32)
+        k = frame.k
+        with torch.no_grad():
+            tri = torch.from_numpy(self.preparer.triplane(verts.numpy(), centre)[None])
+            feats = self.net.frame_features(frame.maps, frame.masks, tri,
+                                            torch.tensor([[k.fx, k.fy, k.cx, k.cy]], dtype=torch.float32),
+                                            torch.tensor([[frame.crop.x0, frame.crop.y0, frame.crop.size]], dtype=torch.float32),
+                                            torch.from_numpy(centre[None]))
+        query = lambda p: {k: v[0] for k, v in self.net.query(feats, p[None]).items()}  # noqa: E731
+        human = self._human(query, verts)
+        if not len(frame.object_pixels):
+            return SifNetOutput(None, None, 0.0, np.zeros((0, 3)), np.zeros(0), np.zeros(0, np.int64), *human, None)
+        rng = np.random.default_rng(self.seed)
+        start = torch.from_numpy(self._starts(rng, frame, centre))
+        with torch.no_grad():
+            f0 = torch.cat([query(c)["udf_o"] for c in torch.split(start, 2000)])
+        nearest = start[torch.argsort(f0)[:self.keep]]
+        found = surface_search(lambda p: query(p)["udf_o"], nearest, self.steps)
+        with torch.no_grad():
+            out = query(found)
+        f = out["udf_o"]
+        kept = torch.nonzero(f < self.keep_below)[:, 0]
+        if len(kept) < 10:   # too few on the surface: the 10 nearest to it still say where it is
+            kept = torch.argsort(f)[:10]
+        rot = roma.special_procrustes(out["rotation"][kept].mean(0)).numpy().astype(np.float64)
+        transl = centre + out["centre"][kept].mean(0).numpy()
+        vis = float(out["visibility"][kept].mean().clamp(0, 1))
+        obj_pts, obj_h = found[kept].numpy(), out["udf_h"][kept].numpy()
+        obj_parts = out["parts"][kept].argmax(-1).numpy()
+        contacts = self._contacts(verts.numpy(), human[2], obj_pts, obj_h, obj_parts)
+        return SifNetOutput(rot, transl, vis, obj_pts, obj_h, obj_parts, *human, contacts)
+
+    def _starts(self, rng: np.random.Generator, frame: PreparedFrame, centre: np.ndarray) -> np.ndarray:
+        n_ray = self.points // 2
+        px = frame.object_pixels[rng.integers(len(frame.object_pixels), size=n_ray)] + rng.uniform(-0.5, 0.5, (n_ray, 2))
+        z = centre[2] + rng.uniform(-HALF_EXTENT, HALF_EXTENT, n_ray)
+        k = frame.k
+        rays = np.stack([(px[:, 0] - k.cx) / k.fx * z, (px[:, 1] - k.cy) / k.fy * z, z], 1)
+        box = centre + rng.uniform(-HALF_EXTENT, HALF_EXTENT, (self.points - n_ray, 3))
+        return np.concatenate([rays, box]).astype(np.float32)
+
+    def _human(self, query, verts: torch.Tensor):
+        """The SMPL-T vertices moved onto the predicted human surface (two steps), their parts
+        and their predicted object distances."""
+        moved = surface_search(lambda p: query(p)["udf_h"], verts, 2)
+        with torch.no_grad():
+            out = query(moved)
+        return moved.numpy(), out["parts"].argmax(-1).numpy(), out["udf_o"].clamp(min=0).numpy()
+
+    def _contacts(self, verts: np.ndarray, udf_o: np.ndarray, obj_pts: np.ndarray, obj_h: np.ndarray,
+                  obj_parts: np.ndarray) -> Contacts:
+        """Body vertices near the object paired with object points near the body, of the same part."""
+        near_body = np.flatnonzero(udf_o < self.contact_below)
+        near_obj = np.flatnonzero(obj_h < self.contact_below)
+        body_i, obj_i = [], []
+        for part in np.unique(self.vertex_parts[near_body]):
+            candidates = near_obj[obj_parts[near_obj] == part]
+            if not len(candidates):
+                continue
+            for v in near_body[self.vertex_parts[near_body] == part]:
+                body_i.append(v)
+                obj_i.append(candidates[np.argmin(np.linalg.norm(obj_pts[candidates] - verts[v], axis=1))])
+        body_i, obj_i = np.asarray(body_i, np.int64), np.asarray(obj_i, np.int64)
+        return Contacts(body_points=verts[body_i], object_points=obj_pts[obj_i], parts=self.vertex_parts[body_i],
+                        distances=udf_o[body_i], signed=udf_o)
+
+
+
+class SifNetStream:
+    """SIF-Net as an online stage (``runtime.OnlineStage``): ``push(stamp, (frame, body))`` with a
+    frame's image and masks (a dict: image, person_mask, object_mask, k) and its SMPL-T body →
+    [(stamp, SifNetOutput)] at once, or ``Dropped`` when both masks are empty. Frames are
+    independent, so nothing is held."""
+
+    pending = 0
+
+    def __init__(self, predictor: SifNetPredictor) -> None:
+        self.predictor = predictor
+
+    def push(self, stamp_ns: int, inputs) -> list:
+        from vistracker_ros.runtime.stage import Dropped
+        from vistracker_ros.sifnet.inputs import SifNetInputError
+
+        frame, body = inputs
+        try:
+            prepared = self.predictor.prepare(frame["image"], frame["person_mask"], frame["object_mask"], frame["k"])
+        except SifNetInputError:
+            return [(stamp_ns, Dropped("person and object masks empty"))]
+        return [(stamp_ns, self.predictor.predict(prepared, body))]
+
+    def flush(self) -> list:
+        return []
