@@ -33,6 +33,16 @@ prefit:
     max_queue: 256
     drop_policy: drop_oldest     # or drop_newest
     threads: 0                   # torch threads (0: torch's default)
+sifnet:
+  ros__parameters:
+    weights: ""                  # empty: the packaged weights
+    points: 2000                 # surface search: starting points,
+    keep: 300                    #   of them moved onto the object,
+    steps: 5                     #   moves
+    max_waiting: 160             # frames waiting for their SMPL-T body (the prefit's lag)
+    max_queue: 64
+    drop_policy: drop_oldest
+    threads: 0
 markers:
   ros__parameters:
     object: ""                   # category or mesh file; `run` sets it from a sequence

@@ -106,6 +106,6 @@ def tiny_sifnet(generated, tmp_path_factory):
             return sifnet_loss(_Query(net)(batch), batch, cfg)[0].item()
 
     torch.manual_seed(cfg.seed)
-    before = loss_of(SIFNet(cfg.encoder, cfg.conditioning, cfg.width).eval())
+    before = loss_of(SIFNet(cfg.encoder, cfg.conditioning, cfg.width, context=cfg.context).eval())
     net = train_sifnet(data, None, tmp / "sifnet.pt", cfg, checkpoint=tmp / "sifnet.ckpt")
     return tmp / "sifnet.pt", data, before, loss_of(net)

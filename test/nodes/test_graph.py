@@ -88,9 +88,22 @@ def test_one_output_per_frame_with_its_stamp(replays, name):
     results, summary = out[name]
     assert summary.frames_in == summary.frames_out == 16 and summary.fps > 0
     # Every stage's final /diagnostics counts every frame, the last stage's too.
-    for stage in ("ingest", "prefit", "markers"):
+    for stage in ("ingest", "prefit", "sifnet", "hvop", "markers"):
         assert summary.stages[stage]["processed"] == "16", (stage, summary.stages[stage])
     assert [f.name for f in results.frames] == seq.frames and all(f.valid for f in results.frames)
+
+
+@pytest.mark.parametrize("name", ["folder", "processes", "bag"])
+def test_the_graph_estimates_the_object_from_the_image_alone(replays, name):
+    """No upstream object poses: SIF-Net and HVOP-Net give every frame one, near the truth."""
+    folder, out, _, _ = replays
+    results, _ = out[name]
+    gt = BehaveSequence(folder).ground_truth()
+    assert all(f.object_rotation is not None and f.object_visibility is not None for f in results.frames)
+    # Placed relative to the body it is given (the short prefit here is far off in depth).
+    gap = [np.linalg.norm((f.object_translation - f.body["transl"]) - (g.object_translation - g.body["transl"]))
+           for f, g in zip(results.frames, gt.frames)]
+    assert np.median(gap) < 0.3, gap
 
 
 def test_replays_give_the_same_results(replays):
@@ -100,6 +113,8 @@ def test_replays_give_the_same_results(replays):
         for a, b in zip(ref.frames, out[name][0].frames):
             for key in ("global_orient", "body_pose", "transl", "shape"):
                 np.testing.assert_allclose(a.body[key], b.body[key], atol=1e-6, err_msg=f"{name} {a.name} {key}")
+            np.testing.assert_allclose(a.object_rotation, b.object_rotation, atol=1e-5, err_msg=f"{name} {a.name}")
+            np.testing.assert_allclose(a.object_translation, b.object_translation, atol=1e-5, err_msg=f"{name} {a.name}")
 
 
 def test_results_score_against_the_ground_truth(replays, tmp_path):

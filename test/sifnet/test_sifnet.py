@@ -161,3 +161,25 @@ def test_the_predictor_gives_a_pose_or_visibility_zero(tiny_sifnet, generated, a
     empty = predictor.predict(predictor.prepare(f.image, f.person_mask, np.zeros_like(f.object_mask), seq.intrinsics),
                               g.body)
     assert empty.rotation is None and empty.visibility == 0.0 and empty.contacts is None
+
+
+@pytest.mark.slow
+def test_training_runs_under_torchrun_with_two_processes(tiny_sifnet, generated, tmp_path):
+    """The same command under torchrun: DistributedDataParallel on CPU (gloo), rank 0 writes the weights."""
+    import os
+    import shutil
+    import subprocess
+    import sys
+
+    folder, _ = generated
+    split = tmp_path / "split"
+    shutil.copytree(folder, split / folder.name)
+    out = tmp_path / "ddp.pt"
+    env = dict(os.environ, VISTRACKER_THREADS="1")
+    done = subprocess.run([sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node", "2",
+                           "-m", "vistracker_ros.cli.main", "train", "sifnet", "--data", str(split), "--every", "4",
+                           "--iterations", "6", "--workers", "1", "--out", str(out)],
+                          capture_output=True, text=True, env=env, timeout=300)
+    assert done.returncode == 0, done.stdout[-2000:] + done.stderr[-2000:]
+    assert "rank 1" in done.stdout and out.is_file()
+    assert (tmp_path / "ddp.ckpt.rank0").is_file() and (tmp_path / "ddp.ckpt.rank1").is_file()

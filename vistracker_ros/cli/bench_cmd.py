@@ -48,6 +48,9 @@ def add_parser(sub) -> None:
     sf.add_argument("--frames", type=int, help="only the first N frames of each")
     sf.add_argument("--json", type=Path, help="write the figures here (default OUT/sifnet_bench.json)")
     sf.add_argument("--plot", type=Path, help="rotation error vs visibility PNG (default: next to the JSON)")
+    sf.add_argument("--real", type=Path, help="also a real photograph in the CHORE sample layout (e.g. "
+                                              "shared/real_samples/coco_basketball): IoU of the projected object")
+    sf.add_argument("--real-object", default="basketball", help="the real photograph's object category")
 
 
 def _hvop(args) -> int:
@@ -102,7 +105,14 @@ def _sifnet(args) -> int:
     if str(args.ablation) != "none":
         weights["no_smplt"] = args.ablation or SIFNET_ABLATION_PATH
     report = run_sifnet_benchmark(args.data, out, weights, args.sequences, args.frames)
+    if args.real is not None:
+        from vistracker_ros.sifnet.benchmark import real_sample_iou
+
+        report["real_sample"] = real_sample_iou(args.real, args.real_object, weights["sifnet"], out / "real_sample")
     print(format_sifnet_table(report))
+    if "real_sample" in report:
+        r = report["real_sample"]
+        print(f"real photograph {r['sample']}: IoU of the projected {r['category']} with its mask {r['iou']:.3f}")
     path = args.json or out / "sifnet_bench.json"
     path.write_text(json.dumps(report, indent=1))
     plot = plot_sifnet(report, args.plot or path.with_suffix(".png"))

@@ -63,7 +63,7 @@ def add_parser(sub) -> None:
     sf.add_argument("--encoder", choices=("lite0", "scratch"), default="lite0")
     sf.add_argument("--no-conditioning", action="store_true", help="the ablation: no SMPL-T triplane")
     sf.add_argument("--every", type=int, default=5, help="use every N-th frame of each training sequence (default 5)")
-    sf.add_argument("--iterations", type=int, default=6000)
+    sf.add_argument("--iterations", type=int, default=8000)
     sf.add_argument("--seed", type=int, default=0)
     sf.add_argument("--workers", type=int, default=2, help="processes preparing the frames")
     sf.add_argument("--checkpoint", type=Path, help="resumable training state (default: OUT.ckpt)")

@@ -23,6 +23,7 @@ __all__ = ["OUTPUT_TOPICS", "BagRecorder", "ResultsRecorder"]
 OUTPUT_TOPICS = (("body/joint_states", "sensor_msgs/msg/JointState"), ("body/pose", "geometry_msgs/msg/PoseStamped"),
                  ("object/pose", "geometry_msgs/msg/PoseStamped"), ("object/visibility", "sensor_msgs/msg/JointState"),
                  ("markers", "visualization_msgs/msg/MarkerArray"), ("contacts", "sensor_msgs/msg/PointCloud2"),
+                 ("object/pose_raw", "geometry_msgs/msg/PoseStamped"), ("contacts_raw", "sensor_msgs/msg/PointCloud2"),
                  ("/diagnostics", "diagnostic_msgs/msg/DiagnosticArray"))
 
 

@@ -8,7 +8,9 @@ Publishes, with each frame's stamp and frame_id:
   ``object/pose_raw``    geometry_msgs/PoseStamped, the per-frame object pose (template → camera);
                          none for a frame whose object mask is empty
   ``object/visibility``  sensor_msgs/JointState, the predicted visibility (0: mask empty)
-  ``contacts``           sensor_msgs/PointCloud2, body–object contact pairs (messages' encoding)
+  ``contacts_raw``       sensor_msgs/PointCloud2, the contact pairs SIF-Net predicts (the markers
+                         node's ``contacts`` encoding; ``contacts`` itself holds the contacts of the
+                         tracked poses)
 Run it alone with ``vistracker node sifnet``.
 """
 from __future__ import annotations
@@ -41,9 +43,9 @@ class SifNetNode(StageNode):
         from vistracker_ros.sifnet.predict import SifNetStream
 
         weights = self.param("weights", "", "SIF-Net weights file (empty: the packaged ones)")
-        points = self.param("points", 4000, "query points the surface search starts from")
-        keep = self.param("keep", 600, "of them, the ones nearest the object that are moved onto it")
-        steps = self.param("steps", 6, "surface search steps")
+        points = self.param("points", 2000, "query points the surface search starts from")
+        keep = self.param("keep", 300, "of them, the ones nearest the object that are moved onto it")
+        steps = self.param("steps", 5, "surface search steps")
         max_waiting = self.param("max_waiting", 160, "frames waiting for their SMPL-T body before drops start")
         threads = self.param("threads", 0, "torch threads (0: torch's default)")
         if threads > 0:
@@ -62,7 +64,7 @@ class SifNetNode(StageNode):
             self.create_subscription(kind, topic, lambda m, name=name: self._on(name, m), self.input_qos)
         self.pub_pose = self.create_publisher(PoseStamped, "object/pose_raw", self.output_qos)
         self.pub_vis = self.create_publisher(JointState, "object/visibility", self.output_qos)
-        self.pub_contacts = self.create_publisher(PointCloud2, "contacts", self.output_qos)
+        self.pub_contacts = self.create_publisher(PointCloud2, "contacts_raw", self.output_qos)
         self.required_inputs, self.required_outputs = list(_TOPICS.values()), ["object/visibility"]
 
     def queue_depth(self) -> int:

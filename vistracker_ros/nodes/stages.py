@@ -91,7 +91,7 @@ MARKERS = StageDecl(
 SIFNET = StageDecl(
     "sifnet", "vistracker_ros.nodes.sifnet_node:SifNetNode",
     inputs=("frame/image", "frame/camera_info", "frame/person_mask", "frame/object_mask", "body/joint_states"),
-    outputs=("object/pose_raw", "object/visibility", "contacts"),
+    outputs=("object/pose_raw", "object/visibility", "contacts_raw"),
     # A frame waits for its body: the prefit's hold, which a replay's in-flight count covers.
     replay=lambda params, ctx: {"max_waiting": max(int(params.get("max_waiting", 160)), ctx.max_in_flight)})
 HVOP = StageDecl(

@@ -22,7 +22,7 @@ import numpy as np
 
 from vistracker_ros.results import FrameResult, Results, load_results, save_results
 
-__all__ = ["VIS_BINS", "format_sifnet_table", "plot_sifnet", "predict_sequence", "run_sifnet_benchmark"]
+__all__ = ["VIS_BINS", "format_sifnet_table", "plot_sifnet", "real_sample_iou", "predict_sequence", "run_sifnet_benchmark"]
 
 VIS_BINS = ((0.0, 0.3), (0.3, 0.5), (0.5, 1.01))
 
@@ -255,3 +255,47 @@ def plot_sifnet(report: dict, path: Path) -> Path:
     fig.savefig(path, dpi=120)
     plt.close(fig)
     return path
+
+
+def real_sample_iou(folder: Path, category: str, weights: Path, work: Path) -> dict:
+    """SIF-Net on one real photograph in the CHORE sample layout (FOLDER/k1.color.jpg,
+    k1.person_mask.jpg, k1.obj_mask.jpg, k1.color.json; no intrinsics: the Kinect k1's scaled
+    to the image, as for real BEHAVE data): the prefit on its keypoints, SIF-Net, and the IoU of
+    the projected predicted object with the given object mask."""
+    import shutil
+
+    import cv2
+
+    from vistracker_ros.body import create_body_model
+    from vistracker_ros.data.behave import BehaveSequence, frame_name
+    from vistracker_ros.objects import load_template
+    from vistracker_ros.prefit.run import run_prefit
+    from vistracker_ros.sifnet.model import load_sifnet
+    from vistracker_ros.sifnet.predict import SifNetPredictor
+
+    frame_dir = work / frame_name(0.0)
+    frame_dir.mkdir(parents=True, exist_ok=True)
+    for name in ("k1.color.jpg", "k1.person_mask.jpg", "k1.obj_mask.jpg", "k1.color.json"):
+        if not (folder / name).is_file():
+            raise FileNotFoundError(f"{folder}: no {name} (the CHORE sample layout)")
+        shutil.copy(folder / name, frame_dir / name)
+    (work / "info.json").write_text(json.dumps({"object": {"category": category}}))
+    seq = BehaveSequence(work)
+    prefit, _ = run_prefit(seq, "smplt")
+    f = seq.frame(0)
+    predictor = SifNetPredictor(load_sifnet(weights), create_body_model("anny", "fitting"))
+    pred = predictor.predict(predictor.prepare(f.image, f.person_mask, f.object_mask, seq.intrinsics),
+                             prefit.frames[0].body)
+    out = {"sample": str(folder), "category": category, "visibility": pred.visibility}
+    if pred.rotation is None:
+        return out | {"iou": 0.0}
+    template = load_template(category)
+    from vistracker_ros.geometry import project
+
+    uv = project(template.posed(pred.rotation, pred.translation), seq.intrinsics)
+    drawn = np.zeros(f.object_mask.shape, np.uint8)
+    for tri in template.faces:
+        cv2.fillConvexPoly(drawn, np.round(uv[tri] * 16).astype(np.int32), 1, shift=4)
+    inter, union = np.logical_and(drawn, f.object_mask).sum(), np.logical_or(drawn, f.object_mask).sum()
+    return out | {"iou": float(inter / union) if union else 0.0, "mask_pixels": int(f.object_mask.sum()),
+                  "projected_pixels": int(drawn.sum())}

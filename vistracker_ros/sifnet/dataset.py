@@ -14,7 +14,6 @@ One ``.npz`` per sequence under the cache folder; a re-run skips the finished on
 from __future__ import annotations
 
 import json
-import os
 import time
 from pathlib import Path
 
@@ -267,7 +266,3 @@ def load_cache(files: list[Path]) -> dict[str, np.ndarray]:
     if not parts:
         raise FileNotFoundError("no SIF-Net training files given")
     return {k: np.concatenate(v) for k, v in parts.items()}
-
-
-def default_workers() -> int:
-    return max(1, min(2, os.cpu_count() or 1))

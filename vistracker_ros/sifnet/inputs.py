@@ -16,10 +16,9 @@ import numpy as np
 import torch
 
 from vistracker_ros.errors import VistrackerError
-from vistracker_ros.geometry import CameraIntrinsics
 
 __all__ = ["CROP", "HALF_EXTENT", "TRIPLANE", "Crop", "MeshSampler", "SifNetInputError", "crop_box", "crop_image",
-           "image_coords", "TriplaneRenderer", "intrinsics_vector", "triplane_coords"]
+           "image_coords", "TriplaneRenderer", "triplane_coords"]
 
 CROP = 160            # pixels of the square crop fed to the image encoder
 TRIPLANE = 64         # pixels of each triplane silhouette
@@ -90,7 +89,9 @@ def triplane_coords(relative: torch.Tensor) -> torch.Tensor:
 
 class MeshSampler:
     """Fixed area samples of meshes of one topology: the same faces and barycentric weights for
-    every pose, so each posed mesh is sampled by one gather (no per-frame sampling).
+    every pose, so each posed mesh is sampled by one gather (no per-frame sampling). The
+    evaluation's ``SurfaceSampler`` draws anew by each posed mesh's own areas, as the paper's
+    Chamfer distance does; here the areas of one mesh of the topology set them once.
 
     Args:
         faces: (F, 3) triangle indices; rest_vertices: (V, 3) a mesh of the topology (sets the areas).
@@ -144,8 +145,3 @@ class TriplaneRenderer:
             ok = np.all((px[i] >= 0) & (px[i] < self.res), axis=1)
             out[i, px[i, ok, 1] * self.res + px[i, ok, 0]] = 1.0
         return out.reshape(3, self.res, self.res)
-
-
-def intrinsics_vector(k: CameraIntrinsics) -> np.ndarray:
-    """(4,) fx, fy, cx, cy."""
-    return np.array([k.fx, k.fy, k.cx, k.cy], np.float32)

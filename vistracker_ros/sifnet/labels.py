@@ -23,7 +23,9 @@ FAR = 0.25                     # metres: distances beyond are stored as this (th
 
 
 class SurfaceSamples:
-    """Unsigned distances to a surface given by dense samples with their normals.
+    """Unsigned distances to a surface given by dense samples with their normals (the object's
+    signed distances for contacts are ``objects.SurfaceDistance``'s; labels need no sign, but
+    millimetres near the surface, where the 0.3 cm shell of query points lies).
 
     The nearest sample alone overstates the distance of a point near the surface by up to
     half the sample spacing; the distance to the sample's tangent plane does not, so the

@@ -9,7 +9,8 @@ Per query point p (camera frame, metres) the network reads
   - p − c (without conditioning only its depth z − c_z, as CHORE's depth reference),
 and decodes them (an MLP) to the unsigned distances to the human and the object (metres),
 logits of the 14 body parts, the object rotation (3×3, camera frame, projected to SO(3)
-afterwards), the object centre relative to c (metres) and the object's visibility.
+afterwards), the object centre relative to c (metres; the network predicts the vector
+from p to it and adds p − c) and the object's visibility.
 """
 from __future__ import annotations
 
@@ -39,7 +40,7 @@ class FrameFeatures:
 
     image: feature maps [(B, C, h, w), ...]; masks (B, 2, h, w) person, object; triplane
     (B, 3, C_t, h_t, w_t) or None; k (B, 4) fx, fy, cx, cy; crop (B, 3) x0, y0, size in pixels;
-    centre (B, 3) the body centre, metres."""
+    centre (B, 3) the body centre, metres; context (B, C_g) or None, the frame's global features."""
 
     image: list[torch.Tensor]
     masks: torch.Tensor
@@ -47,19 +48,24 @@ class FrameFeatures:
     k: torch.Tensor
     crop: torch.Tensor
     centre: torch.Tensor
+    context: torch.Tensor | None = None
 
 
 class SIFNet(nn.Module):
     def __init__(self, encoder: str = "lite0", conditioning: bool = True, width: int = 128, triplane_channels: int = 16,
-                 crop: int = CROP) -> None:
+                 crop: int = CROP, context: bool = False) -> None:
         super().__init__()
         self.config = {"encoder": encoder, "conditioning": conditioning, "width": width,
-                       "triplane_channels": triplane_channels, "crop": crop}
+                       "triplane_channels": triplane_channels, "crop": crop, "context": context}
         self.encoder = create_encoder(encoder, crop)
         half = width // 2
         self.reduce = nn.ModuleList([nn.Conv2d(c, half, 1) for c in self.encoder.channels])
         self.conditioning = conditioning
         point_dim = 2 * half + 2
+        # Global context: each reduced map averaged over the object mask and over the person mask,
+        # so that every point also sees the whole object (its pose is one per frame).
+        self.context = nn.Sequential(nn.Linear(4 * half, half), nn.ReLU(inplace=True)) if context else None
+        point_dim += half if context else 0
         if conditioning:
             c = triplane_channels
             self.triplane = nn.Sequential(
@@ -82,12 +88,20 @@ class SIFNet(nn.Module):
                        k: torch.Tensor, crop: torch.Tensor, centre: torch.Tensor) -> FrameFeatures:
         """image_maps from ``encode_image``; masks (B, 2, h, w); triplane (B, 3, R, R) silhouettes."""
         maps = [reduce(m.float()) for reduce, m in zip(self.reduce, image_maps)]
+        masks = masks.float()
+        context = None
+        if self.context is not None:
+            pooled = []
+            for m in maps:
+                w = F.adaptive_avg_pool2d(masks, m.shape[-2:])                       # (B, 2, h, w)
+                pooled.append(torch.einsum("bchw,bkhw->bkc", m, w) / w.sum((-1, -2))[..., None].clamp(min=1e-3))
+            context = self.context(torch.cat(pooled, 1).flatten(1))
         tri = None
         if self.conditioning:
             b, _, r, _ = triplane.shape
             tri = self.triplane(triplane.reshape(b * 3, 1, r, r).float())
             tri = tri.reshape(b, 3, *tri.shape[1:])
-        return FrameFeatures(maps, masks.float(), tri, k, crop, centre)
+        return FrameFeatures(maps, masks, tri, k, crop, centre, context)
 
     # --- per point ----------------------------------------------------------------------
     def query(self, feats: FrameFeatures, points: torch.Tensor) -> dict[str, torch.Tensor]:
@@ -106,9 +120,15 @@ class SIFNet(nn.Module):
             sampled.append(rel.transpose(1, 2))
         else:
             sampled.append(rel[..., 2:3].transpose(1, 2))
+        if feats.context is not None:
+            sampled.append(feats.context[:, :, None].expand(-1, -1, points.shape[1]))
         x = self.heads(self.decoder(torch.cat(sampled, 1).transpose(1, 2)))
         out = dict(zip(_HEADS, torch.split(x, list(_HEADS.values()), dim=-1)))
         out["udf_h"], out["udf_o"] = out["udf_h"][..., 0], out["udf_o"][..., 0]
+        # The head gives the vector from the point to the object centre (bounded by the object's
+        # size, which a point's local features tell); the centre relative to the body centre is
+        # the point's own offset plus it.
+        out["centre"] = rel + out["centre"]
         out["rotation"] = out["rotation"].reshape(*x.shape[:2], 3, 3)
         out["visibility"] = out["visibility"][..., 0]
         return out

@@ -5,7 +5,8 @@ surface along the predicted distance's gradient (p ← p − f·∇f/|∇f|), th
 ``keep_below`` of it are kept, and their rotations (averaged, then projected to SO(3)),
 object centres and visibilities are averaged. On this CPU the search starts from fewer
 points, chosen well: half on the rays of the object mask's pixels (depth within ±1 m of the
-body centre), half in the box around the body; only the ``keep`` nearest to the object
+body centre, where the field was trained: farther out it is unreliable), half in the box
+around the body; only the ``keep`` nearest to the object
 (one forward pass, no gradient) are moved.
 
 Contacts: SMPL-T vertices whose predicted object distance is under ``contact_below`` and
@@ -51,9 +52,9 @@ class SifNetOutput:
     rotation (3, 3), translation (3,): the template → camera pose, None where the object mask
     is empty (visibility 0) or the search found no object surface; visibility in [0, 1];
     object_points (N, 3) found on the object surface, with the predicted human distance
-    object_udf_h (N,) and body part object_parts (N,); human_points (M, 3) the SMPL-T vertices
-    moved onto the predicted human surface, with human_parts (M,) and their predicted object
-    distance human_udf_o (M,); contacts: the body–object pairs (objects.contacts.Contacts)."""
+    object_udf_h (N,) and body part object_parts (N,); human_points (M, 3) the SMPL-T vertices,
+    with their predicted distance to the human surface human_udf_h (M,), body part human_parts (M,)
+    and distance to the object human_udf_o (M,); contacts: the body–object pairs (objects.contacts.Contacts)."""
 
     rotation: np.ndarray | None
     translation: np.ndarray | None
@@ -62,6 +63,7 @@ class SifNetOutput:
     object_udf_h: np.ndarray
     object_parts: np.ndarray
     human_points: np.ndarray
+    human_udf_h: np.ndarray
     human_parts: np.ndarray
     human_udf_o: np.ndarray
     contacts: Contacts | None
@@ -91,16 +93,22 @@ class SifNetPredictor:
         body_model: the body model the SMPL-T bodies are for (its 'fitting' topology: the
             triplane silhouettes and the contact vertices).
         points: search starting points; keep: how many of them are moved; steps: moves.
-        keep_below: metres from the predicted surface within which a point counts (4 mm).
+        keep_below: metres from the predicted surface within which a point counts (1 cm: the
+            authors keep 4 mm, but this CPU-sized field is accurate to about a centimetre, and
+            at 4 mm few points remain).
+        ray_extent: metres before and behind the body centre that the starting points on the
+            object mask's rays span.
         seed: the starting points' random stream (the same frame gives the same output).
     """
 
-    def __init__(self, net: SIFNet, body_model, points: int = 4000, keep: int = 600, steps: int = 6,
-                 keep_below: float = 0.004, contact_below: float = CONTACT_M, seed: int = 0) -> None:
+    def __init__(self, net: SIFNet, body_model, points: int = 2000, keep: int = 300, steps: int = 5,
+                 keep_below: float = 0.01, contact_below: float = CONTACT_M, ray_extent: float = 1.0,
+                 seed: int = 0) -> None:
         self.net, self.body_model = net, body_model
         self.preparer = FramePreparer(body_model, net.config["crop"])
         self.points, self.keep, self.steps = points, keep, steps
         self.keep_below, self.contact_below, self.seed = keep_below, contact_below, seed
+        self.ray_extent = ray_extent
         self.vertex_parts = body_model.vertex_parts.numpy()
 
     def prepare(self, image: np.ndarray, person_mask: np.ndarray, object_mask: np.ndarray,
@@ -145,25 +153,27 @@ class SifNetPredictor:
         vis = float(out["visibility"][kept].mean().clamp(0, 1))
         obj_pts, obj_h = found[kept].numpy(), out["udf_h"][kept].numpy()
         obj_parts = out["parts"][kept].argmax(-1).numpy()
-        contacts = self._contacts(verts.numpy(), human[2], obj_pts, obj_h, obj_parts)
+        contacts = self._contacts(verts.numpy(), human[3], obj_pts, obj_h, obj_parts)
         return SifNetOutput(rot, transl, vis, obj_pts, obj_h, obj_parts, *human, contacts)
 
     def _starts(self, rng: np.random.Generator, frame: PreparedFrame, centre: np.ndarray) -> np.ndarray:
         n_ray = self.points // 2
         px = frame.object_pixels[rng.integers(len(frame.object_pixels), size=n_ray)] + rng.uniform(-0.5, 0.5, (n_ray, 2))
-        z = centre[2] + rng.uniform(-HALF_EXTENT, HALF_EXTENT, n_ray)
+        # Along the rays, ±ray_extent m around the body's depth: an object a few steps away too.
+        z = np.maximum(centre[2] + rng.uniform(-self.ray_extent, self.ray_extent, n_ray), 0.2)
         k = frame.k
         rays = np.stack([(px[:, 0] - k.cx) / k.fx * z, (px[:, 1] - k.cy) / k.fy * z, z], 1)
         box = centre + rng.uniform(-HALF_EXTENT, HALF_EXTENT, (self.points - n_ray, 3))
         return np.concatenate([rays, box]).astype(np.float32)
 
     def _human(self, query, verts: torch.Tensor):
-        """The SMPL-T vertices moved onto the predicted human surface (two steps), their parts
-        and their predicted object distances."""
-        moved = surface_search(lambda p: query(p)["udf_h"], verts, 2)
+        """The field at the SMPL-T vertices: the vertices, their distances to the predicted human
+        surface, their predicted parts and their distances to the object (what the joint
+        optimisation's body and contact terms read)."""
         with torch.no_grad():
-            out = query(moved)
-        return moved.numpy(), out["parts"].argmax(-1).numpy(), out["udf_o"].clamp(min=0).numpy()
+            out = query(verts)
+        return (verts.numpy(), out["udf_h"].clamp(min=0).numpy(), out["parts"].argmax(-1).numpy(),
+                out["udf_o"].clamp(min=0).numpy())
 
     def _contacts(self, verts: np.ndarray, udf_o: np.ndarray, obj_pts: np.ndarray, obj_h: np.ndarray,
                   obj_parts: np.ndarray) -> Contacts:

@@ -38,6 +38,7 @@ class SifNetTrainConfig:
     lr: float = 1e-3
     encoder: str = "lite0"
     conditioning: bool = True
+    context: bool = True
     width: int = 128
     w_udf: float = 10.0
     w_parts: float = 0.1
@@ -125,7 +126,7 @@ def train_sifnet(train: dict[str, np.ndarray], val: dict[str, np.ndarray] | None
             device = f"cuda:{int(os.environ.get('LOCAL_RANK', '0'))}"
             torch.cuda.set_device(device)
     state = TrainState(cfg.seed + 1000 * rank)
-    net = SIFNet(cfg.encoder, cfg.conditioning, cfg.width).to(device)
+    net = SIFNet(cfg.encoder, cfg.conditioning, cfg.width, context=cfg.context).to(device)
     model: torch.nn.Module = _Query(net)
     if world > 1:
         from torch.nn.parallel import DistributedDataParallel
