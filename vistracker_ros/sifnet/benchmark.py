@@ -25,6 +25,9 @@ from vistracker_ros.results import FrameResult, Results, load_results, save_resu
 __all__ = ["VIS_BINS", "format_sifnet_table", "plot_sifnet", "real_sample_iou", "predict_sequence", "run_sifnet_benchmark"]
 
 VIS_BINS = ((0.0, 0.3), (0.3, 0.5), (0.5, 1.01))
+# SIF-Net's field covers ±1 m around the body centre: frames whose object is farther (people
+# walking up to it) are reported apart too.
+NEAR_M = 1.0
 
 
 def predict_sequence(seq, prefit: Results, predictor, frames: int | None = None) -> tuple[Results, dict]:
@@ -91,7 +94,8 @@ def _sequence_metrics(pred: Results, gt: Results, template, infillers: dict) -> 
             continue
         row = {"index": i, "vis_gt": float(g.object_visibility or 0.0), "vis": f.object_visibility,
                "parts": sorted((f.contacts or {}).get("parts", [])), "parts_gt": sorted((g.contacts or {}).get("parts", [])),
-               "body_abs_cm": 100 * float(np.linalg.norm(f.body["transl"] - g.body["transl"]))}
+               "body_abs_cm": 100 * float(np.linalg.norm(f.body["transl"] - g.body["transl"])),
+               "near": bool(np.linalg.norm(g.object_translation - g.body["transl"]) <= NEAR_M)}
         if f.object_rotation is not None:
             vp = template.posed(f.object_rotation, np.zeros(3))
             vg = template.posed(g.object_rotation, np.zeros(3))
@@ -118,7 +122,7 @@ def _sequence_metrics(pred: Results, gt: Results, template, infillers: dict) -> 
     return {"rows": rows}
 
 
-def _summary(rows: list[dict], infillers) -> dict:
+def _summary(rows: list[dict], infillers, near: bool = True) -> dict:
     def med(key, sel=lambda r: True):
         vals = [r[key] for r in rows if key in r and sel(r)]
         return (float(np.median(vals)) if vals else float("nan")), len(vals)
@@ -145,6 +149,8 @@ def _summary(rows: list[dict], infillers) -> dict:
     n_gt = sum(len(r["parts_gt"]) for r in rows)
     s["contact_precision"] = tp / n_pred if n_pred else float("nan")
     s["contact_recall"] = tp / n_gt if n_gt else float("nan")
+    if near:  # the same over the frames whose object lies within NEAR_M of the body centre
+        s["object_within_1m"] = _summary([r for r in rows if r["near"]], infillers, near=False)
     return s
 
 
@@ -215,11 +221,12 @@ def format_sifnet_table(report: dict) -> str:
     lines = ["| method | CD (cm) | v2v (cm) | transl. rel. body (cm) | transl. abs (cm) | body root abs (cm) | "
              "rot. median vis ≥ 0.5 | vis. MAE | contact P / R | ms / frame |",
              "|---|---|---|---|---|---|---|---|---|---|"]
-    for name, s in report["methods"].items():
-        lines.append(f"| {name} | {s['cd_cm_mean']:.2f} | {s['v2v_cm_mean']:.2f} | {s['rel_cm_mean']:.2f} | "
-                     f"{s['abs_cm_mean']:.2f} | {s['body_abs_cm_mean']:.2f} | {s['rot_deg_median_vis_0.5_1.0']:.1f}° | "
-                     f"{s['visibility_mae']:.3f} | {s['contact_precision']:.2f} / {s['contact_recall']:.2f} | "
-                     f"{s['stage_ms_median']:.0f} |")
+    for name, whole in report["methods"].items():
+        for label, s in ((name, whole), (f"{name}, object within 1 m", whole["object_within_1m"])):
+            lines.append(f"| {label} | {s['cd_cm_mean']:.2f} | {s['v2v_cm_mean']:.2f} | {s['rel_cm_mean']:.2f} | "
+                         f"{s['abs_cm_mean']:.2f} | {s['body_abs_cm_mean']:.2f} | {s['rot_deg_median_vis_0.5_1.0']:.1f}° | "
+                         f"{s['visibility_mae']:.3f} | {s['contact_precision']:.2f} / {s['contact_recall']:.2f} | "
+                         f"{whole['stage_ms_median']:.0f} |")
     lines += ["", "| method | vis < 0.3: raw | HVOP-Net | SLERP | 0.3–0.5: raw | HVOP-Net | SLERP | ≥ 0.5: raw | frames < 0.3 |",
               "|---|---|---|---|---|---|---|---|---|"]
     for name, s in report["methods"].items():
