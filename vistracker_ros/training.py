@@ -45,7 +45,7 @@ def data_fingerprint(arrays) -> str:
 def save_checkpoint(path: Path, model: torch.nn.Module, optimizer: torch.optim.Optimizer, state: TrainState,
                     config: dict) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(".tmp")
+    tmp = path.with_name(path.name + ".tmp")  # per file: DDP ranks write theirs side by side
     torch.save({"model": model.state_dict(), "optimizer": optimizer.state_dict(), "step": state.step,
                 "best": state.best, "rng": pickle.dumps(state.rng.bit_generator.state),
                 "torch_rng": torch.get_rng_state(), "config": config}, tmp)

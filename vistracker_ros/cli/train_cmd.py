@@ -190,7 +190,8 @@ def _sifnet(args) -> int:
     cfg = SifNetTrainConfig(iterations=args.iterations, seed=args.seed, encoder=args.encoder,
                             conditioning=not args.no_conditioning)
     train_sifnet(train, val, out, cfg, checkpoint=args.checkpoint or out.with_suffix(".ckpt"))
-    print(f"SIF-Net from {len(train['points'])} frames written to {out}")
+    if rank == 0:
+        print(f"SIF-Net from {len(train['points'])} frames written to {out}")
     return 0
 
 
