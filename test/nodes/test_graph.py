@@ -113,11 +113,10 @@ def test_replays_give_the_same_results(replays):
         for a, b in zip(ref.frames, out[name][0].frames):
             for key in ("global_orient", "body_pose", "transl", "shape"):
                 np.testing.assert_allclose(a.body[key], b.body[key], atol=1e-6, err_msg=f"{name} {a.name} {key}")
-            # Another process sums in another order (its thread count), and which of the search's
-            # starting points rank nearest the object can then change: a few millimetres.
-            tol = 1e-5 if name == "bag" else 0.02
-            np.testing.assert_allclose(a.object_rotation, b.object_rotation, atol=tol, err_msg=f"{name} {a.name}")
-            np.testing.assert_allclose(a.object_translation, b.object_translation, atol=tol, err_msg=f"{name} {a.name}")
+            # SIF-Net's float sums follow how torch splits them over threads, which the stages running
+            # beside it change; which search points rank nearest the object can then change: mm.
+            np.testing.assert_allclose(a.object_rotation, b.object_rotation, atol=0.02, err_msg=f"{name} {a.name}")
+            np.testing.assert_allclose(a.object_translation, b.object_translation, atol=0.02, err_msg=f"{name} {a.name}")
 
 
 def test_results_score_against_the_ground_truth(replays, tmp_path):
