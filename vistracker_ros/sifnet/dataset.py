@@ -106,6 +106,7 @@ class _Labeller:
 
     def __init__(self, full_model, template, points: int) -> None:
         self.model, self.template, self.points = full_model, template, points
+        self.faces = full_model.faces.numpy()
         with torch.no_grad():
             rest = full_model(full_model.rest_params()).vertices[0].numpy()
         self.body_sampler = MeshSampler(full_model.faces.numpy(), rest, 40000, seed=1)
@@ -118,8 +119,8 @@ class _Labeller:
 
     def __call__(self, rng, gt_vertices, obj_r, obj_t, shift, centre):
         body_pts = self.body_sampler.points(gt_vertices) + shift
-        area = 0.5 * np.linalg.norm(np.cross(*(gt_vertices[self.model.faces.numpy()[:, i]] -
-                                               gt_vertices[self.model.faces.numpy()[:, 0]] for i in (1, 2))), axis=1).sum()
+        tri = gt_vertices[self.faces]
+        area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1).sum()
         body = SurfaceSamples(body_pts, self.body_sampler.normals(gt_vertices), float(area), self.body_parts)
         obj = SurfaceSamples(self.obj_local @ obj_r.T + obj_t + shift, self.obj_normals @ obj_r.T, self.obj_area)
         q = sample_queries(rng, body.points, obj.points, centre, self.points)
@@ -144,10 +145,11 @@ def prepare_sequence(seq_dir: Path, encoder, preparer: FramePreparer, full_model
     frames = [i for i in range(0, len(gt.frames), every) if gt.frames[i].valid]
     gt_body = gt.stacked_body([gt.frames[i] for i in frames])
     if pred is not None:
-        by_name = {f.name: f for f in load_results(pred / seq_dir.name / "results.json").frames if f.valid and f.body}
+        fits = load_results(pred / seq_dir.name / "results.json")
+        by_name = {f.name: f for f in fits.frames if f.valid and f.body}
         frames = [i for i in frames if gt.frames[i].name in by_name]
         gt_body = gt.stacked_body([gt.frames[i] for i in frames])
-        cond = load_results(pred / seq_dir.name / "results.json").stacked_body([by_name[gt.frames[i].name] for i in frames])
+        cond = fits.stacked_body([by_name[gt.frames[i].name] for i in frames])
     else:
         cond = perturb_like_prefit(gt_body, rng)
     gt_vertices = torch.cat([full_model(BodyParams.from_numpy({k: v[i:i + 32] for k, v in gt_body.items()})).vertices
