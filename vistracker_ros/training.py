@@ -85,21 +85,29 @@ class Progress:
               file=sys.stdout)
 
 
-def save_network(net: torch.nn.Module, path: str | Path, **meta) -> None:
-    """Write a network that keeps its constructor arguments in ``net.config``, with ``meta``."""
+def save_network(net: torch.nn.Module, path: str | Path, frozen: str | None = None, **meta) -> None:
+    """Write a network that keeps its constructor arguments in ``net.config``, with ``meta``.
+    ``frozen``: the prefix of a submodule that is not trained (weights that come with it, such
+    as a pretrained encoder's wheel), left out of the file."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    torch.save({"config": net.config, "state_dict": net.state_dict(), "meta": meta}, path)
+    state = {k: v for k, v in net.state_dict().items() if frozen is None or not k.startswith(frozen)}
+    torch.save({"config": net.config, "state_dict": state, "meta": meta}, path)
 
 
-def load_network(cls, path: str | Path, train_command: str):
-    """The network of class ``cls`` written by ``save_network``, in eval mode."""
+def load_network(cls, path: str | Path, train_command: str, frozen: str | None = None):
+    """The network of class ``cls`` written by ``save_network``, in eval mode; the ``frozen``
+    submodule keeps the weights its constructor gave it, and everything else must be in the file."""
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"{cls.__name__} weights {path} do not exist (train them with `{train_command}`)")
     ckpt = torch.load(path, map_location="cpu", weights_only=True)
     net = cls(**ckpt["config"])
-    net.load_state_dict(ckpt["state_dict"])
+    missing, unexpected = net.load_state_dict(ckpt["state_dict"], strict=False)
+    missing = [k for k in missing if frozen is None or not k.startswith(frozen)]
+    if missing or unexpected:
+        raise TrainingError(f"{path}: not {cls.__name__} weights of this version (missing {missing}, "
+                            f"unexpected {unexpected})")
     return net.eval()
 
 

@@ -49,8 +49,6 @@ def add_parser(sub) -> None:
     li.add_argument("--iterations", type=int, default=12000)
     li.add_argument("--seed", type=int, default=0)
     li.add_argument("--checkpoint", type=Path, help="resumable training state (default: OUT.ckpt)")
-
-
     sf = tsub.add_parser("sifnet", help="SIF-Net (object pose, visibility and contacts per frame)")
     sf.add_argument("--data", type=Path, required=True, help="training split folder (BEHAVE layout with gt.json)")
     sf.add_argument("--val", type=Path, help="validation split folder; the weights with the lowest loss on it are kept")

@@ -71,14 +71,15 @@ def _filled(results: Results):
         if f.object_rotation is not None:
             last = f.object_rotation
         rots.append(last)
-        vis.append(f.object_visibility or 0.0 if f.object_rotation is not None else 0.0)
+        vis.append((f.object_visibility or 0.0) if f.object_rotation is not None else 0.0)
     first = next((r for r in rots if r is not None), None)
     if first is None:
         return None, None
     return np.stack([first if r is None else r for r in rots]), np.asarray(vis)
 
 
-def _sequence_metrics(pred: Results, gt: Results, template, infillers: dict) -> dict:
+def _sequence_metrics(pred: Results, gt: Results, template, infillers: dict) -> list[dict]:
+    """One row per frame with a body: its errors, raw and after each infiller."""
     import roma
     import torch
 
@@ -119,7 +120,7 @@ def _sequence_metrics(pred: Results, gt: Results, template, infillers: dict) -> 
             err = template.symmetry.error_deg(gt_rot, method(track))
             for r, e in zip(rows, err):
                 r[f"rot_{name}_deg"] = float(e)
-    return {"rows": rows}
+    return rows
 
 
 def _summary(rows: list[dict], infillers, near: bool = True) -> dict:
@@ -198,7 +199,7 @@ def run_sifnet_benchmark(split: Path, out: Path, weights: dict[str, Path], seque
                 timing.write_text(json.dumps(t))
             for key in times[name]:
                 times[name][key] += t[key]
-            seq_rows = _sequence_metrics(pred, gt, template, infillers)["rows"]
+            seq_rows = _sequence_metrics(pred, gt, template, infillers)
             for r in seq_rows:
                 r["sequence"] = seq_dir.name
             rows[name] += seq_rows

@@ -26,14 +26,13 @@ from vistracker_ros.body import BodyParams, create_body_model
 from vistracker_ros.data.behave import BehaveSequence
 from vistracker_ros.objects import Symmetry, load_template
 from vistracker_ros.results import load_results
-from vistracker_ros.sifnet.inputs import CROP, MeshSampler, SifNetInputError, TriplaneRenderer, crop_box, crop_image
+from vistracker_ros.sifnet.inputs import CROP, FramePreparer, MeshSampler, SifNetInputError
 from vistracker_ros.sifnet.labels import SurfaceSamples, sample_queries
 
-__all__ = ["CACHE_VERSION", "FramePreparer", "build_cache", "load_cache", "perturb_like_prefit", "rotation_equivalents"]
+__all__ = ["CACHE_VERSION", "build_cache", "load_cache", "perturb_like_prefit", "rotation_equivalents"]
 
 CACHE_VERSION = 1
 MAX_EQUIVALENTS = 8
-MASK_STRIDE = 4          # the masks the point decoder samples: the crop at 1/4 resolution
 
 
 def rotation_equivalents(symmetry: Symmetry) -> tuple[np.ndarray, np.ndarray]:
@@ -73,32 +72,6 @@ def perturb_like_prefit(body: dict[str, np.ndarray], rng: np.random.Generator) -
                             Rotation.from_rotvec(body["global_orient"])).as_rotvec().astype(np.float32)
     out["shape"] = np.clip(body["shape"] + rng.normal(0, 0.08, body["shape"].shape[-1]), 0, 1).astype(np.float32)
     return out
-
-
-class FramePreparer:
-    """What SIF-Net needs of a frame before any query: the crop, the small masks, the triplane.
-
-    Shared by training (sifnet.dataset) and inference (sifnet.predict), so both see the same
-    inputs. ``body_model``: the topology the triplane is drawn from (Anny 'fitting')."""
-
-    def __init__(self, body_model, crop: int = CROP) -> None:
-        self.body_model, self.crop = body_model, crop
-        with torch.no_grad():
-            rest = body_model(body_model.rest_params()).vertices[0].numpy()
-        self.triplane = TriplaneRenderer(body_model.faces.numpy(), rest)
-
-    def body_vertices(self, body: dict[str, np.ndarray]) -> np.ndarray:
-        """(T, V, 3) meshes of T bodies (BodyParams arrays), metres."""
-        with torch.no_grad():
-            return self.body_model(BodyParams.from_numpy(body)).vertices.numpy()
-
-    def image(self, image: np.ndarray, person_mask: np.ndarray, object_mask: np.ndarray):
-        """→ crop (5, R, R) float32, masks (2, R/4, R/4) float32, the Crop."""
-        box = crop_box(person_mask, object_mask)
-        crop = crop_image(image, person_mask, object_mask, box, self.crop)
-        r = self.crop // MASK_STRIDE
-        masks = crop[3:5].reshape(2, r, MASK_STRIDE, r, MASK_STRIDE).mean((2, 4))
-        return crop, masks, box
 
 
 class _Labeller:
@@ -143,12 +116,12 @@ def prepare_sequence(seq_dir: Path, encoder, preparer: FramePreparer, full_model
     template = load_template(seq.object_template or seq.object_category)
     rng = np.random.default_rng([seed, int.from_bytes(seq_dir.name.encode()[-8:], "little")])
     frames = [i for i in range(0, len(gt.frames), every) if gt.frames[i].valid]
-    gt_body = gt.stacked_body([gt.frames[i] for i in frames])
     if pred is not None:
         fits = load_results(pred / seq_dir.name / "results.json")
         by_name = {f.name: f for f in fits.frames if f.valid and f.body}
         frames = [i for i in frames if gt.frames[i].name in by_name]
-        gt_body = gt.stacked_body([gt.frames[i] for i in frames])
+    gt_body = gt.stacked_body([gt.frames[i] for i in frames])
+    if pred is not None:
         cond = fits.stacked_body([by_name[gt.frames[i].name] for i in frames])
     else:
         cond = perturb_like_prefit(gt_body, rng)

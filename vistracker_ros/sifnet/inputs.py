@@ -15,15 +15,17 @@ import cv2
 import numpy as np
 import torch
 
+from vistracker_ros.body import BodyParams
 from vistracker_ros.errors import VistrackerError
 
-__all__ = ["CROP", "HALF_EXTENT", "TRIPLANE", "Crop", "MeshSampler", "SifNetInputError", "crop_box", "crop_image",
+__all__ = ["CROP", "HALF_EXTENT", "TRIPLANE", "Crop", "FramePreparer", "MeshSampler", "SifNetInputError", "crop_box", "crop_image",
            "image_coords", "TriplaneRenderer", "triplane_coords"]
 
 CROP = 160            # pixels of the square crop fed to the image encoder
 TRIPLANE = 64         # pixels of each triplane silhouette
 HALF_EXTENT = 1.0     # metres the triplane covers on each side of the body centre
 _MARGIN = 0.15        # the crop's border around the masks, as a fraction of their extent
+MASK_STRIDE = 4       # the masks the point decoder samples: the crop at 1/4 resolution
 
 
 class SifNetInputError(VistrackerError, ValueError):
@@ -145,3 +147,29 @@ class TriplaneRenderer:
             ok = np.all((px[i] >= 0) & (px[i] < self.res), axis=1)
             out[i, px[i, ok, 1] * self.res + px[i, ok, 0]] = 1.0
         return out.reshape(3, self.res, self.res)
+
+
+class FramePreparer:
+    """What SIF-Net needs of a frame before any query: the crop, the small masks, the triplane.
+
+    Shared by training (sifnet.dataset) and inference (sifnet.predict), so both see the same
+    inputs. ``body_model``: the topology the triplane is drawn from (Anny 'fitting')."""
+
+    def __init__(self, body_model, crop: int = CROP) -> None:
+        self.body_model, self.crop = body_model, crop
+        with torch.no_grad():
+            rest = body_model(body_model.rest_params()).vertices[0].numpy()
+        self.triplane = TriplaneRenderer(body_model.faces.numpy(), rest)
+
+    def body_vertices(self, body: dict[str, np.ndarray]) -> np.ndarray:
+        """(T, V, 3) meshes of T bodies (BodyParams arrays), metres."""
+        with torch.no_grad():
+            return self.body_model(BodyParams.from_numpy(body)).vertices.numpy()
+
+    def image(self, image: np.ndarray, person_mask: np.ndarray, object_mask: np.ndarray):
+        """→ crop (5, R, R) float32, masks (2, R/4, R/4) float32, the Crop."""
+        box = crop_box(person_mask, object_mask)
+        crop = crop_image(image, person_mask, object_mask, box, self.crop)
+        r = self.crop // MASK_STRIDE
+        masks = crop[3:5].reshape(2, r, MASK_STRIDE, r, MASK_STRIDE).mean((2, 4))
+        return crop, masks, box

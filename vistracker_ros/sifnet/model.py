@@ -24,13 +24,14 @@ from torch import nn
 from vistracker_ros.body import PART_NAMES
 from vistracker_ros.sifnet.encoder import create_encoder
 from vistracker_ros.sifnet.inputs import CROP, image_coords, triplane_coords
-from vistracker_ros.training import save_network
+from vistracker_ros.training import load_network, save_network
 
 __all__ = ["SIFNET_ABLATION_PATH", "SIFNET_PATH", "FrameFeatures", "SIFNet", "load_sifnet"]
 
 SIFNET_PATH = Path(__file__).parent / "data" / "sifnet_anny.pt"
 SIFNET_ABLATION_PATH = Path(__file__).parent / "data" / "sifnet_anny_no_smplt.pt"   # without SMPL-T conditioning
 NUM_PARTS = len(PART_NAMES)
+_FROZEN = "encoder."   # the state-dict prefix of a frozen encoder, whose weights ship in its wheel
 _HEADS = {"udf_h": 1, "udf_o": 1, "parts": NUM_PARTS, "rotation": 9, "centre": 3, "visibility": 1}
 
 
@@ -135,29 +136,9 @@ class SIFNet(nn.Module):
 
     def save(self, path: str | Path, **meta) -> None:
         # The frozen encoder's weights come from its wheel; only what was trained is written.
-        state = {k: v for k, v in self.state_dict().items() if not (self.encoder.frozen and k.startswith("encoder."))}
-        save_network(_Weights(self.config, state), path, **meta)
-
-
-class _Weights(nn.Module):
-    """What ``save_network`` writes for a SIF-Net: its config and the trained tensors."""
-
-    def __init__(self, config: dict, state: dict) -> None:
-        super().__init__()
-        self.config, self._state = config, state
-
-    def state_dict(self, *args, **kwargs):
-        return self._state
+        save_network(self, path, frozen=_FROZEN if self.encoder.frozen else None, **meta)
 
 
 def load_sifnet(path: str | Path = SIFNET_PATH) -> SIFNet:
     """The SIF-Net written by ``SIFNet.save``, in eval mode."""
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"SIFNet weights {path} do not exist (train them with `vistracker train sifnet`)")
-    ckpt = torch.load(path, map_location="cpu", weights_only=True)
-    net = SIFNet(**ckpt["config"])
-    missing, unexpected = net.load_state_dict(ckpt["state_dict"], strict=False)
-    if unexpected or any(not k.startswith("encoder.") for k in missing):
-        raise ValueError(f"{path}: not SIF-Net weights of this version (missing {missing}, unexpected {unexpected})")
-    return net.eval()
+    return load_network(SIFNet, path, "vistracker train sifnet", frozen=_FROZEN)

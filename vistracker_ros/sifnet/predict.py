@@ -23,8 +23,8 @@ import torch
 from vistracker_ros.body import BodyParams
 from vistracker_ros.geometry import CameraIntrinsics
 from vistracker_ros.objects.contacts import Contacts
-from vistracker_ros.sifnet.dataset import FramePreparer
-from vistracker_ros.sifnet.inputs import HALF_EXTENT, Crop
+from vistracker_ros.runtime.stage import Dropped
+from vistracker_ros.sifnet.inputs import HALF_EXTENT, Crop, FramePreparer, SifNetInputError
 from vistracker_ros.sifnet.model import SIFNet
 
 __all__ = ["PreparedFrame", "SifNetOutput", "SifNetPredictor", "surface_search"]
@@ -34,7 +34,7 @@ CONTACT_M = 0.08
 
 @dataclass
 class PreparedFrame:
-    """A frame's image side, computed when it arrives (before its body): maps from the encoder
+    """What a frame gives SIF-Net that does not depend on its body: maps from the encoder
     [(1, C, h, w), ...], masks (1, 2, h, w), the crop, the intrinsics, and the object mask's
     pixel coordinates (M, 2) (x, y) for the search's starting rays."""
 
@@ -50,7 +50,7 @@ class SifNetOutput:
     """One frame's predictions, camera frame, metres.
 
     rotation (3, 3), translation (3,): the template → camera pose, None where the object mask
-    is empty (visibility 0) or the search found no object surface; visibility in [0, 1];
+    is empty (visibility 0); visibility in [0, 1];
     object_points (N, 3) found on the object surface, with the predicted human distance
     object_udf_h (N,) and body part object_parts (N,); human_points (M, 3) the SMPL-T vertices,
     with their predicted distance to the human surface human_udf_h (M,), body part human_parts (M,)
@@ -193,7 +193,6 @@ class SifNetPredictor:
                         distances=udf_o[body_i], signed=udf_o)
 
 
-
 class SifNetStream:
     """SIF-Net as an online stage (``runtime.OnlineStage``): ``push(stamp, (frame, body))`` with a
     frame's image and masks (a dict: image, person_mask, object_mask, k) and its SMPL-T body →
@@ -206,9 +205,6 @@ class SifNetStream:
         self.predictor = predictor
 
     def push(self, stamp_ns: int, inputs) -> list:
-        from vistracker_ros.runtime.stage import Dropped
-        from vistracker_ros.sifnet.inputs import SifNetInputError
-
         frame, body = inputs
         try:
             prepared = self.predictor.prepare(frame["image"], frame["person_mask"], frame["object_mask"], frame["k"])

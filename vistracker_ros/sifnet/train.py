@@ -127,11 +127,12 @@ def train_sifnet(train: dict[str, np.ndarray], val: dict[str, np.ndarray] | None
             torch.cuda.set_device(device)
     state = TrainState(cfg.seed + 1000 * rank)
     net = SIFNet(cfg.encoder, cfg.conditioning, cfg.width, context=cfg.context).to(device)
-    model: torch.nn.Module = _Query(net)
+    query = _Query(net)
+    model: torch.nn.Module = query
     if world > 1:
         from torch.nn.parallel import DistributedDataParallel
 
-        model = DistributedDataParallel(model)
+        model = DistributedDataParallel(query)
         if checkpoint is not None:
             checkpoint = checkpoint.with_name(f"{checkpoint.name}.rank{rank}")
     trained = [p for p in net.parameters() if p.requires_grad]
@@ -145,7 +146,6 @@ def train_sifnet(train: dict[str, np.ndarray], val: dict[str, np.ndarray] | None
         return sifnet_loss(model(b), b, cfg)[0]
 
     validate = None
-    query = _Query(net)
     if val is not None and rank == 0:
         vb = _Batches(val)
         vrng = np.random.default_rng(12345)
