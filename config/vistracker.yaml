@@ -1,7 +1,8 @@
 # vistracker_ros configuration: one place for every stage's settings.
 # ROS nodes read their section as `node_name: ros__parameters:`; the CLI reads the same file.
-# Every node also takes reliable_input (false: sensor-data QoS), input_depth (10),
-# output_depth (100) and diagnostics_period (1.0 s); `vistracker run` sets the first two for a replay.
+# Every node also takes reliable_input and input_depth (ingest: false, the sensor-data QoS, 10;
+# the others, which read stage outputs: true, 300), output_depth (300), diagnostics_period (1.0 s),
+# loss_grace (2.0 s) and silent_after (5.0 s); `vistracker run` sets the first two for a replay.
 body:
   model: anny            # anny | smpl; every node that poses a body gets it as body_model
   model_path: ""         # SMPL only: your SMPL_NEUTRAL.pkl (cannot ship with the package); body_model_path
@@ -47,6 +48,7 @@ markers:
   ros__parameters:
     object: ""                   # category or mesh file; `run` sets it from a sequence
     contact_distance: 0.02       # m: body vertices this near the object surface are contacts
+    object_wait: 120             # bodies waiting for their object pose (it comes after SIF-Net and HVOP-Net)
 hvop:
   ros__parameters:
     lag: 30
@@ -56,5 +58,5 @@ hvop:
     weights: ""                  # empty: the packaged weights
     smooth_input: true           # SmoothNet over the input rotations first (the paper's choice)
     slop: 0.0                    # seconds by which the three inputs' stamps may differ
-    sync_queue: 30
+    sync_queue: 300
     flush_after: 1.0

@@ -6,11 +6,20 @@ exit code 2; anything else is a bug and keeps its traceback.
 """
 from __future__ import annotations
 
-__all__ = ["HvopError", "PrefitError", "SmoothNetError", "TrainingError", "VistrackerError"]
+__all__ = ["HvopError", "InputError", "PrefitError", "SmoothNetError", "TrainingError", "VistrackerError"]
 
 
 class VistrackerError(Exception):
     """Base of every error a user's input, files or parameters can cause."""
+
+
+class InputError(VistrackerError, ValueError):
+    """A bad input message or frame. ``reason`` is one of a fixed set of short phrases (a node
+    counts drops by it on /diagnostics); the text gives the details (for the log)."""
+
+    def __init__(self, detail: str, reason: str) -> None:
+        super().__init__(detail)
+        self.reason = reason
 
 
 class PrefitError(VistrackerError, ValueError):

@@ -59,5 +59,7 @@ def test_hvop_node_keeps_stamps_and_survives_bad_messages(ros_context, spin_unti
     assert spin_until(executor, lambda: p.latest().get("processed") == str(len(good)), timeout=5.0)
     values = p.latest()
     assert values["received"] == "30"
-    assert any("visibility 1.5" in k for k in values) and any("NaN" in k for k in values)
+    # Fixed reasons per message; each bad frame counts once, its healthy partners with it.
+    assert values["dropped: malformed visibility"] == "1" and values["dropped: malformed body"] == "1"
+    assert values["dropped"] == "2"
     node.destroy_node()

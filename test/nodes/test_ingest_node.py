@@ -63,11 +63,15 @@ def test_bad_messages_are_reported_and_good_frames_go_on(ros_context, spin_until
     assert [m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for m in out] == good
     latest = p.latest
     assert spin_until(executor, lambda: latest().get("processed") == str(len(good)), timeout=5.0)
-    keys = " | ".join(latest())
-    for reason in ("encoding '32FC1'", "mask is 32x24", "person mask is empty", "NaN", "repeated stamp",
-                   "stamp out of order"):
-        assert reason in keys, (reason, keys)
-    assert latest()["received"] == str(len(stamps))
+    values = latest()
+    # One fixed key per reason (the details go to the log); each bad frame counts once.
+    for reason in ("image: unsupported encoding", "mask size differs from the image", "person mask empty",
+                   "malformed keypoints", "repeated stamp", "stamp out of order"):
+        assert f"dropped: {reason}" in values, (reason, values)
+    assert values["received"] == str(len(stamps)) and values["dropped"] == "6"
+    # The healthy partners of a bad message go at once, counted as such, not as unmatched.
+    assert int(values["dropped: another message of the frame rejected"]) >= 4
+    assert not any(k.startswith("dropped: no match") for k in values)
     node.destroy_node()
 
 

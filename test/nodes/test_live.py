@@ -9,6 +9,7 @@ import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 from rclpy.executors import SingleThreadedExecutor
 from sensor_msgs.msg import JointState
@@ -54,3 +55,101 @@ def test_live_topic_run_flushes_on_sigint(generated, tmp_path, ros_context, spin
     results = load_results(out)
     assert [f.name for f in results.frames] == seq.frames
     assert all(f.valid and f.body["transl"][2] > 0.5 for f in results.frames)
+
+
+def _run(args: list[str]) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-m", "vistracker_ros.cli.main", "run", *args], env=dict(os.environ),
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+
+
+def _camera(ros_context, namespace: str):
+    camera = SourceNode(context=ros_context, namespace=namespace)
+    executor = SingleThreadedExecutor(context=ros_context)
+    executor.add_node(camera)
+    return camera, executor
+
+
+@pytest.mark.slow
+def test_sigterm_midway_stops_promptly_and_counts_the_frames_that_came_after(generated, tmp_path, ros_context,
+                                                                             spin_until):
+    """Half the stream, SIGTERM, the other half: what came before is tracked, what came after is
+    counted as dropped (arrived after stop), inputs and outputs are counted apart, nothing is lost."""
+    import json
+
+    seq = BehaveSequence(generated[0])
+    camera, executor = _camera(ros_context, "/cam24")
+    summary = tmp_path / "summary.json"
+    proc = _run(["--source", "topic:/cam24/camera/image_raw", "--namespace", "/g24", "--out", str(tmp_path / "o.json"),
+                 "--summary", str(summary), "--set", "prefit.window=8", "--set", "prefit.stride=4",
+                 "--set", "prefit.iterations=5", "--set", "ingest.reliable_input=true"])
+    try:
+        assert spin_until(executor, camera.subscribed, timeout=90.0)
+        spin_until(executor, lambda: False, timeout=1.5)
+        frames = list(sequence_frames(seq))
+        for frame in frames[:8]:
+            camera.publish_frame(frame)
+            spin_until(executor, lambda: False, timeout=0.1)
+        spin_until(executor, lambda: False, timeout=0.5)
+        proc.send_signal(signal.SIGTERM)
+        stopped = time.monotonic()
+        for frame in frames[8:]:
+            camera.publish_frame(frame)
+            spin_until(executor, lambda: False, timeout=0.02)
+        out, _ = proc.communicate(timeout=90)
+        took = time.monotonic() - stopped
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        camera.destroy_node()
+    assert proc.returncode == 0, out
+    assert took < 30.0, took
+    s = json.loads(summary.read_text())
+    ingest = s["stages"]["ingest"]
+    assert s["frames_out"] == 8 and s["frames_in"] >= 9, out
+    assert int(ingest.get("dropped: arrived after stop", "0")) >= 1, ingest
+    assert s["frames_in"] == s["frames_out"] + s["dropped"]["ingest"] + s["dropped"]["prefit"]
+    assert not any(s["lost"].values()), s["lost"]
+    assert f"{s['frames_in']} frames in, 8 out" in out
+
+
+def _pids_of(pattern: str) -> list[int]:
+    """Processes whose command line contains ``pattern`` (procfs: no pgrep needed)."""
+    pids = []
+    for cmdline in Path("/proc").glob("[0-9]*/cmdline"):
+        try:
+            if pattern in cmdline.read_bytes().replace(b"\0", b" ").decode(errors="replace"):
+                pids.append(int(cmdline.parent.name))
+        except OSError:
+            continue
+    return pids
+
+
+@pytest.mark.slow
+def test_a_killed_node_in_processes_mode_is_reported_and_the_exit_code_says_so(generated, tmp_path, ros_context,
+                                                                              spin_until):
+    seq = BehaveSequence(generated[0])
+    camera, executor = _camera(ros_context, "/camk")
+    out_file = tmp_path / "o.json"
+    proc = _run(["--source", "topic:/camk/camera/image_raw", "--namespace", "/gk", "--processes",
+                 "--out", str(out_file), "--set", "prefit.window=8", "--set", "prefit.stride=4",
+                 "--set", "prefit.iterations=5", "--set", "ingest.reliable_input=true"])
+    try:
+        assert spin_until(executor, camera.subscribed, timeout=120.0)
+        spin_until(executor, lambda: False, timeout=1.5)
+        for frame in list(sequence_frames(seq))[:10]:
+            camera.publish_frame(frame)
+            spin_until(executor, lambda: False, timeout=0.1)
+        markers = [pid for pid in _pids_of("node markers") if "/gk" in Path(f"/proc/{pid}/cmdline").read_text()]
+        assert len(markers) == 1, markers
+        os.kill(markers[0], signal.SIGKILL)
+        killed = time.monotonic()
+        out, _ = proc.communicate(timeout=120)
+        took = time.monotonic() - killed
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        camera.destroy_node()
+    assert proc.returncode == 1, out
+    assert f"node markers (pid {markers[0]}) died (signal 9)" in out and "nodes that died: markers" in out
+    assert took < 60.0, took
+    assert out_file.exists()  # what the rest of the graph had is written

@@ -46,7 +46,11 @@ def test_contacts_follow_the_object_against_the_body(ros_context, spin_until, pe
         p.pubs["body"].publish(body_to_msg(body, MAIN_JOINTS, stamp, "camera"))
         p.executor.spin_once(timeout_sec=0.01)
 
-    assert spin_until(p.executor, lambda: len(markers) == 4 and len(p.got) == 2, timeout=15.0), (len(markers), len(p.got))
+    # The last two bodies wait for object poses that never come (none; a bad one) until the stream ends.
+    assert spin_until(p.executor, lambda: len(markers) == 2 and len(p.got) == 2, timeout=15.0), (len(markers), len(p.got))
+    assert spin_until(p.executor, lambda: node.stats.received == 4, timeout=5.0)
+    node.finish()
+    assert spin_until(p.executor, lambda: len(markers) == 4, timeout=5.0), len(markers)
     assert [stamp_ns(m.header) for m in p.got] == stamps[:2]
     assert all(m.header.frame_id == "camera" for m in p.got)
     near, away = (contacts_from_msg(m) for m in p.got)
@@ -59,5 +63,29 @@ def test_contacts_follow_the_object_against_the_body(ros_context, spin_until, pe
     # Every body came out as markers; the contact spheres only where there were contacts.
     spheres = [next(k for k in m.markers if k.ns == "contacts") for m in markers]
     assert [len(s.points) for s in spheres] == [len(near["parts"]), 0, 0, 0]
-    assert spin_until(p.executor, lambda: any("quaternion" in k for k in p.latest()), timeout=5.0)
+    node.publish_diagnostics()
+    assert spin_until(p.executor, lambda: p.latest().get("dropped: malformed object pose") == "1", timeout=5.0)
+    assert p.latest()["noted: no object pose for the body"] == "2"
+    node.destroy_node()
+
+
+def test_a_window_of_bodies_published_at_once_reaches_the_markers_node_whole(ros_context, spin_until, peer,
+                                                                              anny_fitting):
+    """The prefit publishes a whole window at once: with its default parameters the markers node
+    takes all of it (the shallow best-effort queue it once had kept 7 of 40)."""
+    node = MarkersNode(model=anny_fitting, context=ros_context,
+                       parameter_overrides=[Parameter("diagnostics_period", value=0.2)])
+    p = peer(node, {"body": (JointState, "body/joint_states")}, (MarkerArray, "markers"))
+    assert spin_until(p.executor, p.connected)
+    body = {"global_orient": np.array([np.pi, 0.0, 0.0]), "body_pose": np.zeros((len(MAIN_JOINTS), 3)),
+            "transl": np.array([0.0, 0.0, 3.0]), "shape": np.full(anny_fitting.shape_dim, 0.5)}
+    stamps = [10**9 + i * 33_333_333 for i in range(64)]
+    for stamp in stamps:  # no spinning in between: one burst
+        p.pubs["body"].publish(body_to_msg(body, MAIN_JOINTS, stamp, "camera"))
+    assert spin_until(p.executor, lambda: len(p.got) == len(stamps), timeout=60.0), len(p.got)
+    assert [stamp_ns(m.markers[0].header) for m in p.got] == stamps
+    assert spin_until(p.executor, lambda: p.latest().get("processed") == "64", timeout=5.0)
+    values = p.latest()
+    assert values["received on /body/joint_states"] == "64" and values["published on /markers"] == "64"
+    assert values["dropped"] == "0"
     node.destroy_node()

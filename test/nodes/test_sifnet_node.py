@@ -61,5 +61,5 @@ def test_sifnet_node_waits_for_bodies_and_reports_frames_without_an_object(ros_c
     assert spin_until(p.executor, lambda: p.latest().get("processed") == str(len(want)), timeout=5.0)
     values = p.latest()
     assert values[f"noted: {NO_OBJECT}"] == "1"
-    assert sum(int(v) for k, v in values.items() if k.startswith("dropped: no match")) == 4  # frame 2's four inputs
+    assert values["dropped: no match within slop"] == "4" and values["dropped"] == "1"  # frame 2's four inputs
     node.destroy_node()

@@ -84,3 +84,65 @@ def test_the_command_line_wins_over_the_configuration(anny_prefit):
             node.destroy_node()
     finally:
         rclpy.try_shutdown(context=ctx)
+
+
+class _CountingNode(StageNode):
+    """Subscribes body/joint_states, as a downstream stage does."""
+
+    def __init__(self, **kwargs) -> None:
+        from sensor_msgs.msg import JointState
+
+        super().__init__("counting", **kwargs)
+        self.subscribe(JointState, "body/joint_states", lambda msg: None, frames=True)
+
+
+def _upstream_report(count: int, node: str = "/prefit"):
+    from diagnostic_msgs.msg import KeyValue
+
+    status = DiagnosticStatus(name="vistracker/prefit", hardware_id=node,
+                              values=[KeyValue(key="published on /body/joint_states", value=str(count))])
+    return DiagnosticArray(status=[status])
+
+
+def test_messages_an_upstream_node_published_and_that_never_came_are_reported_lost(ros_context, spin_until):
+    """The upstream reports 10 published, 6 arrive: after the grace period, 4 are lost on the topic;
+    when the upstream stops reporting, it is named as silent."""
+    from rclpy.node import Node
+    from sensor_msgs.msg import JointState
+
+    from vistracker_ros.nodes.stage import RELIABLE
+
+    node = _CountingNode(context=ros_context, parameter_overrides=[
+        Parameter("loss_grace", value=0.3), Parameter("silent_after", value=1.0),
+        Parameter("diagnostics_period", value=0.2)])
+    peer = Node("upstream", context=ros_context)
+    pub = peer.create_publisher(JointState, "body/joint_states", RELIABLE)
+    diag = peer.create_publisher(DiagnosticArray, "/diagnostics", 10)
+    heard: list[DiagnosticStatus] = []
+    peer.create_subscription(DiagnosticArray, "/diagnostics",
+                             lambda m: heard.extend(s for s in m.status if s.hardware_id == "/counting"), 10)
+    executor = SingleThreadedExecutor(context=ros_context)
+    executor.add_node(node)
+    executor.add_node(peer)
+    try:
+        assert spin_until(executor, lambda: pub.get_subscription_count() > 0 and len(heard) > 0)
+        diag.publish(_upstream_report(0))  # the first report: counts start here
+        spin_until(executor, lambda: False, timeout=0.3)
+        for i in range(6):
+            pub.publish(JointState())
+        assert spin_until(executor, lambda: node.stats.received == 6)
+        diag.publish(_upstream_report(10))
+        values = lambda: {kv.key: kv.value for kv in heard[-1].values}  # noqa: E731
+        assert spin_until(executor, lambda: values().get("lost on /body/joint_states") == "4", timeout=5.0)
+        assert heard[-1].level == DiagnosticStatus.WARN and "4 messages lost on /body/joint_states" in heard[-1].message
+        assert values()["received on /body/joint_states"] == "6"
+        # No report from /prefit for silent_after seconds: named as silent.
+        assert spin_until(executor, lambda: values().get("upstream silent") == "/prefit", timeout=5.0)
+        # Once stopped, a node drops what still arrives, and counts it per frame.
+        node.finish()
+        pub.publish(JointState())
+        assert spin_until(executor, lambda: node.stats.dropped["arrived after stop"] == 1)
+        assert node.stats.frames_dropped == 1 and node.stats.received == 7
+    finally:
+        node.destroy_node()
+        peer.destroy_node()

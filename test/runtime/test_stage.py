@@ -2,9 +2,10 @@
 and a stage that raises is reported and started afresh while the worker goes on."""
 from __future__ import annotations
 
+import threading
 import time
 
-from vistracker_ros.runtime import Dropped, StageRunner, StageStats
+from vistracker_ros.runtime import AFTER_STOP, Dropped, StageRunner, StageStats
 
 
 class _Lagged:
@@ -69,11 +70,44 @@ def test_a_stage_that_raises_is_reported_loses_what_it_held_and_the_worker_goes_
 
 
 def test_a_full_queue_drops_by_policy_and_counts_it():
-    runner, stats, emitted, _ = _runner(flush_after=0, max_queue=2, policy="drop_newest")
-    runner.close()  # no worker: the queue fills
-    for i in range(5):
+    release = threading.Event()
+
+    class _Blocked(_Lagged):
+        def push(self, stamp_ns, x):
+            release.wait()
+            return super().push(stamp_ns, x)
+
+    stats = StageStats("test")
+    runner = StageRunner(_Blocked, lambda *_: None, stats, max_queue=2, policy="drop_newest", flush_after=0)
+    runner.submit(0, None, 0)
+    assert _wait(lambda: not len(runner.queue))  # the worker holds frame 0, blocked
+    for i in range(1, 6):
         runner.submit(i, None, i)
-    assert dict(stats.dropped) == {"queue full (drop_newest)": 3} and runner.pending == 2
+    assert dict(stats.dropped) == {"queue full (drop_newest)": 3} and runner.pending == 3
+    release.set()
+    runner.finish()
+    assert stats.frames_dropped == 3 and runner.pending == 0
+
+
+def test_frames_after_finish_are_dropped_as_arrived_after_stop():
+    runner, stats, emitted, _ = _runner(flush_after=0)
+    for i in range(4):
+        runner.submit(i, None, i)
+    runner.finish()
+    for i in range(4, 7):
+        runner.submit(i, None, i)
+    assert [stamp for stamp, _, _ in emitted] == [0, 1, 2, 3]
+    assert dict(stats.dropped) == {AFTER_STOP: 3} and stats.frames_dropped == 3 and runner.pending == 0
+
+
+def test_drops_count_once_per_frame_and_once_per_message():
+    stats = StageStats("test")
+    for reason, stamp in (("bad keypoints", 10), ("partner rejected", 10), ("partner rejected", 10),
+                          ("bad image", 20), ("queue full", None)):
+        stats.drop(reason, stamp)
+    values = stats.values()
+    assert values["dropped"] == "3" and values["dropped messages"] == "5"
+    assert values["dropped: partner rejected"] == "2" and stats.new_drops() == 3 and stats.new_drops() == 0
 
 
 def test_a_paused_stream_is_flushed_after_flush_after_seconds():

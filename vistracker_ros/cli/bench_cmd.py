@@ -3,6 +3,7 @@
   hvop     object rotation error vs visibility for HVOP-Net, SLERP, SmoothNet and the raw input
   prefit   SMPL-T (batch, windowed, with SmoothNet) and the fixed-depth baseline: Chamfer, accel, speed
   sifnet   SIF-Net's object pose, visibility and contacts from the image, with and without SMPL-T
+  soak     a long live stream through the graph: memory growth, latency drift, frames in and out
 """
 from __future__ import annotations
 
@@ -51,6 +52,16 @@ def add_parser(sub) -> None:
     sf.add_argument("--real", type=Path, help="also a real photograph in the CHORE sample layout (e.g. "
                                               "shared/real_samples/coco_basketball): IoU of the projected object")
     sf.add_argument("--real-object", default="basketball", help="the real photograph's object category")
+    sk = bsub.add_parser("soak", help="a sequence looped as a live camera through the graph for a long time")
+    sk.add_argument("--source", required=True, help="behave:DIR, the sequence to loop")
+    sk.add_argument("--minutes", type=float, default=30.0)
+    sk.add_argument("--fps", type=float, help="camera rate (default: the sequence's)")
+    sk.add_argument("--frames", type=int, default=60, help="frames of the sequence in the loop (held in memory)")
+    sk.add_argument("--every", type=float, default=60.0, help="seconds between samples")
+    sk.add_argument("--processes", action="store_true", help="one process per node")
+    sk.add_argument("--set", action="append", default=[], metavar="NODE.PARAM=VALUE",
+                    help="passed to `vistracker run --set` (repeatable)")
+    sk.add_argument("--json", type=Path, help="write the figures here")
 
 
 def _hvop(args) -> int:
@@ -121,4 +132,22 @@ def _sifnet(args) -> int:
 
 
 def run(args: argparse.Namespace) -> int:
-    return {"hvop": _hvop, "prefit": _prefit, "sifnet": _sifnet}[args.bench_command](args)
+    return {"hvop": _hvop, "prefit": _prefit, "sifnet": _sifnet, "soak": _soak}[args.bench_command](args)
+
+
+def _soak(args) -> int:
+    from vistracker_ros.nodes.soak import run_soak
+
+    report = run_soak(args.source, args.minutes, args.fps, args.frames, args.every, args.processes, args.set)
+    s = report["summary"]
+    print(f"published {report['published']} frames at {report['fps']:g}/s over {report['minutes']:g} min; "
+          f"the run took in {s.get('frames_in')}, put out {s.get('frames_out')}; dropped {s.get('dropped')}; "
+          f"lost {sum((s.get('lost') or {}).values())}; exit code {report['exit_code']}, "
+          f"{report['stop_seconds']} s after SIGINT")
+    print(f"RSS {report['rss_first_mb']} → {report['rss_last_mb']} MB ({report['rss_growth_mb_per_min']:+.2f} MB/min "
+          f"after the first sample); latency p50 drift {report['latency_drift_ms_per_min']:+.1f} ms/min")
+    if args.json:
+        args.json.write_text(json.dumps(report, indent=1))
+        print(f"figures written to {args.json}")
+    return 0 if report["exit_code"] == 0 else 1
+

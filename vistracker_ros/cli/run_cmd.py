@@ -56,4 +56,4 @@ def run(args: argparse.Namespace) -> int:
     print(summary.text())
     if args.summary:
         args.summary.write_text(json.dumps(summary.to_dict(), indent=1))
-    return 0 if summary.frames_out or not summary.frames_in else 1
+    return 0 if (summary.frames_out or not summary.frames_in) and not summary.dead else 1

@@ -158,6 +158,9 @@ def _solve_strided(ik: HandIK, params: BodyParams, points, normals, active, clea
     names = ik.model.joint_names
     for joint in _ARM_JOINTS:
         j = names.index(joint)
+        if b == 1:  # a one-frame segment (short sequences): nothing to interpolate
+            body_pose[:, j] = solved.body_pose[:, j]
+            continue
         rots = Rotation.from_rotvec(solved.body_pose[:, j].numpy().astype(np.float64))
         body_pose[:, j] = torch.as_tensor(Slerp(keep, rots)(np.arange(b)).as_rotvec(), dtype=torch.float32)
     residual = np.zeros((b, 2))

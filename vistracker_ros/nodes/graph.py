@@ -123,6 +123,9 @@ class RunSummary:
     latency_ms: dict[str, float] = field(default_factory=dict)
     image_size: tuple[int, int] | None = None
     stages: dict[str, dict[str, str]] = field(default_factory=dict)
+    dropped: dict[str, int] = field(default_factory=dict)   # stage → frames it dropped (any reason)
+    lost: dict[str, int] = field(default_factory=dict)      # topic → messages published and never received
+    dead: list[str] = field(default_factory=list)           # nodes whose process ended on its own
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -130,8 +133,14 @@ class RunSummary:
     def text(self) -> str:
         lat = ", ".join(f"{k} {v:.0f} ms" for k, v in self.latency_ms.items())
         size = f" at {self.image_size[0]}x{self.image_size[1]}" if self.image_size else ""
-        return (f"{self.frames_out}/{self.frames_in} frames{size} in {self.seconds:.1f} s: {self.fps:.2f} frames/s "
-                f"sustained; latency {lat or 'n/a'} ({'one process per node' if self.processes else 'one process'})")
+        line = (f"{self.frames_in} frames in, {self.frames_out} out{size} in {self.seconds:.1f} s: {self.fps:.2f} "
+                f"frames/s sustained; latency {lat or 'n/a'} "
+                f"({'one process per node' if self.processes else 'one process'})")
+        drops = ", ".join(f"{name} {n}" for name, n in self.dropped.items() if n)
+        lost = ", ".join(f"{topic} {n}" for topic, n in self.lost.items() if n)
+        return (line + (f"\ndropped frames: {drops} (reasons on /diagnostics and in the log)" if drops else "")
+                + (f"\nlost messages: {lost}" if lost else "")
+                + (f"\nnodes that died: {', '.join(self.dead)}" if self.dead else ""))
 
 
 def _parse_source(source: str) -> tuple[str, str]:
@@ -220,10 +229,14 @@ class _GraphRun:
         rclpy.init(context=self.ctx, signal_handler_options=SignalHandlerOptions.NO)
         self.stop = _StopFlag()
         self.children = [_spawn(n, namespace, self.params[n]) for n in self.names_in_graph] if processes else []
+        self.dead: list[str] = []       # nodes whose process ended on its own
+        self.stopping: set[str] = set()  # nodes sent SIGINT by finish()
         self.stages = {} if processes else {n: create_stage(n, self.ctx, namespace, self.params[n])
                                             for n in self.names_in_graph}
         keep = out is not None or self.kind != "topic"
-        self.recorder = ResultsRecorder(keep=keep, context=self.ctx, namespace=namespace)
+        # On a live topic the run hears the camera's images too: when each frame came in, for latency.
+        image = self.params[self.names_in_graph[0]].get("image", self.where) if self.kind == "topic" else None
+        self.recorder = ResultsRecorder(keep=keep, image_topic=image, context=self.ctx, namespace=namespace)
         self.bag = BagRecorder(record, context=self.ctx, namespace=namespace) if record else None
         self.src = (SourceNode(clock=self.kind == "bag", context=self.ctx, namespace=namespace)
                     if self.kind != "topic" else None)
@@ -282,7 +295,20 @@ class _GraphRun:
             if condition():
                 return True
             self.executor.spin_once(timeout_sec=0.01)
+            self._check_children()
         return condition()
+
+    def _check_children(self) -> None:
+        """A node process that ended without being asked to is reported by name, and the run
+        stops taking frames (as on SIGTERM): what the rest holds is flushed and written."""
+        for name, child in zip(self.names_in_graph, self.children):
+            code = child.poll()
+            if code is None or name in self.dead or name in self.stopping:
+                continue
+            self.dead.append(name)
+            how = f"signal {-code}" if code < 0 else f"exit code {code}"
+            self.log(f"error: node {name} (pid {child.pid}) died ({how}); stopping the run, writing what it has")
+            self.stop.event.set()
 
     def wait_until_connected(self, timeout: float = 90.0) -> None:
         """Every stage reports its links up on /diagnostics, and the source's topics are heard;
@@ -301,6 +327,7 @@ class _GraphRun:
     def listen(self) -> None:
         while not self.stop:
             self.executor.spin_once(timeout_sec=0.1)
+            self._check_children()
 
     def replay(self, rate: float, frames: int | None) -> None:
         from vistracker_ros.data.behave import frame_name
@@ -356,33 +383,72 @@ class _GraphRun:
         value = self.recorder.stage_values.get(self.full[stage], {}).get(key, "")
         return int(value) if value.isdigit() else -1
 
+    def _values(self, stage: str) -> dict[str, str]:
+        """A stage's /diagnostics values: its own now for a stage in this process, else as last reported."""
+        if stage in self.stages:
+            return self.stages[stage].diagnostic_values()
+        return self.recorder.stage_values.get(self.full[stage], {})
+
     def _count(self, stage: str, key: str) -> int:
-        """A stage's counter: its own for a stage in this process, else as last reported."""
+        """A stage's counter: its own for a stage in this process, else as last reported (−1: none yet)."""
         if stage in self.stages:
             stats = self.stages[stage].stats
             return {"received": stats.received, "processed": stats.processed,
-                    "dropped": sum(stats.dropped.values())}[key]
+                    "dropped": stats.frames_dropped}[key]
         return self._reported(stage, key)
 
-    def _wait_passed_on(self, before: str, this: str) -> None:
-        """Until stage ``this`` has received all that stage ``before`` processed."""
-        self.spin_until(lambda: 0 <= self._count(before, "processed") <= self._count(this, "received"),
-                        self.drain_timeout, stoppable=False)
+    def _topic_counts(self, prefix: str) -> dict[tuple[str, str], int]:
+        """(stage, topic) → the stage's ``received on`` or ``published on`` count."""
+        out = {}
+        for stage in self.names_in_graph:
+            for key, value in self._values(stage).items():
+                if key.startswith(prefix) and value.isdigit():
+                    out[(stage, key[len(prefix):])] = int(value)
+        return out
+
+    def _unreceived(self, stages: list[str], upstream: list[str]) -> dict[tuple[str, str], int]:
+        """(stage, topic) → messages the ``upstream`` stages published on the topic that the
+        stage has not received (yet), for every input topic of each of ``stages``."""
+        published, received = self._topic_counts("published on "), self._topic_counts("received on ")
+        out = {}
+        for (stage, topic), got in received.items():
+            if stage in stages:
+                sent = sum(n for (s, t), n in published.items() if t == topic and s in upstream)
+                out[(stage, topic)] = max(0, sent - got)
+        return out
+
+    def _wait_passed_on(self, this: str, upstream: list[str], quiet: float = 3.0) -> None:
+        """Until stage ``this`` has received on each input all that the ``upstream`` stages (already
+        finished) published there, or nothing more reached it for ``quiet`` seconds (the rest was
+        lost: its /diagnostics and the summary count it)."""
+        last = [None, time.monotonic()]
+
+        def passed_on() -> bool:
+            got = sorted(self._topic_counts("received on ").items())
+            if got != last[0]:
+                last[:] = [got, time.monotonic()]
+            return not any(self._unreceived([this], upstream).values()) or time.monotonic() - last[1] > quiet
+
+        self.spin_until(passed_on, self.drain_timeout, stoppable=False)
 
     def finish(self) -> None:
         """Every stage publishes what it holds, in pipeline order so that its last outputs reach
         the next stage while that one still runs; wait until it is all recorded."""
         rec = self.recorder
-        for i, child in enumerate(self.children):
+        for i, (name, child) in enumerate(zip(self.names_in_graph, self.children)):
+            self._check_children()
+            if name in self.dead:
+                continue
             if i > 0:
-                self._wait_passed_on(self.names_in_graph[i - 1], self.names_in_graph[i])
+                self._wait_passed_on(name, self.names_in_graph[:i])
+            self.stopping.add(name)
             child.send_signal(signal.SIGINT)
             self.spin_until(lambda c=child: c.poll() is not None, 30.0, stoppable=False)
         # In this process too, a stage finishes once the one before it has passed on all it held.
         local = [name for name in self.names_in_graph if name in self.stages]
         for i, name in enumerate(local):
             if i > 0:
-                self._wait_passed_on(local[i - 1], name)
+                self._wait_passed_on(name, local[:i])
             self.stages[name].finish()
         t_finish = time.perf_counter()
 
@@ -418,16 +484,25 @@ class _GraphRun:
     def summarise(self) -> RunSummary:
         """The summary, and the results (--out) and the bag (--record) written."""
         s, rec = self.summary, self.recorder
+        sent = self.sent
         if self.kind == "topic":
             self.names = {stamp: f"t{stamp * 1e-9:08.3f}" for stamp in rec.bodies}
-        s.frames_in = len(self.sent) if self.kind != "topic" else rec.count
+            sent = rec.images  # when the camera's images came, as this process heard them
+            s.image_size = s.image_size or rec.image_size
+        first = self.names_in_graph[0]
+        s.frames_in = len(self.sent) if self.kind != "topic" else max(self._count(first, "received"), 0)
         s.frames_out = rec.count
-        s.stages = {name: rec.stage_values.get(f, {}) for name, f in self.full.items()}
+        s.stages = {name: dict(self._values(name)) for name in self.names_in_graph}
+        s.dropped = {name: max(self._count(name, "dropped"), 0) for name in self.names_in_graph}
+        # Every stage has finished: what was published and never received is lost, exactly.
+        s.lost = {f"{topic} → {stage}": n for (stage, topic), n in
+                  self._unreceived(self.names_in_graph, self.names_in_graph).items()}
+        s.dead = list(self.dead)
         arrivals = [rec.arrival[stamp] for stamp in rec.bodies]
-        if self.sent and arrivals:
-            s.seconds = max(arrivals) - min(self.sent.values())
+        if sent and arrivals:
+            s.seconds = max(arrivals) - min(sent.values())
             s.fps = s.frames_out / s.seconds if s.seconds > 0 else 0.0
-            lat = 1000 * np.array([rec.arrival[t] - self.sent[t] for t in rec.bodies if t in self.sent])
+            lat = 1000 * np.array([rec.arrival[t] - sent[t] for t in rec.bodies if t in sent])
             if len(lat):
                 s.latency_ms = {"p50": float(np.percentile(lat, 50)), "p90": float(np.percentile(lat, 90)),
                                 "max": float(lat.max())}

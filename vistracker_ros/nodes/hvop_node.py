@@ -47,17 +47,19 @@ class HvopNode(StageNode):
         infill = HVOPInfill(load_hvop(Path(weights) if weights else HVOP_PATH),
                             load_smoothnet() if smooth else None, clip=window, threshold=threshold)
         self.run_stage(lambda: SlidingInfill(infill, lag=lag, every=every), self._publish, flush_after=flush_after)
-        queue = self.param("sync_queue", 30, "messages per input waiting for their partners")
+        # Bodies come a window after their frame, SIF-Net's visibility later still (its queue): room for both.
+        queue = self.param("sync_queue", 300, "messages per input waiting for their partners")
         self.sync = ApproximateSync(["visibility", "body"], int(slop * 1e9), queue,
                                     on_drop=lambda name, stamp, reason: self.reject(self._topics[name], stamp, reason))
         self.poses = PoseJoin(int(slop * 1e9), queue,
                               on_drop=lambda stamp, reason: self.reject("object/pose_raw", stamp, reason),
                               on_missing=lambda stamp: self.stats.note("no object pose for a visible frame: occluded"))
         self._topics = {"object": "object/pose_raw", "visibility": "object/visibility", "body": "body/joint_states"}
-        self.create_subscription(PoseStamped, "object/pose_raw", lambda m: self._on("object", m), self.input_qos)
-        self.create_subscription(JointState, "object/visibility", lambda m: self._on("visibility", m), self.input_qos)
-        self.create_subscription(JointState, "body/joint_states", lambda m: self._on("body", m), self.input_qos)
-        self.pub = self.create_publisher(PoseStamped, "object/pose", self.output_qos)
+        self.subscribe(PoseStamped, "object/pose_raw", lambda m: self._on("object", m))
+        self.subscribe(JointState, "object/visibility", lambda m: self._on("visibility", m),
+                       frames=True)  # one per frame, the last of a frame's inputs from SIF-Net
+        self.subscribe(JointState, "body/joint_states", lambda m: self._on("body", m))
+        self.pub = self.advertise(PoseStamped, "object/pose")
         self.required_inputs = list(self._topics.values())
 
     def queue_depth(self) -> int:
@@ -70,13 +72,11 @@ class HvopNode(StageNode):
 
     def _on(self, name: str, msg) -> None:
         stamp = stamp_ns(msg.header)
-        if name == "visibility":  # one per frame, the last of a frame's inputs from SIF-Net
-            self.stats.received += 1
         try:
             item = {"object": object_pose_from_msg, "visibility": visibility_from_msg,
                     "body": lambda m: body_from_msg(m, MAIN_JOINTS)}[name](msg)
         except MessageError as exc:
-            self.reject(self._topics[name], stamp, str(exc))
+            self.reject(self._topics[name], stamp, exc)
             return
         if name == "object":
             ready = self.poses.add_pose(stamp, item)

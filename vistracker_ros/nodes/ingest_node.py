@@ -31,6 +31,8 @@ FRAME_TOPICS = {"image": "frame/image", "camera_info": "frame/camera_info", "per
 
 
 class IngestNode(StageNode):
+    CAMERA_INPUT = True
+
     def __init__(self, **kwargs) -> None:
         super().__init__("ingest", **kwargs)
         image = self.param("image", "camera/image_raw", "the colour image topic")
@@ -64,12 +66,11 @@ class IngestNode(StageNode):
                              ("object_mask", lambda m: mask_from_msg(m, "object mask")),
                              ("keypoints", keypoints_from_msg)):
             kind = JointState if name == "keypoints" else Image
-            self.create_subscription(kind, self.topics[name], lambda m, n=name, d=decode: self._on(n, d, m),
-                                     self.input_qos)
-        self.create_subscription(CameraInfo, self.topics["camera_info"], self._on_info, self.input_qos)
-        self.pubs = {name: self.create_publisher(CameraInfo if name == "camera_info" else
-                                                 JointState if name == "keypoints" else Image, topic,
-                                                 self.output_qos)
+            self.subscribe(kind, self.topics[name], lambda m, n=name, d=decode: self._on(n, d, m),
+                           frames=name == "image")
+        self.subscribe(CameraInfo, self.topics["camera_info"], self._on_info)
+        self.pubs = {name: self.advertise(CameraInfo if name == "camera_info" else
+                                          JointState if name == "keypoints" else Image, topic)
                      for name, topic in FRAME_TOPICS.items()}
         self.required_inputs = [self.topics[n] for n in ("image", "person_mask", "object_mask", "keypoints")]
         self.required_outputs = [FRAME_TOPICS["keypoints"], FRAME_TOPICS["camera_info"]]
@@ -95,10 +96,15 @@ class IngestNode(StageNode):
         self._waiting.append((group, self.now_s()))
         self._release_waiting()
 
-    def _release_waiting(self) -> None:
+    def finish(self) -> None:
+        """No more frames; those waiting for their camera_info go with the latest one (or the fallback)."""
+        super().finish()
+        self._release_waiting(final=True)
+
+    def _release_waiting(self, final: bool = False) -> None:
         while self._waiting:
             group, since = self._waiting[0]
-            if self._info_for(group.stamp_ns) is None:
+            if self._info_for(group.stamp_ns) is None and not final:
                 if not self._no_camera_info and self.now_s() - since < self.info_wait and len(self._waiting) < 30:
                     break
                 self._no_camera_info = not self._info_stamps
@@ -107,12 +113,10 @@ class IngestNode(StageNode):
 
     def _on(self, name: str, decode, msg) -> None:
         stamp = stamp_ns(msg.header)
-        if name == "image":
-            self.stats.received += 1
         try:
             item = decode(msg)
         except MessageError as exc:
-            self.reject(self.topics[name], stamp, str(exc))
+            self.reject(self.topics[name], stamp, exc)
             return
         for group in self.sync.add(name, stamp, (item, msg)):
             self._complete(group)
@@ -149,7 +153,7 @@ class IngestNode(StageNode):
         try:
             validate_frame(frame, self.min_person_pixels)
         except FrameError as exc:
-            self.reject(self.topics["image"], group.stamp_ns, str(exc))
+            self.reject(self.topics["image"], group.stamp_ns, exc)
             return
         head = image_msg.header
         info = camera_info_to_msg(frame.intrinsics, group.stamp_ns, head.frame_id)

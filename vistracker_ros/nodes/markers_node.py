@@ -2,8 +2,9 @@
 
 Subscribes ``body/joint_states`` (the body encoding) and ``object/pose`` (PoseStamped).
 For every body it publishes ``markers`` (visualization_msgs/MarkerArray) with the body mesh
-and, when an object pose came for the same stamp and the ``object`` parameter names its
-template, the object mesh and the contacts as spheres; and then ``contacts``
+and, when the ``object`` parameter names the object's template and a pose comes for the same
+stamp (a body waits for it: up to ``object_wait`` bodies), the object mesh and the contacts
+as spheres; and then ``contacts``
 (PointCloud2, the encoding of ``messages``): the body vertices within
 ``contact_distance`` of the object's surface (objects.contacts). Each output has the stamp
 and frame_id of its body message; no TF is needed, the points are in the camera frame the
@@ -11,7 +12,6 @@ image came from.
 """
 from __future__ import annotations
 
-import numpy as np
 import torch
 from geometry_msgs.msg import PoseStamped
 from sensor_msgs.msg import JointState, PointCloud2
@@ -23,6 +23,7 @@ from vistracker_ros.nodes.messages import (MessageError, body_from_msg, contacts
 from vistracker_ros.nodes.stage import StageNode
 from vistracker_ros.objects.contacts import CONTACT_M, find_contacts
 from vistracker_ros.objects.surface import SurfaceDistance
+from vistracker_ros.runtime import Group, PoseJoin
 
 __all__ = ["MarkersNode"]
 
@@ -42,40 +43,58 @@ class MarkersNode(StageNode):
         self.parts = self.model.vertex_parts.numpy()
         self.template = load_template(spec) if spec else None
         self.surface = SurfaceDistance(self.template) if self.template is not None else None
-        self.object_pose: dict[int, tuple[np.ndarray, np.ndarray]] = {}
-        self.create_subscription(JointState, "body/joint_states", self._on_body, self.input_qos)
-        self.create_subscription(PoseStamped, "object/pose", self._on_object, self.input_qos)
-        self.pub = self.create_publisher(MarkerArray, "markers", self.output_qos)
-        self.pub_contacts = self.create_publisher(PointCloud2, "contacts", self.output_qos)
+        # A body waits for its object pose, which comes later (SIF-Net, then HVOP-Net's lag), and
+        # goes without one once a later pose has come or object_wait bodies wait.
+        self.object_wait = self.param("object_wait", 120, "bodies that wait for their object pose before the "
+                                                          "oldest is drawn without it (0: draw at once)")
+        self.poses = PoseJoin(0, max(self.object_wait, 1),
+                              on_drop=lambda stamp, reason: self.reject("object/pose", stamp, reason),
+                              on_missing=lambda stamp: self.stats.note("no object pose for the body"))
+        self.subscribe(JointState, "body/joint_states", self._on_body, frames=True)
+        self.subscribe(PoseStamped, "object/pose", self._on_object)
+        self.pub = self.advertise(MarkerArray, "markers")
+        self.pub_contacts = self.advertise(PointCloud2, "contacts")
         self.required_inputs = ["body/joint_states"]
 
+    def finish(self) -> None:
+        for group, pose in self.poses.flush():
+            self._draw(group, pose)
+        super().finish()
+
     def _on_object(self, msg: PoseStamped) -> None:
+        if self.template is None:
+            return  # nothing to draw it with
+        stamp = stamp_ns(msg.header)
         try:
-            self.object_pose[stamp_ns(msg.header)] = object_pose_from_msg(msg)
+            pose = object_pose_from_msg(msg)
         except MessageError as exc:
-            self.reject("object/pose", stamp_ns(msg.header), str(exc))
-        while len(self.object_pose) > 512:  # object poses whose body never came
-            self.object_pose.pop(next(iter(self.object_pose)))
+            self.reject("object/pose", stamp, exc)
+            return
+        for group, found in self.poses.add_pose(stamp, pose):
+            self._draw(group, found)
 
     def _on_body(self, msg: JointState) -> None:
         t0, stamp = self.now_s(), stamp_ns(msg.header)
-        self.stats.received += 1
         try:
             body = body_from_msg(msg, MAIN_JOINTS)
         except MessageError as exc:
-            self.reject("body/joint_states", stamp, str(exc))
+            self.reject("body/joint_states", stamp, exc)
             return
+        group = Group(stamp, {"body": body, "frame_id": msg.header.frame_id, "arrived": t0})
+        for ready, pose in self.poses.add_frame(group, needs_pose=self.template is not None and self.object_wait > 0):
+            self._draw(ready, pose)
+
+    def _draw(self, group: Group, pose) -> None:
+        stamp, body, frame = group.stamp_ns, group.items["body"], group.items["frame_id"]
         with torch.no_grad():
             verts = self.model(BodyParams.from_numpy({k: v[None] for k, v in body.items()})).vertices[0].numpy()
         obj = contacts = None
-        pose = self.object_pose.pop(stamp, None)
-        if pose is not None and self.template is not None:
+        if pose is not None:
             obj = (self.template.posed(*pose), self.template.faces)
             contacts = find_contacts(verts, self.parts, *pose, self.surface, self.contact_distance)
-        frame = msg.header.frame_id
         self.pub.publish(markers_to_msg(stamp, frame, body=(verts, self.faces), obj=obj,
                                         contacts=None if contacts is None else contacts.body_points))
         if contacts is not None:
             self.pub_contacts.publish(contacts_to_msg(contacts, stamp, frame))
         self.stats.processed += 1
-        self.stats.latencies.append(self.now_s() - t0)
+        self.stats.latencies.append(self.now_s() - group.items["arrived"])

@@ -33,7 +33,7 @@ from std_msgs.msg import ColorRGBA, Header
 from visualization_msgs.msg import Marker, MarkerArray
 
 from vistracker_ros.body.layouts import LAYOUTS, layout_names
-from vistracker_ros.errors import VistrackerError
+from vistracker_ros.errors import InputError
 from vistracker_ros.geometry import CameraIntrinsics
 
 __all__ = ["MessageError", "stamp_ns", "header", "body_to_msg", "body_from_msg", "body_root_to_msg",
@@ -43,8 +43,8 @@ __all__ = ["MessageError", "stamp_ns", "header", "body_to_msg", "body_from_msg",
            "contacts_from_msg", "markers_to_msg"]
 
 
-class MessageError(VistrackerError, ValueError):
-    """A message that does not follow our encoding; the text says what is wrong."""
+class MessageError(InputError):
+    """A message that does not follow our encoding; ``reason`` names the kind of fault, the text what is wrong."""
 
 
 def stamp_ns(msg_header: Header) -> int:
@@ -76,12 +76,12 @@ def body_from_msg(msg: JointState, joint_names: tuple[str, ...]) -> dict[str, np
     shape_dim = len(msg.name) - n_rot - 3
     if shape_dim < 0 or list(msg.name) != _body_names(joint_names, shape_dim):
         raise MessageError(f"body JointState names do not follow the encoding for joints {joint_names[:3]}...: "
-                           f"got {len(msg.name)} names starting {list(msg.name[:3])}")
+                           f"got {len(msg.name)} names starting {list(msg.name[:3])}", "malformed body")
     if len(msg.position) != len(msg.name):
-        raise MessageError(f"body JointState has {len(msg.name)} names but {len(msg.position)} positions")
+        raise MessageError(f"body JointState has {len(msg.name)} names but {len(msg.position)} positions", "malformed body")
     v = np.asarray(msg.position, float)
     if not np.all(np.isfinite(v)):
-        raise MessageError("body JointState holds NaN or infinite values")
+        raise MessageError("body JointState holds NaN or infinite values", "malformed body")
     return {"global_orient": v[:3], "body_pose": v[3:n_rot].reshape(-1, 3), "transl": v[n_rot:n_rot + 3],
             "shape": v[n_rot + 3:]}
 
@@ -110,9 +110,9 @@ def object_pose_from_msg(msg: PoseStamped) -> tuple[np.ndarray, np.ndarray]:
     q = np.array([o.x, o.y, o.z, o.w], float)
     t = np.array([p.x, p.y, p.z], float)
     if not (np.all(np.isfinite(q)) and np.all(np.isfinite(t))):
-        raise MessageError("object pose holds NaN or infinite values")
+        raise MessageError("object pose holds NaN or infinite values", "malformed object pose")
     if abs(np.linalg.norm(q) - 1.0) > 1e-3:
-        raise MessageError(f"object pose quaternion has norm {np.linalg.norm(q):.4f}, not 1")
+        raise MessageError(f"object pose quaternion has norm {np.linalg.norm(q):.4f}, not 1", "malformed object pose")
     return Rotation.from_quat(q).as_matrix(), t
 
 
@@ -122,10 +122,10 @@ def visibility_to_msg(visibility: float, stamp: int, frame_id: str) -> JointStat
 
 def visibility_from_msg(msg: JointState) -> float:
     if list(msg.name) != ["visibility"] or len(msg.position) != 1:
-        raise MessageError(f"visibility JointState must hold the one name 'visibility', got {list(msg.name)}")
+        raise MessageError(f"visibility JointState must hold the one name 'visibility', got {list(msg.name)}", "malformed visibility")
     v = float(msg.position[0])
     if not 0.0 <= v <= 1.0:
-        raise MessageError(f"visibility {v} lies outside [0, 1]")
+        raise MessageError(f"visibility {v} lies outside [0, 1]", "malformed visibility")
     return v
 
 
@@ -135,14 +135,15 @@ _CHANNELS = {"rgb8": 3, "bgr8": 3, "mono8": 1, "8UC1": 1, "8UC3": 3}
 def _pixels(msg: Image, what: str) -> np.ndarray:
     """(H, W, C) uint8 view of an image message; MessageError on a bad encoding or size."""
     if msg.encoding not in _CHANNELS:
-        raise MessageError(f"{what} has encoding {msg.encoding!r}; supported: {', '.join(_CHANNELS)}")
+        raise MessageError(f"{what} has encoding {msg.encoding!r}; supported: {', '.join(_CHANNELS)}",
+                           f"{what}: unsupported encoding")
     c = _CHANNELS[msg.encoding]
     h, w, step = int(msg.height), int(msg.width), int(msg.step)
     if h == 0 or w == 0:
-        raise MessageError(f"{what} is empty ({w}x{h})")
+        raise MessageError(f"{what} is empty ({w}x{h})", f"{what}: malformed")
     if step < w * c or len(msg.data) != h * step:
         raise MessageError(f"{what} is {w}x{h} {msg.encoding} with step {step}, but holds {len(msg.data)} bytes "
-                           f"(needs {h * max(step, w * c)})")
+                           f"(needs {h * max(step, w * c)})", f"{what}: malformed")
     data = np.frombuffer(bytes(msg.data) if not isinstance(msg.data, (bytes, bytearray)) else msg.data, np.uint8)
     return data.reshape(h, step)[:, :w * c].reshape(h, w, c)
 
@@ -173,7 +174,7 @@ def mask_from_msg(msg: Image, what: str = "mask") -> np.ndarray:
     """(H, W) bool from mono8 (nonzero inside; BEHAVE's JPEG masks: above 127)."""
     px = _pixels(msg, what)
     if px.shape[2] != 1:
-        raise MessageError(f"{what} has encoding {msg.encoding!r}; masks are mono8")
+        raise MessageError(f"{what} has encoding {msg.encoding!r}; masks are mono8", f"{what}: unsupported encoding")
     return px[..., 0] > 127
 
 
@@ -190,7 +191,7 @@ def camera_info_from_msg(msg: CameraInfo) -> CameraIntrinsics:
     """Intrinsics from K (the images are taken as rectified: D is not applied)."""
     fx, _, cx, _, fy, cy = (float(v) for v in list(msg.k)[:6])
     if not (fx > 0 and fy > 0 and msg.width > 0 and msg.height > 0 and np.isfinite([fx, fy, cx, cy]).all()):
-        raise MessageError(f"camera_info has no usable K (fx {fx}, fy {fy}) or size {msg.width}x{msg.height}")
+        raise MessageError(f"camera_info has no usable K (fx {fx}, fy {fy}) or size {msg.width}x{msg.height}", "malformed camera_info")
     return CameraIntrinsics(fx, fy, cx, cy, int(msg.width), int(msg.height))
 
 
@@ -207,16 +208,16 @@ def keypoints_from_msg(msg: JointState) -> tuple[np.ndarray, str]:
     layout = next((lay for lay in LAYOUTS if layout_names(lay) == names), None)
     if layout is None:
         raise MessageError(f"keypoints: {len(names)} names starting {list(names[:3])} match no layout "
-                           f"({', '.join(LAYOUTS)}, each complete and in order)")
+                           f"({', '.join(LAYOUTS)}, each complete and in order)", "malformed keypoints")
     if not len(msg.position) == len(msg.velocity) == len(msg.effort) == len(names):
         raise MessageError(f"keypoints: {len(names)} names but {len(msg.position)} x, {len(msg.velocity)} y and "
-                           f"{len(msg.effort)} confidences")
+                           f"{len(msg.effort)} confidences", "malformed keypoints")
     kp = np.stack([np.asarray(msg.position, float), np.asarray(msg.velocity, float), np.asarray(msg.effort, float)], 1)
     if not np.isfinite(kp).all():
         bad = [names[i] for i in np.flatnonzero(~np.isfinite(kp).all(1))]
-        raise MessageError(f"keypoints hold NaN or infinite values at {', '.join(bad[:4])}")
+        raise MessageError(f"keypoints hold NaN or infinite values at {', '.join(bad[:4])}", "malformed keypoints")
     if (kp[:, 2] < 0).any() or (kp[:, 2] > 1).any():
-        raise MessageError("keypoint confidences lie outside [0, 1]")
+        raise MessageError("keypoint confidences lie outside [0, 1]", "malformed keypoints")
     return kp, layout
 
 
@@ -248,10 +249,10 @@ def contacts_from_msg(msg: PointCloud2) -> dict[str, np.ndarray]:
     step = _CONTACT_DTYPE.itemsize
     if offsets != {n: _CONTACT_DTYPE.fields[n][1] for n, _ in _CONTACT_FIELDS} or msg.point_step != step:
         raise MessageError(f"contacts PointCloud2 fields {sorted(offsets)} (point_step {msg.point_step}) are not "
-                           f"the contacts encoding {[n for n, _ in _CONTACT_FIELDS]}")
+                           f"the contacts encoding {[n for n, _ in _CONTACT_FIELDS]}", "malformed contacts")
     n = msg.width * msg.height
     if len(msg.data) != step * n:
-        raise MessageError(f"contacts PointCloud2 holds {len(msg.data)} bytes for {n} points of {step}")
+        raise MessageError(f"contacts PointCloud2 holds {len(msg.data)} bytes for {n} points of {step}", "malformed contacts")
     cloud = np.frombuffer(bytes(msg.data), _CONTACT_DTYPE, n)
     return {"body_points": np.stack([cloud[a] for a in "xyz"], 1).astype(np.float64),
             "object_points": np.stack([cloud[f"object_{a}"] for a in "xyz"], 1).astype(np.float64),

@@ -61,21 +61,18 @@ class PrefitNode(StageNode):
         self.sync = ApproximateSync(["keypoints", "camera_info"], 0, 10,
                                     on_drop=lambda name, stamp, reason: self.reject(f"frame/{name}", stamp, reason))
         self.run_stage(make_stage, self._publish, flush_after=flush_after, max_queue=max_queue, policy=policy)
-        self.create_subscription(JointState, "frame/keypoints", lambda m: self._on("keypoints", m), self.input_qos)
-        self.create_subscription(CameraInfo, "frame/camera_info", lambda m: self._on("camera_info", m),
-                                 self.input_qos)
-        self.pub_joints = self.create_publisher(JointState, "body/joint_states", self.output_qos)
-        self.pub_root = self.create_publisher(PoseStamped, "body/pose", self.output_qos)
+        self.subscribe(JointState, "frame/keypoints", lambda m: self._on("keypoints", m), frames=True)
+        self.subscribe(CameraInfo, "frame/camera_info", lambda m: self._on("camera_info", m))
+        self.pub_joints = self.advertise(JointState, "body/joint_states")
+        self.pub_root = self.advertise(PoseStamped, "body/pose")
         self.required_inputs, self.required_outputs = ["frame/keypoints", "frame/camera_info"], ["body/joint_states"]
 
     def _on(self, name: str, msg) -> None:
         stamp = stamp_ns(msg.header)
-        if name == "keypoints":
-            self.stats.received += 1
         try:
             item = keypoints_from_msg(msg) if name == "keypoints" else camera_info_from_msg(msg)
         except MessageError as exc:
-            self.reject(f"frame/{name}", stamp, str(exc))
+            self.reject(f"frame/{name}", stamp, exc)
             return
         for group in self.sync.add(name, stamp, (item, msg.header.frame_id)):
             self._enqueue(group)
@@ -83,8 +80,8 @@ class PrefitNode(StageNode):
     def _enqueue(self, group: Group) -> None:
         ((kp, layout), frame_id), (k, _) = group.items["keypoints"], group.items["camera_info"]
         if layout != self.cfg.layout:
-            self.reject("frame/keypoints", group.stamp_ns, f"keypoints in layout {layout}; this fit expects "
-                                                           f"{self.cfg.layout}")
+            self.reject("frame/keypoints", group.stamp_ns, "keypoint layout not the fit's",
+                        f"keypoints in layout {layout}; this fit expects {self.cfg.layout}")
             return
         self.runner.submit(group.stamp_ns, frame_id, (kp, k))
 

@@ -8,7 +8,8 @@ from pathlib import Path
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
 from rclpy.node import Node
-from sensor_msgs.msg import JointState, PointCloud2
+from rclpy.qos import qos_profile_sensor_data
+from sensor_msgs.msg import Image, JointState, PointCloud2
 
 from vistracker_ros.body import MAIN_JOINTS
 from vistracker_ros.nodes.bags import BagWriter
@@ -38,7 +39,7 @@ class ResultsRecorder(Node):
     TOPIC = "body/joint_states"
     OBJECT_TOPIC = "object/pose"
 
-    def __init__(self, keep: bool = True, window: int = 2000, **kwargs) -> None:
+    def __init__(self, keep: bool = True, window: int = 2000, image_topic: str | None = None, **kwargs) -> None:
         super().__init__("results_recorder", **kwargs)
         self.keep, self.window, self.count = keep, window, 0
         self.bodies: dict[int, dict] = {}
@@ -46,6 +47,11 @@ class ResultsRecorder(Node):
         self.visibility: dict[int, float] = {}
         self.contacts: dict[int, dict] = {}
         self.arrival: dict[int, float] = {}
+        # A live camera's images: stamp → when heard (perf_counter s), the latest ``window`` of them.
+        self.images: dict[int, float] = {}
+        self.image_size: tuple[int, int] | None = None
+        if image_topic:
+            self.create_subscription(Image, image_topic, self._on_image, qos_profile_sensor_data)
         self.create_subscription(JointState, self.TOPIC, self._on_body, RELIABLE)
         self.create_subscription(PoseStamped, self.OBJECT_TOPIC, self._on_object, RELIABLE)
         self.create_subscription(JointState, "object/visibility", self._on_visibility, RELIABLE)
@@ -59,6 +65,12 @@ class ResultsRecorder(Node):
         for status in msg.status:
             self.stage_values[status.hardware_id] = {kv.key: kv.value for kv in status.values}
             self.stage_heard[status.hardware_id] = time.perf_counter()
+
+    def _on_image(self, msg: Image) -> None:
+        self.images[stamp_ns(msg.header)] = time.perf_counter()
+        self.image_size = self.image_size or (int(msg.width), int(msg.height))
+        while len(self.images) > self.window:
+            self.images.pop(next(iter(self.images)))
 
     def connected(self, node: str) -> bool:
         return self.stage_values.get(node, {}).get("connected") == "true"

@@ -61,10 +61,11 @@ class SifNetNode(StageNode):
                                     on_drop=lambda name, stamp, reason: self.reject(_TOPICS[name], stamp, reason))
         for name, topic in _TOPICS.items():
             kind = {"camera_info": CameraInfo, "body": JointState}.get(name, Image)
-            self.create_subscription(kind, topic, lambda m, name=name: self._on(name, m), self.input_qos)
-        self.pub_pose = self.create_publisher(PoseStamped, "object/pose_raw", self.output_qos)
-        self.pub_vis = self.create_publisher(JointState, "object/visibility", self.output_qos)
-        self.pub_contacts = self.create_publisher(PointCloud2, "contacts_raw", self.output_qos)
+            # A frame counts as received with its last input to come: the prefit's body, a window late.
+            self.subscribe(kind, topic, lambda m, name=name: self._on(name, m), frames=name == "body")
+        self.pub_pose = self.advertise(PoseStamped, "object/pose_raw")
+        self.pub_vis = self.advertise(JointState, "object/visibility")
+        self.pub_contacts = self.advertise(PointCloud2, "contacts_raw")
         self.required_inputs, self.required_outputs = list(_TOPICS.values()), ["object/visibility"]
 
     def queue_depth(self) -> int:
@@ -72,15 +73,13 @@ class SifNetNode(StageNode):
 
     def _on(self, name: str, msg) -> None:
         stamp = stamp_ns(msg.header)
-        if name == "body":  # a frame's last input to come: the prefit's, a window late
-            self.stats.received += 1
         try:
             item = {"image": image_from_msg, "camera_info": camera_info_from_msg,
                     "person_mask": lambda m: mask_from_msg(m, "person mask"),
                     "object_mask": lambda m: mask_from_msg(m, "object mask"),
                     "body": lambda m: body_from_msg(m, MAIN_JOINTS)}[name](msg)
         except MessageError as exc:
-            self.reject(_TOPICS[name], stamp, str(exc))
+            self.reject(_TOPICS[name], stamp, exc)
             return
         for group in self.sync.add(name, stamp, (item, msg.header.frame_id)):
             self._enqueue(group)
@@ -88,8 +87,8 @@ class SifNetNode(StageNode):
     def _enqueue(self, group: Group) -> None:
         (image, frame_id), (person, _), (obj, _) = (group.items[n] for n in ("image", "person_mask", "object_mask"))
         if person.shape != image.shape[:2] or obj.shape != image.shape[:2]:
-            self.reject("frame/person_mask", group.stamp_ns, f"masks {person.shape[::-1]} / {obj.shape[::-1]} differ "
-                                                             f"from the image's {image.shape[1::-1]}")
+            self.reject("frame/person_mask", group.stamp_ns, "mask size differs from the image",
+                        f"masks {person.shape[::-1]} / {obj.shape[::-1]}, the image {image.shape[1::-1]}")
             return
         frame = {"image": image, "person_mask": person, "object_mask": obj, "k": group.items["camera_info"][0]}
         self.runner.submit(group.stamp_ns, frame_id, (frame, group.items["body"][0]))

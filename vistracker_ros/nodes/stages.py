@@ -98,7 +98,7 @@ HVOP = StageDecl(
     "hvop", "vistracker_ros.nodes.hvop_node:HvopNode",
     inputs=("body/joint_states", "object/pose_raw", "object/visibility"), outputs=("object/pose",),
     holds=lambda params: int(params.get("lag", 30)) + int(params.get("every", 10)),
-    replay=lambda params, ctx: {"flush_after": 1e9, "sync_queue": max(int(params.get("sync_queue", 30)),
+    replay=lambda params, ctx: {"flush_after": 1e9, "sync_queue": max(int(params.get("sync_queue", 300)),
                                                                       ctx.max_in_flight)})
 
 # Every node `vistracker node NAME` runs; those of the default graph, in data-flow order.

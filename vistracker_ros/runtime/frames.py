@@ -7,14 +7,14 @@ from typing import Callable, Generic, TypeVar
 
 import numpy as np
 
-from vistracker_ros.errors import VistrackerError
+from vistracker_ros.errors import InputError
 from vistracker_ros.geometry import CameraIntrinsics
 
 __all__ = ["BoundedQueue", "Frame", "FrameError", "validate_frame"]
 
 
-class FrameError(VistrackerError, ValueError):
-    """A frame whose parts do not fit together; the text says which part and why."""
+class FrameError(InputError):
+    """A frame whose parts do not fit together; ``reason`` names the check, the text which part and why."""
 
 
 @dataclass
@@ -39,18 +39,19 @@ def validate_frame(f: Frame, min_person_pixels: int = 1) -> None:
     h, w = f.image.shape[:2]
     for what, mask in (("person mask", f.person_mask), ("object mask", f.object_mask)):
         if mask.shape != (h, w):
-            raise FrameError(f"{what} is {mask.shape[1]}x{mask.shape[0]}, the image {w}x{h}")
+            raise FrameError(f"{what} is {mask.shape[1]}x{mask.shape[0]}, the image {w}x{h}", "mask size differs from the image")
     if (f.intrinsics.width, f.intrinsics.height) != (w, h):
-        raise FrameError(f"camera_info is for {f.intrinsics.width}x{f.intrinsics.height}, the image is {w}x{h}")
+        raise FrameError(f"camera_info is for {f.intrinsics.width}x{f.intrinsics.height}, the image is {w}x{h}",
+                         "camera_info size differs from the image")
     if int(f.person_mask.sum()) < min_person_pixels:
-        raise FrameError(f"person mask is empty (fewer than {min_person_pixels} pixels)")
+        raise FrameError(f"person mask is empty (fewer than {min_person_pixels} pixels)", "person mask empty")
     seen = f.keypoints[:, 2] > 0
     if not seen.any():
-        raise FrameError("no keypoint has a confidence above 0")
+        raise FrameError("no keypoint has a confidence above 0", "no keypoint detected")
     x, y = f.keypoints[seen, 0], f.keypoints[seen, 1]
     margin = 0.5 * max(w, h)  # detectors extrapolate a little past the border, never this far
     if (x < -margin).any() or (x > w + margin).any() or (y < -margin).any() or (y > h + margin).any():
-        raise FrameError(f"keypoints lie far outside the {w}x{h} image")
+        raise FrameError(f"keypoints lie far outside the {w}x{h} image", "keypoints outside the image")
 
 
 T = TypeVar("T")

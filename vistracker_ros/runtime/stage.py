@@ -23,7 +23,9 @@ from typing import Any, Callable, Generic, Protocol, TypeVar
 from vistracker_ros.runtime.frames import BoundedQueue
 from vistracker_ros.runtime.stats import StageStats
 
-__all__ = ["Dropped", "OnlineStage", "StageRunner"]
+__all__ = ["AFTER_STOP", "Dropped", "OnlineStage", "StageRunner"]
+
+AFTER_STOP = "arrived after stop"
 
 I = TypeVar("I", contravariant=True)
 O = TypeVar("O")
@@ -85,7 +87,11 @@ class StageRunner(Generic[I, O]):
             return len(self._meta)
 
     def submit(self, stamp_ns: int, meta: Any, inputs: I) -> None:
-        """One frame's inputs (thread-safe); the queue's policy drops a frame when it is full."""
+        """One frame's inputs (thread-safe); the queue's policy drops a frame when it is full, and a
+        frame that comes once ``finish`` has begun is dropped as ``AFTER_STOP``."""
+        if self._stop.is_set():
+            self.stats.drop(AFTER_STOP, stamp_ns)
+            return
         with self._lock:
             self._meta[stamp_ns] = (meta, time.perf_counter())
             self.queue.put((stamp_ns, inputs))
@@ -93,7 +99,7 @@ class StageRunner(Generic[I, O]):
 
     def _lose(self, stamp_ns: int, reason: str) -> None:
         self._meta.pop(stamp_ns, None)
-        self.stats.drop(reason)
+        self.stats.drop(reason, stamp_ns)
 
     def _work(self) -> None:
         while not self._stop.is_set():
@@ -131,7 +137,7 @@ class StageRunner(Generic[I, O]):
             with self._lock:
                 meta, submitted = self._meta.pop(stamp, (None, None))
             if isinstance(out, Dropped):
-                self.stats.drop(out.reason)
+                self.stats.drop(out.reason, stamp)
                 continue
             self.emit(stamp, meta, out)
             self.stats.processed += 1

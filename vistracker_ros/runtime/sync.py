@@ -12,7 +12,9 @@ from collections import Counter, deque
 from dataclasses import dataclass
 from typing import Any, Callable
 
-__all__ = ["ApproximateSync", "Group", "PoseJoin"]
+__all__ = ["PARTNER_REJECTED", "ApproximateSync", "Group", "PoseJoin"]
+
+PARTNER_REJECTED = "another message of the frame rejected"
 
 
 @dataclass
@@ -43,15 +45,28 @@ class ApproximateSync:
         self.last_stamp: dict[str, int | None] = {n: None for n in self.names}
         self.dropped: Counter[str] = Counter()
         self.on_drop = on_drop
+        self._discarded: deque[int] = deque(maxlen=4 * queue_size)  # stamps of frames with a rejected message
 
     def _drop(self, name: str, stamp_ns: int, reason: str) -> None:
         self.dropped[reason] += 1
         if self.on_drop is not None:
             self.on_drop(name, stamp_ns, reason)
 
+    def discard(self, stamp_ns: int) -> None:
+        """A message of the frame at ``stamp_ns`` was rejected: its partners, queued or still to
+        come, are dropped at once as ``PARTNER_REJECTED`` instead of waiting for a match."""
+        self._discarded.append(stamp_ns)
+        for name, queue in self.queues.items():
+            for entry in [e for e in queue if abs(e[0] - stamp_ns) <= self.slop_ns]:
+                queue.remove(entry)
+                self._drop(name, entry[0], PARTNER_REJECTED)
+
     def add(self, name: str, stamp_ns: int, item: Any) -> list[Group]:
         if name not in self.queues:
             raise KeyError(f"unknown input {name!r}; inputs are {self.names}")
+        if any(abs(stamp_ns - bad) <= self.slop_ns for bad in self._discarded):
+            self._drop(name, stamp_ns, PARTNER_REJECTED)
+            return []
         last = self.last_stamp[name]
         if last is not None and stamp_ns <= last:
             self._drop(name, stamp_ns, "repeated stamp" if stamp_ns == last else "stamp out of order")
