@@ -62,6 +62,18 @@ def _run(args: list[str]) -> subprocess.Popen:
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
 
 
+def _publish(camera, executor, spin_until, frames, period: float) -> None:
+    for frame in frames:
+        camera.publish_frame(frame)
+        spin_until(executor, lambda: False, timeout=period)
+
+
+def _clean_up(proc: subprocess.Popen, camera) -> None:
+    if proc.poll() is None:
+        proc.kill()
+    camera.destroy_node()
+
+
 def _camera(ros_context, namespace: str):
     camera = SourceNode(context=ros_context, namespace=namespace)
     executor = SingleThreadedExecutor(context=ros_context)
@@ -86,21 +98,15 @@ def test_sigterm_midway_stops_promptly_and_counts_the_frames_that_came_after(gen
         assert spin_until(executor, camera.subscribed, timeout=90.0)
         spin_until(executor, lambda: False, timeout=1.5)
         frames = list(sequence_frames(seq))
-        for frame in frames[:8]:
-            camera.publish_frame(frame)
-            spin_until(executor, lambda: False, timeout=0.1)
+        _publish(camera, executor, spin_until, frames[:8], period=0.1)
         spin_until(executor, lambda: False, timeout=0.5)
         proc.send_signal(signal.SIGTERM)
         stopped = time.monotonic()
-        for frame in frames[8:]:
-            camera.publish_frame(frame)
-            spin_until(executor, lambda: False, timeout=0.02)
+        _publish(camera, executor, spin_until, frames[8:], period=0.02)
         out, _ = proc.communicate(timeout=90)
         took = time.monotonic() - stopped
     finally:
-        if proc.poll() is None:
-            proc.kill()
-        camera.destroy_node()
+        _clean_up(proc, camera)
     assert proc.returncode == 0, out
     assert took < 30.0, took
     s = json.loads(summary.read_text())
@@ -136,9 +142,7 @@ def test_a_killed_node_in_processes_mode_is_reported_and_the_exit_code_says_so(g
     try:
         assert spin_until(executor, camera.subscribed, timeout=120.0)
         spin_until(executor, lambda: False, timeout=1.5)
-        for frame in list(sequence_frames(seq))[:10]:
-            camera.publish_frame(frame)
-            spin_until(executor, lambda: False, timeout=0.1)
+        _publish(camera, executor, spin_until, list(sequence_frames(seq))[:10], period=0.1)
         markers = [pid for pid in _pids_of("node markers") if "/gk" in Path(f"/proc/{pid}/cmdline").read_text()]
         assert len(markers) == 1, markers
         os.kill(markers[0], signal.SIGKILL)
@@ -146,9 +150,7 @@ def test_a_killed_node_in_processes_mode_is_reported_and_the_exit_code_says_so(g
         out, _ = proc.communicate(timeout=120)
         took = time.monotonic() - killed
     finally:
-        if proc.poll() is None:
-            proc.kill()
-        camera.destroy_node()
+        _clean_up(proc, camera)
     assert proc.returncode == 1, out
     assert f"node markers (pid {markers[0]}) died (signal 9)" in out and "nodes that died: markers" in out
     assert took < 60.0, took

@@ -401,6 +401,10 @@ class _GraphRun:
         """(stage, topic) → the stage's ``received on`` or ``published on`` count."""
         out = {}
         for stage in self.names_in_graph:
+            if stage in self.stages:  # its own counts, now
+                received, published = self.stages[stage].topic_counts()
+                out.update({(stage, t): n for t, n in (received if prefix == "received on " else published).items()})
+                continue
             for key, value in self._values(stage).items():
                 if key.startswith(prefix) and value.isdigit():
                     out[(stage, key[len(prefix):])] = int(value)
@@ -447,9 +451,14 @@ class _GraphRun:
         # In this process too, a stage finishes once the one before it has passed on all it held.
         local = [name for name in self.names_in_graph if name in self.stages]
         for i, name in enumerate(local):
+            t0 = time.perf_counter()
             if i > 0:
                 self._wait_passed_on(name, local[:i])
+            t1 = time.perf_counter()
             self.stages[name].finish()
+            if time.perf_counter() - t0 > 1.0:
+                self.log(f"stopping: {name} got its last inputs in {t1 - t0:.1f} s and flushed in "
+                         f"{time.perf_counter() - t1:.1f} s")
         t_finish = time.perf_counter()
 
         def flushed() -> bool:

@@ -257,6 +257,10 @@ class StageNode(Node):
         msg.header.stamp = self.get_clock().now().to_msg()
         self._diag_pub.publish(msg)
 
+    def topic_counts(self) -> tuple[dict[str, int], dict[str, int]]:
+        """(received, published) messages per topic, by full topic name."""
+        return dict(self._received_on), {t: p.count for t, p in self._published_on.items()}
+
     def diagnostic_values(self, losses: dict[str, int] | None = None, silent: list[str] | None = None) -> dict[str, str]:
         """What /diagnostics reports (``vistracker run`` reads the same of a stage in its process)."""
         values = self.stats.values(self.queue_depth())
