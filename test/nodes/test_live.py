@@ -120,38 +120,55 @@ def test_sigterm_midway_stops_promptly_and_counts_the_frames_that_came_after(gen
 
 def _pids_of(pattern: str) -> list[int]:
     """Processes whose command line contains ``pattern`` (procfs: no pgrep needed)."""
-    pids = []
-    for cmdline in Path("/proc").glob("[0-9]*/cmdline"):
-        try:
-            if pattern in cmdline.read_bytes().replace(b"\0", b" ").decode(errors="replace"):
-                pids.append(int(cmdline.parent.name))
-        except OSError:
-            continue
-    return pids
+    pids = [int(p.name) for p in Path("/proc").glob("[0-9]*")]
+    return [pid for pid in pids if pattern in _cmdline(pid)]
 
 
 @pytest.mark.slow
+@pytest.mark.parametrize("restart", [0, 1])
 def test_a_killed_node_in_processes_mode_is_reported_and_the_exit_code_says_so(generated, tmp_path, ros_context,
-                                                                              spin_until):
+                                                                              spin_until, restart):
+    """Without --restart the run stops, writes what it has and exits 1; with it, the node is started
+    again and the run goes on until SIGINT."""
     seq = BehaveSequence(generated[0])
-    camera, executor = _camera(ros_context, "/camk")
+    namespace = f"/gk{restart}"
+    camera, executor = _camera(ros_context, f"/camk{restart}")
     out_file = tmp_path / "o.json"
-    proc = _run(["--source", "topic:/camk/camera/image_raw", "--namespace", "/gk", "--processes",
-                 "--out", str(out_file), "--set", "prefit.window=8", "--set", "prefit.stride=4",
-                 "--set", "prefit.iterations=5", "--set", "ingest.reliable_input=true"])
+    proc = _run(["--source", f"topic:/camk{restart}/camera/image_raw", "--namespace", namespace, "--processes",
+                 "--restart", str(restart), "--out", str(out_file), "--set", "prefit.window=8",
+                 "--set", "prefit.stride=4", "--set", "prefit.iterations=5", "--set", "ingest.reliable_input=true"])
+
+    def markers_pids() -> list[int]:
+        return [pid for pid in _pids_of("node markers") if namespace + " " in _cmdline(pid) + " "]
+
     try:
         assert spin_until(executor, camera.subscribed, timeout=120.0)
         spin_until(executor, lambda: False, timeout=1.5)
-        _publish(camera, executor, spin_until, list(sequence_frames(seq))[:10], period=0.1)
-        markers = [pid for pid in _pids_of("node markers") if "/gk" in Path(f"/proc/{pid}/cmdline").read_text()]
-        assert len(markers) == 1, markers
-        os.kill(markers[0], signal.SIGKILL)
+        frames = list(sequence_frames(seq))
+        _publish(camera, executor, spin_until, frames[:8], period=0.1)
+        first = markers_pids()
+        assert len(first) == 1, first
+        os.kill(first[0], signal.SIGKILL)
         killed = time.monotonic()
+        if restart:
+            assert spin_until(executor, lambda: markers_pids() not in ([], first), timeout=30.0)
+            _publish(camera, executor, spin_until, frames[8:], period=0.1)
+            proc.send_signal(signal.SIGINT)
         out, _ = proc.communicate(timeout=120)
         took = time.monotonic() - killed
     finally:
         _clean_up(proc, camera)
-    assert proc.returncode == 1, out
-    assert f"node markers (pid {markers[0]}) died (signal 9)" in out and "nodes that died: markers" in out
-    assert took < 60.0, took
+    assert f"node markers (pid {first[0]}) died (signal 9)" in out, out
     assert out_file.exists()  # what the rest of the graph had is written
+    if restart:
+        assert proc.returncode == 0 and "nodes restarted: markers (1x)" in out, out
+    else:
+        assert proc.returncode == 1 and "nodes that died: markers" in out, out
+        assert took < 60.0, took
+
+
+def _cmdline(pid: int) -> str:
+    try:
+        return Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
+    except OSError:
+        return ""

@@ -34,6 +34,9 @@ def add_parser(sub) -> None:
                         "graph takes frames)")
     p.add_argument("--frames", type=int, help="only the first N frames of a replay")
     p.add_argument("--namespace", default="", help="namespace for the whole graph")
+    p.add_argument("--restart", type=int, default=0, metavar="N",
+                   help="with --processes: start a node whose process died again, up to N times (default 0: a dead "
+                        "node stops the run, which exits with code 1)")
     p.add_argument("--set", type=_override, action="append", default=[], metavar="NODE.PARAM=VALUE",
                    help="override a node parameter of config/vistracker.yaml (repeatable)")
     p.add_argument("--summary", type=Path, help="also write the run's throughput and latency as JSON")
@@ -52,7 +55,7 @@ def run(args: argparse.Namespace) -> int:
         overrides.setdefault(node, {})[name] = value
     summary = run_graph(args.source, out=args.out, record=args.record, processes=args.processes, rate=args.rate,
                         namespace=args.namespace, frames=args.frames, parameters=overrides,
-                        subscribers=args.wait_subscribers, start_delay=args.start_delay)
+                        subscribers=args.wait_subscribers, start_delay=args.start_delay, restart=args.restart)
     print(summary.text())
     if args.summary:
         args.summary.write_text(json.dumps(summary.to_dict(), indent=1))

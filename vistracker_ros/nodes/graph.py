@@ -126,6 +126,7 @@ class RunSummary:
     dropped: dict[str, int] = field(default_factory=dict)   # stage → frames it dropped (any reason)
     lost: dict[str, int] = field(default_factory=dict)      # topic → messages published and never received
     dead: list[str] = field(default_factory=list)           # nodes whose process ended on its own
+    restarts: dict[str, int] = field(default_factory=dict)  # node → times its process was started again
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -140,7 +141,9 @@ class RunSummary:
         lost = ", ".join(f"{topic} {n}" for topic, n in self.lost.items() if n)
         return (line + (f"\ndropped frames: {drops} (reasons on /diagnostics and in the log)" if drops else "")
                 + (f"\nlost messages: {lost}" if lost else "")
-                + (f"\nnodes that died: {', '.join(self.dead)}" if self.dead else ""))
+                + (f"\nnodes that died: {', '.join(self.dead)}" if self.dead else "")
+                + (f"\nnodes restarted: {', '.join(f'{n} ({k}x)' for n, k in self.restarts.items())}"
+                   if self.restarts else ""))
 
 
 def _parse_source(source: str) -> tuple[str, str]:
@@ -163,7 +166,7 @@ def run_graph(source: str, out: Path | None = None, record: Path | None = None, 
               rate: float = 0.0, namespace: str = "", frames: int | None = None,
               parameters: dict[str, dict] | None = None, max_in_flight: int | None = None,
               drain_timeout: float = 20.0, log=print, subscribers: int = 0,
-              start_delay: float = 0.0) -> RunSummary:
+              start_delay: float = 0.0, restart: int = 0) -> RunSummary:
     """Runs the graph on ``source`` (behave:DIR, bag:FILE or topic:TOPIC).
 
     ``rate``: replay speed relative to the stamps (1.0: real time; 0: as fast as the graph
@@ -171,9 +174,12 @@ def run_graph(source: str, out: Path | None = None, record: Path | None = None, 
     ``parameters``: per-node overrides on top of the configuration file.
     The outputs are volatile, so a subscriber the stages have not yet discovered misses the
     first frames: a replay first waits (up to 30 s) for ``subscribers`` nodes outside the
-    graph to subscribe to its outputs, then ``start_delay`` seconds.
+    graph to subscribe to its outputs, then ``start_delay`` seconds. With ``processes``, a node
+    process that dies stops the run, unless ``restart`` > 0: then it is started again, up to
+    that many times per node.
     """
     run = _GraphRun(source, out, record, processes, namespace, parameters, max_in_flight, drain_timeout, log, rate)
+    run.restart = restart
     try:
         run.wait_until_connected()
         if subscribers > 0 and not run.spin_until(lambda: run.outside_subscribers() >= subscribers, 30.0):
@@ -231,6 +237,7 @@ class _GraphRun:
         self.children = [_spawn(n, namespace, self.params[n]) for n in self.names_in_graph] if processes else []
         self.dead: list[str] = []       # nodes whose process ended on its own
         self.stopping: set[str] = set()  # nodes sent SIGINT by finish()
+        self.restart, self.namespace = 0, namespace  # restarts allowed per node
         self.stages = {} if processes else {n: create_stage(n, self.ctx, namespace, self.params[n])
                                             for n in self.names_in_graph}
         keep = out is not None or self.kind != "topic"
@@ -301,12 +308,19 @@ class _GraphRun:
     def _check_children(self) -> None:
         """A node process that ended without being asked to is reported by name, and the run
         stops taking frames (as on SIGTERM): what the rest holds is flushed and written."""
-        for name, child in zip(self.names_in_graph, self.children):
+        for i, (name, child) in enumerate(zip(self.names_in_graph, self.children)):
             code = child.poll()
             if code is None or name in self.dead or name in self.stopping:
                 continue
-            self.dead.append(name)
             how = f"signal {-code}" if code < 0 else f"exit code {code}"
+            restarts = self.summary.restarts.get(name, 0)
+            if restarts < self.restart and not self.stop:
+                self.children[i] = _spawn(name, self.namespace, self.params[name])
+                self.summary.restarts[name] = restarts + 1
+                self.log(f"error: node {name} (pid {child.pid}) died ({how}); restarted it as pid "
+                         f"{self.children[i].pid} (restart {restarts + 1} of {self.restart})")
+                continue
+            self.dead.append(name)
             self.log(f"error: node {name} (pid {child.pid}) died ({how}); stopping the run, writing what it has")
             self.stop.event.set()
 
