@@ -50,13 +50,15 @@ def add_parser(sub) -> None:
     li.add_argument("--seed", type=int, default=0)
     li.add_argument("--checkpoint", type=Path, help="resumable training state (default: OUT.ckpt)")
     sf = tsub.add_parser("sifnet", help="SIF-Net (object pose, visibility and contacts per frame)")
-    sf.add_argument("--data", type=Path, required=True, help="training split folder (BEHAVE layout with gt.json)")
+    sf.add_argument("--data", type=Path, nargs="+", required=True,
+                    help="training split folder(s) (BEHAVE layout with gt.json), e.g. the benchmark's train split "
+                         "and `vistracker data synth` folders")
     sf.add_argument("--val", type=Path, help="validation split folder; the weights with the lowest loss on it are kept")
     sf.add_argument("--out", type=Path, help="where to write the weights (default: the packaged file; "
                                              "with --no-conditioning: the packaged ablation file)")
-    sf.add_argument("--cache", type=Path, help="folder of the precomputed frames (default: next to --data, "
-                                               "DATA_sifnet_ENCODER; reused when it exists)")
-    sf.add_argument("--pred", type=Path, help="prefit results of the training split (PRED/SEQUENCE/results.json) "
+    sf.add_argument("--cache", type=Path, help="folder of the precomputed frames, for one --data folder (default: "
+                                               "next to each, DATA_sifnet_ENCODER; reused when it exists)")
+    sf.add_argument("--pred", type=Path, help="prefit results of the one --data folder (PRED/SEQUENCE/results.json) "
                                               "as the conditioning bodies (default: ground truth perturbed like them)")
     sf.add_argument("--encoder", choices=("lite0", "scratch"), default="lite0")
     sf.add_argument("--no-conditioning", action="store_true", help="the ablation: no SMPL-T triplane")
@@ -164,6 +166,7 @@ def _sifnet(args) -> int:
 
     import torch
 
+    from vistracker_ros.errors import TrainingError
     from vistracker_ros.sifnet.dataset import build_cache, load_cache
     from vistracker_ros.sifnet.model import SIFNET_ABLATION_PATH, SIFNET_PATH
     from vistracker_ros.sifnet.train import SifNetTrainConfig, train_sifnet
@@ -172,17 +175,18 @@ def _sifnet(args) -> int:
     out = args.out or (SIFNET_ABLATION_PATH if args.no_conditioning else SIFNET_PATH)
     rank = int(os.environ.get("RANK", "0"))
 
-    def prepared(split: Path, every: int) -> list[Path]:
-        cache = args.cache if args.cache and split == args.data else None
+    if len(args.data) > 1 and (args.cache or args.pred):
+        raise TrainingError("--cache and --pred name the files of one --data folder; give one, or leave them out")
+
+    def prepared(split: Path, every: int, cache: Path | None = None, pred: Path | None = None) -> list[Path]:
         cache = cache or split.parent / f"{split.name}_sifnet_{args.encoder}"
         if rank == 0:  # under torchrun the others wait for rank 0's files
-            return build_cache(split, cache, args.encoder, every, pred=args.pred if split == args.data else None,
-                               seed=args.seed, workers=args.workers)
+            return build_cache(split, cache, args.encoder, every, pred=pred, seed=args.seed, workers=args.workers)
         while not (cache / "done").exists():
             time.sleep(5)
         return sorted(cache.glob("*.npz"))
 
-    train_files = prepared(args.data, args.every)
+    train_files = [f for split in args.data for f in prepared(split, args.every, args.cache, args.pred)]
     val = load_cache(prepared(args.val, 2 * args.every)) if args.val else None
     train = load_cache(train_files)
     cfg = SifNetTrainConfig(iterations=args.iterations, seed=args.seed, encoder=args.encoder,
