@@ -523,7 +523,9 @@ class _GraphRun:
         s.dead = list(self.dead)
         arrivals = [rec.arrival[stamp] for stamp in rec.bodies]
         if sent and arrivals:
-            s.seconds = max(arrivals) - min(sent.values())
+            # An endless stream keeps only its latest frames' times: the first image starts the clock.
+            start = rec.first_image if self.kind == "topic" and rec.first_image else min(sent.values())
+            s.seconds = max(arrivals) - start
             s.fps = s.frames_out / s.seconds if s.seconds > 0 else 0.0
             lat = 1000 * np.array([rec.arrival[t] - sent[t] for t in rec.bodies if t in sent])
             if len(lat):

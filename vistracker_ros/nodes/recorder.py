@@ -49,6 +49,7 @@ class ResultsRecorder(Node):
         self.arrival: dict[int, float] = {}
         # A live camera's images: stamp → when heard (perf_counter s), the latest ``window`` of them.
         self.images: dict[int, float] = {}
+        self.first_image: float | None = None  # when the first came (the throughput's start)
         self.image_size: tuple[int, int] | None = None
         if image_topic:
             self.create_subscription(Image, image_topic, self._on_image, qos_profile_sensor_data)
@@ -67,7 +68,8 @@ class ResultsRecorder(Node):
             self.stage_heard[status.hardware_id] = time.perf_counter()
 
     def _on_image(self, msg: Image) -> None:
-        self.images[stamp_ns(msg.header)] = time.perf_counter()
+        self.images[stamp_ns(msg.header)] = now = time.perf_counter()
+        self.first_image = self.first_image or now
         self.image_size = self.image_size or (int(msg.width), int(msg.height))
         while len(self.images) > self.window:
             self.images.pop(next(iter(self.images)))

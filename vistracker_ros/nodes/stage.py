@@ -224,16 +224,20 @@ class StageNode(Node):
 
     def reject(self, topic: str, stamp_ns: int | None, reason: str | InputError, detail: str = "") -> None:
         """A bad or unusable input: counted under ``reason`` (one of a fixed set; an InputError
-        brings its own), logged with the detail, and the node goes on. A bad message of a
+        brings its own), logged with the detail (the first ten of a reason, then one in a
+        hundred), and the node goes on. A bad message of a
         synchronised frame drops its partners at once (``sync.discard``)."""
         if isinstance(reason, InputError):
             reason, detail = reason.reason, str(reason)
             if self.sync is not None and stamp_ns is not None:
                 self.sync.discard(stamp_ns)
         self.stats.drop(reason, stamp_ns)
-        when = "" if stamp_ns is None else f" at stamp {stamp_ns * 1e-9:.6f}"
-        self.get_logger().warning(f"dropped a message on {self.resolve_topic_name(topic)}{when}: {reason}"
-                                  + (f" ({detail})" if detail else ""))
+        n = self.stats.dropped[reason]
+        if n <= 10 or n % 100 == 0:  # an overloaded stream drops many a second: the log keeps a sample
+            when = "" if stamp_ns is None else f" at stamp {stamp_ns * 1e-9:.6f}"
+            so_far = "" if n <= 10 else f"; {n} for this reason so far, 1 in 100 logged"
+            self.get_logger().warning(f"dropped a message on {self.resolve_topic_name(topic)}{when}: {reason}"
+                                      + (f" ({detail})" if detail else "") + so_far)
 
     def publish_diagnostics(self) -> None:
         new_drops = self.stats.new_drops()
