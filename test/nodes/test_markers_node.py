@@ -63,9 +63,9 @@ def test_contacts_follow_the_object_against_the_body(ros_context, spin_until, pe
     # Every body came out as markers; the contact spheres only where there were contacts.
     spheres = [next(k for k in m.markers if k.ns == "contacts") for m in markers]
     assert [len(s.points) for s in spheres] == [len(near["parts"]), 0, 0, 0]
-    node.publish_diagnostics()
-    assert spin_until(p.executor, lambda: p.latest().get("dropped: malformed object pose") == "1", timeout=5.0)
-    assert p.latest()["noted: no object pose for the body"] == "2"
+    node.publish_diagnostics()  # a report after finish(): an earlier one may still be on its way
+    assert spin_until(p.executor, lambda: p.latest().get("dropped: malformed object pose") == "1"
+                      and p.latest().get("noted: no object pose for the body") == "2", timeout=5.0), p.latest()
     node.destroy_node()
 
 
