@@ -178,8 +178,8 @@ def run_graph(source: str, out: Path | None = None, record: Path | None = None, 
     process that dies stops the run, unless ``restart`` > 0: then it is started again, up to
     that many times per node.
     """
-    run = _GraphRun(source, out, record, processes, namespace, parameters, max_in_flight, drain_timeout, log, rate)
-    run.restart = restart
+    run = _GraphRun(source, out, record, processes, namespace, parameters, max_in_flight, drain_timeout, log, rate,
+                    restart)
     try:
         run.wait_until_connected()
         if subscribers > 0 and not run.spin_until(lambda: run.outside_subscribers() >= subscribers, 30.0):
@@ -206,7 +206,7 @@ class _GraphRun:
 
     def __init__(self, source: str, out: Path | None, record: Path | None, processes: bool, namespace: str,
                  parameters: dict[str, dict] | None, max_in_flight: int | None, drain_timeout: float, log,
-                 rate: float = 0.0) -> None:
+                 rate: float = 0.0, restart: int = 0) -> None:
         import rclpy
         from rclpy.context import Context
         from rclpy.executors import SingleThreadedExecutor
@@ -237,7 +237,7 @@ class _GraphRun:
         self.children = [_spawn(n, namespace, self.params[n]) for n in self.names_in_graph] if processes else []
         self.dead: list[str] = []       # nodes whose process ended on its own
         self.stopping: set[str] = set()  # nodes sent SIGINT by finish()
-        self.restart, self.namespace = 0, namespace  # restarts allowed per node
+        self.restart, self.namespace = restart, namespace  # restarts allowed per node
         self.stages = {} if processes else {n: create_stage(n, self.ctx, namespace, self.params[n])
                                             for n in self.names_in_graph}
         keep = out is not None or self.kind != "topic"
@@ -389,7 +389,7 @@ class _GraphRun:
 
     def _dropped(self) -> int:
         """Frames the stages that drop whole frames have reported dropped (by /diagnostics), e.g.
-        with no person in view: they never come out. (The first stage counts its drops per message.)"""
+        with no person in view: they never come out."""
         return sum(max(self._count(d.name, "dropped"), 0) for d in self.graph if d.drops_frames)
 
     def _reported(self, stage: str, key: str) -> int:
@@ -411,23 +411,26 @@ class _GraphRun:
                     "dropped": stats.frames_dropped}[key]
         return self._reported(stage, key)
 
-    def _topic_counts(self, prefix: str) -> dict[tuple[str, str], int]:
-        """(stage, topic) → the stage's ``received on`` or ``published on`` count."""
-        out = {}
+    def _topic_counts(self) -> tuple[dict[tuple[str, str], int], dict[tuple[str, str], int]]:
+        """(received, published): (stage, topic) → the stage's ``received on`` / ``published on`` count."""
+        received, published = {}, {}
         for stage in self.names_in_graph:
             if stage in self.stages:  # its own counts, now
-                received, published = self.stages[stage].topic_counts()
-                out.update({(stage, t): n for t, n in (received if prefix == "received on " else published).items()})
+                got, sent = self.stages[stage].topic_counts()
+                received.update({(stage, t): n for t, n in got.items()})
+                published.update({(stage, t): n for t, n in sent.items()})
                 continue
             for key, value in self._values(stage).items():
-                if key.startswith(prefix) and value.isdigit():
-                    out[(stage, key[len(prefix):])] = int(value)
-        return out
+                for prefix, counts in (("received on ", received), ("published on ", published)):
+                    if key.startswith(prefix) and value.isdigit():
+                        counts[(stage, key[len(prefix):])] = int(value)
+        return received, published
 
-    def _unreceived(self, stages: list[str], upstream: list[str]) -> dict[tuple[str, str], int]:
+    def _unreceived(self, stages: list[str], upstream: list[str], counts=None) -> dict[tuple[str, str], int]:
         """(stage, topic) → messages the ``upstream`` stages published on the topic that the
-        stage has not received (yet), for every input topic of each of ``stages``."""
-        published, received = self._topic_counts("published on "), self._topic_counts("received on ")
+        stage has not received (yet), for every input topic of each of ``stages``; ``counts``:
+        ``_topic_counts()`` if the caller has them."""
+        received, published = counts or self._topic_counts()
         out = {}
         for (stage, topic), got in received.items():
             if stage in stages:
@@ -442,10 +445,10 @@ class _GraphRun:
         last = [None, time.monotonic()]
 
         def passed_on() -> bool:
-            got = sorted(self._topic_counts("received on ").items())
-            if got != last[0]:
-                last[:] = [got, time.monotonic()]
-            return not any(self._unreceived([this], upstream).values()) or time.monotonic() - last[1] > quiet
+            counts = self._topic_counts()
+            if counts[0] != last[0]:
+                last[:] = [counts[0], time.monotonic()]
+            return not any(self._unreceived([this], upstream, counts).values()) or time.monotonic() - last[1] > quiet
 
         self.spin_until(passed_on, self.drain_timeout, stoppable=False)
 
