@@ -22,7 +22,7 @@ import numpy as np
 
 from vistracker_ros.results import FrameResult, Results, load_results, save_results
 
-__all__ = ["VIS_BINS", "format_sifnet_table", "plot_sifnet", "real_sample_iou", "predict_sequence", "run_sifnet_benchmark"]
+__all__ = ["VIS_BINS", "filled_rotations", "format_sifnet_table", "plot_sifnet", "real_sample_iou", "predict_sequence", "run_sifnet_benchmark"]
 
 VIS_BINS = ((0.0, 0.3), (0.3, 0.5), (0.5, 1.01))
 # SIF-Net's field covers ±1 m around the body centre: frames whose object is farther (people
@@ -30,9 +30,11 @@ VIS_BINS = ((0.0, 0.3), (0.3, 0.5), (0.5, 1.01))
 NEAR_M = 1.0
 
 
-def predict_sequence(seq, prefit: Results, predictor, frames: int | None = None) -> tuple[Results, dict]:
+def predict_sequence(seq, prefit: Results, predictor, frames: int | None = None,
+                     outputs: list | None = None) -> tuple[Results, dict]:
     """SIF-Net over a sequence's frames with the prefit's bodies: results with object poses,
-    visibilities and contact parts; and the time spent per frame (seconds)."""
+    visibilities and contact parts; and the time spent per frame (seconds). ``outputs``, when
+    given, receives each frame's SifNetOutput (None for a frame without body or masks)."""
     from vistracker_ros.sifnet.inputs import SifNetInputError
 
     out = Results(body_model=prefit.body_model, object_category=seq.object_category,
@@ -43,6 +45,7 @@ def predict_sequence(seq, prefit: Results, predictor, frames: int | None = None)
         f = seq.frame(i)
         body = bodies.get(f.name)
         result = FrameResult(name=f.name, stamp_ns=f.stamp_ns, valid=False)
+        pred = None
         if body is not None and body.valid:
             result = FrameResult(name=f.name, stamp_ns=f.stamp_ns, body=body.body, object_visibility=0.0)
             t0 = time.perf_counter()
@@ -60,10 +63,12 @@ def predict_sequence(seq, prefit: Results, predictor, frames: int | None = None)
                     result.object_rotation, result.object_translation = pred.rotation, pred.translation
                 result.contacts = {"parts": pred.contact_parts()}
         out.frames.append(result)
+        if outputs is not None:
+            outputs.append(pred)
     return out, times
 
 
-def _filled(results: Results):
+def filled_rotations(results: Results):
     """Rotations (T, 3, 3) with frames without a prediction filled from the previous one, and
     visibility (T,) 0 there; None when no frame has a prediction."""
     rots, vis, last = [], [], None
@@ -108,7 +113,7 @@ def _sequence_metrics(pred: Results, gt: Results, template, infillers: dict) -> 
                 rot_deg=float(template.symmetry.error_deg(g.object_rotation[None], f.object_rotation[None])[0]))
         rows.append(row)
     # HVOP-Net and SLERP over the predicted rotations, with the prefit's bodies and SIF-Net's visibility.
-    rot, vis = _filled(pred)
+    rot, vis = filled_rotations(pred)
     if rot is not None:
         body = pred.stacked_body([pred.frames[r["index"]] for r in rows])
         aa = np.concatenate([body["global_orient"][:, None], body["body_pose"]], 1)

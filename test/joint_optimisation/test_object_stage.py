@@ -1,0 +1,153 @@
+"""The joint optimisation's object stage on small cases built by hand: each term lowers its own
+residual, the silhouette leaves person pixels alone, contacts pull, and the SMPL-T world's
+scale is recovered from the template's size."""
+from __future__ import annotations
+
+from dataclasses import replace
+
+import cv2
+import numpy as np
+import pytest
+import torch
+from scipy.spatial.transform import Rotation
+
+from vistracker_ros.geometry import CameraIntrinsics
+from vistracker_ros.joint_optimisation.evidence import FrameEvidence, MaskEvidence
+from vistracker_ros.joint_optimisation.object_stage import ObjectStageConfig, fit_object, template_samples
+from vistracker_ros.objects import load_template
+
+K = CameraIntrinsics(300.0, 300.0, 160.0, 120.0, 320, 240)
+T = 6
+OFF = ObjectStageConfig(w_field=0.0, w_silhouette=0.0, w_accel=0.0, w_rotation=0.0, w_contact=0.0,
+                        fit_scale=False, iterations=150)
+
+
+@pytest.fixture(scope="module")
+def track():
+    """A medium box turning and sliding 2.5 m in front of the camera: template, rotations (T, 3, 3),
+    translations (T, 3) and its rendered masks (T, H, W)."""
+    torch.set_num_threads(1)
+    template = load_template("boxmedium")
+    rot = Rotation.from_rotvec(np.outer(np.linspace(0, 0.5, T), [0.2, 1, 0.1])).as_matrix() @ \
+        Rotation.from_rotvec([0.3, 0.2, 0]).as_matrix()
+    transl = np.stack([np.linspace(-0.2, 0.2, T), np.full(T, 0.1), np.full(T, 2.5)], 1)
+    masks = []
+    for r, t in zip(rot, transl):
+        uv = (template.posed(r, t) @ K.matrix().T)
+        uv = uv[:, :2] / uv[:, 2:]
+        m = np.zeros((K.height, K.width), np.uint8)
+        for f in template.faces:
+            cv2.fillConvexPoly(m, np.round(uv[f]).astype(np.int32), 1)
+        masks.append(m > 0)
+    return template, rot, transl, np.stack(masks)
+
+
+def _evidence(template, rot, transl, masks=None, person=None, scale=1.0, vis=0.9, n=200):
+    pts = template_samples(template, 1000, seed=7)
+    rng = np.random.default_rng(3)
+    out = []
+    for i in range(T):
+        sif = (pts[rng.choice(len(pts), n, replace=False)] @ rot[i].T + transl[i]) * scale
+        mask = None
+        if masks is not None:
+            p = None if person is None else person[i]
+            mask = MaskEvidence.of(masks[i] & ~(p if p is not None else False), p)
+        z3, z = np.zeros((0, 3), np.float32), np.zeros(0, np.float32)
+        out.append(FrameEvidence(vis, sif.astype(np.float32), np.full(n, 0.5, np.float32), np.zeros(n, np.int64),
+                                 z3, z, np.zeros(0, np.int64), mask, K))
+    return out
+
+
+def _errors(fit, rot, transl):
+    ang = np.degrees(Rotation.from_matrix(np.swapaxes(fit.rotation, 1, 2) @ rot).magnitude())
+    return ang.max(), 100 * np.linalg.norm(fit.translation - transl, axis=1).max()
+
+
+def _start(rot, transl, angle=0.12, shift=0.04, seed=0):
+    rng = np.random.default_rng(seed)
+    return rot @ Rotation.from_rotvec(rng.normal(0, angle, (T, 3))).as_matrix(), transl + rng.normal(0, shift, (T, 3))
+
+
+def test_the_field_term_brings_the_template_onto_sif_nets_points(track):
+    template, rot, transl, _ = track
+    r0, t0 = _start(rot, transl)
+    fit = fit_object(template, _evidence(template, rot, transl), r0, t0, cfg=replace(OFF, w_field=900.0))
+    ang, cm = _errors(fit, rot, transl)
+    assert ang < 1.5 and cm < 0.6, (ang, cm)
+    assert fit.info["terms"]["field"] < T * 0.9 * 0.01   # under 1 cm a frame (most of it the points' spacing)
+
+
+def test_the_silhouette_term_fits_the_mask_and_leaves_person_pixels_alone(track):
+    template, rot, transl, masks = track
+    # A person in front hides a vertical strip through the middle of the box.
+    person = np.zeros_like(masks)
+    person[:, :, 150:175] = True
+    ev = _evidence(template, rot, transl, masks, person)
+    cfg = replace(OFF, w_silhouette=1.0)
+    value = lambda ev, r, t, n=1: fit_object(template, ev, r, t, cfg=replace(cfg, iterations=n))  # noqa: E731
+    # At the true pose, the hidden strip costs nothing; told nothing of the person, it would.
+    hidden = _evidence(template, rot, transl, masks & ~person, None)
+    at_truth = value(ev, rot, transl).info["terms"]["silhouette"]
+    assert at_truth < 0.5 * value(hidden, rot, transl).info["terms"]["silhouette"]
+    r0, t0 = _start(rot, transl, angle=0.05, shift=0.03)
+    start, fit = value(ev, r0, t0), value(ev, r0, t0, 150)
+    lateral = lambda f: 100 * np.linalg.norm((f.translation - transl)[:, :2], axis=1).max()  # noqa: E731
+    assert fit.info["terms"]["silhouette"] < 0.8 * start.info["terms"]["silhouette"]
+    assert fit.info["terms"]["silhouette"] < 1.05 * at_truth
+    assert lateral(fit) < 0.5 * lateral(start) and lateral(fit) < 1.5, (lateral(start), lateral(fit))
+
+
+def test_the_acceleration_term_smooths_a_shaking_track(track):
+    template, rot, transl, _ = track
+    r0, t0 = _start(rot, transl, angle=0.0, shift=0.02, seed=1)
+    cfg = replace(OFF, w_accel=1e4, w_field=50.0)
+    shaking = fit_object(template, _evidence(template, rot, transl), rot, t0, cfg=replace(cfg, w_accel=0.0))
+    smooth = fit_object(template, _evidence(template, rot, transl), rot, t0, cfg=cfg)
+    acc = lambda x: np.abs(np.diff(x, 2, axis=0)).sum()  # noqa: E731
+    assert acc(smooth.translation) < 0.5 * acc(t0)
+    assert smooth.info["terms"]["acceleration"] < 0.3 * shaking.info["terms"]["acceleration"] + 1e-9
+
+
+def test_the_rotation_term_keeps_hvop_nets_rotation_up_to_the_symmetry(track):
+    template, rot, transl, _ = track
+    r0, t0 = _start(rot, transl, angle=0.2)
+    # HVOP-Net's rotation named as another member of the box's class (a half turn about x).
+    hvop = rot @ np.diag([1.0, -1, -1])
+    fit = fit_object(template, _evidence(template, rot, transl), r0, transl, hvop_rotation=hvop,
+                     cfg=replace(OFF, w_rotation=20.0))
+    assert template.symmetry.error_deg(rot, fit.rotation).max() < 0.5
+    assert np.degrees(Rotation.from_matrix(np.swapaxes(fit.rotation, 1, 2) @ rot).magnitude()).max() < 0.5
+
+
+def test_the_contact_term_pulls_the_paired_points_together(track):
+    template, rot, transl, _ = track
+    ev = _evidence(template, rot, transl)
+    # A hand on the box: body vertices on 30 of the stage's own template samples, which SIF-Net
+    # (its points there) predicts in contact, part 5 on both sides.
+    hand = template_samples(template, OFF.samples)[::10]
+    for i, e in enumerate(ev):
+        touch = (hand @ rot[i].T + transl[i]).astype(np.float32)
+        e.object_points = np.concatenate([touch, e.object_points])
+        e.object_udf_h = np.concatenate([np.full(len(touch), 0.01, np.float32), e.object_udf_h])
+        e.object_parts = np.concatenate([np.full(len(touch), 5), e.object_parts])
+        e.body_vertices, e.body_parts, e.body_udf_o = touch, np.full(len(touch), 5), np.full(len(touch), 0.01, np.float32)
+    moved = transl + np.array([0.0, 0.0, 0.02])   # 2 cm off: the contacts are still found near
+    cfg = replace(OFF, w_contact=1e3)
+    start = fit_object(template, ev, rot, moved, cfg=replace(cfg, iterations=1))
+    fit = fit_object(template, ev, rot, moved, cfg=cfg)
+    assert fit.info["contact_frames"] == T
+    # Mean squared distances both ways: from about (2 cm)² to under (3 mm)².
+    assert start.info["terms"]["contact"] > T * 1e-4 and fit.info["terms"]["contact"] < T * 1e-5
+
+
+def test_the_smplt_worlds_scale_is_recovered_from_the_templates_size(track):
+    """SIF-Net's points 15 % too far and too large (the body it was conditioned on was): with
+    the silhouette, k comes out as 1/1.15 and the object at its true place."""
+    template, rot, transl, masks = track
+    ev = _evidence(template, rot, transl, masks, scale=1.15)
+    r0, t0 = _start(rot, transl * 1.15, angle=0.1, shift=0.02)
+    cfg = replace(OFF, w_field=900.0, w_silhouette=1.0, iterations=100)
+    fixed = fit_object(template, ev, r0, t0, cfg=cfg)
+    free = fit_object(template, ev, r0, t0, cfg=replace(cfg, fit_scale=True))
+    assert abs(free.scale - 1 / 1.15) < 0.01 and fixed.scale == 1.0
+    assert _errors(free, rot, transl)[1] < 2.0 < _errors(fixed, rot, transl)[1]

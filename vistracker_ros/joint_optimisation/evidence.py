@@ -1,0 +1,127 @@
+"""What one frame gives the joint optimisation: SIF-Net's predictions and the masks, in the
+forms the terms read (point sets, distance transforms), computed once per frame."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from vistracker_ros.geometry import CameraIntrinsics
+
+__all__ = ["FrameEvidence", "MaskEvidence", "SILHOUETTE_WIDTH", "load_evidence", "save_evidence"]
+
+# The masks' distance transforms are taken at this width (pixels): a quarter of 640, as fine as
+# the silhouette term resolves and 16× less memory per frame than the full image.
+SILHOUETTE_WIDTH = 160
+COVERAGE_SAMPLES = 100
+
+
+@dataclass
+class MaskEvidence:
+    """The object mask as the occlusion-aware silhouette term reads it.
+
+    outside (h, w) float32: the distance, in pixels of the original image, from each pixel to
+    the nearest pixel of the object or of the person (a projected object point there costs
+    nothing: the person may hide the object); scale: the transform's pixels per image pixel;
+    coverage (K, 2) float32: object-mask pixels (x, y) of the original image, that the projected
+    object must cover; object_pixels: the mask's pixel count."""
+
+    outside: np.ndarray
+    scale: float
+    coverage: np.ndarray
+    object_pixels: int
+
+    @staticmethod
+    def of(object_mask: np.ndarray, person_mask: np.ndarray | None, seed: int = 0) -> "MaskEvidence":
+        """object_mask, person_mask (H, W) bool."""
+        h, w = object_mask.shape
+        scale = min(1.0, SILHOUETTE_WIDTH / w)
+        size = (max(1, round(w * scale)), max(1, round(h * scale)))
+        allowed = object_mask if person_mask is None else (object_mask | person_mask)
+        small = cv2.resize(allowed.astype(np.uint8), size, interpolation=cv2.INTER_NEAREST)
+        # distanceTransform measures to the nearest zero pixel: the allowed pixels are the zeros.
+        outside = cv2.distanceTransform((small == 0).astype(np.uint8), cv2.DIST_L2, 3) / scale
+        ys, xs = np.nonzero(object_mask)
+        rng = np.random.default_rng(seed)
+        pick = rng.choice(len(xs), size=min(COVERAGE_SAMPLES, len(xs)), replace=False) if len(xs) else []
+        coverage = np.stack([xs[pick], ys[pick]], 1).astype(np.float32) + 0.5 if len(xs) else np.zeros((0, 2), np.float32)
+        return MaskEvidence(outside.astype(np.float32), scale, coverage, int(len(xs)))
+
+
+@dataclass
+class FrameEvidence:
+    """One frame's inputs to the joint optimisation, camera frame, metres.
+
+    visibility: SIF-Net's predicted visibility in [0, 1];
+    object_points (M, 3): SIF-Net's points on the object surface, with their predicted human
+    distance object_udf_h (M,) and body part object_parts (M,);
+    body_vertices (V, 3): the SMPL-T body the prediction was conditioned on, with each vertex's
+    predicted distance to the object body_udf_o (V,) and its part body_parts (V,);
+    mask: the object mask's evidence (None: no mask, the silhouette term is off for the frame);
+    intrinsics: the camera.
+    SIF-Net's points live in the conditioning body's world: a body fitted s times too large
+    and too far gives points s times farther too (monocular scale)."""
+
+    visibility: float
+    object_points: np.ndarray
+    object_udf_h: np.ndarray
+    object_parts: np.ndarray
+    body_vertices: np.ndarray
+    body_udf_o: np.ndarray
+    body_parts: np.ndarray
+    mask: MaskEvidence | None
+    intrinsics: CameraIntrinsics
+
+    @staticmethod
+    def of(output, body_parts: np.ndarray, object_mask: np.ndarray | None, person_mask: np.ndarray | None,
+           intrinsics: CameraIntrinsics, seed: int = 0) -> "FrameEvidence":
+        """From a ``sifnet.SifNetOutput`` and the frame's masks ((H, W) bool)."""
+        mask = MaskEvidence.of(object_mask, person_mask, seed) if object_mask is not None and object_mask.any() else None
+        return FrameEvidence(float(output.visibility), np.asarray(output.object_points, np.float32),
+                             np.asarray(output.object_udf_h, np.float32), np.asarray(output.object_parts, np.int64),
+                             np.asarray(output.human_points, np.float32), np.asarray(output.human_udf_o, np.float32),
+                             np.asarray(body_parts, np.int64), mask, intrinsics)
+
+
+_POINT_KEYS = ("object_points", "object_udf_h", "object_parts")
+_BODY_KEYS = ("body_vertices", "body_udf_o", "body_parts")
+
+
+def save_evidence(path, evidence: list[FrameEvidence | None]) -> None:
+    """SIF-Net's side of a sequence's evidence (not the masks, which the sequence keeps) in one
+    .npz: the per-frame arrays concatenated, with their offsets; None frames have visibility −1."""
+    arrays: dict[str, np.ndarray] = {"visibility": np.array([-1.0 if e is None else e.visibility for e in evidence])}
+    for keys, sizes in ((_POINT_KEYS, "object_counts"), (_BODY_KEYS, "body_counts")):
+        counts = [0 if e is None else len(getattr(e, keys[0])) for e in evidence]
+        arrays[sizes] = np.asarray(counts, np.int64)
+        for key in keys:
+            parts = [getattr(e, key) for e in evidence if e is not None]
+            arrays[key] = np.concatenate(parts) if parts else np.zeros((0,))
+    np.savez_compressed(path, **arrays)
+
+
+def load_evidence(path, intrinsics: CameraIntrinsics, masks=None, seed: int = 0) -> list[FrameEvidence | None]:
+    """What ``save_evidence`` wrote; ``masks(i)`` → (object mask, person mask) of frame i, or
+    None for none (the silhouette term is then off)."""
+    with np.load(path) as z:
+        d = {k: z[k] for k in z.files}
+    out: list[FrameEvidence | None] = []
+    starts = {name: np.concatenate([[0], np.cumsum(d[name])]) for name in ("object_counts", "body_counts")}
+    for i, vis in enumerate(d["visibility"]):
+        if vis < 0:
+            out.append(None)
+            continue
+        o = slice(starts["object_counts"][i], starts["object_counts"][i + 1])
+        b = slice(starts["body_counts"][i], starts["body_counts"][i + 1])
+        mask = None
+        if masks is not None:
+            obj, person = masks(i)
+            if obj is not None and obj.any():
+                mask = MaskEvidence.of(obj, person, seed)
+        out.append(FrameEvidence(float(vis), d["object_points"][o].reshape(-1, 3).astype(np.float32),
+                                 d["object_udf_h"][o].astype(np.float32), d["object_parts"][o].astype(np.int64),
+                                 d["body_vertices"][b].reshape(-1, 3).astype(np.float32),
+                                 d["body_udf_o"][b].astype(np.float32), d["body_parts"][b].astype(np.int64),
+                                 mask, intrinsics))
+    return out

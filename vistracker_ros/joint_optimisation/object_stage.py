@@ -1,0 +1,319 @@
+"""The joint optimisation's object stage (paper Eq. 4 and 5), the body held fixed.
+
+Per frame i of a window, the template's rotation R_i (on SO(3): R⁰_i·exp(ω_i)) and
+translation t_i, and one scale k of the SMPL-T world for the window, minimise
+
+    Σ_i v_i [λ_o F_i + λ_occ S_i]         SIF-Net's field and the occlusion-aware silhouette
+    + λ_ao Σ_i ‖O_i − 2O_{i+1} + O_{i+2}‖² the template's acceleration
+    + λ_R Σ_i ‖(R_i − R^hvop_i)·M‖²        the deviation from HVOP-Net's rotation
+    + λ_c Σ_i C_i                          contacts (Eq. 5)
+
+with v_i SIF-Net's visibility and
+  - F_i: SIF-Net's points on the object surface against the posed template, both ways, each
+    distance clamped at δ_o: the points' distances to the template's surface (a signed
+    distance grid in the template's frame, sampled trilinearly), and, with a quarter of the
+    weight, the template's surface samples O_i to the nearest point (so that the points cover
+    the template rather than one face of it). The authors query the network at the
+    template's vertices at every step; the points SIF-Net's surface search already found are
+    its zero level set, and these distances cost a thousandth of a network pass here.
+  - S_i: projected surface samples outside both the object and the person masks, by their
+    distance to them (the person may hide the object: those pixels do not count against it),
+    and object-mask pixels not covered by the projection, by their distance to the nearest
+    projected sample; pixels at 640 width. A distance transform sampled at projected points
+    instead of a rendered silhouette: no differentiable rasteriser on this CPU.
+  - C_i: the Chamfer distance (squared), part by part, between the template samples at
+    SIF-Net's points predicted in contact (human distance under ε; each point's nearest
+    sample at the start) and the body vertices predicted in contact (object distance under ε).
+  - k: SIF-Net's points and the body live in the SMPL-T world, whose scale is the prefit's
+    monocular guess (a child fitted as an adult farther away); the template's size and the
+    silhouette fix the object's absolute depth, so k·(points, body) lets the two agree, and
+    the body is then k times larger and farther (``scale``). k = 1 without ``fit_scale``.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import asdict, dataclass
+
+import numpy as np
+import roma
+import torch
+import torch.nn.functional as F
+import trimesh
+from scipy.spatial import cKDTree
+
+from vistracker_ros.fitting import Term, energy, optimise
+from vistracker_ros.geometry import project
+from vistracker_ros.joint_optimisation.evidence import FrameEvidence
+from vistracker_ros.objects import ObjectTemplate
+
+__all__ = ["ObjectFit", "ObjectStageConfig", "contact_sets", "fit_object", "template_samples"]
+
+
+
+@dataclass
+class ObjectStageConfig:
+    """Weights (the paper's are for SMPL and its networks; these are chosen on the validation
+    split, docs/joint_optimisation.md) and the stage's settings."""
+
+    samples: int = 300               # template surface samples (field, acceleration, contacts)
+    silhouette_samples: int = 800    # projected for the silhouette (fewer leave gaps between them in the mask)
+    w_field: float = 900.0           # λ_o, on the mean clamped distance, metres
+    field_clamp: float = 0.1         # δ_o, metres
+    w_silhouette: float = 1.0        # λ_occ, on mean distances in pixels at 640 width
+    w_accel: float = 1.0e4           # λ_ao, on the samples' mean squared acceleration, m² per frame²
+    w_rotation: float = 20.0         # on ‖(R − R_hvop)·M‖²_F
+    w_contact: float = 1.0e3         # λ_c, on the Chamfer distance (mean squared both ways), m²
+    contact_below: float = 0.08      # ε, metres
+    contact_rounds: int = 2          # the contact sets are found anew this many times (iterations split among them)
+    fit_scale: bool = True           # one scale k of the SMPL-T world per window
+    iterations: int = 100            # loss evaluations (L-BFGS)
+    optimiser: str = "lbfgs"
+    lr: float = 0.01                 # Adam's, when chosen
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+@dataclass
+class ObjectFit:
+    """rotation (T, 3, 3), translation (T, 3): template → camera; scale: k of the SMPL-T world;
+    info: the final value of each term and the time taken."""
+
+    rotation: np.ndarray
+    translation: np.ndarray
+    scale: float
+    info: dict
+
+
+def template_samples(template: ObjectTemplate, n: int, seed: int = 0) -> np.ndarray:
+    """(n, 3) area samples of the template's surface, template frame (trimesh, seeded)."""
+    points, _ = trimesh.sample.sample_surface(template.mesh(), n, seed=seed)
+    return np.asarray(points, np.float32)
+
+
+# The reverse direction (template samples → SIF-Net's points) sees the points' spacing as
+# error, so it only keeps the template covered; the points → surface distance places it.
+COVER_SHARE = 0.25
+
+
+_GRIDS: dict = {}
+
+
+def _distance_grid(template: ObjectTemplate, resolution: int = 64, margin: float = 0.12):
+    """The template's signed distance on a resolution³ grid over its box ± margin (metres):
+    (1, 1, R, R, R) in grid_sample's (z, y, x) order, and the box's corners lo, hi (3,).
+    Computed once per template (0.3 s)."""
+    from vistracker_ros.objects.surface import SurfaceDistance
+
+    key = (template.source, template.vertices.tobytes(), resolution, margin)
+    if key in _GRIDS:
+        return _GRIDS[key]
+    lo = template.vertices.min(0) - margin
+    hi = template.vertices.max(0) + margin
+    axes = [np.linspace(a, b, resolution) for a, b in zip(lo, hi)]
+    zz, yy, xx = np.meshgrid(axes[2], axes[1], axes[0], indexing="ij")
+    points = np.stack([xx, yy, zz], -1).reshape(-1, 3)
+    signed = SurfaceDistance(template).closest(points)[0].reshape(resolution, resolution, resolution)
+    _GRIDS[key] = (torch.from_numpy(signed.astype(np.float32))[None, None], torch.as_tensor(lo, dtype=torch.float32),
+                   torch.as_tensor(hi, dtype=torch.float32))
+    return _GRIDS[key]
+
+
+def _template_distance(grid, local: torch.Tensor) -> torch.Tensor:
+    """(T, M, 3) points in the template's frame → (T, M) unsigned distances to its surface;
+    beyond the grid, at least the distance to the grid's box."""
+    sdf, lo, hi = grid
+    inside = torch.minimum(torch.maximum(local, lo), hi)
+    norm = 2 * (inside - lo) / (hi - lo) - 1
+    d = F.grid_sample(sdf.expand(len(local), -1, -1, -1, -1), norm[:, :, None, None], align_corners=True)
+    return d[:, 0, :, 0, 0].abs() + (local - inside).norm(dim=-1)
+
+
+def _symmetry_weight(template: ObjectTemplate) -> tuple[np.ndarray, np.ndarray]:
+    from vistracker_ros.sifnet.dataset import rotation_equivalents
+
+    return rotation_equivalents(template.symmetry)
+
+
+def contact_sets(samples: np.ndarray, rotation: np.ndarray, translation: np.ndarray, ev: FrameEvidence,
+                 below: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """One frame's contact sets (Eq. 5): the template samples (indices (P,), parts (P,)) at the
+    SIF-Net points predicted within ``below`` of the body (each point's nearest sample at the
+    given pose), and the body vertices (B, 3), parts (B,) predicted within ``below`` of the
+    object, of the parts the object side has."""
+    near_body = ev.object_udf_h < below
+    if not near_body.any():
+        return np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros((0, 3), np.float32), np.zeros(0, np.int64)
+    local = (ev.object_points[near_body] - translation) @ rotation
+    _, idx = cKDTree(samples).query(local)
+    pairs = np.unique(np.stack([idx, ev.object_parts[near_body]], 1), axis=0)
+    body = np.flatnonzero((ev.body_udf_o < below) & np.isin(ev.body_parts, pairs[:, 1]))
+    return pairs[:, 0], pairs[:, 1], ev.body_vertices[body], ev.body_parts[body]
+
+
+def _padded(arrays: list[np.ndarray], dim: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """Variable-length (n_i, dim) arrays → (T, n_max, dim) zero-padded and its (T, n_max) validity."""
+    n = max([len(a) for a in arrays] + [1])
+    out = np.zeros((len(arrays), n, dim), np.float32)
+    valid = np.zeros((len(arrays), n), bool)
+    for i, a in enumerate(arrays):
+        out[i, :len(a)] = a
+        valid[i, :len(a)] = True
+    return torch.from_numpy(out), torch.from_numpy(valid)
+
+
+def _nearest(a: torch.Tensor, b: torch.Tensor, b_valid: torch.Tensor | None = None,
+             labels: tuple[torch.Tensor, torch.Tensor] | None = None) -> torch.Tensor:
+    """(T, N, D), (T, M, D) → (T, N) the distance from each point of a to the nearest valid point
+    of b (with ``labels`` (T, N), (T, M): of the same label). The nearest one is found without
+    the graph and the distance taken to it alone: the gradient of the minimum, at a fraction of
+    differentiating the whole distance matrix."""
+    with torch.no_grad():
+        d = torch.cdist(a, b)
+        if b_valid is not None:
+            d = d.masked_fill(~b_valid[:, None], float("inf"))
+        if labels is not None:
+            d = d.masked_fill(labels[0][:, :, None] != labels[1][:, None], float("inf"))
+        idx = d.argmin(2)
+    nearest = torch.gather(b, 1, idx[..., None].expand(-1, -1, b.shape[-1]))
+    return (a - nearest).pow(2).sum(-1).clamp(min=1e-12).sqrt()
+
+
+def fit_object(template: ObjectTemplate, evidence: list[FrameEvidence], rotation: np.ndarray, translation: np.ndarray,
+               hvop_rotation: np.ndarray | None = None, cfg: ObjectStageConfig = ObjectStageConfig(),
+               context: tuple[np.ndarray, np.ndarray] | None = None, scale: float = 1.0,
+               seconds: float | None = None) -> ObjectFit:
+    """The object stage over T frames.
+
+    rotation (T, 3, 3), translation (T, 3): the start (HVOP-Net's rotation, SIF-Net's
+    translation); hvop_rotation (T, 3, 3): the rotations the deviation term keeps to (default
+    the start); context: the rotations (C, 3, 3) and translations (C, 3) of frames just before,
+    already fixed, that the acceleration continues from; scale: the start of k (a previous
+    window's); seconds: a time bound besides ``cfg.iterations``.
+    """
+    t0 = time.perf_counter()
+    n_frames = len(evidence)
+    if not (len(rotation) == len(translation) == n_frames):
+        raise ValueError(f"{n_frames} frames of evidence, {len(rotation)} rotations, {len(translation)} translations")
+    samples_np = template_samples(template, cfg.samples)
+    samples = torch.from_numpy(samples_np)
+    dense = torch.from_numpy(template_samples(template, cfg.silhouette_samples, seed=1))
+    r0 = torch.as_tensor(np.asarray(rotation), dtype=torch.float32)
+    t_init = torch.as_tensor(np.asarray(translation), dtype=torch.float32)
+    r_hvop = r0 if hvop_rotation is None else torch.as_tensor(np.asarray(hvop_rotation), dtype=torch.float32)
+    sym_g, sym_m = (torch.from_numpy(a) for a in _symmetry_weight(template))
+    # The member of HVOP-Net's rotation class nearest the start, once (a symmetric object's
+    # rotation is a class; the term must not pull towards another member of it).
+    cands = r_hvop[:, None] @ sym_g[None]                                          # (T, G, 3, 3)
+    best = ((cands - r0[:, None]) @ sym_m).pow(2).sum((-1, -2)).argmin(1)
+    r_ref = cands[torch.arange(n_frames), best]
+
+    grid = _distance_grid(template)
+    vis = torch.tensor([e.visibility for e in evidence], dtype=torch.float32)
+    sif, sif_valid = _padded([e.object_points for e in evidence], 3)
+    has_points = sif_valid.any(1)
+    k = evidence[0].intrinsics
+    px640 = 640.0 / k.width
+    masks = [e.mask for e in evidence]
+    with_mask = torch.tensor([m is not None for m in masks])
+    if with_mask.any():
+        shape = next(m.outside.shape for m in masks if m is not None)
+        mscale = next(m.scale for m in masks if m is not None)
+        outside = torch.from_numpy(np.stack([m.outside if m is not None else np.zeros(shape, np.float32) for m in masks]))
+        cover, cover_valid = _padded([m.coverage if m is not None else np.zeros((0, 2), np.float32) for m in masks], 2)
+    c: dict[str, torch.Tensor] = {}
+
+    def associate(rot_now: np.ndarray, transl_now: np.ndarray) -> None:
+        """The contact sets at a pose (the template side moves with it)."""
+        sets = [contact_sets(samples_np, r, t, e, cfg.contact_below) for r, t, e in
+                zip(np.asarray(rot_now, np.float32), np.asarray(transl_now, np.float32), evidence)]
+        idx, c["obj_valid"] = _padded([s[0][:, None] for s in sets], 1)
+        c["obj_idx"] = idx[..., 0].long()
+        c["obj_part"] = _padded([s[1][:, None] for s in sets], 1)[0][..., 0]
+        c["body"], c["body_valid"] = _padded([s[2] for s in sets], 3)
+        c["body_part"] = _padded([s[3][:, None] for s in sets], 1)[0][..., 0]
+        c["any"] = c["obj_valid"].any(1) & c["body_valid"].any(1)
+
+    associate(rotation, translation)
+    before = None
+    if context is not None and len(context[0]):
+        rc, tc = (torch.as_tensor(np.asarray(x), dtype=torch.float32) for x in context)
+        before = (samples[None] @ rc.transpose(1, 2) + tc[:, None])[-2:]
+
+    v = {"omega": torch.zeros(n_frames, 3, requires_grad=True), "delta": torch.zeros(n_frames, 3, requires_grad=True),
+         "log_k": torch.tensor([float(np.log(scale))], requires_grad=cfg.fit_scale)}
+
+    def pose():
+        r = r0 @ roma.rotvec_to_rotmat(v["omega"])
+        t = t_init + v["delta"]
+        return r, t, samples[None] @ r.transpose(1, 2) + t[:, None]              # (T, N, 3)
+
+    def field(r, t, posed, kk):
+        points = kk * sif
+        local = (points - t[:, None]) @ r                                          # into the template frame
+        to_template = _template_distance(grid, local).clamp(max=cfg.field_clamp)
+        to_template = (to_template * sif_valid).sum(1) / sif_valid.sum(1).clamp(min=1)
+        to_points = _nearest(posed, points, sif_valid).clamp(max=cfg.field_clamp).mean(1)
+        per_frame = torch.where(has_points, to_template + COVER_SHARE * to_points, torch.zeros_like(vis))
+        return (vis * per_frame).sum()
+
+    def silhouette(r, t, posed, kk):
+        if not with_mask.any():
+            return None
+        uv = project(dense[None] @ r.transpose(1, 2) + t[:, None], k)              # (T, N, 2) pixels
+        h, w = outside.shape[-2:]
+        grid = torch.stack([2 * uv[..., 0] * mscale / w - 1, 2 * uv[..., 1] * mscale / h - 1], -1)[:, :, None]
+        out = F.grid_sample(outside[:, None], grid, padding_mode="border", align_corners=False)[:, 0, :, 0]
+        spill = out.mean(1)
+        gap = _nearest(cover, uv)
+        gap = (gap * cover_valid).sum(1) / cover_valid.sum(1).clamp(min=1)
+        per_frame = torch.where(with_mask, (spill + gap) * px640, torch.zeros_like(vis))
+        return (vis * per_frame).sum()
+
+    def acceleration(r, t, posed, kk):
+        o = posed if before is None else torch.cat([before, posed])
+        if len(o) < 3:
+            return None
+        a = o[:-2] - 2 * o[1:-1] + o[2:]
+        return (a ** 2).sum(-1).mean(-1).sum()
+
+    def deviation(r, t, posed, kk):
+        return ((r - r_ref) @ sym_m).pow(2).sum((-1, -2)).sum()
+
+    def contact(r, t, posed, kk):
+        # Chamfer between the two sets, each point to the nearest of its own body part.
+        if not c["any"].any():
+            return None
+        obj = torch.gather(posed, 1, c["obj_idx"][..., None].expand(-1, -1, 3))
+        body = kk * c["body"]
+        to_body = _nearest(obj, body, c["body_valid"], (c["obj_part"], c["body_part"])) ** 2
+        to_obj = _nearest(body, obj, c["obj_valid"], (c["body_part"], c["obj_part"])) ** 2
+        to_body = (to_body * c["obj_valid"]).sum(1) / c["obj_valid"].sum(1).clamp(min=1)
+        to_obj = (to_obj * c["body_valid"]).sum(1) / c["body_valid"].sum(1).clamp(min=1)
+        return torch.where(c["any"], to_body + to_obj, torch.zeros_like(vis)).sum()
+
+    terms = [Term("field", cfg.w_field, field), Term("silhouette", cfg.w_silhouette, silhouette),
+             Term("acceleration", cfg.w_accel, acceleration), Term("rotation", cfg.w_rotation, deviation),
+             Term("contact", cfg.w_contact, contact)]
+
+    def loss():
+        r, t, posed = pose()
+        return energy(terms, r, t, posed, torch.exp(v["log_k"]))
+
+    # In rounds: the contact sets are found again at each round's pose (the start may be centimetres off).
+    rounds = max(1, cfg.contact_rounds if cfg.w_contact > 0 else 1)
+    for n in range(rounds):
+        if n:
+            with torch.no_grad():
+                r, t, _ = pose()
+            associate(r.numpy(), t.numpy())
+        left = None if seconds is None else max(0.0, seconds - (time.perf_counter() - t0))
+        final = optimise(v, loss, max(1, cfg.iterations // rounds), cfg.lr, cfg.optimiser, left)
+    with torch.no_grad():
+        r, t, posed = pose()
+        kk = torch.exp(v["log_k"])
+        values = {term.name: (None if (x := term.value(r, t, posed, kk)) is None else float(x)) for term in terms}
+    r = roma.special_procrustes(r.detach().double()).numpy()
+    info = {"loss": final, "terms": values, "seconds": time.perf_counter() - t0,
+            "contact_frames": int(c["any"].sum())}
+    return ObjectFit(r, t.detach().numpy().astype(np.float64), float(kk), info)
