@@ -6,7 +6,7 @@ import pytest
 
 from vistracker_ros.cli.main import build_parser, main
 from vistracker_ros.config import config_dir, load_config
-from vistracker_ros.results import save_results
+from vistracker_ros.results import load_results, save_results
 
 
 def test_help_lists_the_subcommands(capsys):
@@ -91,3 +91,28 @@ def test_bench_prefit_scores_each_method_and_resumes(generated, tmp_path, capsys
     assert main(args) == 0
     assert (tmp_path / "out" / "smplt" / folder.name / "metrics.json").stat().st_mtime_ns == before
     assert json.loads((tmp_path / "out" / "prefit_bench.json").read_text())["methods"] == report["methods"]
+
+
+@pytest.mark.slow
+def test_bench_pipeline_writes_every_stage_scores_each_method_and_resumes(generated, tmp_path, capsys):
+    import shutil
+
+    folder, _ = generated
+    split = tmp_path / "split"
+    shutil.copytree(folder, split / folder.name)
+    out = tmp_path / "out"
+    args = ["bench", "pipeline", "--data", str(split), "--out", str(out), "--methods", "no_joint", "full_batch",
+            "--set", "iterations=20"]
+    assert main(args) == 0
+    assert "| full_batch |" in capsys.readouterr().out and (out / "report.md").exists()
+    assert (out / "sifnet" / folder.name / "evidence.npz").exists()
+    report = json.loads((out / "metrics.json").read_text())
+    assert report["config"]["iterations"] == 20
+    frames = len(load_results(folder / "gt.json").frames)
+    for method in ("no_joint", "full_batch"):
+        m = report["per_sequence"][method][folder.name]
+        assert m["frames"] == frames and 0 < m["obj_transl_cm"] < 100 and 0 < m["smpl_cd_w1"] < 15
+        assert len(load_results(out / "pipeline" / method / folder.name / "results.json").frames) == frames
+    before = (out / "pipeline" / "full_batch" / folder.name / "metrics.json").stat().st_mtime_ns
+    assert main(args) == 0
+    assert (out / "pipeline" / "full_batch" / folder.name / "metrics.json").stat().st_mtime_ns == before

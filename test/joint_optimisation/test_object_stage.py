@@ -65,7 +65,8 @@ def _errors(fit, rot, transl):
 
 def _start(rot, transl, angle=0.12, shift=0.04, seed=0):
     rng = np.random.default_rng(seed)
-    return rot @ Rotation.from_rotvec(rng.normal(0, angle, (T, 3))).as_matrix(), transl + rng.normal(0, shift, (T, 3))
+    n = len(rot)
+    return rot @ Rotation.from_rotvec(rng.normal(0, angle, (n, 3))).as_matrix(), transl + rng.normal(0, shift, (n, 3))
 
 
 def test_the_field_term_brings_the_template_onto_sif_nets_points(track):
@@ -151,3 +152,43 @@ def test_the_smplt_worlds_scale_is_recovered_from_the_templates_size(track):
     free = fit_object(template, ev, r0, t0, cfg=replace(cfg, fit_scale=True))
     assert abs(free.scale - 1 / 1.15) < 0.01 and fixed.scale == 1.0
     assert _errors(free, rot, transl)[1] < 2.0 < _errors(fixed, rot, transl)[1]
+
+
+def test_the_stream_publishes_every_frame_once_in_order_and_as_well_as_the_batch(track):
+    from vistracker_ros.joint_optimisation.run import ObjectStageStream
+
+    template, rot, transl, masks = track
+    n = 3 * T   # the track played three times over, forwards and back: 18 frames, one motion
+    order = np.r_[np.arange(T), np.arange(T)[::-1], np.arange(T)]
+    ev = _evidence(template, rot, transl, masks)
+    ev = [ev[i] for i in order]
+    r0, t0 = _start(rot[order], transl[order], angle=0.08, shift=0.02)
+    stream = ObjectStageStream(template, replace(OFF, w_field=900.0, w_silhouette=1.0, w_accel=1e3), window=8,
+                               stride=4, iterations=60)
+    published = []
+    for e, r, t in zip(ev, r0, t0):
+        out = stream.push(e, r, t)
+        published += out
+    assert len(published) == (n // 4) * 4 - (8 - 4)   # the last window − stride frames wait, and the 2 of no update
+    published += stream.flush()
+    assert [i for i, *_ in published] == list(range(n))
+    _, rot_online, transl_online, _ = zip(*published)
+    err = 100 * np.linalg.norm(np.stack(transl_online) - transl[order], axis=1)
+    start = 100 * np.linalg.norm(t0 - transl[order], axis=1)
+    assert err.max() < 1.5 and err.mean() < 0.5 * start.mean(), (err, start)
+
+
+def test_a_body_scaled_about_the_camera_is_taller_and_farther_by_the_same_ratio(anny_fitting):
+    import torch as th
+
+    from vistracker_ros.body import BodyParams
+    from vistracker_ros.joint_optimisation.run import scale_body
+
+    rest = anny_fitting.rest_params(2)
+    body = rest.numpy()
+    body["transl"] = np.array([[0.1, 0.2, 3.0], [0.2, 0.2, 3.1]], np.float32)
+    scaled = scale_body(anny_fitting, body, 0.85)
+    np.testing.assert_allclose(scaled["transl"], body["transl"] * 0.85, rtol=1e-6)
+    with th.no_grad():
+        height = lambda b: float(np.ptp(anny_fitting(BodyParams.from_numpy(b)).vertices[0, :, 1].numpy()))  # noqa: E731
+    assert abs(height(scaled) / height(body) - 0.85) < 0.01

@@ -142,28 +142,6 @@ def test_the_training_frames_hold_labelled_points_and_a_tiny_network_learns_from
     assert weights.stat().st_size < 2_000_000  # the frozen encoder comes from its wheel, not the file
 
 
-def test_the_labelled_object_lies_where_the_image_puts_it_for_the_conditioning_body(tiny_sifnet, generated):
-    """The conditioning body is off in depth like the prefit's (monocular scale): the labelled
-    scene is scaled with it, so the object centre projects where the true one does, at the
-    body's depth ratio."""
-    from vistracker_ros.data.behave import BehaveSequence
-
-    _, data, _, _ = tiny_sifnet
-    seq = BehaveSequence(generated[0])
-    gt = seq.ground_truth().frames[::2]
-    fx, fy, cx, cy = data["k"][0]
-    label = data["centre"] + data["offset"]                                     # (N, 3) camera frame
-    true = np.stack([f.object_translation for f in gt])
-    body = np.stack([f.body["transl"] for f in gt])
-    pix = lambda x: np.stack([fx * x[:, 0] / x[:, 2] + cx, fy * x[:, 1] / x[:, 2] + cy], 1)  # noqa: E731
-    assert np.abs(pix(label) - pix(true)).max() < 2.0
-    ratio = np.linalg.norm(data["centre"], axis=1) / np.linalg.norm(body, axis=1)    # this seed: 1.07
-    assert abs(np.median(ratio) - 1) > 0.03
-    # The object's offset from the body grows with the scene (moving the scene would keep it).
-    offset_ratio = np.linalg.norm(data["offset"], axis=1) / np.linalg.norm(true - body, axis=1)
-    np.testing.assert_allclose(offset_ratio, ratio, atol=0.01)
-
-
 def test_the_predictor_gives_a_pose_or_visibility_zero(tiny_sifnet, generated, anny_fitting):
     from vistracker_ros.data.behave import BehaveSequence
     from vistracker_ros.sifnet import SifNetPredictor, load_sifnet

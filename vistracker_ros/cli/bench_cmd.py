@@ -1,6 +1,7 @@
 """`vistracker bench`: the benchmarks whose figures the issues and the README quote.
 
   hvop     object rotation error vs visibility for HVOP-Net, SLERP, SmoothNet and the raw input
+  pipeline the whole method (prefit → SIF-Net → HVOP-Net → joint optimisation) and its ablations
   prefit   SMPL-T (batch, windowed, with SmoothNet) and the fixed-depth baseline: Chamfer, accel, speed
   sifnet   SIF-Net's object pose, visibility and contacts from the image, with and without SMPL-T
   soak     a long live stream through the graph: memory growth, latency drift, frames in and out
@@ -52,6 +53,20 @@ def add_parser(sub) -> None:
     sf.add_argument("--real", type=Path, help="also a real photograph in the CHORE sample layout (e.g. "
                                               "shared/real_samples/coco_basketball): IoU of the projected object")
     sf.add_argument("--real-object", default="basketball", help="the real photograph's object category")
+    pl = bsub.add_parser("pipeline", help="the whole method and its ablations over a split, by the paper's protocol")
+    pl.add_argument("--data", type=Path, required=True, help="a split folder of generated sequences")
+    pl.add_argument("--out", type=Path, required=True, help="folder for every stage's results (resumes from it; "
+                                                            "the prefit's and SIF-Net's as `bench sifnet` writes them)")
+    from vistracker_ros.joint_optimisation.benchmark import PIPELINE_METHODS
+    pl.add_argument("--methods", nargs="+", default=list(PIPELINE_METHODS), choices=PIPELINE_METHODS, metavar="METHOD",
+                    help=f"any of {', '.join(PIPELINE_METHODS)}")
+    pl.add_argument("--weights", type=Path, help="SIF-Net weights (default: the packaged ones)")
+    pl.add_argument("--sequences", type=int, help="only the first N sequences")
+    pl.add_argument("--frames", type=int, help="only the first N frames of each")
+    pl.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="an object-stage setting (joint_optimisation.ObjectStageConfig), e.g. w_silhouette=3; "
+                         "use a new --out for each")
+    pl.add_argument("--json", type=Path, help="write the figures here (default OUT/metrics.json)")
     sk = bsub.add_parser("soak", help="a sequence looped as a live camera through the graph for a long time")
     sk.add_argument("--source", required=True, help="behave:DIR, the sequence to loop")
     sk.add_argument("--minutes", type=float, default=30.0)
@@ -131,8 +146,28 @@ def _sifnet(args) -> int:
     return 0
 
 
+def _pipeline(args) -> int:
+    import torch
+
+    import os
+
+    from vistracker_ros.joint_optimisation.benchmark import config_with, format_pipeline_table, run_pipeline_benchmark
+
+    torch.set_num_threads(int(os.environ.get("VISTRACKER_THREADS", "2")))
+    report = run_pipeline_benchmark(args.data, args.out, args.methods, args.sequences, args.frames,
+                                    config_with(args.set), args.weights)
+    table = format_pipeline_table(report)
+    print(table)
+    path = args.json or args.out / "metrics.json"
+    path.write_text(json.dumps(report, indent=1))
+    (args.out / "report.md").write_text(f"# bench pipeline on {args.data}\n\n{table}\n")
+    print(f"figures written to {path} and {args.out / 'report.md'}")
+    return 0
+
+
 def run(args: argparse.Namespace) -> int:
-    return {"hvop": _hvop, "prefit": _prefit, "sifnet": _sifnet, "soak": _soak}[args.bench_command](args)
+    return {"hvop": _hvop, "prefit": _prefit, "sifnet": _sifnet, "soak": _soak,
+            "pipeline": _pipeline}[args.bench_command](args)
 
 
 def _soak(args) -> int:

@@ -53,19 +53,19 @@ __all__ = ["ObjectFit", "ObjectStageConfig", "contact_sets", "fit_object", "temp
 @dataclass
 class ObjectStageConfig:
     """Weights (the paper's are for SMPL and its networks; these are chosen on the validation
-    split, docs/joint_optimisation.md) and the stage's settings."""
+    split, with the sweep in docs/joint_optimisation.md) and the stage's settings."""
 
     samples: int = 300               # template surface samples (field, acceleration, contacts)
     silhouette_samples: int = 800    # projected for the silhouette (fewer leave gaps between them in the mask)
-    w_field: float = 900.0           # λ_o, on the mean clamped distance, metres
+    w_field: float = 30.0            # λ_o, on the mean clamped distance, metres
     field_clamp: float = 0.1         # δ_o, metres
-    w_silhouette: float = 1.0        # λ_occ, on mean distances in pixels at 640 width
+    w_silhouette: float = 100.0      # λ_occ, on mean distances in pixels at 640 width
     w_accel: float = 1.0e4           # λ_ao, on the samples' mean squared acceleration, m² per frame²
-    w_rotation: float = 20.0         # on ‖(R − R_hvop)·M‖²_F
+    w_rotation: float = 200.0        # on ‖(R − R_hvop)·M‖²_F
     w_contact: float = 1.0e3         # λ_c, on the Chamfer distance (mean squared both ways), m²
     contact_below: float = 0.08      # ε, metres
     contact_rounds: int = 2          # the contact sets are found anew this many times (iterations split among them)
-    fit_scale: bool = True           # one scale k of the SMPL-T world per window
+    fit_scale: bool = False          # one scale k of the SMPL-T world per window (off: see the docs)
     iterations: int = 100            # loss evaluations (L-BFGS)
     optimiser: str = "lbfgs"
     lr: float = 0.01                 # Adam's, when chosen
@@ -151,10 +151,13 @@ def contact_sets(samples: np.ndarray, rotation: np.ndarray, translation: np.ndar
     return pairs[:, 0], pairs[:, 1], ev.body_vertices[body], ev.body_parts[body]
 
 
-def _padded(arrays: list[np.ndarray], dim: int) -> tuple[torch.Tensor, torch.Tensor]:
-    """Variable-length (n_i, dim) arrays → (T, n_max, dim) zero-padded and its (T, n_max) validity."""
+FAR = 1.0e4   # metres or pixels: where padding points lie, so that no nearest-neighbour search picks them
+
+
+def _padded(arrays: list[np.ndarray], dim: int, fill: float = 0.0) -> tuple[torch.Tensor, torch.Tensor]:
+    """Variable-length (n_i, dim) arrays → (T, n_max, dim) padded with ``fill`` and its (T, n_max) validity."""
     n = max([len(a) for a in arrays] + [1])
-    out = np.zeros((len(arrays), n, dim), np.float32)
+    out = np.full((len(arrays), n, dim), fill, np.float32)
     valid = np.zeros((len(arrays), n), bool)
     for i, a in enumerate(arrays):
         out[i, :len(a)] = a
@@ -210,7 +213,7 @@ def fit_object(template: ObjectTemplate, evidence: list[FrameEvidence], rotation
 
     grid = _distance_grid(template)
     vis = torch.tensor([e.visibility for e in evidence], dtype=torch.float32)
-    sif, sif_valid = _padded([e.object_points for e in evidence], 3)
+    sif, sif_valid = _padded([e.object_points for e in evidence], 3, FAR)
     has_points = sif_valid.any(1)
     k = evidence[0].intrinsics
     px640 = 640.0 / k.width
@@ -251,9 +254,9 @@ def fit_object(template: ObjectTemplate, evidence: list[FrameEvidence], rotation
     def field(r, t, posed, kk):
         points = kk * sif
         local = (points - t[:, None]) @ r                                          # into the template frame
-        to_template = _template_distance(grid, local).clamp(max=cfg.field_clamp)
+        to_template = _template_distance(grid, local).clamp(max=cfg.field_clamp)   # padding: clamped, masked below
         to_template = (to_template * sif_valid).sum(1) / sif_valid.sum(1).clamp(min=1)
-        to_points = _nearest(posed, points, sif_valid).clamp(max=cfg.field_clamp).mean(1)
+        to_points = _nearest(posed, points).clamp(max=cfg.field_clamp).mean(1)
         per_frame = torch.where(has_points, to_template + COVER_SHARE * to_points, torch.zeros_like(vis))
         return (vis * per_frame).sum()
 

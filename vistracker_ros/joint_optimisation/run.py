@@ -12,10 +12,14 @@ from vistracker_ros.joint_optimisation.evidence import FrameEvidence
 from vistracker_ros.joint_optimisation.object_stage import ObjectStageConfig, fit_object
 from vistracker_ros.results import FrameResult, Results
 
-__all__ = ["BATCH_WINDOW", "ObjectInit", "empty_evidence", "fit_object_windows", "object_init", "scale_body",
-           "joint_results"]
+__all__ = ["BATCH_WINDOW", "ONLINE_ITERATIONS", "ONLINE_STRIDE", "ONLINE_WINDOW", "ObjectInit", "ObjectStageStream",
+           "empty_evidence", "fit_object_online", "fit_object_windows", "joint_results", "object_init", "scale_body"]
 
 BATCH_WINDOW = 96   # frames per window of the batch optimisation, as the authors' code
+# Online: every ONLINE_STRIDE new frames, the frames not yet published (at most ONLINE_WINDOW)
+# are optimised, ONLINE_ITERATIONS evaluations, warm-started; the oldest are then published
+# so that ONLINE_WINDOW − ONLINE_STRIDE stay for the next update.
+ONLINE_WINDOW, ONLINE_STRIDE, ONLINE_ITERATIONS = 24, 8, 40
 
 
 @dataclass
@@ -28,9 +32,10 @@ class ObjectInit:
     visibility: np.ndarray
 
 
-def object_init(raw: Results, infill) -> ObjectInit | None:
-    """From SIF-Net's per-frame results (``sifnet.benchmark.predict_sequence``) and an infiller
-    (``hvop.HVOPInfill``, or None for SIF-Net's rotations as they are); None when no frame has a pose."""
+def object_init(raw: Results, prefit: Results, infill) -> ObjectInit | None:
+    """From SIF-Net's per-frame results (``sifnet.benchmark.predict_sequence``), the prefit's
+    bodies of the same frames and an infiller (``hvop.HVOPInfill``, or None for SIF-Net's
+    rotations as they are); None when no frame has a pose."""
     import roma
 
     from vistracker_ros.hvop.infill import ObjectTrack
@@ -45,7 +50,7 @@ def object_init(raw: Results, infill) -> ObjectInit | None:
     for c in range(3):
         transl[:, c] = np.interp(np.arange(len(raw.frames)), idx, [raw.frames[i].object_translation[c] for i in idx])
     if infill is not None:
-        body = raw.stacked_body()
+        body = prefit.stacked_body()
         aa = np.concatenate([body["global_orient"][:, None], body["body_pose"]], 1)
         body_rot = roma.rotvec_to_rotmat(torch.from_numpy(aa.astype(np.float64))).numpy()
         rot = infill(ObjectTrack(body_rot, body["transl"], rot, vis))
@@ -76,6 +81,84 @@ def fit_object_windows(template, evidence: list[FrameEvidence], init: ObjectInit
         k = fit.scale
         if progress:
             progress(f"object stage: frames {start}–{end - 1}, k {fit.scale:.3f}, {fit.info['seconds']:.1f} s")
+    return rot, transl, scale
+
+
+class ObjectStageStream:
+    """The object stage on a stream: ``push(evidence, rotation, translation)`` per frame (its
+    SIF-Net evidence and HVOP-Net's pose) → the frames published by it, as (index, rotation
+    (3, 3), translation (3,), k); ``flush()`` publishes the rest. A published frame is final:
+    the next updates see the two last ones as fixed context for the acceleration."""
+
+    def __init__(self, template, cfg: ObjectStageConfig = ObjectStageConfig(), window: int = ONLINE_WINDOW,
+                 stride: int = ONLINE_STRIDE, iterations: int = ONLINE_ITERATIONS,
+                 max_update_seconds: float | None = None) -> None:
+        from dataclasses import replace
+
+        if not 0 < stride <= window:
+            raise ValueError(f"object stage stride {stride} must lie in (0, window {window}]")
+        self.template, self.window, self.stride, self.seconds = template, window, stride, max_update_seconds
+        self.cfg = replace(cfg, iterations=iterations)
+        self.evidence: list[FrameEvidence] = []
+        self.start_rot: list[np.ndarray] = []      # HVOP-Net's, the start and the deviation term's
+        self.start_transl: list[np.ndarray] = []
+        self.rot: list[np.ndarray] = []            # the latest solution of each unpublished frame
+        self.transl: list[np.ndarray] = []
+        self.published: list[tuple[np.ndarray, np.ndarray]] = []   # the last two, for the acceleration
+        self.first = 0                             # stream index of the first unpublished frame
+        self.scale = 1.0
+        self.fresh = 0
+
+    def push(self, evidence: FrameEvidence, rotation: np.ndarray, translation: np.ndarray) -> list:
+        self.evidence.append(evidence)
+        for out, x in ((self.start_rot, rotation), (self.rot, rotation), (self.start_transl, translation),
+                       (self.transl, translation)):
+            out.append(np.asarray(x, float))
+        self.fresh += 1
+        if self.fresh < self.stride:
+            return []
+        self._update()
+        return self._publish(max(0, len(self.evidence) - (self.window - self.stride)))
+
+    def flush(self) -> list:
+        if self.fresh:
+            self._update()
+        return self._publish(len(self.evidence))
+
+    def _update(self) -> None:
+        context = None
+        if self.published:
+            context = (np.stack([r for r, _ in self.published]), np.stack([t for _, t in self.published]))
+        fit = fit_object(self.template, self.evidence, np.stack(self.rot), np.stack(self.transl),
+                         hvop_rotation=np.stack(self.start_rot), cfg=self.cfg, context=context, scale=self.scale,
+                         seconds=self.seconds)
+        self.rot, self.transl = list(fit.rotation), list(fit.translation)
+        self.scale, self.fresh = fit.scale, 0
+
+    def _publish(self, count: int) -> list:
+        out = []
+        for _ in range(count):
+            r, t = self.rot.pop(0), self.transl.pop(0)
+            for queue in (self.evidence, self.start_rot, self.start_transl):
+                queue.pop(0)
+            out.append((self.first, r, t, self.scale))
+            self.published = (self.published + [(r, t)])[-2:]
+            self.first += 1
+        return out
+
+
+def fit_object_online(template, evidence: list[FrameEvidence], init: ObjectInit,
+                      cfg: ObjectStageConfig = ObjectStageConfig(), **stream) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``ObjectStageStream`` over a recorded sequence, frame by frame as a live camera gives them:
+    rotations (T, 3, 3), translations (T, 3), k (T,) as published."""
+    s = ObjectStageStream(template, cfg, **stream)
+    n = len(evidence)
+    rot, transl, scale = np.zeros((n, 3, 3)), np.zeros((n, 3)), np.ones(n)
+    out = []
+    for e, r, t in zip(evidence, init.rotation, init.translation):
+        out += s.push(e, r, t)
+    for i, r, t, k in out + s.flush():
+        rot[i], transl[i], scale[i] = r, t, k
     return rot, transl, scale
 
 

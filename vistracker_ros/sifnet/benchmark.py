@@ -10,7 +10,8 @@ figures (supplementary table "Importance of SMPL-T conditioning", plus what a ro
   - the symmetry-aware rotation error in bins of the true visibility, raw and after
     HVOP-Net / SLERP; the visibility's mean absolute error;
   - contact precision and recall over (frame, body part) pairs against the ground truth's.
-Results go to OUT/METHOD/SEQUENCE/results.json (resumable: a finished sequence is read back).
+Results go to OUT/METHOD/SEQUENCE/results.json, with SIF-Net's points of each frame in
+evidence.npz beside them for `bench pipeline` (resumable: a finished sequence is read back).
 """
 from __future__ import annotations
 
@@ -28,6 +29,7 @@ VIS_BINS = ((0.0, 0.3), (0.3, 0.5), (0.5, 1.01))
 # SIF-Net's field covers ±1 m around the body centre: frames whose object is farther (people
 # walking up to it) are reported apart too.
 NEAR_M = 1.0
+EVIDENCE_FILE = "evidence.npz"
 
 
 def predict_sequence(seq, prefit: Results, predictor, frames: int | None = None,
@@ -168,6 +170,7 @@ def run_sifnet_benchmark(split: Path, out: Path, weights: dict[str, Path], seque
     from vistracker_ros.body import create_body_model
     from vistracker_ros.data.behave import BehaveSequence
     from vistracker_ros.hvop import HVOP_PATH, HVOPInfill, SlerpInfill, load_hvop
+    from vistracker_ros.joint_optimisation.evidence import FrameEvidence, save_evidence
     from vistracker_ros.objects import load_template
     from vistracker_ros.prefit.run import run_prefit
     from vistracker_ros.sifnet.model import load_sifnet
@@ -195,13 +198,18 @@ def run_sifnet_benchmark(split: Path, out: Path, weights: dict[str, Path], seque
         template = load_template(seq.object_template or seq.object_category)
         for name, predictor in predictors.items():
             file = out / name / seq_dir.name / "results.json"
-            timing = file.with_name("times.json")
-            if file.exists() and timing.exists():
+            timing, evidence = file.with_name("times.json"), file.with_name(EVIDENCE_FILE)
+            if file.exists() and timing.exists() and evidence.exists():
                 pred, t = load_results(file), json.loads(timing.read_text())
             else:
-                pred, t = predict_sequence(seq, prefit, predictor, frames)
+                outputs: list = []
+                pred, t = predict_sequence(seq, prefit, predictor, frames, outputs)
                 save_results(pred, file)
                 timing.write_text(json.dumps(t))
+                # What the joint optimisation reads of each frame (bench pipeline).
+                parts = body_model.vertex_parts.numpy()
+                save_evidence(evidence, [None if o is None else FrameEvidence.of(o, parts, None, None, seq.intrinsics)
+                                         for o in outputs])
             for key in times[name]:
                 times[name][key] += t[key]
             seq_rows = _sequence_metrics(pred, gt, template, infillers)

@@ -5,12 +5,9 @@ features (cached only for the frozen encoder; the crop itself otherwise), the SM
 triplane, and ``points`` labelled query points. The conditioning body is the prefit's fit
 of the frame when ``pred`` holds it (``vistracker bench prefit`` writes them), else the
 ground truth perturbed like the prefit's errors (``perturb_like_prefit``). The labels are
-in the conditioning body's frame: the ground-truth scene is scaled about the camera by the
-conditioning body's depth ratio and moved by what remains, so that its body centre lands on
-the conditioning one. The prefit's depth error is monocular scale (a child fitted as an
-adult farther away: body height and root depth are off by the same ratio on the test split),
-and a scaled scene projects to the same image: SIF-Net learns the object where the image
-puts it for the body it is given, as at test time.
+in the conditioning body's frame: the ground-truth scene is moved so that its body centre
+lands on the conditioning one, so SIF-Net learns the object relative to the body it is
+given, as at test time.
 
 One ``.npz`` per sequence under the cache folder; a re-run skips the finished ones.
 """
@@ -34,7 +31,7 @@ from vistracker_ros.sifnet.labels import SurfaceSamples, sample_queries
 
 __all__ = ["CACHE_VERSION", "build_cache", "load_cache", "perturb_like_prefit", "rotation_equivalents"]
 
-CACHE_VERSION = 2   # 2: the scene scaled with the conditioning body's depth (1: only moved)
+CACHE_VERSION = 1
 MAX_EQUIVALENTS = 8
 
 
@@ -60,29 +57,21 @@ def rotation_equivalents(symmetry: Symmetry) -> tuple[np.ndarray, np.ndarray]:
     return g.astype(np.float32), m.astype(np.float32)
 
 
-# log of the prefit's depth ratio: on the test split its sd is 0.11 (bodies of 1.24 m fitted
-# 1.6 m tall, 26 % too far, beside adults within 3 %); wide and centred, so that SIF-Net
-# learns to follow the body it is given rather than one bias.
-SCALE_SIGMA = 0.12
-
-
-def perturb_like_prefit(body: dict[str, np.ndarray], rng: np.random.Generator) -> tuple[dict[str, np.ndarray], float]:
-    """Ground-truth bodies (T frames, BodyParams arrays) with the prefit's kind of errors: joint
-    angles and orientation off by a few degrees, another shape, a little jitter per frame; and
-    the monocular scale s, the same for the whole track (~exp(N(0, SCALE_SIGMA))): the
-    prefit's body is as much taller as it is farther, i.e. the camera-frame vertices and root
-    of the returned bodies times s (``scaled_vertices``)."""
+def perturb_like_prefit(body: dict[str, np.ndarray], rng: np.random.Generator) -> dict[str, np.ndarray]:
+    """Ground-truth bodies (T frames, BodyParams arrays) with the prefit's kind of errors: the
+    whole track nearer or farther along the rays (monocular scale, ~8 % of the depth), joint
+    angles and orientation off by a few degrees, another shape, a little jitter per frame."""
     t = len(body["transl"])
-    scale = float(np.exp(rng.normal(0.0, SCALE_SIGMA)))
+    scale = float(np.exp(rng.normal(0.0, 0.08)))
     out = {k: np.array(v, np.float32) for k, v in body.items()}
-    out["transl"] = (body["transl"] + rng.normal(0, 0.01, (t, 3))).astype(np.float32)
+    out["transl"] = (body["transl"] * scale + rng.normal(0, 0.01, (t, 3))).astype(np.float32)
     jitter = Rotation.from_rotvec(rng.normal(0, 0.08, (t * body["body_pose"].shape[1], 3)))
     pose = Rotation.from_rotvec(body["body_pose"].reshape(-1, 3)) * jitter
     out["body_pose"] = pose.as_rotvec().reshape(body["body_pose"].shape).astype(np.float32)
     out["global_orient"] = (Rotation.from_rotvec(rng.normal(0, 0.05, (t, 3))) *
                             Rotation.from_rotvec(body["global_orient"])).as_rotvec().astype(np.float32)
     out["shape"] = np.clip(body["shape"] + rng.normal(0, 0.08, body["shape"].shape[-1]), 0, 1).astype(np.float32)
-    return out, scale
+    return out
 
 
 class _Labeller:
@@ -101,14 +90,12 @@ class _Labeller:
         self.obj_local = self.obj_sampler.points(template.vertices)
         self.obj_normals = self.obj_sampler.normals(template.vertices)
 
-    def __call__(self, rng, gt_vertices, obj_r, obj_t, scale, shift, centre):
-        """The ground-truth scene mapped x → scale·x + shift (camera frame), then labelled."""
-        body_pts = scale * self.body_sampler.points(gt_vertices) + shift
+    def __call__(self, rng, gt_vertices, obj_r, obj_t, shift, centre):
+        body_pts = self.body_sampler.points(gt_vertices) + shift
         tri = gt_vertices[self.faces]
-        area = scale ** 2 * 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1).sum()
+        area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1).sum()
         body = SurfaceSamples(body_pts, self.body_sampler.normals(gt_vertices), float(area), self.body_parts)
-        obj = SurfaceSamples(scale * (self.obj_local @ obj_r.T + obj_t) + shift, self.obj_normals @ obj_r.T,
-                             scale ** 2 * self.obj_area)
+        obj = SurfaceSamples(self.obj_local @ obj_r.T + obj_t + shift, self.obj_normals @ obj_r.T, self.obj_area)
         q = sample_queries(rng, body.points, obj.points, centre, self.points)
         udf_h, idx = body.distance(q)
         udf_o, _ = obj.distance(q)
@@ -136,17 +123,11 @@ def prepare_sequence(seq_dir: Path, encoder, preparer: FramePreparer, full_model
     gt_body = gt.stacked_body([gt.frames[i] for i in frames])
     if pred is not None:
         cond = fits.stacked_body([by_name[gt.frames[i].name] for i in frames])
-        cond_vertices = preparer.body_vertices(cond)
-        centres = cond["transl"].astype(np.float64)
-        # The fit's own monocular scale, frame by frame: its root's distance over the truth's.
-        scales = np.linalg.norm(centres, axis=1) / np.linalg.norm(gt_body["transl"], axis=1)
     else:
-        cond, scale = perturb_like_prefit(gt_body, rng)
-        cond_vertices = scale * preparer.body_vertices(cond)
-        centres = scale * cond["transl"].astype(np.float64)
-        scales = np.full(len(frames), scale)
+        cond = perturb_like_prefit(gt_body, rng)
     gt_vertices = torch.cat([full_model(BodyParams.from_numpy({k: v[i:i + 32] for k, v in gt_body.items()})).vertices
                              for i in range(0, len(frames), 32)]).detach().numpy()
+    cond_vertices = preparer.body_vertices(cond)
     labeller = _Labeller(full_model, template, points)
     sym_g, sym_m = rotation_equivalents(template.symmetry)
     k = seq.intrinsics
@@ -158,10 +139,9 @@ def prepare_sequence(seq_dir: Path, encoder, preparer: FramePreparer, full_model
             crop, masks, box = preparer.image(f.image, f.person_mask, f.object_mask)
         except SifNetInputError:
             continue
-        centre, scale = centres[j], scales[j]
-        shift = centre - scale * g.body["transl"]
-        q, udf_h, udf_o, parts = labeller(rng, gt_vertices[j], g.object_rotation, g.object_translation, scale, shift,
-                                          centre)
+        centre = cond["transl"][j].astype(np.float64)
+        shift = centre - g.body["transl"]
+        q, udf_h, udf_o, parts = labeller(rng, gt_vertices[j], g.object_rotation, g.object_translation, shift, centre)
         if encoder.frozen:
             with torch.no_grad():
                 maps = encoder(torch.from_numpy(crop[None, :3]))
@@ -179,7 +159,7 @@ def prepare_sequence(seq_dir: Path, encoder, preparer: FramePreparer, full_model
         out["udf_o"].append(udf_o.astype(np.float16))
         out["parts"].append(parts.astype(np.uint8))
         out["rotation"].append(g.object_rotation)
-        out["offset"].append(scale * (g.object_translation - g.body["transl"]))
+        out["offset"].append(g.object_translation - g.body["transl"])
         out["visibility"].append(g.object_visibility or 0.0)
     arrays = {key: np.asarray(v, np.float32 if key in ("k", "box", "centre", "rotation", "offset", "visibility") else None)
               for key, v in out.items() if v}
