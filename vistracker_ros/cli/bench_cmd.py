@@ -147,9 +147,9 @@ def _sifnet(args) -> int:
 
 
 def _pipeline(args) -> int:
-    import torch
-
     import os
+
+    import torch
 
     from vistracker_ros.joint_optimisation.benchmark import config_with, format_pipeline_table, run_pipeline_benchmark
 

@@ -12,7 +12,7 @@ from vistracker_ros.errors import HvopError
 from vistracker_ros.geometry.rotations import rot6d
 from vistracker_ros.results import Results, load_results
 
-__all__ = ["PoseSequence", "body_features", "load_split"]
+__all__ = ["PoseSequence", "body_features", "body_rotations", "load_split"]
 
 
 @dataclass
@@ -42,8 +42,7 @@ class PoseSequence:
         if not frames:
             raise HvopError(f"{name or 'results'}: no frame has both a body and an object pose")
         body = results.stacked_body(frames)
-        aa = np.concatenate([body["global_orient"][:, None], body["body_pose"]], axis=1)
-        rot = roma.rotvec_to_rotmat(torch.from_numpy(aa.astype(np.float64))).numpy()
+        rot = body_rotations(body)
         vis = np.array([1.0 if f.object_visibility is None else f.object_visibility for f in frames])
         return PoseSequence(
             name=name, category=results.object_category or "",
@@ -51,6 +50,12 @@ class PoseSequence:
             object_rot=np.stack([f.object_rotation for f in frames]).astype(np.float64),
             object_transl=np.stack([f.object_translation for f in frames]).astype(np.float64),
             visibility=vis.astype(np.float32), stamps_ns=np.array([f.stamp_ns for f in frames], np.int64))
+
+
+def body_rotations(body: dict[str, np.ndarray]) -> np.ndarray:
+    """T bodies (BodyParams arrays) → (T, J+1, 3, 3) float64: the root's rotation, then the joints'."""
+    aa = np.concatenate([body["global_orient"][:, None], body["body_pose"]], axis=1)
+    return roma.rotvec_to_rotmat(torch.from_numpy(aa.astype(np.float64))).numpy()
 
 
 def body_features(body_rot: np.ndarray | torch.Tensor, body_transl: np.ndarray | torch.Tensor) -> torch.Tensor:

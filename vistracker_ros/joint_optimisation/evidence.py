@@ -25,16 +25,18 @@ class MaskEvidence:
     the nearest pixel of the object or of the person (a projected object point there costs
     nothing: the person may hide the object); scale: the transform's pixels per image pixel;
     coverage (K, 2) float32: object-mask pixels (x, y) of the original image, that the projected
-    object must cover; object_pixels: the mask's pixel count."""
+    object must cover."""
 
     outside: np.ndarray
     scale: float
     coverage: np.ndarray
-    object_pixels: int
 
     @staticmethod
-    def of(object_mask: np.ndarray, person_mask: np.ndarray | None, seed: int = 0) -> "MaskEvidence":
-        """object_mask, person_mask (H, W) bool."""
+    def of(object_mask: np.ndarray | None, person_mask: np.ndarray | None, seed: int = 0) -> "MaskEvidence | None":
+        """object_mask, person_mask (H, W) bool; None where there is no object mask or it is empty
+        (the silhouette term is then off for the frame)."""
+        if object_mask is None or not object_mask.any():
+            return None
         h, w = object_mask.shape
         scale = min(1.0, SILHOUETTE_WIDTH / w)
         size = (max(1, round(w * scale)), max(1, round(h * scale)))
@@ -44,9 +46,9 @@ class MaskEvidence:
         outside = cv2.distanceTransform((small == 0).astype(np.uint8), cv2.DIST_L2, 3) / scale
         ys, xs = np.nonzero(object_mask)
         rng = np.random.default_rng(seed)
-        pick = rng.choice(len(xs), size=min(COVERAGE_SAMPLES, len(xs)), replace=False) if len(xs) else []
-        coverage = np.stack([xs[pick], ys[pick]], 1).astype(np.float32) + 0.5 if len(xs) else np.zeros((0, 2), np.float32)
-        return MaskEvidence(outside.astype(np.float32), scale, coverage, int(len(xs)))
+        pick = rng.choice(len(xs), size=min(COVERAGE_SAMPLES, len(xs)), replace=False)
+        coverage = np.stack([xs[pick], ys[pick]], 1).astype(np.float32) + 0.5
+        return MaskEvidence(outside.astype(np.float32), scale, coverage)
 
 
 @dataclass
@@ -77,11 +79,11 @@ class FrameEvidence:
     def of(output, body_parts: np.ndarray, object_mask: np.ndarray | None, person_mask: np.ndarray | None,
            intrinsics: CameraIntrinsics, seed: int = 0) -> "FrameEvidence":
         """From a ``sifnet.SifNetOutput`` and the frame's masks ((H, W) bool)."""
-        mask = MaskEvidence.of(object_mask, person_mask, seed) if object_mask is not None and object_mask.any() else None
         return FrameEvidence(float(output.visibility), np.asarray(output.object_points, np.float32),
                              np.asarray(output.object_udf_h, np.float32), np.asarray(output.object_parts, np.int64),
                              np.asarray(output.human_points, np.float32), np.asarray(output.human_udf_o, np.float32),
-                             np.asarray(body_parts, np.int64), mask, intrinsics)
+                             np.asarray(body_parts, np.int64), MaskEvidence.of(object_mask, person_mask, seed),
+                             intrinsics)
 
 
 _POINT_KEYS = ("object_points", "object_udf_h", "object_parts")
@@ -102,8 +104,8 @@ def save_evidence(path, evidence: list[FrameEvidence | None]) -> None:
 
 
 def load_evidence(path, intrinsics: CameraIntrinsics, masks=None, seed: int = 0) -> list[FrameEvidence | None]:
-    """What ``save_evidence`` wrote; ``masks(i)`` → (object mask, person mask) of frame i, or
-    None for none (the silhouette term is then off)."""
+    """What ``save_evidence`` wrote; ``masks(i)`` → (object mask, person mask) of frame i (either
+    may be None); without ``masks``, or with no object mask, the silhouette term is off."""
     with np.load(path) as z:
         d = {k: z[k] for k in z.files}
     out: list[FrameEvidence | None] = []
@@ -114,11 +116,7 @@ def load_evidence(path, intrinsics: CameraIntrinsics, masks=None, seed: int = 0)
             continue
         o = slice(starts["object_counts"][i], starts["object_counts"][i + 1])
         b = slice(starts["body_counts"][i], starts["body_counts"][i + 1])
-        mask = None
-        if masks is not None:
-            obj, person = masks(i)
-            if obj is not None and obj.any():
-                mask = MaskEvidence.of(obj, person, seed)
+        mask = None if masks is None else MaskEvidence.of(*masks(i), seed)
         out.append(FrameEvidence(float(vis), d["object_points"][o].reshape(-1, 3).astype(np.float32),
                                  d["object_udf_h"][o].astype(np.float32), d["object_parts"][o].astype(np.int64),
                                  d["body_vertices"][b].reshape(-1, 3).astype(np.float32),

@@ -45,6 +45,7 @@ from vistracker_ros.fitting import Term, energy, optimise
 from vistracker_ros.geometry import project
 from vistracker_ros.joint_optimisation.evidence import FrameEvidence
 from vistracker_ros.objects import ObjectTemplate
+from vistracker_ros.sifnet.dataset import rotation_equivalents
 
 __all__ = ["ObjectFit", "ObjectStageConfig", "contact_sets", "fit_object", "template_samples"]
 
@@ -85,18 +86,28 @@ class ObjectFit:
     info: dict
 
 
+# What the stage derives from a template, once per template (an online stream fits every few frames).
+_PER_TEMPLATE: dict = {}
+
+
+def _per_template(template: ObjectTemplate, what: tuple, make):
+    key = (template.source, template.vertices.tobytes(), what)
+    if key not in _PER_TEMPLATE:
+        _PER_TEMPLATE[key] = make()
+    return _PER_TEMPLATE[key]
+
+
 def template_samples(template: ObjectTemplate, n: int, seed: int = 0) -> np.ndarray:
     """(n, 3) area samples of the template's surface, template frame (trimesh, seeded)."""
-    points, _ = trimesh.sample.sample_surface(template.mesh(), n, seed=seed)
-    return np.asarray(points, np.float32)
+    def make():
+        points, _ = trimesh.sample.sample_surface(template.mesh(), n, seed=seed)
+        return np.asarray(points, np.float32)
+    return _per_template(template, ("samples", n, seed), make)
 
 
 # The reverse direction (template samples → SIF-Net's points) sees the points' spacing as
 # error, so it only keeps the template covered; the points → surface distance places it.
 COVER_SHARE = 0.25
-
-
-_GRIDS: dict = {}
 
 
 def _distance_grid(template: ObjectTemplate, resolution: int = 64, margin: float = 0.12):
@@ -105,18 +116,16 @@ def _distance_grid(template: ObjectTemplate, resolution: int = 64, margin: float
     Computed once per template (0.3 s)."""
     from vistracker_ros.objects.surface import SurfaceDistance
 
-    key = (template.source, template.vertices.tobytes(), resolution, margin)
-    if key in _GRIDS:
-        return _GRIDS[key]
-    lo = template.vertices.min(0) - margin
-    hi = template.vertices.max(0) + margin
-    axes = [np.linspace(a, b, resolution) for a, b in zip(lo, hi)]
-    zz, yy, xx = np.meshgrid(axes[2], axes[1], axes[0], indexing="ij")
-    points = np.stack([xx, yy, zz], -1).reshape(-1, 3)
-    signed = SurfaceDistance(template).closest(points)[0].reshape(resolution, resolution, resolution)
-    _GRIDS[key] = (torch.from_numpy(signed.astype(np.float32))[None, None], torch.as_tensor(lo, dtype=torch.float32),
-                   torch.as_tensor(hi, dtype=torch.float32))
-    return _GRIDS[key]
+    def make():
+        lo = template.vertices.min(0) - margin
+        hi = template.vertices.max(0) + margin
+        axes = [np.linspace(a, b, resolution) for a, b in zip(lo, hi)]
+        zz, yy, xx = np.meshgrid(axes[2], axes[1], axes[0], indexing="ij")
+        points = np.stack([xx, yy, zz], -1).reshape(-1, 3)
+        signed = SurfaceDistance(template).closest(points)[0].reshape(resolution, resolution, resolution)
+        return (torch.from_numpy(signed.astype(np.float32))[None, None], torch.as_tensor(lo, dtype=torch.float32),
+                torch.as_tensor(hi, dtype=torch.float32))
+    return _per_template(template, ("grid", resolution, margin), make)
 
 
 def _template_distance(grid, local: torch.Tensor) -> torch.Tensor:
@@ -129,23 +138,17 @@ def _template_distance(grid, local: torch.Tensor) -> torch.Tensor:
     return d[:, 0, :, 0, 0].abs() + (local - inside).norm(dim=-1)
 
 
-def _symmetry_weight(template: ObjectTemplate) -> tuple[np.ndarray, np.ndarray]:
-    from vistracker_ros.sifnet.dataset import rotation_equivalents
-
-    return rotation_equivalents(template.symmetry)
-
-
-def contact_sets(samples: np.ndarray, rotation: np.ndarray, translation: np.ndarray, ev: FrameEvidence,
+def contact_sets(samples: cKDTree, rotation: np.ndarray, translation: np.ndarray, ev: FrameEvidence,
                  below: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """One frame's contact sets (Eq. 5): the template samples (indices (P,), parts (P,)) at the
-    SIF-Net points predicted within ``below`` of the body (each point's nearest sample at the
-    given pose), and the body vertices (B, 3), parts (B,) predicted within ``below`` of the
-    object, of the parts the object side has."""
+    """One frame's contact sets (Eq. 5): the template samples (a KD-tree over them, template
+    frame; indices (P,), parts (P,)) at the SIF-Net points predicted within ``below`` of the body
+    (each point's nearest sample at the given pose), and the body vertices (B, 3), parts (B,)
+    predicted within ``below`` of the object, of the parts the object side has."""
     near_body = ev.object_udf_h < below
     if not near_body.any():
         return np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros((0, 3), np.float32), np.zeros(0, np.int64)
     local = (ev.object_points[near_body] - translation) @ rotation
-    _, idx = cKDTree(samples).query(local)
+    _, idx = samples.query(local)
     pairs = np.unique(np.stack([idx, ev.object_parts[near_body]], 1), axis=0)
     body = np.flatnonzero((ev.body_udf_o < below) & np.isin(ev.body_parts, pairs[:, 1]))
     return pairs[:, 0], pairs[:, 1], ev.body_vertices[body], ev.body_parts[body]
@@ -204,7 +207,7 @@ def fit_object(template: ObjectTemplate, evidence: list[FrameEvidence], rotation
     r0 = torch.as_tensor(np.asarray(rotation), dtype=torch.float32)
     t_init = torch.as_tensor(np.asarray(translation), dtype=torch.float32)
     r_hvop = r0 if hvop_rotation is None else torch.as_tensor(np.asarray(hvop_rotation), dtype=torch.float32)
-    sym_g, sym_m = (torch.from_numpy(a) for a in _symmetry_weight(template))
+    sym_g, sym_m = (torch.from_numpy(a) for a in rotation_equivalents(template.symmetry))
     # The member of HVOP-Net's rotation class nearest the start, once (a symmetric object's
     # rotation is a class; the term must not pull towards another member of it).
     cands = r_hvop[:, None] @ sym_g[None]                                          # (T, G, 3, 3)
@@ -225,10 +228,11 @@ def fit_object(template: ObjectTemplate, evidence: list[FrameEvidence], rotation
         outside = torch.from_numpy(np.stack([m.outside if m is not None else np.zeros(shape, np.float32) for m in masks]))
         cover, cover_valid = _padded([m.coverage if m is not None else np.zeros((0, 2), np.float32) for m in masks], 2)
     c: dict[str, torch.Tensor] = {}
+    sample_tree = cKDTree(samples_np)
 
     def associate(rot_now: np.ndarray, transl_now: np.ndarray) -> None:
         """The contact sets at a pose (the template side moves with it)."""
-        sets = [contact_sets(samples_np, r, t, e, cfg.contact_below) for r, t, e in
+        sets = [contact_sets(sample_tree, r, t, e, cfg.contact_below) for r, t, e in
                 zip(np.asarray(rot_now, np.float32), np.asarray(transl_now, np.float32), evidence)]
         idx, c["obj_valid"] = _padded([s[0][:, None] for s in sets], 1)
         c["obj_idx"] = idx[..., 0].long()
@@ -265,8 +269,8 @@ def fit_object(template: ObjectTemplate, evidence: list[FrameEvidence], rotation
             return None
         uv = project(dense[None] @ r.transpose(1, 2) + t[:, None], k)              # (T, N, 2) pixels
         h, w = outside.shape[-2:]
-        grid = torch.stack([2 * uv[..., 0] * mscale / w - 1, 2 * uv[..., 1] * mscale / h - 1], -1)[:, :, None]
-        out = F.grid_sample(outside[:, None], grid, padding_mode="border", align_corners=False)[:, 0, :, 0]
+        at = torch.stack([2 * uv[..., 0] * mscale / w - 1, 2 * uv[..., 1] * mscale / h - 1], -1)[:, :, None]
+        out = F.grid_sample(outside[:, None], at, padding_mode="border", align_corners=False)[:, 0, :, 0]
         spill = out.mean(1)
         gap = _nearest(cover, uv)
         gap = (gap * cover_valid).sum(1) / cover_valid.sum(1).clamp(min=1)

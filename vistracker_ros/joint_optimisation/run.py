@@ -36,9 +36,8 @@ def object_init(raw: Results, prefit: Results, infill) -> ObjectInit | None:
     """From SIF-Net's per-frame results (``sifnet.benchmark.predict_sequence``), the prefit's
     bodies of the same frames and an infiller (``hvop.HVOPInfill``, or None for SIF-Net's
     rotations as they are); None when no frame has a pose."""
-    import roma
-
     from vistracker_ros.hvop.infill import ObjectTrack
+    from vistracker_ros.hvop.sequences import body_rotations
     from vistracker_ros.sifnet.benchmark import filled_rotations
 
     rot, vis = filled_rotations(raw)
@@ -51,9 +50,7 @@ def object_init(raw: Results, prefit: Results, infill) -> ObjectInit | None:
         transl[:, c] = np.interp(np.arange(len(raw.frames)), idx, [raw.frames[i].object_translation[c] for i in idx])
     if infill is not None:
         body = prefit.stacked_body()
-        aa = np.concatenate([body["global_orient"][:, None], body["body_pose"]], 1)
-        body_rot = roma.rotvec_to_rotmat(torch.from_numpy(aa.astype(np.float64))).numpy()
-        rot = infill(ObjectTrack(body_rot, body["transl"], rot, vis))
+        rot = infill(ObjectTrack(body_rotations(body), body["transl"], rot, vis))
     return ObjectInit(np.asarray(rot, float), transl, vis)
 
 

@@ -87,11 +87,9 @@ def filled_rotations(results: Results):
 
 def _sequence_metrics(pred: Results, gt: Results, template, infillers: dict) -> list[dict]:
     """One row per frame with a body: its errors, raw and after each infiller."""
-    import roma
-    import torch
-
     from vistracker_ros.evaluation.metrics import SurfaceSampler, chamfer_cm, v2v_cm
     from vistracker_ros.hvop.infill import ObjectTrack
+    from vistracker_ros.hvop.sequences import body_rotations
 
     sampler = SurfaceSampler(template.faces, 2000)
     gt_by = {f.name: f for f in gt.frames}
@@ -118,8 +116,7 @@ def _sequence_metrics(pred: Results, gt: Results, template, infillers: dict) -> 
     rot, vis = filled_rotations(pred)
     if rot is not None:
         body = pred.stacked_body([pred.frames[r["index"]] for r in rows])
-        aa = np.concatenate([body["global_orient"][:, None], body["body_pose"]], 1)
-        body_rot = roma.rotvec_to_rotmat(torch.from_numpy(aa.astype(np.float64))).numpy().astype(np.float32)
+        body_rot = body_rotations(body).astype(np.float32)
         idx = [r["index"] for r in rows]
         track = ObjectTrack(body_rot, body["transl"], rot[idx], vis[idx])
         gt_rot = np.stack([gt_by[pred.frames[i].name].object_rotation for i in idx])
