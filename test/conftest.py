@@ -60,6 +60,18 @@ def generated(engine, small_spec, tmp_path_factory):
     return out, stats
 
 
+@pytest.fixture
+def generated_split(generated, tmp_path):
+    """A split folder holding a copy of the generated sequence alone (what the benchmarks and
+    `train` read)."""
+    import shutil
+
+    folder, _ = generated
+    split = tmp_path / "split"
+    shutil.copytree(folder, split / folder.name)
+    return split
+
+
 def _with_keypoint_confidence(folder, dest, frames: int, confidence: float):
     import json
     import shutil

@@ -72,12 +72,8 @@ def test_demo_writes_results_metrics_and_overlay(tmp_path):
 
 
 @pytest.mark.slow
-def test_bench_prefit_scores_each_method_and_resumes(generated, tmp_path, capsys):
-    import shutil
-
-    folder, _ = generated
-    split = tmp_path / "split"
-    shutil.copytree(folder, split / folder.name)
+def test_bench_prefit_scores_each_method_and_resumes(generated, generated_split, tmp_path, capsys):
+    folder, split = generated[0], generated_split
     args = ["bench", "prefit", "--data", str(split), "--out", str(tmp_path / "out"), "--methods", "smplt",
             "fixed-depth", "--workers", "1"]
     assert main(args) == 0
@@ -94,12 +90,9 @@ def test_bench_prefit_scores_each_method_and_resumes(generated, tmp_path, capsys
 
 
 @pytest.mark.slow
-def test_bench_pipeline_writes_every_stage_scores_each_method_and_resumes(generated, tmp_path, capsys):
-    import shutil
-
-    folder, _ = generated
-    split = tmp_path / "split"
-    shutil.copytree(folder, split / folder.name)
+def test_bench_pipeline_writes_every_stage_scores_each_method_and_resumes(generated, generated_split, tmp_path,
+                                                                         capsys):
+    folder, split = generated[0], generated_split
     out = tmp_path / "out"
     args = ["bench", "pipeline", "--data", str(split), "--out", str(out), "--methods", "no_joint", "full_batch",
             "--set", "iterations=20"]

@@ -164,16 +164,13 @@ def test_the_predictor_gives_a_pose_or_visibility_zero(tiny_sifnet, generated, a
 
 
 @pytest.mark.slow
-def test_training_runs_under_torchrun_with_two_processes(tiny_sifnet, generated, tmp_path):
+def test_training_runs_under_torchrun_with_two_processes(tiny_sifnet, generated_split, tmp_path):
     """The same command under torchrun: DistributedDataParallel on CPU (gloo), rank 0 writes the weights."""
     import os
-    import shutil
     import subprocess
     import sys
 
-    folder, _ = generated
-    split = tmp_path / "split"
-    shutil.copytree(folder, split / folder.name)
+    split = generated_split
     out = tmp_path / "ddp.pt"
     env = dict(os.environ, VISTRACKER_THREADS="1")
     done = subprocess.run([sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node", "2",
