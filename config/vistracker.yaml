@@ -60,3 +60,15 @@ hvop:
     slop: 0.0                    # seconds by which the three inputs' stamps may differ
     sync_queue: 300
     flush_after: 1.0
+joint:
+  ros__parameters:
+    object: ""                   # category or mesh file; `run` sets it from a sequence or --object
+    window: 24                   # the object stage's sliding windows: frames,
+    stride: 8                    #   new frames per update,
+    iterations: 40               #   L-BFGS evaluations per update
+    max_update_seconds: 0.5      # a live camera's bound on an update (0: its evaluations alone bound it)
+    sync_queue: 300
+    flush_after: 1.0
+    max_queue: 256
+    drop_policy: drop_oldest
+    threads: 0

@@ -192,3 +192,40 @@ def test_a_body_scaled_about_the_camera_is_taller_and_farther_by_the_same_ratio(
     with th.no_grad():
         height = lambda b: float(np.ptp(anny_fitting(BodyParams.from_numpy(b)).vertices[0, :, 1].numpy()))  # noqa: E731
     assert abs(height(scaled) / height(body) - 0.85) < 0.01
+
+
+def test_the_joint_stream_keeps_every_frame_in_order_with_its_body(track):
+    """Frames before the object was first seen go out at once with their body; the rest come
+    from the object stage's windows, one output per frame, in stamp order; without a template
+    HVOP-Net's poses pass through."""
+    from vistracker_ros.joint_optimisation.run import JointInput, JointStream, ObjectStageStream
+
+    template, rot, transl, masks = track
+    ev = _evidence(template, rot, transl, masks)
+    r0, t0 = _start(rot, transl, angle=0.08, shift=0.02)
+    cfg = replace(OFF, w_field=900.0, w_silhouette=1.0, w_accel=1e3)
+    stamps = [1000 + 10 * i for i in range(T + 2)]
+    bodies = [{"transl": np.array([0.0, 0.0, float(i)])} for i in range(T + 2)]
+    inputs = [JointInput(bodies[i], ev[0], None, None) for i in range(2)]   # no object yet
+    inputs += [JointInput(bodies[i + 2], ev[i], r0[i], t0[i]) for i in range(T)]
+    stream = JointStream(template, cfg, window=4, stride=2, iterations=30)
+    out = []
+    for s, x in zip(stamps, inputs):
+        out += stream.push(s, x)
+    assert [s for s, _ in out[:2]] == stamps[:2] and all(o.rotation is None for _, o in out[:2])
+    assert stream.pending == T - len(out) + 2
+    out += stream.flush()
+    assert [s for s, _ in out] == stamps and stream.pending == 0
+    assert all(o.body is b for (_, o), b in zip(out, bodies))
+    # The object stage's own result, frame for frame.
+    objects = ObjectStageStream(template, cfg, window=4, stride=2, iterations=30)
+    alone = [p for e, r, t in zip(ev, r0, t0) for p in objects.push(e, r, t)] + objects.flush()
+    for (_, o), (_, r, t, _) in zip(out[2:], alone):
+        np.testing.assert_allclose(o.translation, t, atol=1e-6)
+        np.testing.assert_allclose(o.rotation, r, atol=1e-6)
+    assert np.abs(np.stack([o.translation for _, o in out[2:]]) - t0).max() > 1e-3   # it did move them
+
+    through = JointStream(None)
+    passed = [p for s, x in zip(stamps, inputs) for p in through.push(s, x)]
+    assert [s for s, _ in passed] == stamps and through.pending == 0
+    np.testing.assert_array_equal(passed[-1][1].rotation, r0[-1])

@@ -65,12 +65,15 @@ def replays(generated, tmp_path_factory):
     assert sequence_to_bag(BehaveSequence(folder), bag) == 16
     for name, source, processes in (("folder", f"behave:{folder}", False), ("processes", f"behave:{folder}", True),
                                     ("bag", f"bag:{bag}", False)):
+        # A bag does not name its object; the folder does.
+        spec = BehaveSequence(folder).object_category if name == "bag" else ""
         listener = _Listener(f"/{name}")
         try:
             # The replay waits for the listener (a subscriber outside the graph) before the first frame.
             summary = run_graph(source, out=tmp / f"{name}.json", processes=processes, namespace=f"/{name}",
                                 record=tmp / f"{name}.mcap" if name == "folder" else None,
-                                parameters=SMALL, drain_timeout=10.0, log=lambda *_: None, subscribers=1)
+                                parameters=SMALL, drain_timeout=10.0, log=lambda *_: None, subscribers=1,
+                                object_spec=spec)
         finally:
             listener.close()
         out[name], heard[name] = (load_results(tmp / f"{name}.json"), summary), listener.got
@@ -88,7 +91,7 @@ def test_one_output_per_frame_with_its_stamp(replays, name):
     results, summary = out[name]
     assert summary.frames_in == summary.frames_out == 16 and summary.fps > 0
     # Every stage's final /diagnostics counts every frame, the last stage's too.
-    for stage in ("ingest", "prefit", "sifnet", "hvop", "markers"):
+    for stage in ("ingest", "prefit", "sifnet", "hvop", "joint", "markers"):
         assert summary.stages[stage]["processed"] == "16", (stage, summary.stages[stage])
     assert [f.name for f in results.frames] == seq.frames and all(f.valid for f in results.frames)
 
@@ -113,10 +116,10 @@ def test_replays_give_the_same_results(replays):
         for a, b in zip(ref.frames, out[name][0].frames):
             for key in ("global_orient", "body_pose", "transl", "shape"):
                 np.testing.assert_allclose(a.body[key], b.body[key], atol=1e-6, err_msg=f"{name} {a.name} {key}")
-            # SIF-Net's float sums follow how torch splits them over threads, which the stages running
-            # beside it change; which search points rank nearest the object can then change: mm.
-            np.testing.assert_allclose(a.object_rotation, b.object_rotation, atol=0.02, err_msg=f"{name} {a.name}")
-            np.testing.assert_allclose(a.object_translation, b.object_translation, atol=0.02, err_msg=f"{name} {a.name}")
+            # Bodies equal to 1e-6 can still rank SIF-Net's search points differently (mm in its pose),
+            # and the joint optimisation's line searches follow that: a few cm and degrees at most.
+            np.testing.assert_allclose(a.object_rotation, b.object_rotation, atol=0.06, err_msg=f"{name} {a.name}")
+            np.testing.assert_allclose(a.object_translation, b.object_translation, atol=0.05, err_msg=f"{name} {a.name}")
 
 
 def test_results_score_against_the_ground_truth(replays, tmp_path):

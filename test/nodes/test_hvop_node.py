@@ -27,7 +27,7 @@ def test_hvop_node_keeps_stamps_and_survives_bad_messages(ros_context, spin_unti
         Parameter("flush_after", value=0.3), Parameter("reliable_input", value=True), Parameter("input_depth", value=100),
         Parameter("diagnostics_period", value=0.2)])
     p = peer(node, {"pose": (PoseStamped, "object/pose_raw"), "vis": (JointState, "object/visibility"),
-                    "body": (JointState, "body/joint_states")}, (PoseStamped, "object/pose"))
+                    "body": (JointState, "body/joint_states_prefit")}, (PoseStamped, "object/pose_hvop"))
     executor, pubs, got, diags = p.executor, p.pubs, p.got, p.diags
     assert spin_until(executor, p.connected)
 

@@ -85,3 +85,25 @@ def test_contacts_round_trip_and_a_foreign_cloud_is_refused():
     short.data = bytes(msg.data)[:64]
     with pytest.raises(MessageError, match="bytes"):
         contacts_from_msg(short)
+
+
+def test_sif_net_points_round_trip_with_their_surface():
+    from types import SimpleNamespace
+
+    from vistracker_ros.nodes.messages import sif_points_from_msg, sif_points_to_msg
+
+    rng = np.random.default_rng(1)
+    out = SimpleNamespace(object_points=rng.normal(0, 1, (5, 3)), object_udf_h=rng.uniform(0, 0.1, 5),
+                          object_parts=rng.integers(0, 14, 5), human_points=rng.normal(0, 1, (9, 3)),
+                          human_udf_o=rng.uniform(0, 0.1, 9))
+    body_parts = rng.integers(0, 14, 9)
+    back = sif_points_from_msg(sif_points_to_msg(out, body_parts, 7, "cam"))
+    np.testing.assert_allclose(back["object_points"], out.object_points, atol=1e-6)
+    np.testing.assert_allclose(back["body_vertices"], out.human_points, atol=1e-6)
+    np.testing.assert_allclose(back["object_udf_h"], out.object_udf_h, atol=1e-7)
+    np.testing.assert_allclose(back["body_udf_o"], out.human_udf_o, atol=1e-7)
+    np.testing.assert_array_equal(back["object_parts"], out.object_parts)
+    np.testing.assert_array_equal(back["body_parts"], body_parts)
+    out.object_points[2, 1] = np.nan
+    with pytest.raises(MessageError, match="NaN"):
+        sif_points_from_msg(sif_points_to_msg(out, body_parts, 7, "cam"))

@@ -30,7 +30,7 @@ def test_sifnet_node_waits_for_bodies_and_reports_frames_without_an_object(ros_c
         Parameter("diagnostics_period", value=0.2)])
     topics = {"image": (Image, "frame/image"), "info": (CameraInfo, "frame/camera_info"),
               "person": (Image, "frame/person_mask"), "object": (Image, "frame/object_mask"),
-              "body": (JointState, "body/joint_states")}
+              "body": (JointState, "body/joint_states_prefit")}
     p = peer(node, topics, (JointState, "object/visibility"))
     poses: list = []
     p.node.create_subscription(PoseStamped, "object/pose_raw", poses.append, RELIABLE)

@@ -34,6 +34,9 @@ def add_parser(sub) -> None:
                         "graph takes frames)")
     p.add_argument("--frames", type=int, help="only the first N frames of a replay")
     p.add_argument("--namespace", default="", help="namespace for the whole graph")
+    p.add_argument("--object", default="", metavar="CATEGORY|MESH",
+                   help="the object's template (a category or a mesh file) for a bag or a live camera; a sequence "
+                        "folder names its own")
     p.add_argument("--restart", type=int, default=0, metavar="N",
                    help="with --processes: start a node whose process died again, up to N times (default 0: a dead "
                         "node stops the run, which exits with code 1)")
@@ -55,7 +58,8 @@ def run(args: argparse.Namespace) -> int:
         overrides.setdefault(node, {})[name] = value
     summary = run_graph(args.source, out=args.out, record=args.record, processes=args.processes, rate=args.rate,
                         namespace=args.namespace, frames=args.frames, parameters=overrides,
-                        subscribers=args.wait_subscribers, start_delay=args.start_delay, restart=args.restart)
+                        subscribers=args.wait_subscribers, start_delay=args.start_delay, restart=args.restart,
+                        object_spec=args.object)
     print(summary.text())
     if args.summary:
         args.summary.write_text(json.dumps(summary.to_dict(), indent=1))

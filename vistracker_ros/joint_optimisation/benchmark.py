@@ -43,7 +43,7 @@ def _method_results(method: str, seq, prefit, raw, evidence, infill, cfg: Object
     template = load_template(seq.object_template or seq.object_category)
     fit = fit_object_online if method == "full_online" else fit_object_windows
     rot, transl, scale = fit(template, evidence, init, cfg)
-    return joint_results(prefit, raw, rot, transl, scale, model if cfg.fit_scale else None)
+    return joint_results(prefit, raw, rot, transl, scale, model if cfg.fit_scale else None, cfg.world)
 
 
 def _body_root_cm(pred, gt) -> float:

@@ -12,7 +12,8 @@ from vistracker_ros.joint_optimisation.evidence import FrameEvidence
 from vistracker_ros.joint_optimisation.object_stage import ObjectStageConfig, fit_object
 from vistracker_ros.results import FrameResult, Results
 
-__all__ = ["BATCH_WINDOW", "ONLINE_ITERATIONS", "ONLINE_STRIDE", "ONLINE_WINDOW", "ObjectInit", "ObjectStageStream",
+__all__ = ["BATCH_WINDOW", "ONLINE_ITERATIONS", "ONLINE_STRIDE", "ONLINE_WINDOW", "JointInput", "JointOutput",
+           "JointStream", "ObjectInit", "ObjectStageStream",
            "empty_evidence", "fit_object_online", "fit_object_windows", "joint_results", "object_init", "scale_body"]
 
 BATCH_WINDOW = 96   # frames per window of the batch optimisation, as the authors' code
@@ -144,6 +145,77 @@ class ObjectStageStream:
         return out
 
 
+@dataclass
+class JointInput:
+    """One frame's inputs to the joint optimisation on a stream: body, the prefit's SMPL-T body
+    (BodyParams arrays of one frame); evidence, SIF-Net's points and the masks; rotation (3, 3)
+    and translation (3,), HVOP-Net's object pose (template → camera), or None before the object
+    was first seen."""
+
+    body: dict[str, np.ndarray]
+    evidence: FrameEvidence
+    rotation: np.ndarray | None
+    translation: np.ndarray | None
+
+
+@dataclass
+class JointOutput:
+    """One frame's final body, object pose (None: no object tracked yet) and visibility."""
+
+    body: dict[str, np.ndarray]
+    rotation: np.ndarray | None
+    translation: np.ndarray | None
+    visibility: float
+
+
+class JointStream:
+    """The joint optimisation as an online stage (``runtime.OnlineStage``): ``push(stamp,
+    JointInput)`` → the (stamp, JointOutput) pairs that are final, in stamp order.
+
+    The object stage runs on ``ObjectStageStream``'s sliding windows, from HVOP-Net's poses; a
+    frame without one (no object seen yet) goes out at once with its body, after the frames
+    held. ``template`` None: no object stage, HVOP-Net's poses pass through. The body is the
+    prefit's, rescaled by the window's k where the object stage fits the SMPL-T world's scale
+    (``model`` given); the body stage (Eq. 3) is not in yet."""
+
+    def __init__(self, template, cfg: ObjectStageConfig = ObjectStageConfig(), model: BodyModel | None = None,
+                 **stream) -> None:
+        self.template, self.cfg, self.model, self.stream_args = template, cfg, model, stream
+        self.objects = self._new_stream()
+        self.held: list[tuple[int, dict, float]] = []   # (stamp, body, visibility) of the frames in ``objects``
+
+    def _new_stream(self) -> ObjectStageStream | None:
+        return None if self.template is None else ObjectStageStream(self.template, self.cfg, **self.stream_args)
+
+    @property
+    def pending(self) -> int:
+        return len(self.held)
+
+    def push(self, stamp_ns: int, inputs: JointInput) -> list[tuple[int, JointOutput]]:
+        x, vis = inputs, float(inputs.evidence.visibility)
+        if self.objects is None or x.rotation is None:
+            return self.flush() + [(stamp_ns, JointOutput(x.body, x.rotation, x.translation, vis))]
+        self.held.append((stamp_ns, x.body, vis))
+        return self._out(self.objects.push(x.evidence, x.rotation, x.translation))
+
+    def flush(self) -> list[tuple[int, JointOutput]]:
+        if self.objects is None or not self.held:
+            return []
+        out = self._out(self.objects.flush())
+        self.objects = self._new_stream()
+        return out
+
+    def _out(self, published: list) -> list[tuple[int, JointOutput]]:
+        out = []
+        for _, rot, transl, k in published:  # in order, one per held frame
+            stamp, body, vis = self.held.pop(0)
+            if self.model is not None and abs(k - 1.0) > 1e-4:
+                body = {key: v[0] for key, v in scale_body(self.model, {key: np.asarray(v)[None] for key, v in
+                                                                        body.items()}, k).items()}
+            out.append((stamp, JointOutput(body, rot, transl, vis)))
+        return out
+
+
 def fit_object_online(template, evidence: list[FrameEvidence], init: ObjectInit,
                       cfg: ObjectStageConfig = ObjectStageConfig(), **stream) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``ObjectStageStream`` over a recorded sequence, frame by frame as a live camera gives them:
@@ -191,10 +263,14 @@ def scale_body(model: BodyModel, body: dict[str, np.ndarray], k: float, iteratio
 
 
 def joint_results(prefit: Results, raw: Results, rotation: np.ndarray, translation: np.ndarray, scale: np.ndarray,
-                  model: BodyModel | None) -> Results:
+                  model: BodyModel | None, world: str = "camera") -> Results:
     """The final results: the prefit's bodies scaled by their window's k (``model`` None: as
     they are), the object poses, SIF-Net's visibility; frames the prefit had not tracked stay
-    not valid."""
+    not valid. ``world`` "smplt": the bodies as they are, the objects' translations ÷ k."""
+    if world not in ("camera", "smplt"):
+        raise ValueError(f"world {world!r}: use camera or smplt")
+    if world == "smplt":
+        translation, model = translation / scale[:, None], None
     out = Results(body_model=prefit.body_model, object_category=raw.object_category,
                   object_template=raw.object_template, fps=raw.fps)
     bodies = prefit.stacked_body()

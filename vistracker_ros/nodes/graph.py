@@ -166,7 +166,7 @@ def run_graph(source: str, out: Path | None = None, record: Path | None = None, 
               rate: float = 0.0, namespace: str = "", frames: int | None = None,
               parameters: dict[str, dict] | None = None, max_in_flight: int | None = None,
               drain_timeout: float = 20.0, log=print, subscribers: int = 0,
-              start_delay: float = 0.0, restart: int = 0) -> RunSummary:
+              start_delay: float = 0.0, restart: int = 0, object_spec: str = "") -> RunSummary:
     """Runs the graph on ``source`` (behave:DIR, bag:FILE or topic:TOPIC).
 
     ``rate``: replay speed relative to the stamps (1.0: real time; 0: as fast as the graph
@@ -176,10 +176,11 @@ def run_graph(source: str, out: Path | None = None, record: Path | None = None, 
     first frames: a replay first waits (up to 30 s) for ``subscribers`` nodes outside the
     graph to subscribe to its outputs, then ``start_delay`` seconds. With ``processes``, a node
     process that dies stops the run, unless ``restart`` > 0: then it is started again, up to
-    that many times per node.
+    that many times per node. ``object_spec``: the object's category or mesh file for the
+    stages that fit or draw it, where the source does not name it (a bag, a live topic).
     """
     run = _GraphRun(source, out, record, processes, namespace, parameters, max_in_flight, drain_timeout, log, rate,
-                    restart)
+                    restart, object_spec)
     try:
         run.wait_until_connected()
         if subscribers > 0 and not run.spin_until(lambda: run.outside_subscribers() >= subscribers, 30.0):
@@ -206,7 +207,7 @@ class _GraphRun:
 
     def __init__(self, source: str, out: Path | None, record: Path | None, processes: bool, namespace: str,
                  parameters: dict[str, dict] | None, max_in_flight: int | None, drain_timeout: float, log,
-                 rate: float = 0.0, restart: int = 0) -> None:
+                 rate: float = 0.0, restart: int = 0, object_spec: str = "") -> None:
         import rclpy
         from rclpy.context import Context
         from rclpy.executors import SingleThreadedExecutor
@@ -223,7 +224,7 @@ class _GraphRun:
         # The stage whose output the results are recorded from (its processed count is the run's output).
         self.final = next(d.name for d in reversed(GRAPH) if ResultsRecorder.TOPIC in d.outputs)
         self.object_stage = next((d.name for d in reversed(GRAPH) if ResultsRecorder.OBJECT_TOPIC in d.outputs), None)
-        self.params = self._parameters(parameters or {}, max_in_flight, rate)
+        self.params = self._parameters(parameters or {}, max_in_flight, rate, object_spec)
         self.summary = RunSummary(source=source, processes=processes)
         self.sent: dict[int, float] = {}   # stamp → when the source published it (perf_counter s)
         self.names: dict[int, str] = {}    # stamp → frame name
@@ -251,7 +252,8 @@ class _GraphRun:
         for node in self._nodes():
             self.executor.add_node(node)
 
-    def _parameters(self, overrides: dict[str, dict], max_in_flight: int | None, rate: float) -> dict[str, dict]:
+    def _parameters(self, overrides: dict[str, dict], max_in_flight: int | None, rate: float,
+                    object_spec: str = "") -> dict[str, dict]:
         """The stages' parameters for this source: the configuration, what each stage's
         declaration sets for a replay or a live topic, and the user's ``overrides`` over all."""
         from vistracker_ros.nodes.stages import RunContext
@@ -269,7 +271,7 @@ class _GraphRun:
             from vistracker_ros.data.behave import BehaveSequence
 
             self.seq = BehaveSequence(self.where)
-        ctx = RunContext(self.kind, self.where, self.seq, rate, self.max_in_flight)
+        ctx = RunContext(self.kind, self.where, self.seq, rate, self.max_in_flight, object_spec)
         for d in self.graph:
             mine, given = params[d.name], overrides.get(d.name, {})
             if self.kind == "topic":

@@ -1,14 +1,14 @@
 """The HVOP-Net infill node: object poses under occlusion from SMPL-T bodies and visibility.
 
 Subscribes (relative names, so a namespace moves them):
-  ``body/joint_states``   sensor_msgs/JointState, the body encoding of ``messages``
+  ``body/joint_states_prefit``  sensor_msgs/JointState, the prefit's body (the encoding of ``messages``)
   ``object/pose_raw``     geometry_msgs/PoseStamped, per-frame object poses
   ``object/visibility``   sensor_msgs/JointState, the object's visibility
 A frame is its body and visibility; its pose joins them by stamp. A visibility of 0 comes
 without a pose (SIF-Net saw no object): the frame counts as occluded. A frame with a
 visibility above 0 waits for its pose, and goes on as occluded (counted) once a later pose
 has arrived or ``sync_queue`` frames wait.
-Publishes ``object/pose`` (PoseStamped) with each input's stamp and frame_id, ``lag``
+Publishes ``object/pose_hvop`` (PoseStamped) with each input's stamp and frame_id, ``lag``
 frames after it arrived; after ``flush_after`` seconds without input the rest follows.
 Run it alone with ``vistracker node hvop``.
 """
@@ -54,12 +54,12 @@ class HvopNode(StageNode):
         self.poses = PoseJoin(int(slop * 1e9), queue,
                               on_drop=lambda stamp, reason: self.reject("object/pose_raw", stamp, reason),
                               on_missing=lambda stamp: self.stats.note("no object pose for a visible frame: occluded"))
-        self._topics = {"object": "object/pose_raw", "visibility": "object/visibility", "body": "body/joint_states"}
+        self._topics = {"object": "object/pose_raw", "visibility": "object/visibility", "body": "body/joint_states_prefit"}
         self.subscribe(PoseStamped, "object/pose_raw", lambda m: self._on("object", m))
         self.subscribe(JointState, "object/visibility", lambda m: self._on("visibility", m),
                        frames=True)  # one per frame, the last of a frame's inputs from SIF-Net
-        self.subscribe(JointState, "body/joint_states", lambda m: self._on("body", m))
-        self.pub = self.advertise(PoseStamped, "object/pose")
+        self.subscribe(JointState, "body/joint_states_prefit", lambda m: self._on("body", m))
+        self.pub = self.advertise(PoseStamped, "object/pose_hvop")
         self.required_inputs = list(self._topics.values())
 
     def queue_depth(self) -> int:

@@ -19,6 +19,11 @@ Foxglove draw it): fields ``x``, ``y``, ``z`` the body vertex, ``object_x``, ``o
 ``object_z`` the object surface point nearest it (float32, m, camera frame), ``distance``
 the vertex's signed distance to the surface (float32, m, negative inside) and ``part`` its
 body part (uint8, index into ``body.parts.PART_NAMES``). An empty cloud: no contact.
+SIF-Net's points (``sensor_msgs/PointCloud2``, what the joint optimisation fits to): fields
+``x``, ``y``, ``z`` (float32, m, camera frame), ``distance`` the predicted distance to the other
+surface (float32, m), ``part`` the predicted body part (uint8) and ``surface`` (uint8): 0 for a
+point SIF-Net found on the object (distance: to the human), 1 for a vertex of the SMPL-T body
+it was given (distance: to the object; part: the vertex's own).
 Images: ``sensor_msgs/Image`` rgb8, bgr8 or mono8; masks mono8, nonzero inside.
 Every message keeps the stamp and ``frame_id`` of the image it came from.
 """
@@ -40,7 +45,7 @@ __all__ = ["MessageError", "stamp_ns", "header", "body_to_msg", "body_from_msg",
            "object_pose_to_msg", "object_pose_from_msg", "visibility_to_msg", "visibility_from_msg",
            "image_to_msg", "image_from_msg", "mask_to_msg", "mask_from_msg", "camera_info_to_msg",
            "camera_info_from_msg", "keypoints_to_msg", "keypoints_from_msg", "contacts_to_msg",
-           "contacts_from_msg", "markers_to_msg"]
+           "contacts_from_msg", "sif_points_to_msg", "sif_points_from_msg", "markers_to_msg"]
 
 
 class MessageError(InputError):
@@ -221,42 +226,95 @@ def keypoints_from_msg(msg: JointState) -> tuple[np.ndarray, str]:
     return kp, layout
 
 
+def _cloud_dtype(fields: tuple[tuple[str, str], ...]) -> np.dtype:
+    """Fields of 4 bytes each (float32 or uint8 padded), in order: one layout per cloud encoding."""
+    return np.dtype({"names": [n for n, _ in fields], "formats": [f for _, f in fields],
+                     "offsets": [4 * i for i in range(len(fields))], "itemsize": 4 * len(fields)})
+
+
+def _cloud_to_msg(fields: tuple[tuple[str, str], ...], columns: dict[str, np.ndarray], n: int, stamp: int,
+                  frame_id: str) -> PointCloud2:
+    dtype = _cloud_dtype(fields)
+    cloud = np.zeros(n, dtype)
+    for name, values in columns.items():
+        cloud[name] = values
+    msg_fields = [PointField(name=name, offset=dtype.fields[name][1],
+                             datatype=PointField.UINT8 if fmt == "u1" else PointField.FLOAT32, count=1)
+                  for name, fmt in fields]
+    return PointCloud2(header=header(stamp, frame_id), height=1, width=n, fields=msg_fields, is_bigendian=False,
+                       point_step=dtype.itemsize, row_step=dtype.itemsize * n, data=cloud.tobytes(), is_dense=True)
+
+
+def _cloud_from_msg(msg: PointCloud2, fields: tuple[tuple[str, str], ...], what: str) -> np.ndarray:
+    """The structured array of a cloud in the ``fields`` encoding; ``what`` names the encoding in errors."""
+    dtype = _cloud_dtype(fields)
+    offsets = {f.name: f.offset for f in msg.fields}
+    if offsets != {n: dtype.fields[n][1] for n, _ in fields} or msg.point_step != dtype.itemsize:
+        raise MessageError(f"{what} PointCloud2 fields {sorted(offsets)} (point_step {msg.point_step}) are not "
+                           f"the {what} encoding {[n for n, _ in fields]}", f"malformed {what}")
+    n = msg.width * msg.height
+    if len(msg.data) != dtype.itemsize * n:
+        raise MessageError(f"{what} PointCloud2 holds {len(msg.data)} bytes for {n} points of {dtype.itemsize}",
+                           f"malformed {what}")
+    cloud = np.frombuffer(bytes(msg.data), dtype, n)
+    floats = [name for name, fmt in fields if fmt != "u1"]
+    if n and not all(np.isfinite(cloud[name]).all() for name in floats):
+        raise MessageError(f"{what} PointCloud2 holds NaN or infinite values", f"malformed {what}")
+    return cloud
+
+
 _CONTACT_FIELDS = (("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("object_x", "<f4"), ("object_y", "<f4"),
                    ("object_z", "<f4"), ("distance", "<f4"), ("part", "u1"))
-_CONTACT_DTYPE = np.dtype({"names": [n for n, _ in _CONTACT_FIELDS], "formats": [f for _, f in _CONTACT_FIELDS],
-                           "offsets": [4 * i for i in range(len(_CONTACT_FIELDS))], "itemsize": 32})
 
 
 def contacts_to_msg(contacts, stamp: int, frame_id: str) -> PointCloud2:
     """``objects.contacts.Contacts`` → PointCloud2 (the encoding above)."""
-    n = len(contacts)
-    cloud = np.zeros(n, _CONTACT_DTYPE)
+    columns = {"distance": contacts.distances, "part": contacts.parts}
     for i, axis in enumerate("xyz"):
-        cloud[axis], cloud[f"object_{axis}"] = contacts.body_points[:, i], contacts.object_points[:, i]
-    cloud["distance"], cloud["part"] = contacts.distances, contacts.parts
-    fields = [PointField(name=name, offset=_CONTACT_DTYPE.fields[name][1],
-                         datatype=PointField.UINT8 if fmt == "u1" else PointField.FLOAT32, count=1)
-              for name, fmt in _CONTACT_FIELDS]
-    return PointCloud2(header=header(stamp, frame_id), height=1, width=n, fields=fields, is_bigendian=False,
-                       point_step=_CONTACT_DTYPE.itemsize, row_step=_CONTACT_DTYPE.itemsize * n,
-                       data=cloud.tobytes(), is_dense=True)
+        columns[axis], columns[f"object_{axis}"] = contacts.body_points[:, i], contacts.object_points[:, i]
+    return _cloud_to_msg(_CONTACT_FIELDS, columns, len(contacts), stamp, frame_id)
 
 
 def contacts_from_msg(msg: PointCloud2) -> dict[str, np.ndarray]:
     """PointCloud2 in the contacts encoding → arrays body_points (N, 3), object_points (N, 3),
     distances (N,), parts (N,)."""
-    offsets = {f.name: f.offset for f in msg.fields}
-    step = _CONTACT_DTYPE.itemsize
-    if offsets != {n: _CONTACT_DTYPE.fields[n][1] for n, _ in _CONTACT_FIELDS} or msg.point_step != step:
-        raise MessageError(f"contacts PointCloud2 fields {sorted(offsets)} (point_step {msg.point_step}) are not "
-                           f"the contacts encoding {[n for n, _ in _CONTACT_FIELDS]}", "malformed contacts")
-    n = msg.width * msg.height
-    if len(msg.data) != step * n:
-        raise MessageError(f"contacts PointCloud2 holds {len(msg.data)} bytes for {n} points of {step}", "malformed contacts")
-    cloud = np.frombuffer(bytes(msg.data), _CONTACT_DTYPE, n)
+    cloud = _cloud_from_msg(msg, _CONTACT_FIELDS, "contacts")
     return {"body_points": np.stack([cloud[a] for a in "xyz"], 1).astype(np.float64),
             "object_points": np.stack([cloud[f"object_{a}"] for a in "xyz"], 1).astype(np.float64),
             "distances": cloud["distance"].astype(np.float64), "parts": cloud["part"].astype(np.int64)}
+
+
+_SIF_FIELDS = (("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("distance", "<f4"), ("part", "u1"), ("surface", "u1"))
+SURFACE_OBJECT, SURFACE_BODY = 0, 1
+
+
+def sif_points_to_msg(output, body_parts: np.ndarray, stamp: int, frame_id: str) -> PointCloud2:
+    """A ``sifnet.SifNetOutput``'s points → PointCloud2 (the SIF-Net points encoding above);
+    body_parts (V,): the body model's part of each SMPL-T vertex."""
+    obj, body = np.asarray(output.object_points).reshape(-1, 3), np.asarray(output.human_points).reshape(-1, 3)
+    xyz = np.concatenate([obj, body])
+    columns = {"x": xyz[:, 0], "y": xyz[:, 1], "z": xyz[:, 2],
+               "distance": np.concatenate([output.object_udf_h, output.human_udf_o]),
+               "part": np.concatenate([output.object_parts, body_parts]),
+               "surface": np.repeat([SURFACE_OBJECT, SURFACE_BODY], [len(obj), len(body)])}
+    return _cloud_to_msg(_SIF_FIELDS, columns, len(xyz), stamp, frame_id)
+
+
+def sif_points_from_msg(msg: PointCloud2) -> dict[str, np.ndarray]:
+    """PointCloud2 in the SIF-Net points encoding → float32 / int64 arrays object_points (N, 3),
+    object_udf_h (N,), object_parts (N,), body_vertices (V, 3), body_udf_o (V,), body_parts (V,)."""
+    cloud = _cloud_from_msg(msg, _SIF_FIELDS, "SIF-Net points")
+    if not np.isin(cloud["surface"], (SURFACE_OBJECT, SURFACE_BODY)).all():
+        raise MessageError("SIF-Net points PointCloud2 has a surface other than 0 (object) or 1 (body)",
+                           "malformed SIF-Net points")
+    xyz = np.stack([cloud[a] for a in "xyz"], 1).astype(np.float32)
+    out = {}
+    for prefix, surface, dist in (("object", SURFACE_OBJECT, "udf_h"), ("body", SURFACE_BODY, "udf_o")):
+        sel = cloud["surface"] == surface
+        out[f"{prefix}_points" if prefix == "object" else "body_vertices"] = xyz[sel]
+        out[f"{prefix}_{dist}"] = cloud["distance"][sel].astype(np.float32)
+        out[f"{prefix}_parts"] = cloud["part"][sel].astype(np.int64)
+    return out
 
 
 def _colour(rgba) -> ColorRGBA:

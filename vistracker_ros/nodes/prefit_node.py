@@ -3,8 +3,9 @@
 Subscribes ``frame/keypoints`` and ``frame/camera_info`` (the ingest node's outputs, one
 stamp per frame). Publishes, per frame and with its stamp and frame_id, ``window`` frames
 after it arrived (or ``flush_after`` seconds after the input stops):
-  ``body/joint_states``  sensor_msgs/JointState, the body encoding of ``messages``
-  ``body/pose``          geometry_msgs/PoseStamped, the root joint in the camera frame
+  ``body/joint_states_prefit``  sensor_msgs/JointState, the body encoding of ``messages``
+  ``body/pose_prefit``          geometry_msgs/PoseStamped, the root joint in the camera frame
+(the joint optimisation publishes the final ``body/joint_states`` and ``body/pose``)
 The fit (``prefit.windowed.PrefitStream``) runs on the node's stage worker behind a bounded
 queue, so the subscriptions never block; when frames come faster than it fits, the queue
 drops by ``drop_policy`` and counts it.
@@ -63,9 +64,9 @@ class PrefitNode(StageNode):
         self.run_stage(make_stage, self._publish, flush_after=flush_after, max_queue=max_queue, policy=policy)
         self.subscribe(JointState, "frame/keypoints", lambda m: self._on("keypoints", m), frames=True)
         self.subscribe(CameraInfo, "frame/camera_info", lambda m: self._on("camera_info", m))
-        self.pub_joints = self.advertise(JointState, "body/joint_states")
-        self.pub_root = self.advertise(PoseStamped, "body/pose")
-        self.required_inputs, self.required_outputs = ["frame/keypoints", "frame/camera_info"], ["body/joint_states"]
+        self.pub_joints = self.advertise(JointState, "body/joint_states_prefit")
+        self.pub_root = self.advertise(PoseStamped, "body/pose_prefit")
+        self.required_inputs, self.required_outputs = ["frame/keypoints", "frame/camera_info"], ["body/joint_states_prefit"]
 
     def _on(self, name: str, msg) -> None:
         stamp = stamp_ns(msg.header)

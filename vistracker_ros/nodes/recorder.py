@@ -25,6 +25,9 @@ OUTPUT_TOPICS = (("body/joint_states", "sensor_msgs/msg/JointState"), ("body/pos
                  ("object/pose", "geometry_msgs/msg/PoseStamped"), ("object/visibility", "sensor_msgs/msg/JointState"),
                  ("markers", "visualization_msgs/msg/MarkerArray"), ("contacts", "sensor_msgs/msg/PointCloud2"),
                  ("object/pose_raw", "geometry_msgs/msg/PoseStamped"), ("contacts_raw", "sensor_msgs/msg/PointCloud2"),
+                 ("body/joint_states_prefit", "sensor_msgs/msg/JointState"),
+                 ("body/pose_prefit", "geometry_msgs/msg/PoseStamped"),
+                 ("object/pose_hvop", "geometry_msgs/msg/PoseStamped"), ("sifnet/points", "sensor_msgs/msg/PointCloud2"),
                  ("/diagnostics", "diagnostic_msgs/msg/DiagnosticArray"))
 
 

@@ -1,7 +1,7 @@
 """The SIF-Net node: the object's pose, visibility and contacts per frame, from the image and SMPL-T.
 
 Subscribes the ingest node's ``frame/image``, ``frame/camera_info``, ``frame/person_mask``,
-``frame/object_mask`` and the prefit's ``body/joint_states``. A frame waits for its body
+``frame/object_mask`` and the prefit's ``body/joint_states_prefit``. A frame waits for its body
 (the prefit publishes a window later) in a bounded queue of ``max_waiting`` frames; one that
 waits longer is dropped and counted ("queue full"), as is one whose body never comes.
 Publishes, with each frame's stamp and frame_id:
@@ -11,6 +11,9 @@ Publishes, with each frame's stamp and frame_id:
   ``contacts_raw``       sensor_msgs/PointCloud2, the contact pairs SIF-Net predicts (the markers
                          node's ``contacts`` encoding; ``contacts`` itself holds the contacts of the
                          tracked poses)
+  ``sifnet/points``      sensor_msgs/PointCloud2, the points on the object it found and the SMPL-T
+                         vertices, with their predicted distances and parts (what the joint
+                         optimisation fits to; ``messages``' SIF-Net points encoding)
 Run it alone with ``vistracker node sifnet``.
 """
 from __future__ import annotations
@@ -23,7 +26,7 @@ from sensor_msgs.msg import CameraInfo, Image, JointState, PointCloud2
 
 from vistracker_ros.body import MAIN_JOINTS
 from vistracker_ros.nodes.messages import (MessageError, body_from_msg, camera_info_from_msg, contacts_to_msg,
-                                           image_from_msg, mask_from_msg, object_pose_to_msg, stamp_ns,
+                                           image_from_msg, mask_from_msg, object_pose_to_msg, sif_points_to_msg, stamp_ns,
                                            visibility_to_msg)
 from vistracker_ros.nodes.stage import StageNode
 from vistracker_ros.runtime import ApproximateSync, Group
@@ -32,7 +35,7 @@ __all__ = ["SifNetNode"]
 
 NO_OBJECT = "object mask empty: visibility 0, no pose"
 _TOPICS = {"image": "frame/image", "camera_info": "frame/camera_info", "person_mask": "frame/person_mask",
-           "object_mask": "frame/object_mask", "body": "body/joint_states"}
+           "object_mask": "frame/object_mask", "body": "body/joint_states_prefit"}
 
 
 class SifNetNode(StageNode):
@@ -66,6 +69,8 @@ class SifNetNode(StageNode):
         self.pub_pose = self.advertise(PoseStamped, "object/pose_raw")
         self.pub_vis = self.advertise(JointState, "object/visibility")
         self.pub_contacts = self.advertise(PointCloud2, "contacts_raw")
+        self.pub_points = self.advertise(PointCloud2, "sifnet/points")
+        self.body_parts = model.vertex_parts.numpy()
         self.required_inputs, self.required_outputs = list(_TOPICS.values()), ["object/visibility"]
 
     def queue_depth(self) -> int:
@@ -100,6 +105,7 @@ class SifNetNode(StageNode):
             n = self.stats.note(NO_OBJECT)
             if n == 1 or n % 100 == 0:
                 self.get_logger().warning(f"frame at stamp {stamp * 1e-9:.6f}: {NO_OBJECT} ({n} frames so far)")
+        self.pub_points.publish(sif_points_to_msg(out, self.body_parts, stamp, frame_id))
         self.pub_vis.publish(visibility_to_msg(out.visibility, stamp, frame_id))
         if out.contacts is not None:
             self.pub_contacts.publish(contacts_to_msg(out.contacts, stamp, frame_id))

@@ -21,6 +21,7 @@ class RunContext:
     sequence: Any = None     # the BehaveSequence of a behave: source
     rate: float = 0.0        # replay speed (0: as fast as the graph takes frames)
     max_in_flight: int = 0   # frames between the source and the outputs during a replay
+    object: str = ""         # the object's category or mesh file (--object), where the source names none
 
 
 @dataclass(frozen=True)
@@ -69,11 +70,30 @@ def _prefit_replay(params: dict, ctx: RunContext) -> dict:
     return {"flush_after": 1e9, **({"max_update_seconds": 0.0} if ctx.rate <= 0 else {})}
 
 
-def _markers_replay(params: dict, ctx: RunContext) -> dict:
+def _object(params: dict, ctx: RunContext) -> dict:
+    """The object's template: the node's own parameter, else --object, else the sequence's."""
     seq = ctx.sequence
-    if seq is None or not seq.object_category or params.get("object"):
+    if params.get("object"):
+        return {}
+    if ctx.object:
+        return {"object": ctx.object}
+    if seq is None or not seq.object_category:
         return {}
     return {"object": seq.object_template or seq.object_category}
+
+
+def _joint_holds(params: dict) -> int:
+    from vistracker_ros.joint_optimisation.run import ONLINE_STRIDE, ONLINE_WINDOW
+
+    return int(params.get("window", ONLINE_WINDOW)) + int(params.get("stride", ONLINE_STRIDE))
+
+
+def _joint_replay(params: dict, ctx: RunContext) -> dict:
+    # As the prefit's: flushed at the end of the stream, and as fast as the graph goes each update
+    # is bounded by its evaluations alone, so a replay gives the same poses on any machine.
+    return {**_object(params, ctx), "flush_after": 1e9,
+            "sync_queue": max(int(params.get("sync_queue", 300)), ctx.max_in_flight),
+            **({"max_update_seconds": 0.0} if ctx.rate <= 0 else {})}
 
 
 INGEST = StageDecl(
@@ -83,26 +103,31 @@ INGEST = StageDecl(
     replay=_ingest_replay, live=lambda params, ctx: {"image": ctx.where})
 PREFIT = StageDecl(
     "prefit", "vistracker_ros.nodes.prefit_node:PrefitNode",
-    inputs=("frame/keypoints", "frame/camera_info"), outputs=("body/joint_states", "body/pose"),
+    inputs=("frame/keypoints", "frame/camera_info"), outputs=("body/joint_states_prefit", "body/pose_prefit"),
     holds=_prefit_holds, replay=_prefit_replay, drops_frames=True)
 MARKERS = StageDecl(
     "markers", "vistracker_ros.nodes.markers_node:MarkersNode",
-    inputs=("body/joint_states", "object/pose"), outputs=("markers", "contacts"), replay=_markers_replay)
+    inputs=("body/joint_states", "object/pose"), outputs=("markers", "contacts"), replay=_object, live=_object)
 SIFNET = StageDecl(
     "sifnet", "vistracker_ros.nodes.sifnet_node:SifNetNode",
-    inputs=("frame/image", "frame/camera_info", "frame/person_mask", "frame/object_mask", "body/joint_states"),
-    outputs=("object/pose_raw", "object/visibility", "contacts_raw"),
+    inputs=("frame/image", "frame/camera_info", "frame/person_mask", "frame/object_mask", "body/joint_states_prefit"),
+    outputs=("object/pose_raw", "object/visibility", "contacts_raw", "sifnet/points"),
     # A frame waits for its body: the prefit's hold, which a replay's in-flight count covers.
     replay=lambda params, ctx: {"max_waiting": max(int(params.get("max_waiting", 160)), ctx.max_in_flight)})
 HVOP = StageDecl(
     "hvop", "vistracker_ros.nodes.hvop_node:HvopNode",
-    inputs=("body/joint_states", "object/pose_raw", "object/visibility"), outputs=("object/pose",),
+    inputs=("body/joint_states_prefit", "object/pose_raw", "object/visibility"), outputs=("object/pose_hvop",),
     holds=lambda params: int(params.get("lag", 30)) + int(params.get("every", 10)),
     replay=lambda params, ctx: {"flush_after": 1e9, "sync_queue": max(int(params.get("sync_queue", 300)),
                                                                       ctx.max_in_flight)})
+JOINT = StageDecl(
+    "joint", "vistracker_ros.nodes.joint_node:JointNode",
+    inputs=("body/joint_states_prefit", "object/visibility", "sifnet/points", "object/pose_hvop", "frame/person_mask",
+            "frame/object_mask", "frame/camera_info"),
+    outputs=("body/joint_states", "body/pose", "object/pose"), holds=_joint_holds, replay=_joint_replay, live=_object)
 
 # Every node `vistracker node NAME` runs; those of the default graph, in data-flow order.
-NODES: dict[str, StageDecl] = {d.name: d for d in (INGEST, PREFIT, SIFNET, HVOP, MARKERS)}
+NODES: dict[str, StageDecl] = {d.name: d for d in (INGEST, PREFIT, SIFNET, HVOP, JOINT, MARKERS)}
 GRAPH: tuple[StageDecl, ...] = tuple(d for d in NODES.values() if d.in_graph)
 
 
