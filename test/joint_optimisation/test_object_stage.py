@@ -229,3 +229,21 @@ def test_the_joint_stream_keeps_every_frame_in_order_with_its_body(track):
     passed = [p for s, x in zip(stamps, inputs) for p in through.push(s, x)]
     assert [s for s, _ in passed] == stamps and through.pending == 0
     np.testing.assert_array_equal(passed[-1][1].rotation, r0[-1])
+
+
+def test_a_start_the_mask_contradicts_moves_to_the_masks_depth(track):
+    """The mask's area and the template's size put the object on its ray at the right depth; a
+    start within the depth gap is kept, one a metre off is moved there."""
+    from vistracker_ros.joint_optimisation.run import mask_translation, start_translation
+
+    template, rot, transl, masks = track
+    ev = _evidence(template, rot, transl, masks, vis=1.0)
+    for i in range(T):
+        t = mask_translation(template, rot[i], ev[i])
+        assert abs(t[2] / transl[i, 2] - 1) < 0.05 and np.linalg.norm(t - transl[i]) < 0.15, (t, transl[i])
+        near = transl[i] + [0.05, 0.0, 0.2]
+        np.testing.assert_array_equal(start_translation(template, rot[i], near, ev[i]), near)
+        np.testing.assert_allclose(start_translation(template, rot[i], transl[i] * 1.4, ev[i]), t)
+    hidden = replace(ev[0], visibility=0.1)   # too little of it seen to measure
+    assert mask_translation(template, rot[0], hidden) is None
+    np.testing.assert_array_equal(start_translation(template, rot[0], transl[0] * 1.4, hidden), transl[0] * 1.4)

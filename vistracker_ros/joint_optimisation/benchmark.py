@@ -34,16 +34,18 @@ def _method_results(method: str, seq, prefit, raw, evidence, infill, cfg: Object
     from vistracker_ros.joint_optimisation.run import fit_object_online, fit_object_windows, joint_results, object_init
     from vistracker_ros.objects import load_template
 
-    init = object_init(raw, prefit, None if method == "no_hvop" else infill)
+    template = load_template(seq.object_template or seq.object_category)
+    # no_joint keeps SIF-Net's translation: the ablation without the joint optimisation.
+    init = object_init(raw, prefit, None if method == "no_hvop" else infill,
+                       *((template, evidence) if method != "no_joint" else ()))
     if init is None:   # no frame with an object pose: the body alone
         return joint_results(prefit, raw, np.full((len(raw.frames), 3, 3), np.nan), np.full((len(raw.frames), 3), np.nan),
                              np.ones(len(raw.frames)), None)
     if method == "no_joint":
         return joint_results(prefit, raw, init.rotation, init.translation, np.ones(len(raw.frames)), None)
-    template = load_template(seq.object_template or seq.object_category)
     fit = fit_object_online if method == "full_online" else fit_object_windows
     rot, transl, scale = fit(template, evidence, init, cfg)
-    return joint_results(prefit, raw, rot, transl, scale, model if cfg.fit_scale else None, cfg.world)
+    return joint_results(prefit, raw, rot, transl, scale, model if cfg.fit_scale else None)
 
 
 def _body_root_cm(pred, gt) -> float:

@@ -25,11 +25,13 @@ class MaskEvidence:
     the nearest pixel of the object or of the person (a projected object point there costs
     nothing: the person may hide the object); scale: the transform's pixels per image pixel;
     coverage (K, 2) float32: object-mask pixels (x, y) of the original image, that the projected
-    object must cover."""
+    object must cover; area: the object mask's pixels; centre (2,): their mean (x, y)."""
 
     outside: np.ndarray
     scale: float
     coverage: np.ndarray
+    area: float
+    centre: np.ndarray
 
     @staticmethod
     def of(object_mask: np.ndarray | None, person_mask: np.ndarray | None, seed: int = 0) -> "MaskEvidence | None":
@@ -48,7 +50,8 @@ class MaskEvidence:
         rng = np.random.default_rng(seed)
         pick = rng.choice(len(xs), size=min(COVERAGE_SAMPLES, len(xs)), replace=False)
         coverage = np.stack([xs[pick], ys[pick]], 1).astype(np.float32) + 0.5
-        return MaskEvidence(outside.astype(np.float32), scale, coverage)
+        centre = np.array([xs.mean(), ys.mean()], np.float32) + 0.5
+        return MaskEvidence(outside.astype(np.float32), scale, coverage, float(len(xs)), centre)
 
 
 @dataclass

@@ -67,10 +67,6 @@ class ObjectStageConfig:
     contact_below: float = 0.08      # ε, metres
     contact_rounds: int = 2          # the contact sets are found anew this many times (iterations split among them)
     fit_scale: bool = False          # one scale k of the SMPL-T world per window (off: see the docs)
-    # Where the results live with fit_scale: "camera" (the body k times larger and farther,
-    # the object where the silhouette puts it) or "smplt" (the body as the prefit has it, the
-    # object moved to the SMPL-T world: its translation ÷ k).
-    world: str = "camera"
     iterations: int = 100            # loss evaluations (L-BFGS)
     optimiser: str = "lbfgs"
     lr: float = 0.01                 # Adam's, when chosen

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
 import torch
 
@@ -33,10 +34,62 @@ class ObjectInit:
     visibility: np.ndarray
 
 
-def object_init(raw: Results, prefit: Results, infill) -> ObjectInit | None:
+# A start whose depth the mask contradicts by more than this (relative) is moved to the mask's.
+START_DEPTH_GAP = 0.25
+START_MIN_VISIBILITY = 0.3
+
+
+def _silhouette_area_m2(template, rotation: np.ndarray, res: float = 0.005) -> float:
+    """The template's silhouette along the z axis at ``rotation``, m² (orthographic),
+    rasterised at ``res`` m: a hull would count a chair's gaps, cv2.fillPoly's even-odd rule
+    drops overlapping faces, so face by face."""
+    xy = (np.asarray(template.vertices) @ np.asarray(rotation).T)[:, :2]
+    lo = xy.min(0)
+    size = np.ceil((xy.max(0) - lo) / res).astype(int) + 2
+    grid = np.zeros((size[1], size[0]), np.uint8)
+    px = np.round((xy - lo) / res).astype(np.int32)
+    for face in template.faces:
+        cv2.fillConvexPoly(grid, px[face], 1)
+    return float(grid.sum()) * res * res
+
+
+def mask_translation(template, rotation: np.ndarray, evidence: FrameEvidence) -> np.ndarray | None:
+    """The translation (3,) m the object mask implies for the template at ``rotation``: on the
+    ray through the mask's centre, at the depth where the template covers the mask's area over
+    SIF-Net's visibility (the hidden part counted back). None without a mask or below
+    START_MIN_VISIBILITY (too little of it to measure)."""
+    mask, k = evidence.mask, evidence.intrinsics
+    if mask is None or evidence.visibility < START_MIN_VISIBILITY or mask.area < 1:
+        return None
+    from scipy.spatial.transform import Rotation
+
+    full = mask.area / min(1.0, evidence.visibility)
+    ray = np.array([(mask.centre[0] - k.cx) / k.fx, (mask.centre[1] - k.cy) / k.fy, 1.0])
+    d = ray / np.linalg.norm(ray)
+    # Seen along its ray (a thin object's area changes fast with the angle); a patch of area A
+    # there, off the optical axis by θ, covers f²·A / (z²·cos θ) pixels.
+    to_ray, _ = Rotation.align_vectors([[0.0, 0.0, 1.0]], [d])
+    area = _silhouette_area_m2(template, to_ray.as_matrix() @ np.asarray(rotation))
+    z = np.sqrt(k.fx * k.fy * area / (full * d[2]))
+    return z * ray
+
+
+def start_translation(template, rotation: np.ndarray, translation: np.ndarray, evidence: FrameEvidence) -> np.ndarray:
+    """The object stage's start for a frame: ``translation`` (SIF-Net's), unless the mask puts
+    the object more than START_DEPTH_GAP deeper or nearer (SIF-Net's field covers ±1 m around
+    the body: an object farther off lands anywhere); then the mask's."""
+    from_mask = mask_translation(template, rotation, evidence)
+    if from_mask is None or abs(translation[2] / from_mask[2] - 1.0) <= START_DEPTH_GAP:
+        return np.asarray(translation, float)
+    return from_mask
+
+
+def object_init(raw: Results, prefit: Results, infill, template=None,
+                evidence: list[FrameEvidence] | None = None) -> ObjectInit | None:
     """From SIF-Net's per-frame results (``sifnet.benchmark.predict_sequence``), the prefit's
     bodies of the same frames and an infiller (``hvop.HVOPInfill``, or None for SIF-Net's
-    rotations as they are); None when no frame has a pose."""
+    rotations as they are); None when no frame has a pose. With the template and the frames'
+    evidence, each start goes through ``start_translation``."""
     from vistracker_ros.hvop.infill import ObjectTrack
     from vistracker_ros.hvop.sequences import body_rotations
     from vistracker_ros.sifnet.benchmark import filled_rotations
@@ -52,6 +105,8 @@ def object_init(raw: Results, prefit: Results, infill) -> ObjectInit | None:
     if infill is not None:
         body = prefit.stacked_body()
         rot = infill(ObjectTrack(body_rotations(body), body["transl"], rot, vis))
+    if template is not None and evidence is not None:
+        transl = np.stack([start_translation(template, r, t, e) for r, t, e in zip(rot, transl, evidence)])
     return ObjectInit(np.asarray(rot, float), transl, vis)
 
 
@@ -196,7 +251,8 @@ class JointStream:
         if self.objects is None or x.rotation is None:
             return self.flush() + [(stamp_ns, JointOutput(x.body, x.rotation, x.translation, vis))]
         self.held.append((stamp_ns, x.body, vis))
-        return self._out(self.objects.push(x.evidence, x.rotation, x.translation))
+        start = start_translation(self.template, x.rotation, x.translation, x.evidence)
+        return self._out(self.objects.push(x.evidence, x.rotation, start))
 
     def flush(self) -> list[tuple[int, JointOutput]]:
         if self.objects is None or not self.held:
@@ -263,14 +319,10 @@ def scale_body(model: BodyModel, body: dict[str, np.ndarray], k: float, iteratio
 
 
 def joint_results(prefit: Results, raw: Results, rotation: np.ndarray, translation: np.ndarray, scale: np.ndarray,
-                  model: BodyModel | None, world: str = "camera") -> Results:
+                  model: BodyModel | None) -> Results:
     """The final results: the prefit's bodies scaled by their window's k (``model`` None: as
     they are), the object poses, SIF-Net's visibility; frames the prefit had not tracked stay
-    not valid. ``world`` "smplt": the bodies as they are, the objects' translations ÷ k."""
-    if world not in ("camera", "smplt"):
-        raise ValueError(f"world {world!r}: use camera or smplt")
-    if world == "smplt":
-        translation, model = translation / scale[:, None], None
+    not valid."""
     out = Results(body_model=prefit.body_model, object_category=raw.object_category,
                   object_template=raw.object_template, fps=raw.fps)
     bodies = prefit.stacked_body()
