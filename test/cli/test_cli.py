@@ -94,15 +94,17 @@ def test_bench_pipeline_writes_every_stage_scores_each_method_and_resumes(genera
                                                                          capsys):
     folder, split = generated[0], generated_split
     out = tmp_path / "out"
-    args = ["bench", "pipeline", "--data", str(split), "--out", str(out), "--methods", "no_joint", "full_batch",
-            "--set", "iterations=20"]
+    methods = ["no_joint", "no_smplt", "full_batch", "graph", "chore_like"]
+    args = ["bench", "pipeline", "--data", str(split), "--out", str(out), "--methods", *methods, "--set", "iterations=20"]
     assert main(args) == 0
     assert "| full_batch |" in capsys.readouterr().out and (out / "report.md").exists()
     assert (out / "sifnet" / folder.name / "evidence.npz").exists()
     report = json.loads((out / "metrics.json").read_text())
     assert report["config"]["iterations"] == 20
     frames = len(load_results(folder / "gt.json").frames)
-    for method in ("no_joint", "full_batch"):
+    assert (out / "chore_sifnet" / folder.name / "evidence.npz").exists()   # conditioned on the fixed-depth prefit
+    assert report["methods"]["graph"]["fps"] > 0 and report["methods"]["graph"]["latency_p50_ms"] > 0
+    for method in methods:
         m = report["per_sequence"][method][folder.name]
         assert m["frames"] == frames and 0 < m["obj_transl_cm"] < 100 and 0 < m["smpl_cd_w1"] < 15
         assert len(load_results(out / "pipeline" / method / folder.name / "results.json").frames) == frames

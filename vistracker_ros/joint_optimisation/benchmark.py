@@ -8,9 +8,17 @@ translation in the camera frame). Methods:
   no_joint    SIF-Net's translation and HVOP-Net's rotation, the prefit's body (the ablation
               "without the joint optimisation")
   no_hvop     the object stage from SIF-Net's own rotations (no HVOP-Net)
+  no_smplt    full_batch from the SIF-Net trained without SMPL-T conditioning (`bench sifnet`'s
+              no_smplt outputs)
+  chore_like  CHORE's recipe: the fixed-depth prefit per frame, SIF-Net without SMPL-T conditioned
+              on it, the object fitted frame by frame (field, silhouette, contacts; no temporal
+              term, no HVOP-Net)
   full_batch  the object stage over windows of 96 frames after HVOP-Net, the body rescaled
   full_online the same frame by frame as on a live camera (joint_optimisation.ObjectStageStream);
               the prefit's bodies are the batch ones still
+  graph       the whole graph as `vistracker run --source behave:SEQUENCE` runs it, online from the
+              first stage to the last (windowed prefit, SIF-Net, HVOP-Net's sliding infill, the joint
+              node), in one process: its results and its throughput and latency
 """
 from __future__ import annotations
 
@@ -26,7 +34,11 @@ from vistracker_ros.results import load_results, save_results
 
 __all__ = ["PIPELINE_METHODS", "KEYS", "format_pipeline_table", "run_pipeline_benchmark"]
 
-PIPELINE_METHODS = ("no_joint", "no_hvop", "full_batch", "full_online")
+PIPELINE_METHODS = ("no_joint", "no_hvop", "no_smplt", "full_batch", "full_online", "graph", "chore_like")
+# Where each method's SIF-Net outputs come from (OUT/SOURCE/SEQUENCE).
+_SIFNET_SOURCE = {"no_smplt": "no_smplt", "chore_like": "chore_sifnet"}
+# CHORE-like: each frame alone, no HVOP-Net to stay near.
+CHORE_CONFIG = {"w_accel": 0.0, "w_rotation": 0.0}
 KEYS = ("smpl_cd_w1", "smpl_cd_w10", "obj_cd_w1", "obj_cd_w10", "obj_rot_sym_deg", "obj_transl_cm", "body_root_cm")
 
 
@@ -36,16 +48,62 @@ def _method_results(method: str, seq, prefit, raw, evidence, infill, cfg: Object
 
     template = load_template(seq.object_template or seq.object_category)
     # no_joint keeps SIF-Net's translation: the ablation without the joint optimisation.
-    init = object_init(raw, prefit, None if method == "no_hvop" else infill,
+    init = object_init(raw, prefit, None if method in ("no_hvop", "chore_like") else infill,
                        *((template, evidence) if method != "no_joint" else ()))
     if init is None:   # no frame with an object pose: the body alone
         return joint_results(prefit, raw, np.full((len(raw.frames), 3, 3), np.nan), np.full((len(raw.frames), 3), np.nan),
                              np.ones(len(raw.frames)), None)
     if method == "no_joint":
         return joint_results(prefit, raw, init.rotation, init.translation, np.ones(len(raw.frames)), None)
+    if method == "chore_like":
+        rot, transl, scale = fit_object_windows(template, evidence, init, replace(cfg, **CHORE_CONFIG), window=1)
+        return joint_results(prefit, raw, rot, transl, scale, None)
     fit = fit_object_online if method == "full_online" else fit_object_windows
     rot, transl, scale = fit(template, evidence, init, cfg)
     return joint_results(prefit, raw, rot, transl, scale, model if cfg.fit_scale else None)
+
+
+def _stage_inputs(seq, out: Path, source: str, frames: int | None, progress):
+    """(prefit, SIF-Net's results, the evidence with the masks) of a sequence for a method whose
+    SIF-Net outputs are in OUT/SOURCE; CHORE-like's (the fixed-depth prefit, SIF-Net without
+    SMPL-T conditioned on it) are made here the first time."""
+    from vistracker_ros.joint_optimisation.evidence import load_evidence
+    from vistracker_ros.joint_optimisation.run import empty_evidence
+    from vistracker_ros.sifnet.benchmark import EVIDENCE_FILE
+
+    name = seq.root.name
+    prefit_file = out / ("prefit_fixed_depth" if source == "chore_sifnet" else "prefit") / name / "results.json"
+    if source == "chore_sifnet":
+        from vistracker_ros.body import create_body_model
+        from vistracker_ros.prefit.run import run_prefit
+        from vistracker_ros.sifnet import SifNetPredictor, load_sifnet
+        from vistracker_ros.sifnet.benchmark import sequence_outputs
+        from vistracker_ros.sifnet.model import SIFNET_ABLATION_PATH
+
+        if not prefit_file.exists():
+            progress(f"{name}: the fixed-depth prefit (CHORE-like)")
+            save_results(run_prefit(seq, "fixed-depth", frames)[0], prefit_file)
+        predictor = SifNetPredictor(load_sifnet(SIFNET_ABLATION_PATH), create_body_model("anny", "fitting"))
+        sequence_outputs(seq, load_results(prefit_file), predictor, out / source / name, frames)
+
+    def masks(i):
+        f = seq.frame(i)
+        return f.object_mask, f.person_mask
+
+    evidence = [e if e is not None else empty_evidence(seq.intrinsics)
+                for e in load_evidence(out / source / name / EVIDENCE_FILE, seq.intrinsics, masks)]
+    return load_results(prefit_file), load_results(out / source / name / "results.json"), evidence
+
+
+def _graph_results(seq_dir: Path, folder: Path, frames: int | None):
+    """The graph over one sequence: its results and {fps, latency_p50_ms, latency_p90_ms, seconds}."""
+    from vistracker_ros.nodes.graph import run_graph
+
+    summary = run_graph(f"behave:{seq_dir}", out=folder / "results.json", frames=frames, log=lambda *_: None)
+    lat = summary.latency_ms
+    return load_results(folder / "results.json"), {
+        "fps": summary.fps, "latency_p50_ms": lat.get("p50", float("nan")), "latency_p90_ms": lat.get("p90", float("nan")),
+        "seconds": summary.seconds, "image": list(summary.image_size or ())}
 
 
 def _body_root_cm(pred, gt) -> float:
@@ -64,13 +122,14 @@ def run_pipeline_benchmark(split: Path, out: Path, methods=PIPELINE_METHODS, seq
     from vistracker_ros.data.behave import BehaveSequence
     from vistracker_ros.evaluation import evaluate
     from vistracker_ros.hvop import HVOP_PATH, HVOPInfill, load_hvop
-    from vistracker_ros.joint_optimisation.evidence import load_evidence
-    from vistracker_ros.joint_optimisation.run import empty_evidence
-    from vistracker_ros.sifnet.benchmark import EVIDENCE_FILE, run_sifnet_benchmark
-    from vistracker_ros.sifnet.model import SIFNET_PATH
+    from vistracker_ros.sifnet.benchmark import run_sifnet_benchmark
+    from vistracker_ros.sifnet.model import SIFNET_ABLATION_PATH, SIFNET_PATH
     from vistracker_ros.smoothnet import load_smoothnet
 
-    run_sifnet_benchmark(split, out, {"sifnet": weights or SIFNET_PATH}, sequences, frames, progress)
+    models = {"sifnet": weights or SIFNET_PATH}
+    if {"no_smplt", "chore_like"} & set(methods):
+        models["no_smplt"] = SIFNET_ABLATION_PATH
+    run_sifnet_benchmark(split, out, models, sequences, frames, progress)
     seqs = sorted(p.parent for p in Path(split).glob("*/gt.json"))[:sequences]
     infill = HVOPInfill(load_hvop(HVOP_PATH), load_smoothnet())
     model = create_body_model("anny", "fitting")
@@ -79,27 +138,26 @@ def run_pipeline_benchmark(split: Path, out: Path, methods=PIPELINE_METHODS, seq
     for n, seq_dir in enumerate(seqs, 1):
         seq = BehaveSequence(seq_dir)
         gt = seq.ground_truth()
-        prefit = load_results(out / "prefit" / seq_dir.name / "results.json")
-        raw = load_results(out / "sifnet" / seq_dir.name / "results.json")
-        evidence = None
+        inputs: dict[str, tuple] = {}   # SIF-Net source → (prefit, raw, evidence)
         for method in methods:
             folder = out / "pipeline" / method / seq_dir.name
             metrics_file = folder / "metrics.json"
             if metrics_file.exists():
                 per_seq[method][seq_dir.name] = json.loads(metrics_file.read_text())
                 continue
-            if evidence is None and method != "no_joint":
-                def masks(i, seq=seq):
-                    f = seq.frame(i)
-                    return f.object_mask, f.person_mask
-                evidence = [e if e is not None else empty_evidence(seq.intrinsics) for e in
-                            load_evidence(out / "sifnet" / seq_dir.name / EVIDENCE_FILE, seq.intrinsics, masks)]
+            source = _SIFNET_SOURCE.get(method, "sifnet")
+            if source not in inputs and method != "graph":
+                inputs[source] = _stage_inputs(seq, out, source, frames, progress)
             t0 = time.perf_counter()
-            results = _method_results(method, seq, prefit, raw, evidence, infill, cfg, model)
-            seconds = time.perf_counter() - t0
-            save_results(results, folder / "results.json")
+            if method == "graph":
+                results, run = _graph_results(seq_dir, folder, frames)
+            else:
+                results = _method_results(method, seq, *inputs[source], infill, cfg, model)
+                run = {"seconds": time.perf_counter() - t0}
+                save_results(results, folder / "results.json")
+            seconds = run["seconds"]
             metrics = {k: v for k, v in evaluate(results, gt).metrics.items() if isinstance(v, (int, float))}
-            metrics.update(body_root_cm=_body_root_cm(results, gt), seconds=seconds, frames=len(results.frames))
+            metrics.update(body_root_cm=_body_root_cm(results, gt), frames=len(results.frames), **run)
             metrics_file.write_text(json.dumps(metrics, indent=1))
             per_seq[method][seq_dir.name] = metrics
             progress(f"[{n}/{len(seqs)}] {method} {seq_dir.name}: SMPL {metrics['smpl_cd_w10']:.2f}, object "
@@ -111,6 +169,9 @@ def run_pipeline_benchmark(split: Path, out: Path, methods=PIPELINE_METHODS, seq
         summary[method] = {k: float(np.nansum([r.get(k, np.nan) * w for r, w in zip(rows.values(), weight)]) / weight.sum())
                            for k in KEYS}
         summary[method]["ms_per_frame"] = 1000 * sum(r["seconds"] for r in rows.values()) / weight.sum()
+        if method == "graph":
+            summary[method].update({k: float(np.mean([r[k] for r in rows.values()]))
+                                    for k in ("fps", "latency_p50_ms", "latency_p90_ms")})
     return {"split": str(split), "sequences": [s.name for s in seqs], "threads": torch.get_num_threads(),
             "config": cfg.to_dict(), "methods": summary, "per_sequence": per_seq}
 
@@ -120,6 +181,11 @@ def format_pipeline_table(report: dict) -> str:
     lines = [head, "|" + "---|" * 9]
     for method, s in report["methods"].items():
         lines.append(f"| {method} | " + " | ".join(f"{s[k]:.2f}" for k in KEYS) + f" | {s['ms_per_frame']:.0f} |")
+    if "graph" in report["methods"]:
+        g = report["methods"]["graph"]
+        lines.append(f"\nThe graph (`vistracker run`, one process, {report['threads']} threads): {g['fps']:.2f} frames/s, "
+                     f"latency p50 {g['latency_p50_ms'] / 1000:.2f} s, p90 {g['latency_p90_ms'] / 1000:.2f} s "
+                     "(means over the sequences).")
     return "\n".join(lines)
 
 

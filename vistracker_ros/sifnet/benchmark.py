@@ -32,6 +32,24 @@ NEAR_M = 1.0
 EVIDENCE_FILE = "evidence.npz"
 
 
+def sequence_outputs(seq, prefit: Results, predictor, folder: Path, frames: int | None = None) -> tuple[Results, dict]:
+    """``predict_sequence`` kept in ``folder``: results.json, times.json and the joint
+    optimisation's evidence (EVIDENCE_FILE); read back when all three are there."""
+    from vistracker_ros.joint_optimisation.evidence import FrameEvidence, save_evidence
+
+    file, timing, evidence = folder / "results.json", folder / "times.json", folder / EVIDENCE_FILE
+    if file.exists() and timing.exists() and evidence.exists():
+        return load_results(file), json.loads(timing.read_text())
+    outputs: list = []
+    pred, t = predict_sequence(seq, prefit, predictor, frames, outputs)
+    save_results(pred, file)
+    timing.write_text(json.dumps(t))
+    parts = predictor.vertex_parts
+    save_evidence(evidence, [None if o is None else FrameEvidence.of(o, parts, None, None, seq.intrinsics)
+                             for o in outputs])
+    return pred, t
+
+
 def predict_sequence(seq, prefit: Results, predictor, frames: int | None = None,
                      outputs: list | None = None) -> tuple[Results, dict]:
     """SIF-Net over a sequence's frames with the prefit's bodies: results with object poses,
@@ -167,7 +185,6 @@ def run_sifnet_benchmark(split: Path, out: Path, weights: dict[str, Path], seque
     from vistracker_ros.body import create_body_model
     from vistracker_ros.data.behave import BehaveSequence
     from vistracker_ros.hvop import HVOP_PATH, HVOPInfill, SlerpInfill, load_hvop
-    from vistracker_ros.joint_optimisation.evidence import FrameEvidence, save_evidence
     from vistracker_ros.objects import load_template
     from vistracker_ros.prefit.run import run_prefit
     from vistracker_ros.sifnet.model import load_sifnet
@@ -194,19 +211,7 @@ def run_sifnet_benchmark(split: Path, out: Path, weights: dict[str, Path], seque
             save_results(prefit, prefit_file)
         template = load_template(seq.object_template or seq.object_category)
         for name, predictor in predictors.items():
-            file = out / name / seq_dir.name / "results.json"
-            timing, evidence = file.with_name("times.json"), file.with_name(EVIDENCE_FILE)
-            if file.exists() and timing.exists() and evidence.exists():
-                pred, t = load_results(file), json.loads(timing.read_text())
-            else:
-                outputs: list = []
-                pred, t = predict_sequence(seq, prefit, predictor, frames, outputs)
-                save_results(pred, file)
-                timing.write_text(json.dumps(t))
-                # What the joint optimisation reads of each frame (bench pipeline).
-                parts = body_model.vertex_parts.numpy()
-                save_evidence(evidence, [None if o is None else FrameEvidence.of(o, parts, None, None, seq.intrinsics)
-                                         for o in outputs])
+            pred, t = sequence_outputs(seq, prefit, predictor, out / name / seq_dir.name, frames)
             for key in times[name]:
                 times[name][key] += t[key]
             seq_rows = _sequence_metrics(pred, gt, template, infillers)
