@@ -104,6 +104,10 @@ def test_bench_pipeline_writes_every_stage_scores_each_method_and_resumes(genera
     frames = len(load_results(folder / "gt.json").frames)
     assert (out / "chore_sifnet" / folder.name / "evidence.npz").exists()   # conditioned on the fixed-depth prefit
     assert report["methods"]["graph"]["fps"] > 0 and report["methods"]["graph"]["latency_p50_ms"] > 0
+    assert (out / "occlusion.png").stat().st_size > 0
+    occlusion = report["occlusion"]
+    assert sum(occlusion["bin_frames"]) == frames and set(occlusion["methods"]) == set(methods)
+    assert 0 < report["metric_noise"]["obj_cd_w1"] < 2.5 and 0 < report["metric_noise"]["smpl_cd_w10"] < 2.5
     for method in methods:
         m = report["per_sequence"][method][folder.name]
         assert m["frames"] == frames and 0 < m["obj_transl_cm"] < 100 and 0 < m["smpl_cd_w1"] < 15

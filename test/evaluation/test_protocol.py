@@ -24,6 +24,15 @@ def test_identical_inputs_give_zero(anny_full, short_sequence):
     assert m["frames"] == 12 and m["missing"] == 0
 
 
+def test_independent_samples_of_the_same_meshes_score_the_metrics_own_noise(anny_full, short_sequence):
+    m = evaluate(short_sequence, short_sequence, samples=SAMPLES, body_model=anny_full, prediction_seed=1).metrics
+    more = evaluate(short_sequence, short_sequence, samples=4 * SAMPLES, body_model=anny_full, prediction_seed=1).metrics
+    for key in ("smpl_cd_w1", "obj_cd_w1", "smpl_cd_w10", "obj_cd_w10"):
+        assert 0.05 < m[key] < 4.0, (key, m[key])   # 2 000 samples: about 3 cm for a body
+        assert more[key] < 0.7 * m[key], key   # it shrinks with the samples (about as 1/√n)
+    assert m["obj_transl_cm"] == pytest.approx(0.0, abs=1e-6)
+
+
 def test_a_rigid_transform_of_the_scene_is_aligned_away(anny_full, short_sequence):
     q = Rotation.from_rotvec([0.2, -0.4, 0.1])
     d = np.array([0.3, -0.1, 0.5])

@@ -62,7 +62,7 @@ def test_joint_node_publishes_every_frame_and_fits_the_object(ros_context, spin_
                 ("object", mask_to_msg(f.object_mask, f.stamp_ns, "camera")),
                 ("info", camera_info_to_msg(seq.intrinsics, f.stamp_ns, "camera")),
                 ("body", body_to_msg(g.body, MAIN_JOINTS, f.stamp_ns, "camera")),
-                ("points", cloud), ("vis", visibility_to_msg(0.9, f.stamp_ns, "camera"))]
+                ("points", cloud), ("vis", visibility_to_msg(g.object_visibility, f.stamp_ns, "camera"))]
         if i not in no_pose:   # HVOP-Net's pose: the truth 8° and 5 cm off
             r = g.object_rotation @ Rotation.from_rotvec(rng.normal(0, 0.08, 3)).as_matrix()
             t = g.object_translation + rng.normal(0, 0.03, 3)

@@ -151,17 +151,25 @@ def _pipeline(args) -> int:
 
     import torch
 
-    from vistracker_ros.joint_optimisation.benchmark import config_with, format_pipeline_table, run_pipeline_benchmark
+    from vistracker_ros.joint_optimisation.benchmark import (config_with, format_pipeline_table, metric_noise,
+                                                            occlusion_errors, plot_occlusion, run_pipeline_benchmark)
 
     torch.set_num_threads(int(os.environ.get("VISTRACKER_THREADS", "2")))
     report = run_pipeline_benchmark(args.data, args.out, args.methods, args.sequences, args.frames,
                                     config_with(args.set), args.weights)
     table = format_pipeline_table(report)
+    report["occlusion"] = occlusion_errors(args.data, args.out, list(report["methods"]), report["sequences"])
+    report["metric_noise"] = noise = metric_noise(args.data, args.out, report["sequences"])
+    table += ("\n\nThe metric's own noise (each ground truth against itself, samples drawn apart): SMPL "
+              f"{noise['smpl_cd_w1']:.2f} / {noise['smpl_cd_w10']:.2f}, object {noise['obj_cd_w1']:.2f} / "
+              f"{noise['obj_cd_w10']:.2f} cm at w=1 / w=10.")
     print(table)
+    plot = plot_occlusion(report["occlusion"], args.out / "occlusion.png")
     path = args.json or args.out / "metrics.json"
     path.write_text(json.dumps(report, indent=1))
-    (args.out / "report.md").write_text(f"# bench pipeline on {args.data}\n\n{table}\n")
-    print(f"figures written to {path} and {args.out / 'report.md'}")
+    (args.out / "report.md").write_text(f"# bench pipeline on {args.data}\n\n{table}\n\n"
+                                        f"Error against occlusion: ![error against occlusion]({plot.name})\n")
+    print(f"figures written to {path}, {args.out / 'report.md'} and {plot}")
     return 0
 
 

@@ -93,8 +93,11 @@ def evaluate(
     samples: int = 10_000,
     body_model: BodyModel | None = None,
     object_template: ObjectTemplate | None = None,
+    prediction_seed: int = 0,
 ) -> EvaluationReport:
-    """Compare predictions with ground truth; see the module docstring for the protocol."""
+    """Compare predictions with ground truth; see the module docstring for the protocol.
+    ``prediction_seed`` ≠ 0 draws the prediction's surface samples independently of the
+    truth's (the same mesh then scores the metric's own sampling noise, not 0)."""
     if pred.body_model != gt.body_model:
         raise EvaluationError(f"prediction uses body model {pred.body_model!r}, ground truth {gt.body_model!r}")
     pairs, missing = match_frames(pred, gt)
@@ -120,9 +123,10 @@ def evaluate(
     object_sampler = SurfaceSampler(template.faces, samples)
     n = len(pairs)
     # Samples of each mesh once per frame; an alignment moves the prediction's samples with it.
-    hs_pred = [human_sampler.sample(h_pred[k], seed=int(order[k])) for k in range(n)]
+    pred_seed = [int(order[k]) + 1_000_003 * prediction_seed for k in range(n)]
+    hs_pred = [human_sampler.sample(h_pred[k], seed=pred_seed[k]) for k in range(n)]
     hs_tree = [cKDTree(human_sampler.sample(h_gt[k], seed=int(order[k]))) for k in range(n)]
-    os_pred = [object_sampler.sample(o_pred[k], seed=int(order[k])) if has_obj[k] else None for k in range(n)]
+    os_pred = [object_sampler.sample(o_pred[k], seed=pred_seed[k]) if has_obj[k] else None for k in range(n)]
     os_tree = [cKDTree(object_sampler.sample(o_gt[k], seed=int(order[k]))) if has_obj[k] else None for k in range(n)]
 
     metrics: dict[str, float | int] = {}

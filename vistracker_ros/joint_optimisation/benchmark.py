@@ -176,6 +176,81 @@ def run_pipeline_benchmark(split: Path, out: Path, methods=PIPELINE_METHODS, seq
             "config": cfg.to_dict(), "methods": summary, "per_sequence": per_seq}
 
 
+def metric_noise(split: Path, out: Path, sequences: list[str]) -> dict:
+    """The protocol's own sampling noise: each ground truth scored against itself with samples
+    drawn independently (``evaluate(..., prediction_seed=1)``), means over the frames; kept
+    per sequence in OUT/pipeline/metric_noise/SEQUENCE.json."""
+    from vistracker_ros.evaluation import evaluate
+
+    rows = []
+    for name in sequences:
+        file = out / "pipeline" / "metric_noise" / f"{name}.json"
+        if not file.exists():
+            gt = load_results(Path(split) / name / "gt.json")
+            m = evaluate(gt, gt, prediction_seed=1).metrics
+            file.parent.mkdir(parents=True, exist_ok=True)
+            file.write_text(json.dumps({k: m[k] for k in KEYS[:4]} | {"frames": m["frames"]}))
+        rows.append(json.loads(file.read_text()))
+    weight = np.array([r["frames"] for r in rows], float)
+    return {k: float(sum(r[k] * w for r, w in zip(rows, weight)) / weight.sum()) for k in KEYS[:4]}
+
+
+def occlusion_errors(split: Path, out: Path, methods, sequences: list[str]) -> dict:
+    """Each method's mean object rotation (symmetry-aware, °) and translation (cm, camera frame)
+    error per bin of the true visibility (``hvop.benchmark.BIN_EDGES``), over the frames of
+    ``sequences`` that have both poses: the paper's error-vs-occlusion figure."""
+    from vistracker_ros.hvop.benchmark import BIN_EDGES
+    from vistracker_ros.objects import load_template
+
+    edges = np.asarray(BIN_EDGES)
+    report = {"bin_edges": edges.tolist(), "methods": {}}
+    for method in methods:
+        vis, rot, transl = [], [], []
+        for name in sequences:
+            gt = load_results(Path(split) / name / "gt.json")
+            pred = {f.name: f for f in load_results(out / "pipeline" / method / name / "results.json").frames}
+            template = load_template(gt.object_spec)
+            for g in gt.frames:
+                p = pred.get(g.name)
+                if (p is None or g.object_rotation is None or p.object_rotation is None
+                        or not np.isfinite(p.object_rotation).all() or g.object_visibility is None):
+                    continue
+                vis.append(g.object_visibility)
+                rot.append(float(template.symmetry.error_deg(g.object_rotation[None], p.object_rotation[None])[0]))
+                transl.append(100 * float(np.linalg.norm(p.object_translation - g.object_translation)))
+        vis, rot, transl = map(np.asarray, (vis, rot, transl))
+        bins = np.clip(np.digitize(vis, edges[1:-1]), 0, len(edges) - 2)
+        report["bin_frames"] = np.bincount(bins, minlength=len(edges) - 1).tolist()
+        report["methods"][method] = {
+            key: [float(err[bins == b].mean()) if (bins == b).any() else None for b in range(len(edges) - 1)]
+            for key, err in (("rot_deg_bins", rot), ("transl_cm_bins", transl))}
+    return report
+
+
+def plot_occlusion(report: dict, path: Path) -> Path:
+    """Rotation and translation error against occlusion, one line per method."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    edges = np.asarray(report["bin_edges"])
+    occlusion = 1.0 - 0.5 * (edges[1:] + edges[:-1])
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4), dpi=120)
+    for ax, key, label in zip(axes, ("rot_deg_bins", "transl_cm_bins"), ("rotation error (°)", "translation error (cm)")):
+        for method, v in report["methods"].items():
+            ax.plot(occlusion, [np.nan if e is None else e for e in v[key]], marker="o", label=method)
+        ax.set_xlabel("occlusion (1 − true visibility)")
+        ax.set_ylabel(f"object {label}")
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=8)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path)
+    plt.close(fig)
+    return path
+
+
 def format_pipeline_table(report: dict) -> str:
     head = "| method | SMPL w=1 | SMPL w=10 | object w=1 | object w=10 | rot. (sym.) ° | transl. cm | body root cm | ms/frame |"
     lines = [head, "|" + "---|" * 9]

@@ -58,11 +58,11 @@ def mask_translation(template, rotation: np.ndarray, evidence: FrameEvidence) ->
     ray through the mask's centre, at the depth where the template covers the mask's area over
     SIF-Net's visibility (the hidden part counted back). None without a mask or below
     START_MIN_VISIBILITY (too little of it to measure)."""
+    from scipy.spatial.transform import Rotation
+
     mask, k = evidence.mask, evidence.intrinsics
     if mask is None or evidence.visibility < START_MIN_VISIBILITY or mask.area < 1:
         return None
-    from scipy.spatial.transform import Rotation
-
     full = mask.area / min(1.0, evidence.visibility)
     ray = np.array([(mask.centre[0] - k.cx) / k.fx, (mask.centre[1] - k.cy) / k.fy, 1.0])
     d = ray / np.linalg.norm(ray)
@@ -77,7 +77,9 @@ def mask_translation(template, rotation: np.ndarray, evidence: FrameEvidence) ->
 def start_translation(template, rotation: np.ndarray, translation: np.ndarray, evidence: FrameEvidence) -> np.ndarray:
     """The object stage's start for a frame: ``translation`` (SIF-Net's), unless the mask puts
     the object more than START_DEPTH_GAP deeper or nearer (SIF-Net's field covers ±1 m around
-    the body: an object farther off lands anywhere); then the mask's."""
+    the body: an object farther off lands anywhere); then the mask's. Chosen on validation
+    sequences over a rule that allows any visibility from SIF-Net's less 0.3 up to 1 (it lost
+    on the keyboard lying on a table, object CD w=1 41.9 against 31.1 cm)."""
     from_mask = mask_translation(template, rotation, evidence)
     if from_mask is None or abs(translation[2] / from_mask[2] - 1.0) <= START_DEPTH_GAP:
         return np.asarray(translation, float)

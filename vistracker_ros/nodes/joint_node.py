@@ -19,7 +19,6 @@ Run it alone with ``vistracker node joint``.
 """
 from __future__ import annotations
 
-import torch
 from geometry_msgs.msg import PoseStamped
 from sensor_msgs.msg import CameraInfo, Image, JointState, PointCloud2
 
@@ -27,7 +26,7 @@ from vistracker_ros.body import MAIN_JOINTS
 from vistracker_ros.nodes.messages import (MessageError, body_from_msg, body_root_to_msg, body_to_msg,
                                            camera_info_from_msg, mask_from_msg, object_pose_from_msg,
                                            object_pose_to_msg, sif_points_from_msg, stamp_ns, visibility_from_msg)
-from vistracker_ros.nodes.stage import ParameterError, StageNode
+from vistracker_ros.nodes.stage import StageNode
 from vistracker_ros.runtime import ApproximateSync, Group, PoseJoin
 
 __all__ = ["JointNode"]
@@ -47,19 +46,10 @@ class JointNode(StageNode):
         from vistracker_ros.objects import load_template
 
         spec = self.param("object", "", "object category or mesh file to fit (empty: HVOP-Net's poses pass through)")
-        window = self.param("window", ONLINE_WINDOW, "frames per window of the object stage")
-        stride = self.param("stride", ONLINE_STRIDE, "new frames per window update")
-        iterations = self.param("iterations", ONLINE_ITERATIONS, "loss evaluations (L-BFGS) per window update")
-        seconds = self.param("max_update_seconds", 0.5,
-                             "stop an update's fit at this time (0: its evaluations alone bound it)")
-        if seconds < 0:
-            raise ParameterError(f"node {self.get_name()}: parameter max_update_seconds = {seconds} is negative "
-                                 "(0 turns the bound off)")
+        window, stride, iterations, seconds = self.window_parameters(ONLINE_WINDOW, ONLINE_STRIDE, ONLINE_ITERATIONS, 0.5)
         flush_after = self.param("flush_after", 1.0, "seconds without input after which pending frames go out")
         queue = self.param("sync_queue", 300, "messages per input waiting for their partners")
-        threads = self.param("threads", 0, "torch threads (0: torch's default)")
-        if threads > 0:
-            torch.set_num_threads(threads)
+        self.torch_threads()
         template = load_template(spec) if spec else None
         if template is None:
             self.get_logger().warning(NO_TEMPLATE)

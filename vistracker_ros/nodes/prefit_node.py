@@ -12,14 +12,13 @@ drops by ``drop_policy`` and counts it.
 """
 from __future__ import annotations
 
-import torch
 from geometry_msgs.msg import PoseStamped
 from sensor_msgs.msg import CameraInfo, JointState
 
 from vistracker_ros.body import MAIN_JOINTS
 from vistracker_ros.nodes.messages import (MessageError, body_root_to_msg, body_to_msg, camera_info_from_msg,
                                            keypoints_from_msg, stamp_ns)
-from vistracker_ros.nodes.stage import ParameterError, StageNode
+from vistracker_ros.nodes.stage import StageNode
 from vistracker_ros.runtime import ApproximateSync, Group
 
 __all__ = ["PrefitNode"]
@@ -33,20 +32,11 @@ class PrefitNode(StageNode):
         from vistracker_ros.prefit.lifter import load_lifter
         from vistracker_ros.prefit.windowed import ITERATIONS, STRIDE, WINDOW, PrefitStream
 
-        window = self.param("window", WINDOW, "frames per window of the fit")
-        stride = self.param("stride", STRIDE, "new frames per window update")
-        iterations = self.param("iterations", ITERATIONS, "loss evaluations (L-BFGS) per window update")
-        max_update_seconds = self.param("max_update_seconds", 0.45,
-                                        "stop an update's fit at this time (0: its evaluations alone bound it)")
-        if max_update_seconds < 0:
-            raise ParameterError(f"node {self.get_name()}: parameter max_update_seconds = {max_update_seconds} is "
-                                 "negative (0 turns the bound off)")
+        window, stride, iterations, max_update_seconds = self.window_parameters(WINDOW, STRIDE, ITERATIONS, 0.45)
         flush_after = self.param("flush_after", 1.0, "seconds without input after which pending frames go out")
         policy = self.param("drop_policy", "drop_oldest", "when the queue is full: drop_oldest or drop_newest")
         max_queue = self.param("max_queue", 256, "frames waiting for the fit before drops start")
-        threads = self.param("threads", 0, "torch threads for the fit (0: torch's default)")
-        if threads > 0:
-            torch.set_num_threads(threads)
+        self.torch_threads()
         # The floor plane is fitted in the camera frame over the stream: a moving camera's floor moves.
         floor = self.param("floor", True, "pull the feet to the floor plane seen so far (false for a moving camera)")
         body_model, body_path = self.body_model_choice()

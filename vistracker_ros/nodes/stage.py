@@ -170,6 +170,28 @@ class StageNode(Node):
                                  f"{type(default).__name__} ({description})")
         return value
 
+    def window_parameters(self, window: int, stride: int, iterations: int,
+                          max_update_seconds: float) -> tuple[int, int, int, float]:
+        """(window, stride, iterations, max_update_seconds) of a stage fitted over sliding windows
+        (the prefit, the joint optimisation), declared with these defaults."""
+        window = self.param("window", window, "frames per window of the fit")
+        stride = self.param("stride", stride, "new frames per window update")
+        iterations = self.param("iterations", iterations, "loss evaluations (L-BFGS) per window update")
+        seconds = self.param("max_update_seconds", max_update_seconds,
+                             "stop an update's fit at this time (0: its evaluations alone bound it)")
+        if seconds < 0:
+            raise ParameterError(f"node {self.get_name()}: parameter max_update_seconds = {seconds} is negative "
+                                 "(0 turns the bound off)")
+        return window, stride, iterations, seconds
+
+    def torch_threads(self) -> None:
+        """The ``threads`` parameter: torch's threads in this process (0: torch's default)."""
+        threads = self.param("threads", 0, "torch threads (0: torch's default)")
+        if threads > 0:
+            import torch
+
+            torch.set_num_threads(threads)
+
     def body_model_choice(self) -> tuple[str, str | None]:
         """(name, model file) of the configured body model: ``body.model`` / ``body.model_path`` of
         the configuration, which the graph passes as these two parameters."""
