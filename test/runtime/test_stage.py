@@ -117,3 +117,18 @@ def test_a_paused_stream_is_flushed_after_flush_after_seconds():
     assert _wait(lambda: len(emitted) == 3, timeout=3.0)
     runner.close()
     assert runner.pending == 0
+
+
+def test_the_stages_own_compute_time_is_reported_per_frame():
+    class Slow(_Lagged):
+        def push(self, stamp_ns, x):
+            time.sleep(0.02)
+            return super().push(stamp_ns, x)
+
+    stats = StageStats("slow")
+    runner = StageRunner(Slow, lambda *_: None, stats, flush_after=0)
+    for i in range(5):
+        runner.submit(i, None, i)
+    runner.finish()
+    per_frame = float(stats.values()["compute per frame (ms)"])
+    assert 20.0 <= per_frame < 40.0, per_frame   # 5 pushes of 20 ms over 5 frames

@@ -120,6 +120,7 @@ class StageRunner(Generic[I, O]):
 
     def _call(self, step: Callable[[], list]) -> None:
         """One push or flush; a stage that raises loses what it held (counted) and starts afresh."""
+        t0 = time.perf_counter()
         try:
             outputs = step()
         except Exception as exc:  # noqa: BLE001 - any failure of a stage must leave the node running
@@ -133,6 +134,8 @@ class StageRunner(Generic[I, O]):
             if self.on_error is not None:
                 self.on_error(f"{self.last_error}\n{traceback.format_exc()}")
             return
+        finally:
+            self.stats.busy_seconds += time.perf_counter() - t0
         for stamp, out in outputs:
             with self._lock:
                 meta, submitted = self._meta.pop(stamp, (None, None))

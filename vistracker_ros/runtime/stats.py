@@ -26,6 +26,7 @@ class StageStats:
         self.frames_dropped = 0
         self.noted: Counter[str] = Counter()   # frames that came out with less than a full output, by reason
         self.latencies = deque(maxlen=latency_window)
+        self.busy_seconds = 0.0   # in the stage's own computation (its pushes and flushes)
         self._reported_drops = 0
         self._dropped_stamps: OrderedDict[int, None] = OrderedDict()
 
@@ -66,6 +67,8 @@ class StageStats:
                "dropped": str(self.frames_dropped), "dropped messages": str(sum(self.dropped.values())),
                "queue depth": str(queue_depth)}
         out.update({f"latency {k} (ms)": f"{v:.2f}" for k, v in self.latency_percentiles().items()})
+        if self.processed and self.busy_seconds:   # stages on a worker (runtime.StageRunner)
+            out["compute per frame (ms)"] = f"{1000 * self.busy_seconds / self.processed:.2f}"
         out.update({f"dropped: {reason}": str(n) for reason, n in sorted(self.dropped.items())})
         out.update({f"noted: {reason}": str(n) for reason, n in sorted(self.noted.items())})
         return out
