@@ -251,13 +251,33 @@ def plot_occlusion(report: dict, path: Path) -> Path:
     return path
 
 
+_LABELS = {"graph": "full pipeline, online (the graph)", "full_online": "full, online object stage",
+           "full_batch": "full, batch", "chore_like": "CHORE-like", "no_smplt": "without SMPL-T",
+           "no_hvop": "without HVOP-Net", "no_joint": "without the joint optimisation"}
+
+
 def format_pipeline_table(report: dict) -> str:
-    head = "| method | SMPL w=1 | SMPL w=10 | object w=1 | object w=10 | rot. (sym.) ° | transl. cm | body root cm | ms/frame |"
-    lines = [head, "|" + "---|" * 9]
-    for method, s in report["methods"].items():
-        lines.append(f"| {method} | " + " | ".join(f"{s[k]:.2f}" for k in KEYS) + f" | {s['ms_per_frame']:.0f} |")
-    if "graph" in report["methods"]:
-        g = report["methods"]["graph"]
+    """The paper's Table 1 layout, its ablation table (w=10), then every figure of every method."""
+    m = report["methods"]
+    lines = ["Table 1 layout (Chamfer, cm):", "", "| method | SMPL w=1 | Obj. w=1 | SMPL w=10 | Obj. w=10 |",
+             "|---|---|---|---|---|"]
+    for key in ("graph", "full_online", "full_batch", "chore_like"):
+        if key in m:
+            r = m[key]
+            lines.append(f"| {_LABELS[key]} | {r['smpl_cd_w1']:.2f} | {r['obj_cd_w1']:.2f} | {r['smpl_cd_w10']:.2f} | "
+                         f"{r['obj_cd_w10']:.2f} |")
+    lines += ["", "Ablation (w=10, cm):", "", "| | SMPL | Obj. |", "|---|---|---|"]
+    for key in ("no_smplt", "no_hvop", "no_joint", "full_batch", "graph"):
+        if key in m:
+            lines.append(f"| {_LABELS[key]} | {m[key]['smpl_cd_w10']:.2f} | {m[key]['obj_cd_w10']:.2f} |")
+    lines += ["", "Every figure (rotation symmetry-aware; translation and body root in the camera frame; ms per "
+              "frame of the method's own stages, the graph's from its first frame to its last output):", "",
+              "| method | SMPL w=1 | SMPL w=10 | object w=1 | object w=10 | rot. (sym.) ° | transl. cm | body root cm "
+              "| ms/frame |", "|" + "---|" * 9]
+    for method, r in m.items():
+        lines.append(f"| {method} | " + " | ".join(f"{r[k]:.2f}" for k in KEYS) + f" | {r['ms_per_frame']:.0f} |")
+    if "graph" in m:
+        g = m["graph"]
         lines.append(f"\nThe graph (`vistracker run`, one process, {report['threads']} threads): {g['fps']:.2f} frames/s, "
                      f"latency p50 {g['latency_p50_ms'] / 1000:.2f} s, p90 {g['latency_p90_ms'] / 1000:.2f} s "
                      "(means over the sequences).")
