@@ -157,12 +157,9 @@ def _pipeline(args) -> int:
     torch.set_num_threads(int(os.environ.get("VISTRACKER_THREADS", "2")))
     report = run_pipeline_benchmark(args.data, args.out, args.methods, args.sequences, args.frames,
                                     config_with(args.set), args.weights)
-    table = format_pipeline_table(report)
     report["occlusion"] = occlusion_errors(args.data, args.out, list(report["methods"]), report["sequences"])
-    report["metric_noise"] = noise = metric_noise(args.data, args.out, report["sequences"])
-    table += ("\n\nThe metric's own noise (each ground truth against itself, samples drawn apart): SMPL "
-              f"{noise['smpl_cd_w1']:.2f} / {noise['smpl_cd_w10']:.2f}, object {noise['obj_cd_w1']:.2f} / "
-              f"{noise['obj_cd_w10']:.2f} cm at w=1 / w=10.")
+    report["metric_noise"] = metric_noise(args.data, args.out, report["sequences"])
+    table = format_pipeline_table(report)
     print(table)
     plot = plot_occlusion(report["occlusion"], args.out / "occlusion.png")
     path = args.json or args.out / "metrics.json"

@@ -22,6 +22,7 @@ translation in the camera frame). Methods:
 """
 from __future__ import annotations
 
+import functools
 import json
 import time
 from dataclasses import replace
@@ -39,7 +40,8 @@ PIPELINE_METHODS = ("no_joint", "no_hvop", "no_smplt", "full_batch", "full_onlin
 _SIFNET_SOURCE = {"no_smplt": "no_smplt", "chore_like": "chore_sifnet"}
 # CHORE-like: each frame alone, no HVOP-Net to stay near.
 CHORE_CONFIG = {"w_accel": 0.0, "w_rotation": 0.0}
-KEYS = ("smpl_cd_w1", "smpl_cd_w10", "obj_cd_w1", "obj_cd_w10", "obj_rot_sym_deg", "obj_transl_cm", "body_root_cm")
+CHAMFER_KEYS = ("smpl_cd_w1", "smpl_cd_w10", "obj_cd_w1", "obj_cd_w10")
+KEYS = (*CHAMFER_KEYS, "obj_rot_sym_deg", "obj_transl_cm", "body_root_cm")
 
 
 def _method_results(method: str, seq, prefit, raw, evidence, infill, cfg: ObjectStageConfig, model):
@@ -63,10 +65,10 @@ def _method_results(method: str, seq, prefit, raw, evidence, infill, cfg: Object
     return joint_results(prefit, raw, rot, transl, scale, model if cfg.fit_scale else None)
 
 
-def _stage_inputs(seq, out: Path, source: str, frames: int | None, progress):
+def _stage_inputs(seq, out: Path, source: str, frames: int | None, progress, chore_predictor):
     """(prefit, SIF-Net's results, the evidence with the masks) of a sequence for a method whose
     SIF-Net outputs are in OUT/SOURCE; CHORE-like's (the fixed-depth prefit, SIF-Net without
-    SMPL-T conditioned on it) are made here the first time."""
+    SMPL-T conditioned on it: ``chore_predictor()``) are made here the first time."""
     from vistracker_ros.joint_optimisation.evidence import load_evidence
     from vistracker_ros.joint_optimisation.run import empty_evidence
     from vistracker_ros.sifnet.benchmark import EVIDENCE_FILE
@@ -74,17 +76,14 @@ def _stage_inputs(seq, out: Path, source: str, frames: int | None, progress):
     name = seq.root.name
     prefit_file = out / ("prefit_fixed_depth" if source == "chore_sifnet" else "prefit") / name / "results.json"
     if source == "chore_sifnet":
-        from vistracker_ros.body import create_body_model
         from vistracker_ros.prefit.run import run_prefit
-        from vistracker_ros.sifnet import SifNetPredictor, load_sifnet
-        from vistracker_ros.sifnet.benchmark import sequence_outputs
-        from vistracker_ros.sifnet.model import SIFNET_ABLATION_PATH
+        from vistracker_ros.sifnet.benchmark import sequence_outputs, sequence_outputs_saved
 
         if not prefit_file.exists():
             progress(f"{name}: the fixed-depth prefit (CHORE-like)")
             save_results(run_prefit(seq, "fixed-depth", frames)[0], prefit_file)
-        predictor = SifNetPredictor(load_sifnet(SIFNET_ABLATION_PATH), create_body_model("anny", "fitting"))
-        sequence_outputs(seq, load_results(prefit_file), predictor, out / source / name, frames)
+        if not sequence_outputs_saved(out / source / name):   # its predictor only when needed
+            sequence_outputs(seq, load_results(prefit_file), chore_predictor(), out / source / name, frames)
 
     def masks(i):
         f = seq.frame(i)
@@ -122,6 +121,7 @@ def run_pipeline_benchmark(split: Path, out: Path, methods=PIPELINE_METHODS, seq
     from vistracker_ros.data.behave import BehaveSequence
     from vistracker_ros.evaluation import evaluate
     from vistracker_ros.hvop import HVOP_PATH, HVOPInfill, load_hvop
+    from vistracker_ros.sifnet import SifNetPredictor, load_sifnet
     from vistracker_ros.sifnet.benchmark import run_sifnet_benchmark
     from vistracker_ros.sifnet.model import SIFNET_ABLATION_PATH, SIFNET_PATH
     from vistracker_ros.smoothnet import load_smoothnet
@@ -133,6 +133,8 @@ def run_pipeline_benchmark(split: Path, out: Path, methods=PIPELINE_METHODS, seq
     seqs = sorted(p.parent for p in Path(split).glob("*/gt.json"))[:sequences]
     infill = HVOPInfill(load_hvop(HVOP_PATH), load_smoothnet())
     model = create_body_model("anny", "fitting")
+    # SIF-Net without SMPL-T for the CHORE-like inputs: made once, when a sequence first needs it.
+    chore_predictor = functools.cache(lambda: SifNetPredictor(load_sifnet(SIFNET_ABLATION_PATH), model))
     per_seq: dict[str, dict[str, dict]] = {m: {} for m in methods}
     t_start = time.perf_counter()
     for n, seq_dir in enumerate(seqs, 1):
@@ -147,7 +149,7 @@ def run_pipeline_benchmark(split: Path, out: Path, methods=PIPELINE_METHODS, seq
                 continue
             source = _SIFNET_SOURCE.get(method, "sifnet")
             if source not in inputs and method != "graph":
-                inputs[source] = _stage_inputs(seq, out, source, frames, progress)
+                inputs[source] = _stage_inputs(seq, out, source, frames, progress, chore_predictor)
             t0 = time.perf_counter()
             if method == "graph":
                 results, run = _graph_results(seq_dir, folder, frames)
@@ -189,10 +191,10 @@ def metric_noise(split: Path, out: Path, sequences: list[str]) -> dict:
             gt = load_results(Path(split) / name / "gt.json")
             m = evaluate(gt, gt, prediction_seed=1).metrics
             file.parent.mkdir(parents=True, exist_ok=True)
-            file.write_text(json.dumps({k: m[k] for k in KEYS[:4]} | {"frames": m["frames"]}))
+            file.write_text(json.dumps({k: m[k] for k in CHAMFER_KEYS} | {"frames": m["frames"]}))
         rows.append(json.loads(file.read_text()))
     weight = np.array([r["frames"] for r in rows], float)
-    return {k: float(sum(r[k] * w for r, w in zip(rows, weight)) / weight.sum()) for k in KEYS[:4]}
+    return {k: float(sum(r[k] * w for r, w in zip(rows, weight)) / weight.sum()) for k in CHAMFER_KEYS}
 
 
 def occlusion_errors(split: Path, out: Path, methods, sequences: list[str]) -> dict:
@@ -203,26 +205,33 @@ def occlusion_errors(split: Path, out: Path, methods, sequences: list[str]) -> d
     from vistracker_ros.objects import load_template
 
     edges = np.asarray(BIN_EDGES)
-    report = {"bin_edges": edges.tolist(), "methods": {}}
-    for method in methods:
-        vis, rot, transl = [], [], []
-        for name in sequences:
-            gt = load_results(Path(split) / name / "gt.json")
+
+    def bin_of(vis: list[float]) -> np.ndarray:
+        return np.clip(np.digitize(np.asarray(vis), edges[1:-1]), 0, len(edges) - 2)
+
+    truth_vis: list[float] = []   # every true frame with a pose and a visibility
+    rows = {m: ([], [], []) for m in methods}   # method → (visibility, rotation, translation) of its frames
+    for name in sequences:
+        gt = load_results(Path(split) / name / "gt.json")
+        template = load_template(gt.object_spec)
+        frames = [g for g in gt.frames if g.object_rotation is not None and g.object_visibility is not None]
+        truth_vis += [g.object_visibility for g in frames]
+        for method in methods:
             pred = {f.name: f for f in load_results(out / "pipeline" / method / name / "results.json").frames}
-            template = load_template(gt.object_spec)
-            for g in gt.frames:
+            vis, rot, transl = rows[method]
+            for g in frames:
                 p = pred.get(g.name)
-                if (p is None or g.object_rotation is None or p.object_rotation is None
-                        or not np.isfinite(p.object_rotation).all() or g.object_visibility is None):
+                if p is None or p.object_rotation is None or not np.isfinite(p.object_rotation).all():
                     continue
                 vis.append(g.object_visibility)
                 rot.append(float(template.symmetry.error_deg(g.object_rotation[None], p.object_rotation[None])[0]))
                 transl.append(100 * float(np.linalg.norm(p.object_translation - g.object_translation)))
-        vis, rot, transl = map(np.asarray, (vis, rot, transl))
-        bins = np.clip(np.digitize(vis, edges[1:-1]), 0, len(edges) - 2)
-        report["bin_frames"] = np.bincount(bins, minlength=len(edges) - 1).tolist()
+    report = {"bin_edges": edges.tolist(), "bin_frames": np.bincount(bin_of(truth_vis), minlength=len(edges) - 1).tolist(),
+              "methods": {}}
+    for method, (vis, rot, transl) in rows.items():
+        bins = bin_of(vis)
         report["methods"][method] = {
-            key: [float(err[bins == b].mean()) if (bins == b).any() else None for b in range(len(edges) - 1)]
+            key: [float(np.asarray(err)[bins == b].mean()) if (bins == b).any() else None for b in range(len(edges) - 1)]
             for key, err in (("rot_deg_bins", rot), ("transl_cm_bins", transl))}
     return report
 
@@ -281,6 +290,11 @@ def format_pipeline_table(report: dict) -> str:
         lines.append(f"\nThe graph (`vistracker run`, one process, {report['threads']} threads): {g['fps']:.2f} frames/s, "
                      f"latency p50 {g['latency_p50_ms'] / 1000:.2f} s, p90 {g['latency_p90_ms'] / 1000:.2f} s "
                      "(means over the sequences).")
+    if "metric_noise" in report:
+        n = report["metric_noise"]
+        lines.append(f"\nThe metric's own noise (each ground truth against itself, samples drawn apart): SMPL "
+                     f"{n['smpl_cd_w1']:.2f} / {n['smpl_cd_w10']:.2f}, object {n['obj_cd_w1']:.2f} / "
+                     f"{n['obj_cd_w10']:.2f} cm at w=1 / w=10.")
     return "\n".join(lines)
 
 

@@ -32,13 +32,18 @@ NEAR_M = 1.0
 EVIDENCE_FILE = "evidence.npz"
 
 
+def sequence_outputs_saved(folder: Path) -> bool:
+    """Whether ``sequence_outputs`` has kept all it writes in ``folder``."""
+    return all((folder / f).exists() for f in ("results.json", "times.json", EVIDENCE_FILE))
+
+
 def sequence_outputs(seq, prefit: Results, predictor, folder: Path, frames: int | None = None) -> tuple[Results, dict]:
     """``predict_sequence`` kept in ``folder``: results.json, times.json and the joint
     optimisation's evidence (EVIDENCE_FILE); read back when all three are there."""
     from vistracker_ros.joint_optimisation.evidence import FrameEvidence, save_evidence
 
     file, timing, evidence = folder / "results.json", folder / "times.json", folder / EVIDENCE_FILE
-    if file.exists() and timing.exists() and evidence.exists():
+    if sequence_outputs_saved(folder):
         return load_results(file), json.loads(timing.read_text())
     outputs: list = []
     pred, t = predict_sequence(seq, prefit, predictor, frames, outputs)
