@@ -33,21 +33,22 @@ def test_live_topic_run_flushes_on_sigint(generated, tmp_path, ros_context, spin
     out = tmp_path / "live.json"
     # flush_after is long, so only the SIGINT path can bring out the last window; reliable input, so
     # no frame is lost to best-effort delivery on a loaded machine (this test is about stopping).
-    proc = subprocess.Popen([sys.executable, "-m", "vistracker_ros.cli.main", "run", "--source",
-                             "topic:/live/camera/image_raw", "--namespace", "/livegraph", "--out", str(out),
-                             "--set", "prefit.window=8", "--set", "prefit.stride=4", "--set", "prefit.iterations=5",
-                             "--set", "prefit.flush_after=1000",
-                             "--set", "ingest.reliable_input=true"], env=dict(os.environ))
+    proc = _Run(["--source", "topic:/live/camera/image_raw", "--namespace", "/livegraph", "--out", str(out),
+                 "--set", "prefit.window=8", "--set", "prefit.stride=4", "--set", "prefit.iterations=5",
+                 "--set", "prefit.flush_after=1000", "--set", "ingest.reliable_input=true"])
     try:
-        assert spin_until(executor, camera.subscribed, timeout=60.0)
-        spin_until(executor, lambda: False, timeout=1.5)  # the graph reports itself connected
+        proc.wait_listening()
+        # The test's own subscription is outside the graph: matched too before the first frame.
+        assert spin_until(executor, lambda: camera.subscriptions and all(
+            s.get_publisher_count() > 0 for s in camera.subscriptions), timeout=30.0)
         for frame in sequence_frames(seq):
             camera.publish_frame(frame)
             spin_until(executor, lambda: False, timeout=0.05)
         assert spin_until(executor, lambda: len(heard) >= 8, timeout=30.0), len(heard)
         time.sleep(0.5)
         proc.send_signal(signal.SIGINT)
-        assert proc.wait(timeout=60) == 0
+        output = proc.communicate(timeout=60)
+        assert proc.returncode == 0, output
     finally:
         if proc.poll() is None:
             proc.kill()
@@ -57,9 +58,33 @@ def test_live_topic_run_flushes_on_sigint(generated, tmp_path, ros_context, spin
     assert all(f.valid and f.body["transl"][2] > 0.5 for f in results.frames)
 
 
-def _run(args: list[str]) -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, "-m", "vistracker_ros.cli.main", "run", *args], env=dict(os.environ),
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+class _Run:
+    """`vistracker run` in a child process, its output read as it comes: a live graph loses the
+    frames a camera sends before it says it listens (its links matched), so a test waits for that."""
+
+    def __init__(self, args: list[str]) -> None:
+        import threading
+
+        self.proc = subprocess.Popen([sys.executable, "-m", "vistracker_ros.cli.main", "run", *args],
+                                     env={**os.environ, "PYTHONUNBUFFERED": "1"}, stdout=subprocess.PIPE,
+                                     stderr=subprocess.STDOUT, text=True)
+        self.lines: list[str] = []
+        self.reader = threading.Thread(target=lambda: self.lines.extend(self.proc.stdout), daemon=True)
+        self.reader.start()
+
+    def wait_listening(self, timeout: float = 120.0) -> None:
+        end = time.monotonic() + timeout
+        while not any("listening on" in line for line in self.lines):
+            assert self.proc.poll() is None and time.monotonic() < end, "".join(self.lines)
+            time.sleep(0.1)
+
+    def communicate(self, timeout: float) -> str:
+        self.proc.wait(timeout=timeout)
+        self.reader.join(timeout=10)
+        return "".join(self.lines)
+
+    def __getattr__(self, name):  # send_signal, poll, kill, returncode
+        return getattr(self.proc, name)
 
 
 def _publish(camera, executor, spin_until, frames, period: float) -> None:
@@ -91,19 +116,18 @@ def test_sigterm_midway_stops_promptly_and_counts_the_frames_that_came_after(gen
     seq = BehaveSequence(generated[0])
     camera, executor = _camera(ros_context, "/cam24")
     summary = tmp_path / "summary.json"
-    proc = _run(["--source", "topic:/cam24/camera/image_raw", "--namespace", "/g24", "--out", str(tmp_path / "o.json"),
+    proc = _Run(["--source", "topic:/cam24/camera/image_raw", "--namespace", "/g24", "--out", str(tmp_path / "o.json"),
                  "--summary", str(summary), "--set", "prefit.window=8", "--set", "prefit.stride=4",
                  "--set", "prefit.iterations=5", "--set", "ingest.reliable_input=true"])
     try:
-        assert spin_until(executor, camera.subscribed, timeout=90.0)
-        spin_until(executor, lambda: False, timeout=1.5)
+        proc.wait_listening()
         frames = list(sequence_frames(seq))
         _publish(camera, executor, spin_until, frames[:8], period=0.1)
         spin_until(executor, lambda: False, timeout=0.5)
         proc.send_signal(signal.SIGTERM)
         stopped = time.monotonic()
         _publish(camera, executor, spin_until, frames[8:], period=0.02)
-        out, _ = proc.communicate(timeout=90)
+        out = proc.communicate(timeout=90)
         took = time.monotonic() - stopped
     finally:
         _clean_up(proc, camera)
@@ -134,7 +158,7 @@ def test_a_killed_node_in_processes_mode_is_reported_and_the_exit_code_says_so(g
     namespace = f"/gk{restart}"
     camera, executor = _camera(ros_context, f"/camk{restart}")
     out_file = tmp_path / "o.json"
-    proc = _run(["--source", f"topic:/camk{restart}/camera/image_raw", "--namespace", namespace, "--processes",
+    proc = _Run(["--source", f"topic:/camk{restart}/camera/image_raw", "--namespace", namespace, "--processes",
                  "--restart", str(restart), "--out", str(out_file), "--set", "prefit.window=8",
                  "--set", "prefit.stride=4", "--set", "prefit.iterations=5", "--set", "ingest.reliable_input=true"])
 
@@ -142,8 +166,7 @@ def test_a_killed_node_in_processes_mode_is_reported_and_the_exit_code_says_so(g
         return [pid for pid in _pids_of("node markers") if namespace + " " in _cmdline(pid) + " "]
 
     try:
-        assert spin_until(executor, camera.subscribed, timeout=120.0)
-        spin_until(executor, lambda: False, timeout=1.5)
+        proc.wait_listening()
         frames = list(sequence_frames(seq))
         _publish(camera, executor, spin_until, frames[:8], period=0.1)
         first = markers_pids()
@@ -154,7 +177,7 @@ def test_a_killed_node_in_processes_mode_is_reported_and_the_exit_code_says_so(g
             assert spin_until(executor, lambda: markers_pids() not in ([], first), timeout=30.0)
             _publish(camera, executor, spin_until, frames[8:], period=0.1)
             proc.send_signal(signal.SIGINT)
-        out, _ = proc.communicate(timeout=120)
+        out = proc.communicate(timeout=120)
         took = time.monotonic() - killed
     finally:
         _clean_up(proc, camera)

@@ -239,10 +239,19 @@ class StageNode(Node):
         super().destroy_node()
 
     def connected(self) -> bool:
-        """Whether this node's participant has discovered a publisher for every required input
-        and a subscriber for every required output (a replay waits for it, or loses its first frames)."""
-        return (all(self.count_publishers(self.resolve_topic_name(t)) > 0 for t in self.required_inputs)
-                and all(self.count_subscribers(self.resolve_topic_name(t)) > 0 for t in self.required_outputs))
+        """Whether every required input has a publisher matched to this node's subscription and
+        every required output a subscription matched to its publisher (a replay waits for it, or
+        loses its first frames). Matched, not merely discovered: the ROS graph lists an endpoint
+        as soon as discovery announces it, and a message sent before the two are matched is lost."""
+        def matched(topic: str, endpoints, count, in_graph) -> bool:
+            name = self.resolve_topic_name(topic)
+            mine = [e for e in endpoints if e.topic_name == name]
+            return any(count(e) > 0 for e in mine) if mine else in_graph(name) > 0
+
+        return (all(matched(t, self.subscriptions, lambda s: s.get_publisher_count(), self.count_publishers)
+                    for t in self.required_inputs)
+                and all(matched(t, self.publishers, lambda p: p.get_subscription_count(), self.count_subscribers)
+                        for t in self.required_outputs))
 
     def reject(self, topic: str, stamp_ns: int | None, reason: str | InputError, detail: str = "") -> None:
         """A bad or unusable input: counted under ``reason`` (one of a fixed set; an InputError
