@@ -23,17 +23,21 @@ if [ "${#missing[@]}" -gt 0 ]; then
 fi
 
 PY="${PYTHON:-python3}"
+# The built-in detector's MediaPipe: the last release whose wheel ships its pose model. Installed
+# without its declared requirements (see setup.py); those it really needs are in the lock.
+MEDIAPIPE="mediapipe==0.10.14"
 
 # .venv holds exactly the versions in requirements.lock, and the package itself (editable).
 install_locked() {
   [ -x .venv/bin/python ] || "$PY" -m venv .venv
   local stamp=".venv/.vistracker-installed" want
-  want="$(cat setup.py requirements.lock | sha256sum | cut -d' ' -f1)"
+  want="$( (cat setup.py requirements.lock; echo "$MEDIAPIPE") | sha256sum | cut -d' ' -f1)"
   if [ "$(cat "$stamp" 2>/dev/null)" != "$want" ]; then
     .venv/bin/python -m pip install -q --upgrade pip
     # torch is pinned to the CPU build (2.13.0); install it first so nothing pulls a CUDA build.
     .venv/bin/python -m pip install -q torch==2.13.0
     .venv/bin/python -m pip install -q -r requirements.lock
+    .venv/bin/python -m pip install -q --no-deps "$MEDIAPIPE"
     .venv/bin/python -m pip install -q --no-deps -e .
     echo "$want" > "$stamp"
   fi

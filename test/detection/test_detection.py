@@ -1,0 +1,99 @@
+"""The built-in detectors: MediaPipe Pose on a real photograph against the given OpenPose
+keypoints and mask, its BODY_25 mapping on a body's exact keypoints, and the object mask
+tracker on a rendered sequence."""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+import torch
+
+from vistracker_ros.body.layouts import layout_names
+from vistracker_ros.data.behave import BehaveSequence
+from vistracker_ros.detection import DetectorError, ObjectMaskTracker, PersonDetector, body25_from_mediapipe, parse_box
+
+REAL = Path(__file__).resolve().parents[3] / "shared" / "real_samples" / "coco_basketball"
+
+
+def _iou(a: np.ndarray, b: np.ndarray) -> float:
+    return float((a & b).sum() / max((a | b).sum(), 1))
+
+
+@pytest.mark.skipif(not REAL.exists(), reason="the shared real sample is not here")
+def test_the_detector_on_a_real_photograph_agrees_with_openpose_and_the_given_mask():
+    rgb = cv2.imread(str(REAL / "k1.color.jpg"))[..., ::-1].copy()
+    given = cv2.imread(str(REAL / "k1.person_mask.jpg"), cv2.IMREAD_GRAYSCALE) > 127
+    openpose = np.asarray(json.loads((REAL / "k1.color.json").read_text())["body_joints"]).reshape(25, 3)
+    detector = PersonDetector(video=False)
+    person = detector(rgb)
+    detector.close()
+    assert person is not None and person.keypoints.shape == (25, 3) and person.landmarks.shape == (33, 3)
+    assert person.mask.shape == given.shape
+    assert _iou(person.mask, given) >= 0.8
+    ys = np.nonzero(given.any(1))[0]
+    height = ys.max() - ys.min()
+    both = (openpose[:, 2] > 0.3) & (person.keypoints[:, 2] > 0.3)
+    assert both.sum() >= 12
+    err = np.linalg.norm(person.keypoints[both, :2] - openpose[both, :2], axis=1) / height
+    assert np.median(err) < 0.05, np.round(err, 3)
+
+
+def test_no_person_is_none_and_a_wrong_image_is_named():
+    detector = PersonDetector(video=False)
+    assert detector(np.full((240, 320, 3), 128, np.uint8)) is None
+    with pytest.raises(DetectorError, match="uint8 RGB"):
+        detector(np.zeros((240, 320), np.uint8))
+    detector.close()
+
+
+def test_body25_from_mediapipe_matches_the_body_models_own_body25(anny_fitting):
+    """Both layouts are entries of one keypoint bank: MediaPipe's 33 on a posed body, mapped,
+    are the body's BODY_25 (but for the small toes, which MediaPipe lacks)."""
+    model = anny_fitting
+    torch.manual_seed(0)
+    params = model.rest_params(1)
+    params.body_pose = 0.3 * torch.randn_like(params.body_pose)
+    output = model.forward(params)
+    mp = model.keypoints(output, "mediapipe33")[0, :, :2].numpy()
+    b25 = model.keypoints(output, "body25")[0, :, :2].numpy()
+    mapped = body25_from_mediapipe(np.concatenate([mp, np.full((33, 1), 0.9)], 1))
+    names = layout_names("body25")
+    has = np.array(["small_toe" not in n for n in names])
+    assert np.abs(mapped[has, :2] - b25[has]).max() < 1e-5
+    assert (mapped[has, 2] == 0.9).all() and (mapped[~has, 2] == 0).all()
+    outside = body25_from_mediapipe(np.concatenate([mp * 1000 + 5000, np.ones((33, 1))], 1), (640, 480))
+    assert (outside[:, 2] == 0).all()
+
+
+def test_the_object_mask_tracker_follows_a_rendered_object(generated):
+    seq = BehaveSequence(generated[0])
+    first = seq.frame(0)
+    ys, xs = np.nonzero(first.object_mask)
+    tracker = ObjectMaskTracker()
+    tracker.start(box=(xs.min(), ys.min(), xs.max() - xs.min() + 1, ys.max() - ys.min() + 1))
+    ious = []
+    for i in range(len(seq)):
+        frame = seq.frame(i)
+        track = tracker.track(frame.image, frame.person_mask)
+        assert track.mask.shape == frame.object_mask.shape
+        ious.append(_iou(track.mask, frame.object_mask))
+    assert np.median(ious) >= 0.7, np.round(ious, 2)
+    # Seeded and deterministic: a second run gives the same masks.
+    again = ObjectMaskTracker()
+    again.start(box=(xs.min(), ys.min(), xs.max() - xs.min() + 1, ys.max() - ys.min() + 1))
+    twice = [again.track(seq.frame(i).image, seq.frame(i).person_mask).mask for i in range(3)]
+    once = ObjectMaskTracker()
+    once.start(box=(xs.min(), ys.min(), xs.max() - xs.min() + 1, ys.max() - ys.min() + 1))
+    assert all((once.track(seq.frame(i).image, seq.frame(i).person_mask).mask == twice[i]).all() for i in range(3))
+
+
+def test_a_bad_box_or_no_start_is_named():
+    with pytest.raises(DetectorError, match="outside the 640x480 image"):
+        parse_box("700,10,20,20", (640, 480))
+    with pytest.raises(DetectorError, match="x,y,w,h"):
+        parse_box("1,2,3")
+    with pytest.raises(DetectorError, match="no start"):
+        ObjectMaskTracker().track(np.zeros((10, 10, 3), np.uint8))

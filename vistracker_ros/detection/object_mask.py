@@ -1,0 +1,289 @@
+"""The object's mask without an upstream segmenter: given once (a box or a mask), then carried
+from frame to frame and refined on each image.
+
+Each frame: the previous mask is moved by the median optical flow of corners inside it
+(OpenCV's pyramidal Lucas–Kanade), or replaced by a seed the caller gives (the tracked pose's
+silhouette, after a loss); around it a trimap (sure object well inside, probable object near,
+probable background in a band, background beyond; the person's pixels are background) is
+refined by GrabCut on a crop around the object. When that mask comes out nearly empty or grows
+out of all proportion (the flow followed something else, the object went behind the person),
+the object is searched for by its colours (a hue–saturation histogram of the object against
+its surroundings, learnt on good frames) in a window around where it was heading, which
+widens with every frame it stays lost.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from vistracker_ros.detection.person import DetectorError
+
+__all__ = ["MaskTrack", "ObjectMaskTracker", "parse_box"]
+
+
+def parse_box(text: str | list | tuple, image_size: tuple[int, int] | None = None) -> tuple[int, int, int, int]:
+    """"x,y,w,h" (px) or a 4-list → (x, y, w, h) ints; checked against ``image_size`` (width, height)."""
+    try:
+        values = [float(v) for v in (text.split(",") if isinstance(text, str) else text)]
+    except ValueError:
+        values = []
+    if len(values) != 4 or values[2] <= 0 or values[3] <= 0:
+        raise DetectorError(f"object box {text!r}: give x,y,w,h in pixels with w, h > 0")
+    x, y, w, h = (int(round(v)) for v in values)
+    if image_size is not None:
+        width, height = image_size
+        if x >= width or y >= height or x + w <= 0 or y + h <= 0:
+            raise DetectorError(f"object box {text!r} lies outside the {width}x{height} image")
+    return x, y, w, h
+
+
+@dataclass
+class MaskTrack:
+    """One frame's object mask (H, W) bool; ``lost``: the tracker found no object (``reason`` says why)."""
+
+    mask: np.ndarray
+    lost: bool = False
+    reason: str = ""
+
+
+class ObjectMaskTracker:
+    """Tracks one object's visible mask.
+
+    ``band``: the trimap's probable band, as a fraction of the mask's size (√area); ``reach``:
+    how far around it (the same fraction) the object's colours count as probably the object;
+    ``iterations``: GrabCut's; ``min_pixels``: a smaller mask is a lost object; ``max_growth``:
+    a mask this many times the last good one is a lost object (it leaked into the background).
+    """
+
+    def __init__(self, band: float = 0.15, reach: float = 0.6, iterations: int = 2, min_pixels: int = 40,
+                 max_growth: float = 2.5, seed: int = 0) -> None:
+        self.band, self.reach, self.iterations = band, reach, iterations
+        self.min_pixels, self.max_growth = min_pixels, max_growth
+        self.seed = seed
+        self.previous: np.ndarray | None = None   # the last good mask
+        self._box: tuple[int, int, int, int] | None = None
+        self._gray: np.ndarray | None = None
+        self._velocity = np.zeros(2)              # px per frame of the mask's centre
+        self._area = 0.0                          # the good masks' area, slowly averaged
+        self._colours: np.ndarray | None = None   # P(object | hue, saturation), (H_BINS, S_BINS)
+        self.lost_frames = 0
+
+    @property
+    def started(self) -> bool:
+        return self.previous is not None or self._box is not None
+
+    def start(self, box=None, mask: np.ndarray | None = None) -> None:
+        """From a box (x, y, w, h) px, or a mask (H, W): the next ``track`` segments inside it."""
+        if (box is None) == (mask is None):
+            raise DetectorError("start the object mask tracker from a box or from a mask (one of them)")
+        self._gray = None
+        if mask is not None:
+            mask = np.asarray(mask).astype(bool)
+            if mask.sum() < self.min_pixels:
+                raise DetectorError(f"the object's starting mask has {int(mask.sum())} pixels, fewer than "
+                                    f"{self.min_pixels}")
+            self.previous, self._box = mask, None
+        else:
+            self.previous, self._box = None, parse_box(box)
+
+    def track(self, rgb: np.ndarray, person_mask: np.ndarray | None = None,
+              seed_mask: np.ndarray | None = None) -> MaskTrack:
+        """(H, W, 3) uint8 RGB, the person's (H, W) mask → this frame's object mask.
+        ``seed_mask``: where the object is expected (e.g. the tracked pose projected); it
+        replaces the previous mask as the starting guess."""
+        if not self.started:
+            raise DetectorError("the object mask tracker has no start: give an object box or mask first")
+        rgb = np.ascontiguousarray(rgb, np.uint8)
+        h, w = rgb.shape[:2]
+        gray = cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY)
+        person = np.zeros((h, w), bool) if person_mask is None else np.asarray(person_mask).astype(bool)
+        if person.shape != (h, w):
+            raise DetectorError(f"person mask {person.shape} does not match the image {(h, w)}")
+        if self._box is not None:
+            prior, box_start = self._box_prior(w, h), True
+        elif seed_mask is not None and np.asarray(seed_mask).sum() >= self.min_pixels:
+            prior, box_start = np.asarray(seed_mask).astype(bool), False
+        else:
+            prior, box_start = self._moved(self.previous, gray), False
+        self._gray = gray
+        # A leak grows the mask a little each frame: sizes are checked against a slow average.
+        reference = int(self._area) if self._area else int(prior.sum())
+        mask, why = self._segment(rgb, prior, person, box_start, reference)
+        if why and not box_start:
+            found = self._search(rgb, person, reference)
+            if found is not None:
+                mask, why = self._segment(rgb, found, person, False, reference)
+        if why:
+            return self._lose(h, w, why)
+        if self.previous is not None and not self.lost_frames:
+            self._velocity = 0.5 * self._velocity + 0.5 * (_centre(mask) - _centre(self.previous))
+        self._learn_colours(rgb, mask, person)
+        self._area = mask.sum() if not self._area else 0.9 * self._area + 0.1 * mask.sum()
+        self.previous, self._box, self.lost_frames = mask, None, 0
+        return MaskTrack(mask)
+
+    def _segment(self, rgb, prior, person, box_start: bool, reference: int) -> tuple[np.ndarray, str]:
+        """GrabCut from ``prior``; the mask and, if it is not the object's, why."""
+        mask = self._grabcut(rgb, prior, person, box_start)
+        area = int(mask.sum())
+        if area < self.min_pixels:
+            return mask, f"the mask came out with {area} pixels"
+        if not box_start and area > self.max_growth * max(reference, self.min_pixels):
+            return mask, f"the mask grew from {reference} to {area} pixels"
+        return mask, ""
+
+    def _hs(self, rgb: np.ndarray) -> np.ndarray:
+        return cv2.cvtColor(rgb, cv2.COLOR_RGB2HSV)
+
+    def _learn_colours(self, rgb: np.ndarray, mask: np.ndarray, person: np.ndarray) -> None:
+        """Updates P(object | hue, saturation) from the object against a band around it."""
+        r = max(5, int(round(0.5 * np.sqrt(mask.sum()))))
+        band = (cv2.dilate(mask.astype(np.uint8), np.ones((2 * r + 1, 2 * r + 1), np.uint8)) > 0) & ~mask
+        hsv = self._hs(rgb)
+        hist = lambda m: cv2.calcHist([hsv], [0, 1], m.astype(np.uint8), [H_BINS, S_BINS], [0, 180, 0, 256])  # noqa: E731
+        obj, bg = hist(mask), hist(band | person)
+        obj, bg = obj / max(obj.sum(), 1.0), bg / max(bg.sum(), 1.0)
+        ratio = obj / (obj + bg + 1e-6)
+        self._colours = ratio if self._colours is None else 0.95 * self._colours + 0.05 * ratio
+
+    def _search(self, rgb: np.ndarray, person: np.ndarray, reference: int) -> np.ndarray | None:
+        """The blob of the object's colours nearest to where it was heading, of a plausible size;
+        None if there is none (or nothing learnt yet)."""
+        if self._colours is None or self.previous is None:
+            return None
+        h, w = person.shape
+        size = np.sqrt(max(reference, self.min_pixels))
+        centre = _centre(self.previous) + self._velocity * (self.lost_frames + 1)
+        half = size * (2.0 + self.lost_frames)
+        x0, x1 = int(max(centre[0] - half, 0)), int(min(centre[0] + half, w))
+        y0, y1 = int(max(centre[1] - half, 0)), int(min(centre[1] + half, h))
+        if x1 - x0 < 2 or y1 - y0 < 2:
+            return None
+        hsv = self._hs(rgb[y0:y1, x0:x1])
+        prob = cv2.calcBackProject([hsv], [0, 1], self._colours.astype(np.float32), [0, 180, 0, 256], 1)
+        likely = (prob > 0.6) & ~person[y0:y1, x0:x1]
+        likely = cv2.morphologyEx(likely.astype(np.uint8), cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
+        n, labels, stats, centres = cv2.connectedComponentsWithStats(likely, connectivity=8)
+        best, best_d = None, np.inf
+        for k in range(1, n):
+            area = stats[k, cv2.CC_STAT_AREA]
+            if not 0.2 * reference <= area <= self.max_growth * reference or area < self.min_pixels:
+                continue
+            d = np.hypot(*(centres[k] + (x0, y0) - centre))
+            if d < best_d:
+                best, best_d = k, d
+        if best is None:
+            return None
+        out = np.zeros((h, w), bool)
+        out[y0:y1, x0:x1] = labels == best
+        return out
+
+    def _lose(self, h: int, w: int, reason: str) -> MaskTrack:
+        self.lost_frames += 1
+        return MaskTrack(np.zeros((h, w), bool), lost=True, reason=reason)
+
+    def _box_prior(self, w: int, h: int) -> np.ndarray:
+        x, y, bw, bh = self._box
+        prior = np.zeros((h, w), bool)
+        prior[max(y, 0):min(y + bh, h), max(x, 0):min(x + bw, w)] = True
+        return prior
+
+    def _moved(self, mask: np.ndarray, gray: np.ndarray) -> np.ndarray:
+        """The previous mask shifted by the median flow of its corners from the previous frame."""
+        if self._gray is None or self._gray.shape != gray.shape:
+            return mask
+        region = cv2.dilate(mask.astype(np.uint8), np.ones((5, 5), np.uint8))
+        corners = cv2.goodFeaturesToTrack(self._gray, maxCorners=60, qualityLevel=0.01, minDistance=4, mask=region)
+        if corners is None or len(corners) < 3:
+            return mask
+        moved, status, _ = cv2.calcOpticalFlowPyrLK(self._gray, gray, corners, None, winSize=(21, 21), maxLevel=3)
+        ok = status.ravel() == 1
+        if ok.sum() < 3:
+            return mask
+        dx, dy = np.median((moved - corners)[ok].reshape(-1, 2), axis=0)
+        shift = np.float32([[1, 0, dx], [0, 1, dy]])
+        return cv2.warpAffine(mask.astype(np.uint8), shift, mask.shape[::-1], flags=cv2.INTER_NEAREST) > 0
+
+    def _grabcut(self, rgb: np.ndarray, prior: np.ndarray, person: np.ndarray, box_start: bool) -> np.ndarray:
+        h, w = prior.shape
+        area = max(int(prior.sum()), 1)
+        r = max(3, int(round(self.band * np.sqrt(area))))
+        u8 = prior.astype(np.uint8)
+        near = cv2.dilate(u8, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))) > 0
+        # The background band reaches as far as the object may have turned or swung in a frame.
+        r_far = max(2 * r, int(round(self.reach * np.sqrt(area))))
+        far = cv2.dilate(u8, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r_far + 1, 2 * r_far + 1))) > 0
+        trimap = np.full((h, w), cv2.GC_BGD, np.uint8)
+        trimap[far] = cv2.GC_PR_BGD
+        trimap[near] = cv2.GC_PR_FGD
+        if box_start:  # a box's corners may be background, its centre is the object's
+            ys, xs = np.nonzero(prior)
+            inner = np.zeros((h, w), np.uint8)
+            centre = (int(round(xs.mean())), int(round(ys.mean())))
+            axes = (max(1, int(0.2 * (np.ptp(xs) + 1))), max(1, int(0.2 * (np.ptp(ys) + 1))))
+            cv2.ellipse(inner, centre, axes, 0, 0, 360, 1, -1)
+            trimap[inner > 0] = cv2.GC_FGD
+        else:
+            inner = cv2.erode(u8, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))) > 0
+            trimap[inner] = cv2.GC_FGD
+        if self._colours is not None and not box_start:
+            # Pixels of the object's colours near it are probably the object: a mask that lost a
+            # part (a shadow, a moment behind the person) grows back into it.
+            ys, xs = np.nonzero(far)
+            y0, y1, x0, x1 = ys.min(), ys.max() + 1, xs.min(), xs.max() + 1
+            prob = cv2.calcBackProject([self._hs(rgb[y0:y1, x0:x1])], [0, 1], self._colours.astype(np.float32),
+                                       [0, 180, 0, 256], 1)
+            window = trimap[y0:y1, x0:x1]
+            window[(prob > 0.6) & (window == cv2.GC_PR_BGD)] = cv2.GC_PR_FGD
+        trimap[person] = cv2.GC_BGD
+        if not (trimap == cv2.GC_PR_FGD).any() and not (trimap == cv2.GC_FGD).any():
+            return np.zeros((h, w), bool)
+        ys, xs = np.nonzero(far)
+        pad = 2 * r
+        y0, y1 = max(ys.min() - pad, 0), min(ys.max() + pad + 1, h)
+        x0, x1 = max(xs.min() - pad, 0), min(xs.max() + pad + 1, w)
+        crop = np.ascontiguousarray(trimap[y0:y1, x0:x1])
+        if not np.isin(crop, (cv2.GC_BGD, cv2.GC_PR_BGD)).any():
+            return _crop_back(np.isin(crop, (cv2.GC_FGD, cv2.GC_PR_FGD)), (h, w), y0, x0)
+        # GrabCut's GMMs start from k-means with OpenCV's global RNG: seeded, runs repeat exactly.
+        cv2.setRNGSeed(self.seed)
+        bgd, fgd = np.zeros((1, 65), np.float64), np.zeros((1, 65), np.float64)
+        image = rgb[y0:y1, x0:x1].copy()
+        # The person's pixels are background, but their colours must not teach the background
+        # model (a dark sleeve would take the object's shadowed side with it): one colour seen
+        # nowhere else stands in for them.
+        image[person[y0:y1, x0:x1]] = PERSON_STAND_IN
+        try:
+            cv2.grabCut(image, crop, None, bgd, fgd, self.iterations, cv2.GC_INIT_WITH_MASK)
+        except cv2.error:  # too few pixels of one kind for its colour models: keep the trimap's guess
+            pass
+        fg = np.isin(crop, (cv2.GC_FGD, cv2.GC_PR_FGD))
+        return _keep_touching(_crop_back(fg, (h, w), y0, x0), prior)
+
+
+H_BINS, S_BINS = 30, 32
+PERSON_STAND_IN = (255, 0, 255)
+
+
+def _centre(mask: np.ndarray) -> np.ndarray:
+    ys, xs = np.nonzero(mask)
+    return np.array([xs.mean(), ys.mean()]) if len(xs) else np.zeros(2)
+
+
+def _crop_back(crop: np.ndarray, shape: tuple[int, int], y0: int, x0: int) -> np.ndarray:
+    out = np.zeros(shape, bool)
+    out[y0:y0 + crop.shape[0], x0:x0 + crop.shape[1]] = crop
+    return out
+
+
+def _keep_touching(mask: np.ndarray, prior: np.ndarray) -> np.ndarray:
+    """The connected parts of ``mask`` that overlap ``prior``: specks GrabCut finds in the
+    background band are not the object."""
+    n, labels = cv2.connectedComponents(mask.astype(np.uint8), connectivity=8)
+    if n <= 2:
+        return mask
+    keep = np.unique(labels[prior & mask])
+    keep = keep[keep > 0]
+    return np.isin(labels, keep) if len(keep) else mask

@@ -1,0 +1,107 @@
+"""The person's 2D keypoints and mask from MediaPipe Pose.
+
+MediaPipe 0.10.14's legacy pose solution, with ``model_complexity`` 1: the one landmark model
+that ships inside the wheel (0 and 2 download theirs at run time, which fails offline). Its 33
+landmarks are mapped to OpenPose BODY_25, the layout the prefit fits, by name: both are
+entries of the body models' keypoint bank (``body.layouts``); BODY_25's neck and mid-hip are
+midpoints, and its small toes, which MediaPipe lacks, get confidence 0.
+"""
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+
+import numpy as np
+
+from vistracker_ros.body.layouts import LAYOUTS
+from vistracker_ros.errors import VistrackerError
+
+__all__ = ["DetectorError", "PersonDetection", "PersonDetector", "body25_from_mediapipe"]
+
+MODEL_COMPLEXITY = 1  # the model inside the wheel
+
+
+class DetectorError(VistrackerError, ValueError):
+    """The built-in detector: mediapipe missing, an image it cannot take, a bad object box."""
+
+
+def _body25_from_mediapipe_indices() -> list[tuple[int, ...]]:
+    """For each BODY_25 keypoint, the MediaPipe-33 landmarks it is the mean of (empty: none)."""
+    mediapipe = LAYOUTS["mediapipe33"]
+    out = []
+    for entry in LAYOUTS["body25"]:
+        names = entry if isinstance(entry, tuple) else (entry,)
+        out.append(tuple(mediapipe.index(n) for n in names) if all(n in mediapipe for n in names) else ())
+    return out
+
+
+_BODY25_FROM_MP = _body25_from_mediapipe_indices()
+
+
+def body25_from_mediapipe(landmarks: np.ndarray, image_size: tuple[int, int] | None = None) -> np.ndarray:
+    """(33, 3) MediaPipe landmarks x, y (px), visibility → (25, 3) BODY_25 x, y (px), confidence.
+
+    A midpoint takes the lower confidence of its two ends; a keypoint outside the image
+    (``image_size`` = (width, height)), or one MediaPipe has no landmark for, gets 0."""
+    landmarks = np.asarray(landmarks, np.float64)
+    if landmarks.shape != (33, 3):
+        raise DetectorError(f"MediaPipe landmarks have shape {landmarks.shape}, expected (33, 3)")
+    out = np.zeros((25, 3))
+    for k, idx in enumerate(_BODY25_FROM_MP):
+        if idx:
+            out[k, :2] = landmarks[list(idx), :2].mean(0)
+            out[k, 2] = landmarks[list(idx), 2].min()
+    if image_size is not None:
+        w, h = image_size
+        outside = (out[:, 0] < 0) | (out[:, 0] > w - 1) | (out[:, 1] < 0) | (out[:, 1] > h - 1)
+        out[outside, 2] = 0.0
+    return out
+
+
+@dataclass
+class PersonDetection:
+    """One frame's person: ``landmarks`` (33, 3) MediaPipe x, y (px), visibility;
+    ``keypoints`` (25, 3) BODY_25 x, y (px), confidence; ``mask`` (H, W) bool."""
+
+    landmarks: np.ndarray
+    keypoints: np.ndarray
+    mask: np.ndarray
+
+
+class PersonDetector:
+    """MediaPipe Pose on RGB frames of one stream (``video``: it tracks the person from frame to
+    frame, faster than detecting anew; False for unrelated images).
+
+    ``mask_threshold``: the segmentation's probability above which a pixel is the person's.
+    """
+
+    def __init__(self, video: bool = True, min_detection_confidence: float = 0.5,
+                 min_tracking_confidence: float = 0.5, mask_threshold: float = 0.5) -> None:
+        os.environ.setdefault("GLOG_minloglevel", "2")  # MediaPipe's C++ logs one line per graph start
+        try:
+            from mediapipe.python.solutions import pose as mp_pose
+        except ImportError as e:
+            raise DetectorError(f"the built-in detector needs mediapipe 0.10.14 ({e}); ./quickstart.sh setup "
+                                "installs it, or give masks and keypoints on topics instead") from e
+        self.mask_threshold = mask_threshold
+        self._pose = mp_pose.Pose(static_image_mode=not video, model_complexity=MODEL_COMPLEXITY,
+                                  smooth_landmarks=video, enable_segmentation=True, smooth_segmentation=video,
+                                  min_detection_confidence=min_detection_confidence,
+                                  min_tracking_confidence=min_tracking_confidence)
+
+    def __call__(self, rgb: np.ndarray) -> PersonDetection | None:
+        """(H, W, 3) uint8 RGB → the person, or None where MediaPipe finds nobody."""
+        rgb = np.asarray(rgb)
+        if rgb.dtype != np.uint8 or rgb.ndim != 3 or rgb.shape[2] != 3:
+            raise DetectorError(f"the detector takes (H, W, 3) uint8 RGB images, got {rgb.dtype} {rgb.shape}")
+        h, w = rgb.shape[:2]
+        result = self._pose.process(np.ascontiguousarray(rgb))
+        if result.pose_landmarks is None:
+            return None
+        lm = np.array([[p.x * w, p.y * h, p.visibility] for p in result.pose_landmarks.landmark])
+        mask = (result.segmentation_mask > self.mask_threshold if result.segmentation_mask is not None
+                else np.zeros((h, w), bool))
+        return PersonDetection(landmarks=lm, keypoints=body25_from_mediapipe(lm, (w, h)), mask=mask)
+
+    def close(self) -> None:
+        self._pose.close()
