@@ -10,6 +10,20 @@ evaluation:
   window_seconds: 10.0   # the paper's w=10 sliding-window Procrustes
   samples: 10000         # area samples per mesh for the Chamfer distance
 # --- the runtime graph: one section per node (`vistracker node NAME` and `vistracker run`) ---
+detector:                        # in front of ingest for video: and camera: sources (images alone)
+  ros__parameters:
+    image: camera/image_raw      # its outputs default to this topic's siblings
+    person_mask: ""              # each of these four: empty for the image's sibling topic
+    keypoints: ""
+    object_mask: ""
+    object_roi: ""               # sensor_msgs/RegionOfInterest: (re)starts the object's mask tracking
+    object_masks: track          # track (from object_box / object_roi) | upstream (another node's masks)
+    object_box: [0]              # x y w h (px) of the object in the first frame ([0]: none yet)
+    mask_threshold: 0.5          # MediaPipe's segmentation probability for a person pixel
+    min_detection_confidence: 0.5
+    seed: 0                      # GrabCut's k-means: the masks repeat exactly
+    max_queue: 4                 # frames waiting for the detector (a live camera's oldest go first)
+    reliable_input: false
 ingest:
   ros__parameters:
     image: camera/image_raw      # masks, keypoints and camera_info default to its siblings
@@ -19,7 +33,8 @@ ingest:
     keypoints: ""
     slop: 0.01                   # seconds
     sync_queue: 10
-    intrinsics: [0.0]            # fx fy cx cy without camera_info ([0]: Kinect k1 scaled)
+    intrinsics: [0.0]            # fx fy cx cy without camera_info ([0]: fov_deg, else Kinect k1 scaled)
+    fov_deg: 0.0                 # horizontal field of view without camera_info (0: the Kinect k1's, 96°)
     camera_info_wait: 1.0        # seconds a frame waits for its camera_info
     min_person_pixels: 16
     reliable_input: false        # false: the sensor-data QoS profile

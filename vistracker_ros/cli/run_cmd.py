@@ -1,8 +1,11 @@
 """`vistracker run`: the tracking graph on a live camera, a bag or a sequence folder.
 
 Sources: ``topic:/camera/image_raw`` (a live camera; masks, keypoints and camera_info on
-its sibling topics), ``bag:FILE`` (rosbag2, sqlite3 or MCAP, replayed with /clock) and
-``behave:DIR`` (a BEHAVE-layout sequence). All nodes share this process unless
+its sibling topics), ``camera:/camera/image_raw`` (a live camera that publishes images alone,
+camera_info where it has one: the built-in detector makes the masks and keypoints),
+``video:FILE`` (any video OpenCV reads, stamped from its frame rate, through the built-in
+detector), ``bag:FILE`` (rosbag2, sqlite3 or MCAP, replayed with /clock) and ``behave:DIR``
+(a BEHAVE-layout sequence). The detector tracks the object's mask from --object-box. All nodes share this process unless
 --processes starts one per node. --out writes the results format (for `vistracker eval`),
 --record the output topics to a bag (MCAP for a .mcap name, which Foxglove opens).
 """
@@ -25,7 +28,8 @@ def _override(text: str) -> tuple[str, str, object]:
 
 def add_parser(sub) -> None:
     p = sub.add_parser("run", help="run the tracking graph on a camera, bag or sequence", description=__doc__)
-    p.add_argument("--source", required=True, help="behave:DIR, bag:FILE or topic:/camera/image_raw")
+    p.add_argument("--source", required=True,
+                   help="behave:DIR, bag:FILE, video:FILE, topic:/camera/image_raw or camera:/camera/image_raw")
     p.add_argument("--out", type=Path, help="results file (or folder: results.json in it)")
     p.add_argument("--record", type=Path, help="write the output topics to this bag (.mcap: MCAP)")
     p.add_argument("--processes", action="store_true", help="one process per node instead of one for all")
@@ -37,6 +41,12 @@ def add_parser(sub) -> None:
     p.add_argument("--object", default="", metavar="CATEGORY|MESH",
                    help="the object's template (a category or a mesh file) for a bag or a live camera; a sequence "
                         "folder names its own")
+    p.add_argument("--object-box", default="", metavar="X,Y,W,H",
+                   help="video: and camera: sources: the object's box in the first frame (pixels), from which its "
+                        "mask is tracked (a sensor_msgs/RegionOfInterest on camera/object_roi restarts it)")
+    p.add_argument("--fov", type=float, default=0.0, metavar="DEG",
+                   help="the camera's horizontal field of view where it publishes no camera_info (default: the "
+                        "Kinect k1's, 96°, as the generated sequences; a phone or webcam is nearer 65°)")
     p.add_argument("--restart", type=int, default=0, metavar="N",
                    help="with --processes: start a node whose process died again, up to N times (default 0: a dead "
                         "node stops the run, which exits with code 1)")
@@ -59,7 +69,7 @@ def run(args: argparse.Namespace) -> int:
     summary = run_graph(args.source, out=args.out, record=args.record, processes=args.processes, rate=args.rate,
                         namespace=args.namespace, frames=args.frames, parameters=overrides,
                         subscribers=args.wait_subscribers, start_delay=args.start_delay, restart=args.restart,
-                        object_spec=args.object)
+                        object_spec=args.object, object_box=args.object_box, fov_deg=args.fov)
     print(summary.text())
     if args.summary:
         args.summary.write_text(json.dumps(summary.to_dict(), indent=1))

@@ -5,6 +5,7 @@ Not to be confused with ``data.detector``, the data engine's model of a detector
 """
 from vistracker_ros.detection.object_mask import MaskTrack, ObjectMaskTracker, parse_box
 from vistracker_ros.detection.person import DetectorError, PersonDetection, PersonDetector, body25_from_mediapipe
+from vistracker_ros.detection.stream import Detection, DetectionInput, DetectionStream
 
-__all__ = ["DetectorError", "MaskTrack", "ObjectMaskTracker", "PersonDetection", "PersonDetector",
+__all__ = ["Detection", "DetectionInput", "DetectionStream", "DetectorError", "MaskTrack", "ObjectMaskTracker", "PersonDetection", "PersonDetector",
            "body25_from_mediapipe", "parse_box"]

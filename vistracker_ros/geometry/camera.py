@@ -28,6 +28,15 @@ class CameraIntrinsics:
         sx, sy = width / self.width, height / self.height
         return CameraIntrinsics(self.fx * sx, self.fy * sy, self.cx * sx, self.cy * sy, width, height)
 
+    @staticmethod
+    def from_fov(fov_deg: float, width: int, height: int) -> "CameraIntrinsics":
+        """A pinhole with square pixels and the principal point at the centre, whose image spans
+        ``fov_deg`` degrees horizontally."""
+        if not 0 < fov_deg < 180:
+            raise ValueError(f"a horizontal field of view of {fov_deg}° is not one a pinhole camera has (0–180)")
+        f = 0.5 * width / np.tan(np.radians(fov_deg) / 2)
+        return CameraIntrinsics(f, f, (width - 1) / 2, (height - 1) / 2, width, height)
+
     def to_dict(self) -> dict:
         return {"fx": self.fx, "fy": self.fy, "cx": self.cx, "cy": self.cy, "width": self.width, "height": self.height}
 

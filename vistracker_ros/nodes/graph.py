@@ -148,9 +148,10 @@ class RunSummary:
 
 def _parse_source(source: str) -> tuple[str, str]:
     kind, sep, where = source.partition(":")
-    if not sep or kind not in ("behave", "bag", "topic") or not where:
-        raise GraphError(f"source {source!r}: use behave:DIR, bag:FILE or topic:/camera/image_raw")
-    if kind in ("behave", "bag") and not Path(where).exists():
+    if not sep or kind not in ("behave", "bag", "topic", "video", "camera") or not where:
+        raise GraphError(f"source {source!r}: use behave:DIR, bag:FILE, video:FILE, topic:/camera/image_raw "
+                         "(masks and keypoints beside it) or camera:/camera/image_raw (images alone)")
+    if kind in ("behave", "bag", "video") and not Path(where).exists():
         raise GraphError(f"source {source!r}: {where} does not exist")
     return kind, where
 
@@ -166,8 +167,11 @@ def run_graph(source: str, out: Path | None = None, record: Path | None = None, 
               rate: float = 0.0, namespace: str = "", frames: int | None = None,
               parameters: dict[str, dict] | None = None, max_in_flight: int | None = None,
               drain_timeout: float = 20.0, log=print, subscribers: int = 0,
-              start_delay: float = 0.0, restart: int = 0, object_spec: str = "") -> RunSummary:
-    """Runs the graph on ``source`` (behave:DIR, bag:FILE or topic:TOPIC).
+              start_delay: float = 0.0, restart: int = 0, object_spec: str = "", object_box: str = "",
+              fov_deg: float = 0.0) -> RunSummary:
+    """Runs the graph on ``source`` (behave:DIR, bag:FILE, video:FILE, topic:TOPIC or camera:TOPIC;
+    the last two are live; a video's and a bare camera's masks and keypoints come from the
+    detector stage).
 
     ``rate``: replay speed relative to the stamps (1.0: real time; 0: as fast as the graph
     takes frames, with at most ``max_in_flight`` frames between the source and the outputs).
@@ -178,9 +182,16 @@ def run_graph(source: str, out: Path | None = None, record: Path | None = None, 
     process that dies stops the run, unless ``restart`` > 0: then it is started again, up to
     that many times per node. ``object_spec``: the object's category or mesh file for the
     stages that fit or draw it, where the source does not name it (a bag, a live topic).
+    ``object_box``: "x,y,w,h" (px) of the object in the first frame, where the detector tracks
+    its mask; ``fov_deg``: the camera's horizontal field of view where no camera_info comes.
     """
+    from vistracker_ros.nodes.stages import DETECTED_SOURCES
+
+    if object_box and _parse_source(source)[0] not in DETECTED_SOURCES:
+        log(f"warning: --object-box is for video: and camera: sources (their detector tracks the object's mask); "
+            f"{source} brings its own masks: ignored")
     run = _GraphRun(source, out, record, processes, namespace, parameters, max_in_flight, drain_timeout, log, rate,
-                    restart, object_spec)
+                    restart, object_spec, object_box, fov_deg)
     try:
         run.wait_until_connected()
         if subscribers > 0 and not run.spin_until(lambda: run.outside_subscribers() >= subscribers, 30.0):
@@ -190,7 +201,7 @@ def run_graph(source: str, out: Path | None = None, record: Path | None = None, 
             # Discovery is not yet matching: give the stages' publishers a moment to match them.
             end = time.monotonic() + max(start_delay, 1.0 if subscribers > 0 else 0.0)
             run.spin_until(lambda: time.monotonic() >= end, end - time.monotonic() + 1.0)
-        if run.kind == "topic":
+        if run.live:
             log(f"listening on {run.where}; SIGINT or SIGTERM stops")
             run.listen()
         else:
@@ -207,7 +218,8 @@ class _GraphRun:
 
     def __init__(self, source: str, out: Path | None, record: Path | None, processes: bool, namespace: str,
                  parameters: dict[str, dict] | None, max_in_flight: int | None, drain_timeout: float, log,
-                 rate: float = 0.0, restart: int = 0, object_spec: str = "") -> None:
+                 rate: float = 0.0, restart: int = 0, object_spec: str = "", object_box: str = "",
+                 fov_deg: float = 0.0) -> None:
         import rclpy
         from rclpy.context import Context
         from rclpy.executors import SingleThreadedExecutor
@@ -215,16 +227,17 @@ class _GraphRun:
 
         from vistracker_ros.nodes.recorder import BagRecorder, ResultsRecorder
         from vistracker_ros.nodes.sources import SourceNode
-        from vistracker_ros.nodes.stages import GRAPH
+        from vistracker_ros.nodes.stages import graph_for
 
         self.kind, self.where = _parse_source(source)
+        self.live = self.kind in ("topic", "camera")
         self.out, self.record, self.drain_timeout, self.log = out, record, drain_timeout, log
-        self.graph = GRAPH
-        self.names_in_graph = [d.name for d in GRAPH]
+        self.graph = graph_for(self.kind)
+        self.names_in_graph = [d.name for d in self.graph]
         # The stage whose output the results are recorded from (its processed count is the run's output).
-        self.final = next(d.name for d in reversed(GRAPH) if ResultsRecorder.TOPIC in d.outputs)
-        self.object_stage = next((d.name for d in reversed(GRAPH) if ResultsRecorder.OBJECT_TOPIC in d.outputs), None)
-        self.params = self._parameters(parameters or {}, max_in_flight, rate, object_spec)
+        self.final = next(d.name for d in reversed(self.graph) if ResultsRecorder.TOPIC in d.outputs)
+        self.object_stage = next((d.name for d in reversed(self.graph) if ResultsRecorder.OBJECT_TOPIC in d.outputs), None)
+        self.params = self._parameters(parameters or {}, max_in_flight, rate, object_spec, object_box, fov_deg)
         self.summary = RunSummary(source=source, processes=processes)
         self.sent: dict[int, float] = {}   # stamp → when the source published it (perf_counter s)
         self.names: dict[int, str] = {}    # stamp → frame name
@@ -241,19 +254,19 @@ class _GraphRun:
         self.restart, self.namespace = restart, namespace  # restarts allowed per node
         self.stages = {} if processes else {n: create_stage(n, self.ctx, namespace, self.params[n])
                                             for n in self.names_in_graph}
-        keep = out is not None or self.kind != "topic"
+        keep = out is not None or not self.live
         # On a live topic the run hears the camera's images too: when each frame came in, for latency.
-        image = self.params[self.names_in_graph[0]].get("image", self.where) if self.kind == "topic" else None
+        image = self.params[self.names_in_graph[0]].get("image", self.where) if self.live else None
         self.recorder = ResultsRecorder(keep=keep, image_topic=image, context=self.ctx, namespace=namespace)
         self.bag = BagRecorder(record, context=self.ctx, namespace=namespace) if record else None
         self.src = (SourceNode(clock=self.kind == "bag", context=self.ctx, namespace=namespace)
-                    if self.kind != "topic" else None)
+                    if not self.live else None)
         self.executor = SingleThreadedExecutor(context=self.ctx)
         for node in self._nodes():
             self.executor.add_node(node)
 
     def _parameters(self, overrides: dict[str, dict], max_in_flight: int | None, rate: float,
-                    object_spec: str = "") -> dict[str, dict]:
+                    object_spec: str = "", object_box: str = "", fov_deg: float = 0.0) -> dict[str, dict]:
         """The stages' parameters for this source: the configuration, what each stage's
         declaration sets for a replay or a live topic, and the user's ``overrides`` over all."""
         from vistracker_ros.nodes.stages import RunContext
@@ -271,10 +284,10 @@ class _GraphRun:
             from vistracker_ros.data.behave import BehaveSequence
 
             self.seq = BehaveSequence(self.where)
-        ctx = RunContext(self.kind, self.where, self.seq, rate, self.max_in_flight, object_spec)
+        ctx = RunContext(self.kind, self.where, self.seq, rate, self.max_in_flight, object_spec, object_box, fov_deg)
         for d in self.graph:
             mine, given = params[d.name], overrides.get(d.name, {})
-            if self.kind == "topic":
+            if self.live:
                 run_params = d.live(mine, ctx)
             else:  # a replay must not lose frames to best-effort delivery
                 # Deeper than the frames in flight: a busy executor must not see queued inputs overwritten.
@@ -347,9 +360,10 @@ class _GraphRun:
 
     def replay(self, rate: float, frames: int | None) -> None:
         from vistracker_ros.data.behave import frame_name
-        from vistracker_ros.nodes.sources import bag_frames, sequence_frames
+        from vistracker_ros.nodes.sources import bag_frames, sequence_frames, video_frames
 
-        stream = sequence_frames(self.seq, frames=frames) if self.seq is not None else bag_frames(self.where)
+        stream = (sequence_frames(self.seq, frames=frames) if self.seq is not None else
+                  video_frames(self.where, log=self.log) if self.kind == "video" else bag_frames(self.where))
         t_start, first = time.perf_counter(), None
         max_in_flight = self.max_in_flight
         for n, frame in enumerate(stream):
@@ -484,7 +498,7 @@ class _GraphRun:
             if self.bag is not None and self.bag.per_topic.get(rec.resolve_topic_name(rec.TOPIC), 0) \
                     < rec.count:
                 return False  # the bag has not written what the results have
-            if self.kind != "topic" and rec.count >= len(self.sent):
+            if not self.live and rec.count >= len(self.sent):
                 return True
             if self.stages:  # in this process the final stage's own count says how many bodies are on their way
                 return rec.count >= self.stages[self.final].stats.processed
@@ -513,12 +527,12 @@ class _GraphRun:
         """The summary, and the results (--out) and the bag (--record) written."""
         s, rec = self.summary, self.recorder
         sent = self.sent
-        if self.kind == "topic":
+        if self.live:
             self.names = {stamp: f"t{stamp * 1e-9:08.3f}" for stamp in rec.bodies}
             sent = rec.images  # when the camera's images came, as this process heard them
             s.image_size = s.image_size or rec.image_size
         first = self.names_in_graph[0]
-        s.frames_in = len(self.sent) if self.kind != "topic" else max(self._count(first, "received"), 0)
+        s.frames_in = len(self.sent) if not self.live else max(self._count(first, "received"), 0)
         s.frames_out = rec.count
         s.stages = {name: dict(self._values(name)) for name in self.names_in_graph}
         s.dropped = {name: max(self._count(name, "dropped"), 0) for name in self.names_in_graph}
@@ -529,7 +543,7 @@ class _GraphRun:
         arrivals = [rec.arrival[stamp] for stamp in rec.bodies]
         if sent and arrivals:
             # An endless stream keeps only its latest frames' times: the first image starts the clock.
-            start = rec.first_image if self.kind == "topic" and rec.first_image else min(sent.values())
+            start = rec.first_image if self.live and rec.first_image else min(sent.values())
             s.seconds = max(arrivals) - start
             s.fps = s.frames_out / s.seconds if s.seconds > 0 else 0.0
             lat = 1000 * np.array([rec.arrival[t] - sent[t] for t in rec.bodies if t in sent])

@@ -4,7 +4,8 @@ them, and hands complete frames on, every part stamped with the image's header.
 Subscribes (relative names; the masks, keypoints and camera_info default to siblings of
 the image topic, e.g. ``camera/person_mask`` next to ``camera/image_raw``):
   ``image``          sensor_msgs/Image (rgb8, bgr8, mono8)
-  ``camera_info``    sensor_msgs/CameraInfo (missing: the ``intrinsics`` parameter, with a warning)
+  ``camera_info``    sensor_msgs/CameraInfo (missing: the ``intrinsics`` or ``fov_deg`` parameter,
+                     with a warning)
   ``person_mask``    sensor_msgs/Image mono8
   ``object_mask``    sensor_msgs/Image mono8 (may be empty: the object is occluded)
   ``keypoints``      sensor_msgs/JointState, the keypoint encoding of ``messages``
@@ -47,6 +48,8 @@ class IngestNode(StageNode):
         fallback = self.param("intrinsics", [0.0], "fx fy cx cy (px) when no camera_info arrives "
                                                     "(empty or [0]: the Kinect k1 scaled to the image)")
         self.fallback = list(fallback) if len(fallback) == 4 else None
+        self.fov_deg = self.param("fov_deg", 0.0, "horizontal field of view (degrees) when no camera_info arrives and "
+                                                  "no intrinsics are given (0: the Kinect k1's, 96°, scaled)")
         self.min_person_pixels = self.param("min_person_pixels", 16, "a person mask with fewer pixels is empty")
         self.intrinsics: CameraIntrinsics | None = None
         self._info_stamps: dict[int, CameraIntrinsics] = {}
@@ -135,13 +138,17 @@ class IngestNode(StageNode):
         if self.intrinsics is not None:
             return self.intrinsics
         if not self._warned_fallback:
-            source = "the intrinsics parameter" if self.fallback else "the Kinect k1 intrinsics scaled to the image"
+            source = ("the intrinsics parameter" if self.fallback else
+                      f"a {self.fov_deg:g}° horizontal field of view (fov_deg)" if self.fov_deg > 0 else
+                      "the Kinect k1 intrinsics scaled to the image")
             self.get_logger().warning(f"no camera_info on {self.resolve_topic_name(self.topics['camera_info'])}: "
                                       f"using {source}")
             self._warned_fallback = True
         if self.fallback:
             fx, fy, cx, cy = (float(v) for v in self.fallback)
             return CameraIntrinsics(fx, fy, cx, cy, width, height)
+        if self.fov_deg > 0:
+            return CameraIntrinsics.from_fov(self.fov_deg, width, height)
         return KINECT_K1.scaled(width, height)
 
     def _process(self, group: Group) -> None:

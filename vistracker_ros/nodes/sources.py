@@ -1,4 +1,4 @@
-"""Where frames come from: a BEHAVE-layout folder or a bag, as publishers of the camera topics.
+"""Where frames come from: a BEHAVE-layout folder, a bag or a video file, as publishers of the camera topics.
 
 A source yields frames: (stamp_ns, [(topic, message class, message or CDR bytes), ...]),
 the image first. Topics are relative (``camera/image_raw``, ``camera/camera_info``,
@@ -13,16 +13,22 @@ from typing import Iterator
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 
+from vistracker_ros.errors import VistrackerError
 from vistracker_ros.nodes.bags import BagWriter, message_class, read_bag
 from vistracker_ros.nodes.messages import (camera_info_to_msg, header, image_to_msg, keypoints_to_msg,
                                            mask_to_msg)
 
-__all__ = ["CAMERA_TOPICS", "SourceNode", "bag_frames", "sequence_frames", "sequence_to_bag"]
+__all__ = ["CAMERA_TOPICS", "SourceError", "SourceNode", "bag_frames", "sequence_frames", "sequence_to_bag",
+           "video_frames"]
 
 CAMERA_TOPICS = ("camera/image_raw", "camera/camera_info", "camera/person_mask", "camera/object_mask",
                  "camera/keypoints")
 
 SourceFrame = tuple[int, list[tuple[str, type, object]]]
+
+
+class SourceError(VistrackerError, ValueError):
+    """A source that cannot be read: a video OpenCV cannot open, one without a frame rate."""
 
 
 def sequence_frames(seq, frame_id: str = "camera", frames: int | None = None) -> Iterator[SourceFrame]:
@@ -38,6 +44,42 @@ def sequence_frames(seq, frame_id: str = "camera", frames: int | None = None) ->
             ("camera/object_mask", Image, mask_to_msg(f.object_mask, f.stamp_ns, frame_id)),
             ("camera/keypoints", JointState, keypoints_to_msg(f.keypoints, "body25", f.stamp_ns, frame_id)),
         ]
+
+
+def video_frames(path: str | Path, frame_id: str = "camera", fps: float = 0.0, log=print,
+                 max_bad: int = 10) -> Iterator[SourceFrame]:
+    """A video file's frames as images alone (the detector makes the rest), stamped from the
+    file's frame rate (``fps`` > 0 overrides it): frame i at i / fps seconds. A frame that cannot
+    be decoded is logged with its index and skipped; ``max_bad`` in a row end the stream."""
+    import cv2
+    from sensor_msgs.msg import Image
+
+    cap = cv2.VideoCapture(str(path))
+    if not cap.isOpened():
+        raise SourceError(f"{path}: OpenCV cannot open this video")
+    try:
+        rate = fps if fps > 0 else cap.get(cv2.CAP_PROP_FPS)
+        if not rate or rate != rate or rate <= 0:
+            raise SourceError(f"{path}: the file gives no frame rate; give one (video_fps)")
+        count = int(cap.get(cv2.CAP_PROP_FRAME_COUNT))
+        index, bad = 0, 0
+        while count <= 0 or index < count:
+            ok, bgr = cap.read()
+            if not ok:
+                if count <= 0 or index >= count - 1 or bad >= max_bad:
+                    if bad >= max_bad:
+                        log(f"error: {path}: {bad} frames in a row could not be decoded; the stream ends at frame "
+                            f"{index}")
+                    break
+                log(f"error: {path}: frame {index} could not be decoded; skipped")
+                bad, index = bad + 1, index + 1
+                continue
+            bad = 0
+            stamp = int(round(index / rate * 1e9))
+            yield stamp, [("camera/image_raw", Image, image_to_msg(bgr[..., ::-1], stamp, frame_id))]
+            index += 1
+    finally:
+        cap.release()
 
 
 def bag_frames(path: str | Path, image_topic: str = "/camera/image_raw") -> Iterator[SourceFrame]:

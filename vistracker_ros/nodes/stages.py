@@ -9,19 +9,21 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any, Callable
 
-__all__ = ["GRAPH", "NODES", "RunContext", "StageDecl", "declaration"]
+__all__ = ["DETECTED_SOURCES", "GRAPH", "NODES", "RunContext", "StageDecl", "declaration", "graph_for"]
 
 
 @dataclass(frozen=True)
 class RunContext:
     """What a stage's parameters may depend on in one run."""
 
-    kind: str                # behave | bag | topic
-    where: str               # the folder, bag or image topic
+    kind: str                # behave | bag | topic | video | camera
+    where: str               # the folder, bag, video file or image topic
     sequence: Any = None     # the BehaveSequence of a behave: source
     rate: float = 0.0        # replay speed (0: as fast as the graph takes frames)
     max_in_flight: int = 0   # frames between the source and the outputs during a replay
     object: str = ""         # the object's category or mesh file (--object), where the source names none
+    object_box: str = ""     # x,y,w,h (px) of the object in the first frame, for the detector (--object-box)
+    fov_deg: float = 0.0     # the camera's horizontal field of view where it has no camera_info (--fov)
 
 
 @dataclass(frozen=True)
@@ -52,9 +54,26 @@ class StageDecl:
         return getattr(importlib.import_module(module), cls)(**kwargs)
 
 
+def _fov(params: dict, ctx: RunContext) -> dict:
+    return {"fov_deg": float(ctx.fov_deg)} if ctx.fov_deg > 0 else {}
+
+
 def _ingest_replay(params: dict, ctx: RunContext) -> dict:
     # When one input lags behind the others across processes, the synchroniser holds every frame in flight.
-    return {"sync_queue": max(int(params.get("sync_queue", 10)), ctx.max_in_flight)}
+    return {"sync_queue": max(int(params.get("sync_queue", 10)), ctx.max_in_flight), **_fov(params, ctx)}
+
+
+def _object_box(params: dict, ctx: RunContext) -> dict:
+    if not ctx.object_box:
+        return {}
+    from vistracker_ros.detection import parse_box
+
+    return {"object_box": list(parse_box(ctx.object_box))}
+
+
+def _detector_replay(params: dict, ctx: RunContext) -> dict:
+    # A replay loses no frame: the queue holds every frame in flight.
+    return {"max_queue": max(int(params.get("max_queue", 4)), ctx.max_in_flight), **_object_box(params, ctx)}
 
 
 def _prefit_holds(params: dict) -> int:
@@ -96,11 +115,18 @@ def _joint_replay(params: dict, ctx: RunContext) -> dict:
             **({"max_update_seconds": 0.0} if ctx.rate <= 0 else {})}
 
 
+DETECTOR = StageDecl(
+    "detector", "vistracker_ros.nodes.detector_node:DetectorNode",
+    inputs=("camera/image_raw", "camera/object_roi"), outputs=("camera/person_mask", "camera/object_mask",
+                                                               "camera/keypoints"),
+    replay=_detector_replay, live=lambda params, ctx: {"image": ctx.where, **_object_box(params, ctx)},
+    in_graph=False)
 INGEST = StageDecl(
     "ingest", "vistracker_ros.nodes.ingest_node:IngestNode",
     inputs=("camera/image_raw", "camera/camera_info", "camera/person_mask", "camera/object_mask", "camera/keypoints"),
     outputs=("frame/image", "frame/camera_info", "frame/person_mask", "frame/object_mask", "frame/keypoints"),
-    replay=_ingest_replay, live=lambda params, ctx: {"image": ctx.where})
+    replay=_ingest_replay, live=lambda params, ctx: {"image": ctx.where, **_fov(params, ctx)},
+    drops_frames=True)
 PREFIT = StageDecl(
     "prefit", "vistracker_ros.nodes.prefit_node:PrefitNode",
     inputs=("frame/keypoints", "frame/camera_info"), outputs=("body/joint_states_prefit", "body/pose_prefit"),
@@ -127,8 +153,15 @@ JOINT = StageDecl(
     outputs=("body/joint_states", "body/pose", "object/pose"), holds=_joint_holds, replay=_joint_replay, live=_object)
 
 # Every node `vistracker node NAME` runs; those of the default graph, in data-flow order.
-NODES: dict[str, StageDecl] = {d.name: d for d in (INGEST, PREFIT, SIFNET, HVOP, JOINT, MARKERS)}
+NODES: dict[str, StageDecl] = {d.name: d for d in (DETECTOR, INGEST, PREFIT, SIFNET, HVOP, JOINT, MARKERS)}
 GRAPH: tuple[StageDecl, ...] = tuple(d for d in NODES.values() if d.in_graph)
+# Sources that bring images alone: the detector makes their masks and keypoints, in front of ingest.
+DETECTED_SOURCES = ("video", "camera")
+
+
+def graph_for(kind: str) -> tuple[StageDecl, ...]:
+    """The stages a source of this kind runs, in data-flow order."""
+    return (DETECTOR, *GRAPH) if kind in DETECTED_SOURCES else GRAPH
 
 
 def declaration(name: str) -> StageDecl:

@@ -1,0 +1,78 @@
+"""The detector stage on a stream: each frame's person (keypoints, mask) and object mask, in order.
+
+An ``OnlineStage`` (``runtime``): it holds no frame, so each push returns its own frame. An
+object box (x, y, w, h px) can come with any frame; the tracker starts (again) from it there.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from vistracker_ros.detection.object_mask import ObjectMaskTracker, parse_box
+from vistracker_ros.detection.person import DetectorError, PersonDetector
+
+__all__ = ["BAD_BOX", "Detection", "DetectionInput", "DetectionStream"]
+
+BAD_BOX = "object box outside the image: ignored"
+
+
+@dataclass
+class DetectionInput:
+    """``image`` (H, W, 3) uint8 RGB; ``object_box`` (x, y, w, h) px to start the object's tracking here."""
+
+    image: np.ndarray
+    object_box: tuple | None = None
+
+
+@dataclass
+class Detection:
+    """``keypoints`` (25, 3) BODY_25 x, y (px), confidence (all 0 where nobody was found);
+    ``person_mask`` / ``object_mask`` (H, W) bool (empty where nothing was found, ``object_mask``
+    None when the stream tracks no object); ``notes``: what went wrong in this frame, for the
+    node's /diagnostics (no person, object lost, a bad box)."""
+
+    keypoints: np.ndarray
+    person_mask: np.ndarray
+    object_mask: np.ndarray | None
+    notes: tuple[str, ...] = ()
+
+
+class DetectionStream:
+    def __init__(self, person: PersonDetector, tracker: ObjectMaskTracker | None = None) -> None:
+        self.person, self.tracker = person, tracker
+
+    @property
+    def pending(self) -> int:
+        return 0
+
+    def push(self, stamp_ns: int, inputs: DetectionInput) -> list[tuple[int, Detection]]:
+        return [(stamp_ns, self.detect(inputs))]
+
+    def flush(self) -> list:
+        return []
+
+    def detect(self, inputs: DetectionInput) -> Detection:
+        image = inputs.image
+        h, w = image.shape[:2]
+        notes = []
+        person = self.person(image)
+        if person is None:
+            notes.append("no person found")
+            keypoints, person_mask = np.zeros((25, 3)), np.zeros((h, w), bool)
+        else:
+            keypoints, person_mask = person.keypoints, person.mask
+        if self.tracker is None:
+            return Detection(keypoints, person_mask, None, tuple(notes))
+        if inputs.object_box is not None:
+            try:
+                self.tracker.start(box=parse_box(inputs.object_box, (w, h)))
+            except DetectorError:
+                notes.append(BAD_BOX)
+        if not self.tracker.started:
+            notes.append("no object box yet: the object is not tracked")
+            return Detection(keypoints, person_mask, np.zeros((h, w), bool), tuple(notes))
+        track = self.tracker.track(image, person_mask)
+        if track.lost:
+            notes.append("object lost")
+        return Detection(keypoints, person_mask, track.mask, tuple(notes))

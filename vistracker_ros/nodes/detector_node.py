@@ -1,0 +1,93 @@
+"""The detector node: the person's keypoints and mask and the object's mask for a camera that
+publishes only images (``detection``: MediaPipe Pose and the object mask tracker).
+
+Subscribes (relative names; the outputs default to siblings of the image topic):
+  ``image``          sensor_msgs/Image (rgb8, bgr8, mono8)
+  ``object_roi``     sensor_msgs/RegionOfInterest: (re)starts the object's tracking from this box
+Publishes, each with the image's header, what the ingest node takes from upstream otherwise:
+  ``person_mask``    sensor_msgs/Image mono8 (empty where no person was found)
+  ``keypoints``      sensor_msgs/JointState, BODY_25 (confidence 0 where no person was found)
+  ``object_mask``    sensor_msgs/Image mono8 (empty until a box came, or while the object is lost);
+                     not published with ``object_masks: upstream`` (another node publishes them)
+A frame without a person, an object lost, a box outside the image are counted on /diagnostics
+and logged; the frame still goes on, so the ingest node counts it as not tracked.
+Run it alone with ``vistracker node detector``.
+"""
+from __future__ import annotations
+
+import posixpath
+
+from sensor_msgs.msg import Image, JointState, RegionOfInterest
+
+from vistracker_ros.detection import DetectionInput, DetectionStream, ObjectMaskTracker, PersonDetector
+from vistracker_ros.nodes.messages import (MessageError, image_from_msg, keypoints_to_msg, mask_to_msg, stamp_ns)
+from vistracker_ros.nodes.stage import ParameterError, StageNode
+
+__all__ = ["DetectorNode"]
+
+
+class DetectorNode(StageNode):
+    CAMERA_INPUT = True
+
+    def __init__(self, **kwargs) -> None:
+        super().__init__("detector", **kwargs)
+        image = self.param("image", "camera/image_raw", "the colour image topic")
+        folder = posixpath.dirname(image)
+        sibling = lambda name: posixpath.join(folder, name) if folder else name  # noqa: E731
+        self.topics = {"image": image, **{name: self.param(name, "", f"the {name.replace('_', ' ')} topic "
+                                                                     "(empty: next to the image)") or sibling(name)
+                                          for name in ("person_mask", "keypoints", "object_mask", "object_roi")}}
+        masks = self.param("object_masks", "track", "track: the object's masks from a box; upstream: "
+                                                    "another node publishes them")
+        if masks not in ("track", "upstream"):
+            raise ParameterError(f"node detector: parameter object_masks = {masks!r}: use track or upstream")
+        box = self.param("object_box", [0], "x y w h (px) of the object in the first frame (empty or [0]: "
+                                            "none, wait for object_roi)")
+        if len(box) not in (0, 1, 4):
+            raise ParameterError(f"node detector: parameter object_box = {box!r}: give x, y, w, h in pixels")
+        self._box = tuple(box) if len(box) == 4 else None
+        threshold = self.param("mask_threshold", 0.5, "segmentation probability above which a pixel is the person's")
+        confidence = self.param("min_detection_confidence", 0.5, "MediaPipe's person detection threshold")
+        seed = self.param("seed", 0, "the mask tracker's random seed (GrabCut's k-means)")
+        self.track_object = masks == "track"
+
+        def make_stage() -> DetectionStream:
+            return DetectionStream(PersonDetector(video=True, min_detection_confidence=confidence,
+                                                  mask_threshold=threshold),
+                                   ObjectMaskTracker(seed=seed) if self.track_object else None)
+
+        max_queue = self.param("max_queue", 4, "frames waiting for the detector (a live camera's oldest go first)")
+        self.run_stage(make_stage, self._publish, flush_after=0.0, max_queue=max_queue)
+        self.subscribe(Image, self.topics["image"], self._on_image, frames=True)
+        self.subscribe(RegionOfInterest, self.topics["object_roi"], self._on_roi)
+        self.pubs = {"person_mask": self.advertise(Image, self.topics["person_mask"]),
+                     "keypoints": self.advertise(JointState, self.topics["keypoints"])}
+        if self.track_object:
+            self.pubs["object_mask"] = self.advertise(Image, self.topics["object_mask"])
+        self.required_inputs = [self.topics["image"]]
+        self.required_outputs = [self.topics["keypoints"]]
+
+    def _on_roi(self, msg: RegionOfInterest) -> None:
+        self._box = (msg.x_offset, msg.y_offset, msg.width, msg.height)
+        self.get_logger().info(f"object box {self._box} from {self.resolve_topic_name(self.topics['object_roi'])}")
+
+    def _on_image(self, msg: Image) -> None:
+        try:
+            image = image_from_msg(msg)
+        except MessageError as exc:
+            self.reject(self.topics["image"], stamp_ns(msg.header), exc)
+            return
+        box, self._box = self._box, None
+        self.runner.submit(stamp_ns(msg.header), msg.header.frame_id, DetectionInput(image, box))
+
+    def _publish(self, stamp: int, frame_id: str, detection) -> None:
+        for note in detection.notes:
+            n = self.stats.note(note)
+            if n <= 10 or n % 100 == 0:
+                self.get_logger().warning(f"frame at stamp {stamp * 1e-9:.6f} on "
+                                          f"{self.resolve_topic_name(self.topics['image'])}: {note}"
+                                          + (f" ({n} so far)" if n > 1 else ""))
+        self.pubs["person_mask"].publish(mask_to_msg(detection.person_mask, stamp, frame_id))
+        self.pubs["keypoints"].publish(keypoints_to_msg(detection.keypoints, "body25", stamp, frame_id))
+        if self.track_object:
+            self.pubs["object_mask"].publish(mask_to_msg(detection.object_mask, stamp, frame_id))
