@@ -97,3 +97,29 @@ def test_a_bad_box_or_no_start_is_named():
         parse_box("1,2,3")
     with pytest.raises(DetectorError, match="no start"):
         ObjectMaskTracker().track(np.zeros((10, 10, 3), np.uint8))
+
+
+@pytest.mark.slow
+def test_bench_detector_scores_a_split_writes_a_detected_copy_and_resumes(generated, generated_split, tmp_path):
+    """The detected copy is a sequence the prefit reads; the prefit's CD on it is beside the engine's."""
+    from vistracker_ros.cli.main import main
+
+    folder, split = generated[0], generated_split
+    out = tmp_path / "out"
+    args = ["bench", "detector", "--data", str(split), "--out", str(out), "--prefit"]
+    if REAL.exists():
+        args += ["--real", str(REAL)]
+    assert main(args) == 0
+    report = json.loads((out / "detector_bench.json").read_text())
+    m = report["median"]
+    assert m["person_found"] == 1.0 and m["person_iou_median"] > 0.8 and m["object_iou_median_visible"] > 0.5
+    assert 0 < m["detector_ms"] < 1000 and 0 < m["keypoint_error_median"] < 0.15
+    copy = BehaveSequence(out / "detected" / folder.name)
+    assert len(copy) == 16 and copy.keypoints().shape == (16, 25, 3)
+    engine, detector = report["prefit"]["engine"], report["prefit"]["detector"]
+    assert 0 < engine["smpl_cd_w10"] and 0 < detector["smpl_cd_w10"] < 5 * engine["smpl_cd_w10"]
+    if REAL.exists():
+        assert report["real"]["person_iou"] >= 0.8 and report["real"]["keypoint_error_median"] < 0.05
+    before = (out / "detected" / folder.name / "detector.json").stat().st_mtime_ns
+    assert main(args) == 0
+    assert (out / "detected" / folder.name / "detector.json").stat().st_mtime_ns == before

@@ -1,5 +1,6 @@
 """`vistracker bench`: the benchmarks whose figures the issues and the README quote.
 
+  detector the built-in detector (keypoints, person and object masks) against the engine's and a real photograph
   hvop     object rotation error vs visibility for HVOP-Net, SLERP, SmoothNet and the raw input
   pipeline the whole method (prefit → SIF-Net → HVOP-Net → joint optimisation) and its ablations
   prefit   SMPL-T (batch, windowed, with SmoothNet) and the fixed-depth baseline: Chamfer, accel, speed
@@ -67,6 +68,16 @@ def add_parser(sub) -> None:
                     help="an object-stage setting (joint_optimisation.ObjectStageConfig), e.g. w_silhouette=3; "
                          "use a new --out for each")
     pl.add_argument("--json", type=Path, help="write the figures here (default OUT/metrics.json)")
+    dt = bsub.add_parser("detector", help="the built-in detector against the engine's keypoints and masks")
+    dt.add_argument("--data", type=Path, required=True, help="a split folder of generated sequences")
+    dt.add_argument("--out", type=Path, required=True, help="folder for the detected copies (resumes from it)")
+    dt.add_argument("--sequences", type=int, help="only the first N sequences")
+    dt.add_argument("--frames", type=int, help="only the first N frames of each")
+    dt.add_argument("--real", type=Path, help="also a real photograph in the CHORE sample layout (e.g. "
+                                              "shared/real_samples/coco_basketball): keypoints vs OpenPose, mask IoU")
+    dt.add_argument("--prefit", action="store_true", help="also the windowed prefit on the detector's keypoints "
+                                                          "beside the engine's (SMPL CD)")
+    dt.add_argument("--json", type=Path, help="write the figures here (default OUT/detector_bench.json)")
     sk = bsub.add_parser("soak", help="a sequence looped as a live camera through the graph for a long time")
     sk.add_argument("--source", required=True, help="behave:DIR, the sequence to loop")
     sk.add_argument("--minutes", type=float, default=30.0)
@@ -170,8 +181,19 @@ def _pipeline(args) -> int:
     return 0
 
 
+def _detector(args) -> int:
+    from vistracker_ros.detection.benchmark import format_detector_table, run_detector_benchmark
+
+    report = run_detector_benchmark(args.data, args.out, args.sequences, args.frames, args.real, args.prefit)
+    print(format_detector_table(report))
+    path = args.json or args.out / "detector_bench.json"
+    path.write_text(json.dumps(report, indent=1))
+    print(f"figures written to {path}")
+    return 0
+
+
 def run(args: argparse.Namespace) -> int:
-    return {"hvop": _hvop, "prefit": _prefit, "sifnet": _sifnet, "soak": _soak,
+    return {"detector": _detector, "hvop": _hvop, "prefit": _prefit, "sifnet": _sifnet, "soak": _soak,
             "pipeline": _pipeline}[args.bench_command](args)
 
 

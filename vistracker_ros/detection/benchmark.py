@@ -1,0 +1,174 @@
+"""`vistracker bench detector`: the built-in detector against the data engine's keypoints and
+masks on a generated split, and against OpenPose and a given mask on a real photograph.
+
+Per sequence it writes a copy in the BEHAVE layout (the images linked, the rest the
+detector's: ``k1.color.json``, ``k1.person_mask.png``, ``k1.obj_rend_mask.png``), so the
+prefit's benchmark can run on it beside the engine's: SMPL CD with the detector's keypoints.
+The object's mask tracking starts from the box of the first frame's true object mask.
+"""
+from __future__ import annotations
+
+import json
+import os
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+__all__ = ["detect_sequence", "real_photo_figures", "run_detector_benchmark", "format_detector_table"]
+
+
+def _iou(a: np.ndarray, b: np.ndarray) -> float:
+    return float((a & b).sum() / max((a | b).sum(), 1))
+
+
+def _height(mask: np.ndarray) -> float:
+    ys = np.nonzero(mask.any(1))[0]
+    return float(ys.max() - ys.min() + 1) if len(ys) else float("nan")
+
+
+def _keypoint_error(found: np.ndarray, given: np.ndarray, height: float, min_conf: float = 0.3) -> float:
+    """Median distance (fraction of the person's height) over keypoints both give with confidence."""
+    both = (found[:, 2] > min_conf) & (given[:, 2] > min_conf)
+    if not both.any() or not height > 0:
+        return float("nan")
+    return float(np.median(np.linalg.norm(found[both, :2] - given[both, :2], axis=1)) / height)
+
+
+def detect_sequence(seq_dir: Path, out_dir: Path, frames: int | None = None, progress=print) -> dict:
+    """The detector and mask tracker over one sequence; writes the detected copy to ``out_dir``
+    and returns its figures (resumes: a finished copy's figures are read back)."""
+    from vistracker_ros.data.behave import BehaveSequence
+    from vistracker_ros.detection import ObjectMaskTracker, PersonDetector
+
+    done = out_dir / "detector.json"
+    if done.exists():
+        return json.loads(done.read_text())
+    seq = BehaveSequence(seq_dir)
+    n = len(seq) if frames is None else min(frames, len(seq))
+    person_detector, tracker = PersonDetector(video=True), ObjectMaskTracker()
+    out_dir.mkdir(parents=True, exist_ok=True)
+    for name in ("gt.json", "info.json"):
+        if (seq_dir / name).exists() and not (out_dir / name).exists():
+            os.symlink((seq_dir / name).resolve(), out_dir / name)
+    rows = []
+    for i in range(n):
+        f = seq.frame(i)
+        if i == 0:
+            ys, xs = np.nonzero(f.object_mask)
+            tracker.start(box=(xs.min(), ys.min(), xs.max() - xs.min() + 1, ys.max() - ys.min() + 1))
+        t0 = time.perf_counter()
+        person = person_detector(f.image)
+        t1 = time.perf_counter()
+        h, w = f.image.shape[:2]
+        kp = person.keypoints if person is not None else np.zeros((25, 3))
+        pmask = person.mask if person is not None else np.zeros((h, w), bool)
+        track = tracker.track(f.image, pmask)
+        t2 = time.perf_counter()
+        full = f.object_full_mask
+        vis = float(f.object_mask.sum() / max(full.sum(), 1)) if full is not None else float("nan")
+        rows.append({"person_found": person is not None, "person_iou": _iou(pmask, f.person_mask),
+                     "object_iou": _iou(track.mask, f.object_mask), "visibility": vis, "object_lost": track.lost,
+                     "keypoint_error": _keypoint_error(kp, f.keypoints, _height(f.person_mask)),
+                     "person_ms": 1000 * (t1 - t0), "object_ms": 1000 * (t2 - t1)})
+        frame_dir = out_dir / f.name
+        frame_dir.mkdir(exist_ok=True)
+        colour = next(seq_dir.joinpath(f.name).glob("k1.color.*g"))
+        if not (frame_dir / colour.name).exists():
+            os.symlink(colour.resolve(), frame_dir / colour.name)
+        (frame_dir / "k1.color.json").write_text(json.dumps({"body_joints": kp.reshape(-1).tolist()}))
+        cv2.imwrite(str(frame_dir / "k1.person_mask.png"), pmask.astype(np.uint8) * 255)
+        cv2.imwrite(str(frame_dir / "k1.obj_rend_mask.png"), track.mask.astype(np.uint8) * 255)
+        if full is not None:
+            cv2.imwrite(str(frame_dir / "k1.obj_rend_full.png"), full.astype(np.uint8) * 255)
+        if (i + 1) % 100 == 0:
+            progress(f"  {seq_dir.name}: {i + 1}/{n} frames")
+    person_detector.close()
+    visible = [r["object_iou"] for r in rows if r["visibility"] >= 0.5]
+    doc = {"frames": n, "person_found": float(np.mean([r["person_found"] for r in rows])),
+           "person_iou_median": float(np.median([r["person_iou"] for r in rows])),
+           "object_iou_median_visible": float(np.median(visible)) if visible else float("nan"),
+           "object_lost_frames": int(sum(r["object_lost"] for r in rows)),
+           "keypoint_error_median": float(np.nanmedian([r["keypoint_error"] for r in rows])),
+           "person_ms": float(np.median([r["person_ms"] for r in rows])),
+           "object_ms": float(np.median([r["object_ms"] for r in rows])),
+           "detector_ms": float(np.median([r["person_ms"] + r["object_ms"] for r in rows]))}
+    done.write_text(json.dumps(doc, indent=1))
+    return doc
+
+
+def real_photo_figures(folder: Path) -> dict:
+    """The detector on a photograph in the CHORE sample layout (``k1.color.jpg``, ``k1.color.json``
+    with OpenPose's ``body_joints``, ``k1.person_mask.jpg``): keypoint error (fraction of the
+    person's height) and mask IoU."""
+    from vistracker_ros.detection import PersonDetector
+
+    rgb = cv2.imread(str(folder / "k1.color.jpg"))[..., ::-1].copy()
+    given = cv2.imread(str(next(folder.glob("k1.person_mask.*"))), cv2.IMREAD_GRAYSCALE) > 127
+    openpose = np.asarray(json.loads((folder / "k1.color.json").read_text())["body_joints"]).reshape(25, 3)
+    detector = PersonDetector(video=False)
+    person = detector(rgb)
+    times = []
+    for _ in range(5):
+        t0 = time.perf_counter()
+        detector(rgb)
+        times.append(1000 * (time.perf_counter() - t0))
+    detector.close()
+    if person is None:
+        return {"person_found": False}
+    return {"person_found": True, "keypoint_error_median": _keypoint_error(person.keypoints, openpose, _height(given)),
+            "person_iou": _iou(person.mask, given), "ms": float(np.median(times)),
+            "size": [int(rgb.shape[1]), int(rgb.shape[0])]}
+
+
+def run_detector_benchmark(split: Path, out: Path, sequences: int | None = None, frames: int | None = None,
+                           real: Path | None = None, prefit: bool = False, progress=print) -> dict:
+    seqs = sorted(p.parent for p in Path(split).glob("*/gt.json"))[:sequences]
+    if not seqs:
+        raise FileNotFoundError(f"{split}: no sequence folders with gt.json")
+    report: dict = {"split": str(split), "sequences": [s.name for s in seqs], "per_sequence": {}}
+    for k, s in enumerate(seqs, 1):
+        doc = detect_sequence(s, out / "detected" / s.name, frames, progress)
+        report["per_sequence"][s.name] = doc
+        progress(f"[{k}/{len(seqs)}] {s.name}: person IoU {doc['person_iou_median']:.3f}, object IoU (vis ≥ 0.5) "
+                 f"{doc['object_iou_median_visible']:.3f}, keypoints {100 * doc['keypoint_error_median']:.1f} % of "
+                 f"height, {doc['detector_ms']:.1f} ms/frame")
+    docs = list(report["per_sequence"].values())
+    report["median"] = {k: float(np.nanmedian([d[k] for d in docs])) for k in docs[0] if k != "frames"}
+    if real is not None:
+        report["real"] = real_photo_figures(Path(real))
+    if prefit:
+        from vistracker_ros.prefit.benchmark import run_prefit_benchmark
+
+        engine = run_prefit_benchmark(split, out / "prefit_engine", ["windowed"], sequences, frames, progress=progress)
+        detected = run_prefit_benchmark(out / "detected", out / "prefit_detected", ["windowed"], sequences, frames,
+                                        progress=progress)
+        report["prefit"] = {"engine": engine["methods"]["windowed"]["mean"],
+                            "detector": detected["methods"]["windowed"]["mean"]}
+    return report
+
+
+def format_detector_table(report: dict) -> str:
+    m = report["median"]
+    lines = [f"built-in detector on {len(report['sequences'])} sequences of {report['split']} (medians over sequences)",
+             f"person found in {100 * m['person_found']:.1f} % of frames; person mask IoU {m['person_iou_median']:.3f}; "
+             f"object mask IoU (visibility ≥ 0.5) {m['object_iou_median_visible']:.3f}",
+             f"keypoints vs the engine's: {100 * m['keypoint_error_median']:.1f} % of the person's height",
+             f"time per frame: person {m['person_ms']:.1f} ms, object mask {m['object_ms']:.1f} ms, "
+             f"together {m['detector_ms']:.1f} ms"]
+    if "real" in report and report["real"].get("person_found"):
+        r = report["real"]
+        lines.append(f"real photograph ({r['size'][0]}x{r['size'][1]}): keypoints vs OpenPose "
+                     f"{100 * r['keypoint_error_median']:.2f} % of height, person mask IoU {r['person_iou']:.3f}, "
+                     f"{r['ms']:.1f} ms")
+    if "prefit" in report:
+        e, d = report["prefit"]["engine"], report["prefit"]["detector"]
+        lines.append(f"prefit (windowed) SMPL CD w=1 / w=10: engine's keypoints {e['smpl_cd_w1']:.2f} / "
+                     f"{e['smpl_cd_w10']:.2f} cm, detector's {d['smpl_cd_w1']:.2f} / {d['smpl_cd_w10']:.2f} cm "
+                     f"(ratio at w=10 {d['smpl_cd_w10'] / e['smpl_cd_w10']:.2f})")
+    for name, d in report["per_sequence"].items():
+        lines.append(f"  {name:40s} person IoU {d['person_iou_median']:.3f}  object IoU {d['object_iou_median_visible']:.3f}"
+                     f"  lost {d['object_lost_frames']:3d}  kp {100 * d['keypoint_error_median']:.1f} %"
+                     f"  {d['detector_ms']:.1f} ms")
+    return "\n".join(lines)
