@@ -54,12 +54,14 @@ class ObjectMaskTracker:
     ``band``: the trimap's probable band, as a fraction of the mask's size (√area); ``reach``:
     how far around it (the same fraction) the object's colours count as probably the object;
     ``iterations``: GrabCut's; ``min_pixels``: a smaller mask is a lost object; ``max_growth``:
-    a mask this many times the last good one is a lost object (it leaked into the background).
+    a mask this many times the good masks' (slowly averaged) size is a lost object (it leaked into
+    the background), and so is one whose pixels are less than ``min_colour_share`` of the
+    object's colours.
     """
 
     def __init__(self, band: float = 0.15, reach: float = 0.6, iterations: int = 2, min_pixels: int = 40,
-                 max_growth: float = 2.5, seed: int = 0) -> None:
-        self.band, self.reach, self.iterations = band, reach, iterations
+                 max_growth: float = 2.5, min_colour_share: float = 0.5, seed: int = 0) -> None:
+        self.band, self.reach, self.iterations, self.min_colour_share = band, reach, iterations, min_colour_share
         self.min_pixels, self.max_growth = min_pixels, max_growth
         self.seed = seed
         self.previous: np.ndarray | None = None   # the last good mask
@@ -67,7 +69,9 @@ class ObjectMaskTracker:
         self._gray: np.ndarray | None = None
         self._velocity = np.zeros(2)              # px per frame of the mask's centre
         self._area = 0.0                          # the good masks' area, slowly averaged
-        self._colours: np.ndarray | None = None   # P(object | hue, saturation), (H_BINS, S_BINS)
+        self._peak = 0.0                          # their largest, slowly forgotten: the object's size unoccluded
+        self._colours: np.ndarray | None = None   # P(object | hue, saturation), (H_BINS, S_BINS), recent
+        self._first_colours: np.ndarray | None = None  # the same from the start: an anchor against drift
         self.lost_frames = 0
 
     @property
@@ -108,19 +112,26 @@ class ObjectMaskTracker:
         else:
             prior, box_start = self._moved(self.previous, gray), False
         self._gray = gray
-        # A leak grows the mask a little each frame: sizes are checked against a slow average.
-        reference = int(self._area) if self._area else int(prior.sum())
+        # A leak grows the mask a little each frame: sizes are checked against the object's size
+        # unoccluded (a run of frames behind the person shrinks the average, not the object).
+        reference = int(max(self._area, self._peak)) if self._area else int(prior.sum())
         mask, why = self._segment(rgb, prior, person, box_start, reference)
-        if why and not box_start:
+        if not box_start and (why or mask.sum() < 0.5 * reference):
+            # Lost, or a fragment left (the person walked in front and the object moved on):
+            # the object's colours near where it was heading find the rest.
             found = self._search(rgb, person, reference)
             if found is not None:
-                mask, why = self._segment(rgb, found, person, False, reference)
+                again, why_again = self._segment(rgb, found, person, False, reference)
+                if not why_again and (why or again.sum() > mask.sum()):
+                    mask, why = again, why_again
         if why:
             return self._lose(h, w, why)
         if self.previous is not None and not self.lost_frames:
             self._velocity = 0.5 * self._velocity + 0.5 * (_centre(mask) - _centre(self.previous))
-        self._learn_colours(rgb, mask, person)
+        if box_start or 0.6 * reference <= mask.sum() <= 1.6 * reference:  # a mask in doubt teaches nothing
+            self._learn_colours(rgb, mask, person)
         self._area = mask.sum() if not self._area else 0.9 * self._area + 0.1 * mask.sum()
+        self._peak = max(float(mask.sum()), 0.995 * self._peak)
         self.previous, self._box, self.lost_frames = mask, None, 0
         return MaskTrack(mask)
 
@@ -132,7 +143,23 @@ class ObjectMaskTracker:
             return mask, f"the mask came out with {area} pixels"
         if not box_start and area > self.max_growth * max(reference, self.min_pixels):
             return mask, f"the mask grew from {reference} to {area} pixels"
+        colours = self.colours
+        if colours is not None:
+            # A mask that leaked into the floor or the wall is mostly of their colours.
+            ys, xs = np.nonzero(mask)
+            y0, y1, x0, x1 = ys.min(), ys.max() + 1, xs.min(), xs.max() + 1
+            prob = cv2.calcBackProject([self._hs(rgb[y0:y1, x0:x1])], [0, 1], colours, [0, 180, 0, 256], 1)
+            share = float((prob[mask[y0:y1, x0:x1]] > 0.5).mean())
+            if share < self.min_colour_share:
+                return mask, f"only {100 * share:.0f} % of the mask has the object's colours"
         return mask, ""
+
+    @property
+    def colours(self) -> np.ndarray | None:
+        """P(object | hue, saturation) (H_BINS, S_BINS) float32: the start's and the recent frames' alike."""
+        if self._colours is None:
+            return None
+        return (0.5 * self._first_colours + 0.5 * self._colours).astype(np.float32)
 
     def _hs(self, rgb: np.ndarray) -> np.ndarray:
         return cv2.cvtColor(rgb, cv2.COLOR_RGB2HSV)
@@ -140,12 +167,18 @@ class ObjectMaskTracker:
     def _learn_colours(self, rgb: np.ndarray, mask: np.ndarray, person: np.ndarray) -> None:
         """Updates P(object | hue, saturation) from the object against a band around it."""
         r = max(5, int(round(0.5 * np.sqrt(mask.sum()))))
-        band = (cv2.dilate(mask.astype(np.uint8), np.ones((2 * r + 1, 2 * r + 1), np.uint8)) > 0) & ~mask
-        hsv = self._hs(rgb)
+        ys, xs = np.nonzero(mask)
+        y0, y1 = max(ys.min() - r, 0), min(ys.max() + r + 1, mask.shape[0])
+        x0, x1 = max(xs.min() - r, 0), min(xs.max() + r + 1, mask.shape[1])
+        inside = mask[y0:y1, x0:x1]
+        band = (cv2.dilate(inside.astype(np.uint8), np.ones((2 * r + 1, 2 * r + 1), np.uint8)) > 0) & ~inside
+        hsv = self._hs(rgb[y0:y1, x0:x1])
         hist = lambda m: cv2.calcHist([hsv], [0, 1], m.astype(np.uint8), [H_BINS, S_BINS], [0, 180, 0, 256])  # noqa: E731
-        obj, bg = hist(mask), hist(band | person)
+        obj, bg = hist(inside), hist(band | person[y0:y1, x0:x1])
         obj, bg = obj / max(obj.sum(), 1.0), bg / max(bg.sum(), 1.0)
         ratio = obj / (obj + bg + 1e-6)
+        if self._first_colours is None:
+            self._first_colours = ratio
         self._colours = ratio if self._colours is None else 0.95 * self._colours + 0.05 * ratio
 
     def _search(self, rgb: np.ndarray, person: np.ndarray, reference: int) -> np.ndarray | None:
@@ -156,13 +189,14 @@ class ObjectMaskTracker:
         h, w = person.shape
         size = np.sqrt(max(reference, self.min_pixels))
         centre = _centre(self.previous) + self._velocity * (self.lost_frames + 1)
-        half = size * (2.0 + self.lost_frames)
+        # Widening with each frame lost; from the sixth on, the whole image.
+        half = size * (2.0 + self.lost_frames) if self.lost_frames < 5 else float(max(h, w))
         x0, x1 = int(max(centre[0] - half, 0)), int(min(centre[0] + half, w))
         y0, y1 = int(max(centre[1] - half, 0)), int(min(centre[1] + half, h))
         if x1 - x0 < 2 or y1 - y0 < 2:
             return None
         hsv = self._hs(rgb[y0:y1, x0:x1])
-        prob = cv2.calcBackProject([hsv], [0, 1], self._colours.astype(np.float32), [0, 180, 0, 256], 1)
+        prob = cv2.calcBackProject([hsv], [0, 1], self.colours, [0, 180, 0, 256], 1)
         likely = (prob > 0.6) & ~person[y0:y1, x0:x1]
         likely = cv2.morphologyEx(likely.astype(np.uint8), cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
         n, labels, stats, centres = cv2.connectedComponentsWithStats(likely, connectivity=8)
@@ -194,10 +228,18 @@ class ObjectMaskTracker:
         """The previous mask shifted by the median flow of its corners from the previous frame."""
         if self._gray is None or self._gray.shape != gray.shape:
             return mask
-        region = cv2.dilate(mask.astype(np.uint8), np.ones((5, 5), np.uint8))
-        corners = cv2.goodFeaturesToTrack(self._gray, maxCorners=60, qualityLevel=0.01, minDistance=4, mask=region)
+        ys, xs = np.nonzero(mask)
+        if not len(ys):
+            return mask
+        # Corners on and just around the object, found in its box alone (the whole image costs 6 ms).
+        y0, y1 = max(ys.min() - 4, 0), min(ys.max() + 5, mask.shape[0])
+        x0, x1 = max(xs.min() - 4, 0), min(xs.max() + 5, mask.shape[1])
+        region = cv2.dilate(mask[y0:y1, x0:x1].astype(np.uint8), np.ones((5, 5), np.uint8))
+        corners = cv2.goodFeaturesToTrack(np.ascontiguousarray(self._gray[y0:y1, x0:x1]), maxCorners=60,
+                                          qualityLevel=0.01, minDistance=4, mask=region)
         if corners is None or len(corners) < 3:
             return mask
+        corners = (corners + np.float32([x0, y0])).astype(np.float32)
         moved, status, _ = cv2.calcOpticalFlowPyrLK(self._gray, gray, corners, None, winSize=(21, 21), maxLevel=3)
         ok = status.ravel() == 1
         if ok.sum() < 3:
@@ -207,64 +249,72 @@ class ObjectMaskTracker:
         return cv2.warpAffine(mask.astype(np.uint8), shift, mask.shape[::-1], flags=cv2.INTER_NEAREST) > 0
 
     def _grabcut(self, rgb: np.ndarray, prior: np.ndarray, person: np.ndarray, box_start: bool) -> np.ndarray:
+        """The object's mask (H, W) bool from the trimap around ``prior``, on a crop around it."""
         h, w = prior.shape
-        area = max(int(prior.sum()), 1)
+        ys, xs = np.nonzero(prior)
+        if not len(ys):
+            return np.zeros((h, w), bool)
+        area = len(ys)
         r = max(3, int(round(self.band * np.sqrt(area))))
-        u8 = prior.astype(np.uint8)
-        near = cv2.dilate(u8, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))) > 0
         # The background band reaches as far as the object may have turned or swung in a frame.
         r_far = max(2 * r, int(round(self.reach * np.sqrt(area))))
-        far = cv2.dilate(u8, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r_far + 1, 2 * r_far + 1))) > 0
-        trimap = np.full((h, w), cv2.GC_BGD, np.uint8)
+        pad = r_far + 2 * r
+        y0, y1 = max(ys.min() - pad, 0), min(ys.max() + pad + 1, h)
+        x0, x1 = max(xs.min() - pad, 0), min(xs.max() + pad + 1, w)
+        u8 = prior[y0:y1, x0:x1].astype(np.uint8)
+        disc = lambda radius: cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius + 1, 2 * radius + 1))  # noqa: E731
+        near = cv2.dilate(u8, disc(r)) > 0
+        far = cv2.dilate(u8, disc(r_far)) > 0
+        trimap = np.full(u8.shape, cv2.GC_BGD, np.uint8)
         trimap[far] = cv2.GC_PR_BGD
         trimap[near] = cv2.GC_PR_FGD
         if box_start:  # a box's corners may be background, its centre is the object's
-            ys, xs = np.nonzero(prior)
-            inner = np.zeros((h, w), np.uint8)
-            centre = (int(round(xs.mean())), int(round(ys.mean())))
+            inner = np.zeros(u8.shape, np.uint8)
+            centre = (int(round(xs.mean())) - x0, int(round(ys.mean())) - y0)
             axes = (max(1, int(0.2 * (np.ptp(xs) + 1))), max(1, int(0.2 * (np.ptp(ys) + 1))))
             cv2.ellipse(inner, centre, axes, 0, 0, 360, 1, -1)
             trimap[inner > 0] = cv2.GC_FGD
         else:
-            inner = cv2.erode(u8, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))) > 0
-            trimap[inner] = cv2.GC_FGD
+            trimap[cv2.erode(u8, disc(r)) > 0] = cv2.GC_FGD
+        image = rgb[y0:y1, x0:x1].copy()
         if self._colours is not None and not box_start:
             # Pixels of the object's colours near it are probably the object: a mask that lost a
             # part (a shadow, a moment behind the person) grows back into it.
-            ys, xs = np.nonzero(far)
-            y0, y1, x0, x1 = ys.min(), ys.max() + 1, xs.min(), xs.max() + 1
-            prob = cv2.calcBackProject([self._hs(rgb[y0:y1, x0:x1])], [0, 1], self._colours.astype(np.float32),
-                                       [0, 180, 0, 256], 1)
-            window = trimap[y0:y1, x0:x1]
-            window[(prob > 0.6) & (window == cv2.GC_PR_BGD)] = cv2.GC_PR_FGD
-        trimap[person] = cv2.GC_BGD
-        if not (trimap == cv2.GC_PR_FGD).any() and not (trimap == cv2.GC_FGD).any():
+            prob = cv2.calcBackProject([self._hs(image)], [0, 1], self.colours, [0, 180, 0, 256], 1)
+            trimap[(prob > 0.6) & (trimap == cv2.GC_PR_BGD)] = cv2.GC_PR_FGD
+        behind = person[y0:y1, x0:x1]
+        trimap[behind] = cv2.GC_BGD
+        if not np.isin(trimap, (cv2.GC_FGD, cv2.GC_PR_FGD)).any():
             return np.zeros((h, w), bool)
-        ys, xs = np.nonzero(far)
-        pad = 2 * r
-        y0, y1 = max(ys.min() - pad, 0), min(ys.max() + pad + 1, h)
-        x0, x1 = max(xs.min() - pad, 0), min(xs.max() + pad + 1, w)
-        crop = np.ascontiguousarray(trimap[y0:y1, x0:x1])
-        if not np.isin(crop, (cv2.GC_BGD, cv2.GC_PR_BGD)).any():
-            return _crop_back(np.isin(crop, (cv2.GC_FGD, cv2.GC_PR_FGD)), (h, w), y0, x0)
-        # GrabCut's GMMs start from k-means with OpenCV's global RNG: seeded, runs repeat exactly.
-        cv2.setRNGSeed(self.seed)
-        bgd, fgd = np.zeros((1, 65), np.float64), np.zeros((1, 65), np.float64)
-        image = rgb[y0:y1, x0:x1].copy()
+        if not np.isin(trimap, (cv2.GC_BGD, cv2.GC_PR_BGD)).any():
+            return _keep_touching(_crop_back(np.isin(trimap, (cv2.GC_FGD, cv2.GC_PR_FGD)), (h, w), y0, x0), prior)
         # The person's pixels are background, but their colours must not teach the background
         # model (a dark sleeve would take the object's shadowed side with it): one colour seen
         # nowhere else stands in for them.
-        image[person[y0:y1, x0:x1]] = PERSON_STAND_IN
+        image[behind] = PERSON_STAND_IN
+        # GrabCut's time grows with the crop's pixels: a large object is segmented at a lower
+        # resolution (its outline loses a pixel or two, the time stays near 10 ms).
+        scale = min(1.0, np.sqrt(MAX_GRABCUT_PIXELS / trimap.size))
+        work = trimap
+        if scale < 1.0:
+            small = (max(2, int(round(trimap.shape[1] * scale))), max(2, int(round(trimap.shape[0] * scale))))
+            work = cv2.resize(trimap, small, interpolation=cv2.INTER_NEAREST)
+            image = cv2.resize(image, small, interpolation=cv2.INTER_NEAREST)
+        # GrabCut's GMMs start from k-means with OpenCV's global RNG: seeded, runs repeat exactly.
+        cv2.setRNGSeed(self.seed)
+        bgd, fgd = np.zeros((1, 65), np.float64), np.zeros((1, 65), np.float64)
         try:
-            cv2.grabCut(image, crop, None, bgd, fgd, self.iterations, cv2.GC_INIT_WITH_MASK)
+            cv2.grabCut(image, work, None, bgd, fgd, self.iterations, cv2.GC_INIT_WITH_MASK)
         except cv2.error:  # too few pixels of one kind for its colour models: keep the trimap's guess
             pass
-        fg = np.isin(crop, (cv2.GC_FGD, cv2.GC_PR_FGD))
+        fg = np.isin(work, (cv2.GC_FGD, cv2.GC_PR_FGD))
+        if scale < 1.0:
+            fg = (cv2.resize(fg.astype(np.float32), trimap.shape[::-1], interpolation=cv2.INTER_LINEAR) > 0.5) & ~behind
         return _keep_touching(_crop_back(fg, (h, w), y0, x0), prior)
-
 
 H_BINS, S_BINS = 30, 32
 PERSON_STAND_IN = (255, 0, 255)
+MAX_GRABCUT_PIXELS = 8000
 
 
 def _centre(mask: np.ndarray) -> np.ndarray:
