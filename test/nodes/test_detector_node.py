@@ -99,3 +99,25 @@ def test_the_detector_node_answers_each_image_and_reports_a_bad_one(generated, r
     assert (person & truth).sum() / (person | truth).sum() > 0.7
     assert not mask_from_msg(objects[0]).any()  # no box given: no object yet
     assert node.stats.frames_dropped == 1 and node.stats.noted["no object box yet: the object is not tracked"] == 3
+
+
+@pytest.mark.slow
+def test_demo_tracks_a_users_video_and_draws_a_strip(generated, tmp_path):
+    from vistracker_ros.cli.main import main
+
+    folder, _ = generated
+    seq = BehaveSequence(folder)
+    video = tmp_path / "mine.avi"
+    _write_video(seq, video)
+    out = tmp_path / "demo"
+    assert main(["demo", "--video", str(video), "--object", seq.object_category, "--object-box",
+                 _box(seq.frame(0).object_mask), "--out", str(out), "--frames", "16"]) == 0
+    results = load_results(out / "results.json")
+    assert len(results.frames) == len(seq) and all(f.valid for f in results.frames)
+    strip = cv2.imread(str(out / "overlay.png"))
+    h, w = seq.frame(0).image.shape[:2]
+    assert strip.shape == (2 * h, 3 * w, 3)
+    # The drawn body changes the frame where the person stands.
+    first = cv2.cvtColor(seq.frame(0).image, cv2.COLOR_RGB2BGR).astype(int)
+    person = seq.frame(0).person_mask
+    assert np.abs(strip[:h, :w].astype(int) - first)[person].mean() > 10

@@ -1,11 +1,14 @@
-"""`vistracker demo`: the main job end to end on a small sequence.
+"""`vistracker demo`: the main job end to end, on a generated sequence or on your own video.
 
-It generates a short interaction sequence with the data engine (BEHAVE layout,
-rendered at 640x480), replays it through the runtime graph (`vistracker run`: ingest,
-SMPL-T prefit over sliding windows, markers), scores the tracked bodies with the paper's
-protocol next to a copy of the ground truth corrupted with known noise and depth drift,
-and draws the tracked body over a frame. The object is not tracked yet (SIF-Net and the
-joint optimisation are still being built): the overlay shows its ground-truth pose.
+Without --video it generates a short interaction sequence with the data engine (BEHAVE
+layout, rendered at 640x480), replays it through the runtime graph (`vistracker run`:
+ingest, SMPL-T prefit, SIF-Net, HVOP-Net, the joint optimisation, markers), scores the
+tracked body and object with the paper's protocol next to a copy of the ground truth
+corrupted with known noise and depth drift, and draws the tracked body and object over a
+frame. With --video FILE it tracks your clip through the graph with the built-in detector
+(give the object's box in the first frame with --object-box X,Y,W,H and its category or mesh
+with --object) and writes results.json and overlay.png, a strip of frames with the tracked
+body and object drawn over them.
 """
 from __future__ import annotations
 
@@ -32,11 +35,17 @@ from vistracker_ros.visualization import MeshLayer, draw_meshes
 def add_parser(sub) -> None:
     p = sub.add_parser("demo", help="run the main job end to end on a small sequence", description=__doc__)
     p.add_argument("--out", type=Path, default=Path("vistracker_demo"), help="output folder")
-    p.add_argument("--object", default="boxmedium", choices=CATEGORIES, help="object category")
+    p.add_argument("--object", default="boxmedium", metavar="CATEGORY",
+                   help=f"object category ({', '.join(CATEGORIES)}); with --video also a mesh file")
     p.add_argument("--frames", type=int, default=60)
     p.add_argument("--program", choices=sorted(PROGRAMS), help="interaction program (default: hold_and_turn where the "
                    "object suits it: held from the first frame, where the others spend seconds walking up to it)")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--video", type=Path, help="track this video file instead (any file OpenCV reads)")
+    p.add_argument("--object-box", default="", metavar="X,Y,W,H",
+                   help="with --video: the object's box in the first frame (pixels)")
+    p.add_argument("--fov", type=float, default=0.0, metavar="DEG",
+                   help="with --video: the camera's horizontal field of view (default: the Kinect k1's, 96°)")
 
 
 def corrupt(gt: Results, seed: int, noise_m: float = 0.02, drift_m_per_s: float = 0.10,
@@ -70,7 +79,71 @@ def _overlay(seq: BehaveSequence, results: Results, model, template, index: int,
     return draw_meshes(frame.image[..., ::-1].copy(), layers, seq.intrinsics)
 
 
+def _video_frames_at(path: Path, indices: list[int]) -> dict[int, np.ndarray]:
+    """BGR frames of a video at the given indices."""
+    cap, out, index = cv2.VideoCapture(str(path)), {}, 0
+    wanted = set(indices)
+    while wanted - set(out):
+        ok, bgr = cap.read()
+        if not ok:
+            break
+        if index in wanted:
+            out[index] = bgr
+        index += 1
+    cap.release()
+    return out
+
+
+def _video_demo(args: argparse.Namespace) -> int:
+    from vistracker_ros.body import create_body_model
+    from vistracker_ros.geometry import KINECT_K1, CameraIntrinsics
+    from vistracker_ros.nodes.graph import run_graph
+    from vistracker_ros.objects import load_template
+
+    args.out.mkdir(parents=True, exist_ok=True)
+    print(f"tracking {args.video} through the runtime graph with the built-in detector ...")
+    summary = run_graph(f"video:{args.video}", out=args.out / "results.json", log=lambda *_: None,
+                        object_spec=args.object, object_box=args.object_box, fov_deg=args.fov)
+    print(summary.text() + "\n")
+    results = load_results(args.out / "results.json")
+    (args.out / "metrics.json").write_text(json.dumps({"runtime": summary.to_dict()}, indent=1))
+    fps = cv2.VideoCapture(str(args.video)).get(cv2.CAP_PROP_FPS)
+    valid = [f for f in results.frames if f.valid]
+    if not valid:
+        print(f"no frame of {args.video} had a person the detector found: no overlay")
+        return 1
+    picked = [valid[int(i)] for i in np.linspace(0, len(valid) - 1, min(6, len(valid)))]
+    frames = _video_frames_at(args.video, [int(round(f.stamp_ns * 1e-9 * fps)) for f in picked])
+    model = create_body_model(results.body_model, "full")
+    template = load_template(args.object) if args.object else None
+    tiles = []
+    for f in picked:
+        bgr = frames.get(int(round(f.stamp_ns * 1e-9 * fps)))
+        if bgr is None:
+            continue
+        h, w = bgr.shape[:2]
+        k = CameraIntrinsics.from_fov(args.fov, w, h) if args.fov > 0 else KINECT_K1.scaled(w, h)
+        verts = model(BodyParams.from_numpy({key: v[None] for key, v in f.body.items()})).vertices[0].detach().numpy()
+        layers = [MeshLayer(verts, model.faces.numpy(), (200, 170, 140))]
+        if template is not None and f.object_rotation is not None:
+            layers.append(MeshLayer(template.posed(f.object_rotation, f.object_translation), template.faces,
+                                    (40, 120, 230)))
+        tiles.append(draw_meshes(bgr, layers, k))
+    rows = [np.concatenate(tiles[i:i + 3] + [np.zeros_like(tiles[0])] * (3 - len(tiles[i:i + 3])), axis=1)
+            for i in range(0, len(tiles), 3)]
+    cv2.imwrite(str(args.out / "overlay.png"), np.concatenate(rows, axis=0))
+    print(f"wrote {args.out}/results.json, metrics.json and overlay.png ({len(tiles)} frames with the tracked body"
+          + (" and object)" if template is not None else "; give --object to draw the object too)"))
+    return 0
+
+
 def run(args: argparse.Namespace) -> int:
+    if args.video is not None:
+        return _video_demo(args)
+    if args.object not in CATEGORIES:
+        print(f"vistracker demo: error: --object {args.object!r} is not a category the data engine generates "
+              f"({', '.join(CATEGORIES)})", file=sys.stderr)
+        return 2
     suited = programs_for(args.object)
     program = args.program or ("hold_and_turn" if "hold_and_turn" in suited else suited[0])
     if program not in suited:
