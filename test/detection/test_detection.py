@@ -123,3 +123,31 @@ def test_bench_detector_scores_a_split_writes_a_detected_copy_and_resumes(genera
     before = (out / "detected" / folder.name / "detector.json").stat().st_mtime_ns
     assert main(args) == 0
     assert (out / "detected" / folder.name / "detector.json").stat().st_mtime_ns == before
+
+
+def test_a_lost_object_is_reseeded_from_the_tracked_pose(generated):
+    from vistracker_ros.detection import DetectionInput, DetectionStream
+    from vistracker_ros.detection.stream import RESEEDED
+    from vistracker_ros.objects import load_template
+
+    seq = BehaveSequence(generated[0])
+    gt = seq.ground_truth()
+    first = seq.frame(0)
+    ys, xs = np.nonzero(first.object_mask)
+    tracker = ObjectMaskTracker()
+    tracker.start(box=(xs.min(), ys.min(), xs.max() - xs.min() + 1, ys.max() - ys.min() + 1))
+    stream = DetectionStream(PersonDetector(video=False), tracker, load_template(seq.object_category))
+    stream.detect(DetectionInput(first.image))
+    # A frame of nothing loses the object; the next comes with the tracked pose and the camera.
+    blank = stream.detect(DetectionInput(np.zeros_like(first.image)))
+    assert "object lost" in blank.notes and tracker.lost_frames == 1
+    f, g = seq.frame(8), gt.frames[8]
+    again = stream.detect(DetectionInput(f.image, object_pose=(g.object_rotation, g.object_translation),
+                                         intrinsics=seq.intrinsics))
+    assert RESEEDED in again.notes and "object lost" not in again.notes
+    assert _iou(again.object_mask, f.object_mask) > 0.6
+    # Without a pose the same loss is not undone from the template.
+    tracker.start(box=(xs.min(), ys.min(), xs.max() - xs.min() + 1, ys.max() - ys.min() + 1))
+    stream.detect(DetectionInput(first.image))
+    stream.detect(DetectionInput(np.zeros_like(first.image)))
+    assert RESEEDED not in stream.detect(DetectionInput(f.image)).notes

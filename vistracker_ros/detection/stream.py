@@ -2,6 +2,8 @@
 
 An ``OnlineStage`` (``runtime``): it holds no frame, so each push returns its own frame. An
 object box (x, y, w, h px) can come with any frame; the tracker starts (again) from it there.
+While the object is lost, a frame that comes with the latest tracked object pose (and the
+camera) re-seeds the mask tracker from the template's silhouette at that pose.
 """
 from __future__ import annotations
 
@@ -12,17 +14,22 @@ import numpy as np
 from vistracker_ros.detection.object_mask import ObjectMaskTracker, parse_box
 from vistracker_ros.detection.person import DetectorError, PersonDetector
 
-__all__ = ["BAD_BOX", "Detection", "DetectionInput", "DetectionStream"]
+__all__ = ["BAD_BOX", "RESEEDED", "Detection", "DetectionInput", "DetectionStream"]
 
 BAD_BOX = "object box outside the image: ignored"
+RESEEDED = "object re-seeded from the tracked pose"
 
 
 @dataclass
 class DetectionInput:
-    """``image`` (H, W, 3) uint8 RGB; ``object_box`` (x, y, w, h) px to start the object's tracking here."""
+    """``image`` (H, W, 3) uint8 RGB; ``object_box`` (x, y, w, h) px to start the object's tracking
+    here; ``object_pose`` the latest tracked (rotation (3, 3), translation (3,) m) in the camera
+    frame, with the camera's ``intrinsics``, to re-seed a lost object from."""
 
     image: np.ndarray
     object_box: tuple | None = None
+    object_pose: tuple[np.ndarray, np.ndarray] | None = None
+    intrinsics: object = None
 
 
 @dataclass
@@ -39,8 +46,9 @@ class Detection:
 
 
 class DetectionStream:
-    def __init__(self, person: PersonDetector, tracker: ObjectMaskTracker | None = None) -> None:
-        self.person, self.tracker = person, tracker
+    def __init__(self, person: PersonDetector, tracker: ObjectMaskTracker | None = None, template=None) -> None:
+        """``template``: the object's ``ObjectTemplate``, for re-seeding from tracked poses (None: never)."""
+        self.person, self.tracker, self.template = person, tracker, template
 
     @property
     def pending(self) -> int:
@@ -72,7 +80,14 @@ class DetectionStream:
         if not self.tracker.started:
             notes.append("no object box yet: the object is not tracked")
             return Detection(keypoints, person_mask, np.zeros((h, w), bool), tuple(notes))
-        track = self.tracker.track(image, person_mask)
+        seed = None
+        k = inputs.intrinsics
+        if (self.tracker.lost_frames and self.template is not None and inputs.object_pose is not None
+                and k is not None and (k.width, k.height) == (w, h)):
+            seed = self.template.silhouette(*inputs.object_pose, k)
+            if seed.any():
+                notes.append(RESEEDED)
+        track = self.tracker.track(image, person_mask, seed_mask=seed)
         if track.lost:
             notes.append("object lost")
         return Detection(keypoints, person_mask, track.mask, tuple(notes))

@@ -4,6 +4,8 @@ publishes only images (``detection``: MediaPipe Pose and the object mask tracker
 Subscribes (relative names; the outputs default to siblings of the image topic):
   ``image``          sensor_msgs/Image (rgb8, bgr8, mono8)
   ``object_roi``     sensor_msgs/RegionOfInterest: (re)starts the object's tracking from this box
+  ``object/pose``    geometry_msgs/PoseStamped, the graph's tracked object, with ``frame/camera_info``:
+                     a lost object's mask is re-seeded from the template (``object``) at the latest pose
 Publishes, each with the image's header, what the ingest node takes from upstream otherwise:
   ``person_mask``    sensor_msgs/Image mono8 (empty where no person was found)
   ``keypoints``      sensor_msgs/JointState, BODY_25 (confidence 0 where no person was found)
@@ -17,10 +19,12 @@ from __future__ import annotations
 
 import posixpath
 
-from sensor_msgs.msg import Image, JointState, RegionOfInterest
+from geometry_msgs.msg import PoseStamped
+from sensor_msgs.msg import CameraInfo, Image, JointState, RegionOfInterest
 
 from vistracker_ros.detection import DetectionInput, DetectionStream, ObjectMaskTracker, PersonDetector
-from vistracker_ros.nodes.messages import (MessageError, image_from_msg, keypoints_to_msg, mask_to_msg, stamp_ns)
+from vistracker_ros.nodes.messages import (MessageError, camera_info_from_msg, image_from_msg, keypoints_to_msg,
+                                           mask_to_msg, object_pose_from_msg, stamp_ns)
 from vistracker_ros.nodes.stage import ParameterError, StageNode
 
 __all__ = ["DetectorNode"]
@@ -49,17 +53,31 @@ class DetectorNode(StageNode):
         threshold = self.param("mask_threshold", 0.5, "segmentation probability above which a pixel is the person's")
         confidence = self.param("min_detection_confidence", 0.5, "MediaPipe's person detection threshold")
         seed = self.param("seed", 0, "the mask tracker's random seed (GrabCut's k-means)")
+        spec = self.param("object", "", "object category or mesh file, to re-seed a lost object's mask from the "
+                                        "tracked pose (empty: never)")
         self.track_object = masks == "track"
+        template = None
+        if spec and self.track_object:
+            from vistracker_ros.objects import load_template
+
+            try:
+                template = load_template(spec)
+            except ValueError as exc:
+                raise ParameterError(f"node detector: parameter object = {spec!r}: {exc}") from exc
 
         def make_stage() -> DetectionStream:
             return DetectionStream(PersonDetector(video=True, min_detection_confidence=confidence,
                                                   mask_threshold=threshold),
-                                   ObjectMaskTracker(seed=seed) if self.track_object else None)
+                                   ObjectMaskTracker(seed=seed) if self.track_object else None, template)
 
         max_queue = self.param("max_queue", 4, "frames waiting for the detector (a live camera's oldest go first)")
         self.run_stage(make_stage, self._publish, flush_after=0.0, max_queue=max_queue)
         self.subscribe(Image, self.topics["image"], self._on_image, frames=True)
         self.subscribe(RegionOfInterest, self.topics["object_roi"], self._on_roi)
+        self._pose = self._intrinsics = None
+        if template is not None:
+            self.subscribe(PoseStamped, "object/pose", self._on_pose)
+            self.subscribe(CameraInfo, "frame/camera_info", self._on_info)
         self.pubs = {"person_mask": self.advertise(Image, self.topics["person_mask"]),
                      "keypoints": self.advertise(JointState, self.topics["keypoints"])}
         if self.track_object:
@@ -71,6 +89,18 @@ class DetectorNode(StageNode):
         self._box = (msg.x_offset, msg.y_offset, msg.width, msg.height)
         self.get_logger().info(f"object box {self._box} from {self.resolve_topic_name(self.topics['object_roi'])}")
 
+    def _on_pose(self, msg: PoseStamped) -> None:
+        try:
+            self._pose = object_pose_from_msg(msg)
+        except MessageError as exc:
+            self.reject("object/pose", stamp_ns(msg.header), exc)
+
+    def _on_info(self, msg: CameraInfo) -> None:
+        try:
+            self._intrinsics = camera_info_from_msg(msg)
+        except MessageError as exc:
+            self.reject("frame/camera_info", stamp_ns(msg.header), exc)
+
     def _on_image(self, msg: Image) -> None:
         try:
             image = image_from_msg(msg)
@@ -78,7 +108,8 @@ class DetectorNode(StageNode):
             self.reject(self.topics["image"], stamp_ns(msg.header), exc)
             return
         box, self._box = self._box, None
-        self.runner.submit(stamp_ns(msg.header), msg.header.frame_id, DetectionInput(image, box))
+        self.runner.submit(stamp_ns(msg.header), msg.header.frame_id,
+                           DetectionInput(image, box, self._pose, self._intrinsics))
 
     def _publish(self, stamp: int, frame_id: str, detection) -> None:
         for note in detection.notes:

@@ -73,7 +73,8 @@ def _object_box(params: dict, ctx: RunContext) -> dict:
 
 def _detector_replay(params: dict, ctx: RunContext) -> dict:
     # A replay loses no frame: the queue holds every frame in flight.
-    return {"max_queue": max(int(params.get("max_queue", 4)), ctx.max_in_flight), **_object_box(params, ctx)}
+    return {"max_queue": max(int(params.get("max_queue", 4)), ctx.max_in_flight), **_object_box(params, ctx),
+            **_object(params, ctx)}
 
 
 def _prefit_holds(params: dict) -> int:
@@ -117,9 +118,10 @@ def _joint_replay(params: dict, ctx: RunContext) -> dict:
 
 DETECTOR = StageDecl(
     "detector", "vistracker_ros.nodes.detector_node:DetectorNode",
-    inputs=("camera/image_raw", "camera/object_roi"), outputs=("camera/person_mask", "camera/object_mask",
-                                                               "camera/keypoints"),
-    replay=_detector_replay, live=lambda params, ctx: {"image": ctx.where, **_object_box(params, ctx)},
+    inputs=("camera/image_raw", "camera/object_roi", "object/pose", "frame/camera_info"),
+    outputs=("camera/person_mask", "camera/object_mask", "camera/keypoints"),
+    replay=_detector_replay,
+    live=lambda params, ctx: {"image": ctx.where, **_object_box(params, ctx), **_object(params, ctx)},
     in_graph=False)
 INGEST = StageDecl(
     "ingest", "vistracker_ros.nodes.ingest_node:IngestNode",

@@ -292,8 +292,6 @@ def real_sample_iou(folder: Path, category: str, weights: Path, work: Path) -> d
     the projected predicted object with the given object mask."""
     import shutil
 
-    import cv2
-
     from vistracker_ros.body import create_body_model
     from vistracker_ros.data.behave import BehaveSequence, frame_name
     from vistracker_ros.objects import load_template
@@ -318,12 +316,7 @@ def real_sample_iou(folder: Path, category: str, weights: Path, work: Path) -> d
     if pred.rotation is None:
         return out | {"iou": 0.0}
     template = load_template(category)
-    from vistracker_ros.geometry import project
-
-    uv = project(template.posed(pred.rotation, pred.translation), seq.intrinsics)
-    drawn = np.zeros(f.object_mask.shape, np.uint8)
-    for tri in template.faces:
-        cv2.fillConvexPoly(drawn, np.round(uv[tri] * 16).astype(np.int32), 1, shift=4)
+    drawn = template.silhouette(pred.rotation, pred.translation, seq.intrinsics)
     inter, union = np.logical_and(drawn, f.object_mask).sum(), np.logical_or(drawn, f.object_mask).sum()
     return out | {"iou": float(inter / union) if union else 0.0, "mask_pixels": int(f.object_mask.sum()),
                   "projected_pixels": int(drawn.sum())}
