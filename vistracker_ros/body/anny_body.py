@@ -332,6 +332,10 @@ class AnnyShapedBody(ShapedBody):
         w = self.transforms(global_orient, body_pose, transl)
         return ShapedOutput(torch.einsum("baij,kaj->bki", w, self._bank_skin), w.flatten(1))
 
+    def points(self, out: ShapedOutput, index: torch.Tensor) -> torch.Tensor:
+        w = out.motion.reshape(len(out.motion), -1, 3, 4)
+        return torch.einsum("baij,vaj->bvi", w, self._skin[index])
+
     def acceleration(self, motion: torch.Tensor) -> torch.Tensor:
         a = second_difference(motion.reshape(len(motion), -1, 3, 4), 0)        # (T − 2, A, 3, 4)
         rows = a.transpose(1, 2).reshape(len(a), 3, -1)                         # (T − 2, 3, 4A)

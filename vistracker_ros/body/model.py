@@ -201,6 +201,10 @@ class ShapedBody:
         out = self.model(BodyParams(global_orient, body_pose, transl, self.shape.expand(len(transl), -1)))
         return ShapedOutput(out.keypoint_bank, out.vertices.flatten(1))
 
+    def points(self, out: ShapedOutput, index: torch.Tensor) -> torch.Tensor:
+        """(B, N, 3) the posed vertices ``index`` (N,) of ``out``, metres."""
+        return out.motion.reshape(len(out.motion), -1, 3)[:, index]
+
     def acceleration(self, motion: torch.Tensor) -> torch.Tensor:
         """(T, D) motion of consecutive frames → (T − 2,) the squared vertex acceleration
         ‖H_i − 2H_{i+1} + H_{i+2}‖² averaged over the vertices, m² per frame²."""

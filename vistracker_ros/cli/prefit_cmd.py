@@ -41,6 +41,9 @@ def add_parser(sub) -> None:
                    help="per-frame initialisation: the shipped keypoint lifter, or an optimisation from the "
                         "prior's mean pose")
     p.add_argument("--smooth", action="store_true", help="SmoothNet over the fitted poses and translations")
+    p.add_argument("--silhouette", type=float, default=0.0, metavar="W",
+                   help="batch fit: also fit the person masks (the body fills its silhouette; the shape with it) "
+                        "at weight W (1 on real photographs: docs/prefit.md)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -57,7 +60,7 @@ def run(args: argparse.Namespace) -> int:
         print("vistracker prefit: --max-update-seconds bounds a window update: it needs --windowed", file=sys.stderr)
         return 2
     results, info = run_prefit(BehaveSequence(args.seq), method, args.frames, args.init, args.window, args.stride,
-                               max_update_seconds=args.max_update_seconds)
+                               max_update_seconds=args.max_update_seconds, silhouette=args.silhouette)
     out = save_results(results, args.out)
     extra = (f", window update median {info['update_seconds_median']:.2f} s, max {info['update_seconds_max']:.2f} s"
              if "updates" in info else "")

@@ -27,7 +27,7 @@ from vistracker_ros.errors import VistrackerError
 from vistracker_ros.geometry import KINECT_K1, CameraIntrinsics
 from vistracker_ros.results import Results, load_results
 
-__all__ = ["BehaveFrame", "BehaveSequence", "SequenceError", "SequenceWriter", "frame_name"]
+__all__ = ["BehaveFrame", "BehaveSequence", "SequenceError", "SequenceWriter", "frame_name", "single_frame_sequence"]
 
 _FRAME_RE = re.compile(r"^t(\d+)\.(\d{3})$")
 _KINECT = "k1"
@@ -193,3 +193,20 @@ class SequenceWriter:
             "body_joints": np.round(keypoints, 2).reshape(-1).tolist(),
             "body_joints_gt": np.round(keypoints_gt, 3).reshape(-1).tolist(),
         }))
+
+
+def single_frame_sequence(folder: str | Path, work: str | Path, category: str | None = None) -> BehaveSequence:
+    """A photograph in the CHORE sample layout (``k1.color.jpg``, ``k1.person_mask.jpg``,
+    ``k1.obj_mask.jpg``, ``k1.color.json``; no intrinsics: the Kinect k1's scaled to the image,
+    as for real BEHAVE data) copied into ``work`` as a one-frame sequence."""
+    import shutil
+
+    folder, work = Path(folder), Path(work)
+    frame_dir = work / frame_name(0.0)
+    frame_dir.mkdir(parents=True, exist_ok=True)
+    for name in ("k1.color.jpg", "k1.person_mask.jpg", "k1.obj_mask.jpg", "k1.color.json"):
+        if not (folder / name).is_file():
+            raise SequenceError(f"{folder}: no {name} (the CHORE sample layout)")
+        shutil.copy(folder / name, frame_dir / name)
+    (work / "info.json").write_text(json.dumps({"object": {"category": category}} if category else {}))
+    return BehaveSequence(work)

@@ -6,7 +6,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-__all__ = ["CameraIntrinsics", "KINECT_K1", "project"]
+__all__ = ["CameraIntrinsics", "KINECT_K1", "project", "silhouette"]
 
 
 @dataclass(frozen=True)
@@ -66,3 +66,19 @@ def project(points, intrinsics: CameraIntrinsics, min_depth: float = 1e-3):
     if isinstance(points, torch.Tensor):
         return uv * uv.new_tensor(scale) + uv.new_tensor(offset)
     return uv * np.asarray(scale) + np.asarray(offset)
+
+
+def silhouette(vertices: np.ndarray, faces: np.ndarray, intrinsics: CameraIntrinsics) -> np.ndarray:
+    """(H, W) bool: the pixels a mesh ((V, 3) metres in the camera frame, (F, 3) faces) covers
+    in the image of ``intrinsics``; all False if a vertex is behind the camera. Face by face:
+    cv2.fillPoly on a list of triangles applies the even-odd rule, so overlapping ones would cancel."""
+    import cv2
+
+    drawn = np.zeros((intrinsics.height, intrinsics.width), np.uint8)
+    vertices = np.asarray(vertices, np.float64)
+    if (vertices[:, 2] <= 1e-3).any():
+        return drawn.astype(bool)
+    uv = np.round(np.asarray(project(vertices, intrinsics)) * 16).astype(np.int32)
+    for tri in np.asarray(faces):
+        cv2.fillConvexPoly(drawn, uv[tri], 1, shift=4)
+    return drawn.astype(bool)

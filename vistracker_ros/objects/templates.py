@@ -64,21 +64,10 @@ class ObjectTemplate:
         return self.vertices @ np.asarray(rotation, np.float32).T + np.asarray(translation, np.float32)
 
     def silhouette(self, rotation: np.ndarray, translation: np.ndarray, intrinsics) -> np.ndarray:
-        """(H, W) bool: the pixels the posed template covers in the image of ``intrinsics``
-        (all False if any vertex is behind the camera). Face by face: cv2.fillPoly on a list
-        of triangles applies the even-odd rule, so overlapping ones would cancel."""
-        import cv2
+        """(H, W) bool: the pixels the posed template covers in the image of ``intrinsics``."""
+        from vistracker_ros.geometry import silhouette
 
-        from vistracker_ros.geometry import project
-
-        drawn = np.zeros((intrinsics.height, intrinsics.width), np.uint8)
-        posed = self.posed(rotation, translation)
-        if (posed[:, 2] <= 1e-3).any():
-            return drawn.astype(bool)
-        uv = np.round(np.asarray(project(posed, intrinsics)) * 16).astype(np.int32)
-        for tri in self.faces:
-            cv2.fillConvexPoly(drawn, uv[tri], 1, shift=4)
-        return drawn.astype(bool)
+        return silhouette(self.posed(rotation, translation), self.faces, intrinsics)
 
 
 # --- primitives --------------------------------------------------------------------------

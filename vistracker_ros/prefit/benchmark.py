@@ -138,3 +138,27 @@ def format_prefit_table(report: dict) -> str:
         lines.append(f"{'ground truth':18s} {'':8s} {'':8s} {'':7s} {'':9s} {g['seam_step_ratio_median']:6.2f} "
                      f"{g['seam_step_ratio_local_median']:6.2f}")
     return "\n".join(lines)
+
+
+def real_photo_fit(folder: Path, work: Path, silhouette: float = 0.0) -> dict:
+    """The batch prefit on a photograph in the CHORE sample layout (its OpenPose keypoints; no
+    intrinsics: the Kinect k1's scaled): the keypoints' reprojection error (median, fraction
+    of the person's height) and the IoU of the projected body with the person mask, with the
+    person-mask term at weight ``silhouette`` (0: off)."""
+    from vistracker_ros.body import BodyParams, create_body_model
+    from vistracker_ros.data.behave import single_frame_sequence
+    from vistracker_ros.geometry import project, silhouette as mesh_silhouette
+    from vistracker_ros.prefit.run import run_prefit
+
+    seq = single_frame_sequence(folder, work)
+    results, _ = run_prefit(seq, "smplt", silhouette=silhouette)
+    model = create_body_model(results.body_model, "fitting_body")
+    out = model(BodyParams.from_numpy({k: v[None] for k, v in results.frames[0].body.items()}))
+    f = seq.frame(0)
+    drawn = mesh_silhouette(out.vertices[0].detach().numpy(), model.faces.numpy(), seq.intrinsics)
+    ys = np.nonzero(f.person_mask.any(1))[0]
+    uv = project(model.keypoints(out, "body25"), seq.intrinsics)[0].detach().numpy()
+    seen = f.keypoints[:, 2] > 0.2
+    err = np.linalg.norm(uv[seen] - f.keypoints[seen, :2], axis=1) / (ys.max() - ys.min() + 1)
+    return {"silhouette": silhouette, "body_iou": float((drawn & f.person_mask).sum() / (drawn | f.person_mask).sum()),
+            "keypoint_error_median": float(np.median(err))}

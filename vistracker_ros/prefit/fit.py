@@ -34,6 +34,7 @@ from vistracker_ros.prefit.prior import PosePrior
 
 if TYPE_CHECKING:
     from vistracker_ros.prefit.lifter import KeypointLifter
+    from vistracker_ros.prefit.silhouette import Silhouettes
 
 __all__ = ["PrefitConfig", "feet_seen", "fit_fixed_depth", "fit_sequence", "initialise", "lift", "person_in_view"]
 
@@ -67,6 +68,8 @@ class PrefitConfig:
     #                                  val CD w=10: 6.27 off, 6.18 at 100, 5.94 at 1e3, 5.89 at 3e3, 5.87 at 1e4
     ground_sigma: float = 0.3        # metres: a foot this far off the floor counts only half (val: 0.1, 0.5 the same)
     ground_iterations: int = 60      # batch: evaluations with the floor term after the plain fit (val: 5.94 at 300)
+    w_silhouette: float = 0.0        # the person-mask term (silhouette.py), where masks are given; 0: off
+    silhouette_points: int = 400     # body vertices it projects
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -286,7 +289,8 @@ def fit_sequence(model: BodyModel, keypoints: np.ndarray, intrinsics: CameraIntr
                  log=None, lifter: "KeypointLifter | None" = None, context: BodyParams | None = None,
                  iterations: int | None = None, warm: int = 0,
                  seconds: float | None = None,
-                 floor: tuple[np.ndarray, float] | None = None) -> tuple[BodyParams, dict]:
+                 floor: tuple[np.ndarray, float] | None = None,
+                 silhouettes: "Silhouettes | None" = None) -> tuple[BodyParams, dict]:
     """Eq. 1 over a whole sequence (or window): (T, K, 3) keypoints → T bodies sharing one shape.
 
     Returns the parameters and timings/losses. ``init`` warm-starts (e.g. the previous window).
@@ -306,6 +310,8 @@ def fit_sequence(model: BodyModel, keypoints: np.ndarray, intrinsics: CameraIntr
     frames before). Without it, a fit with the feet seen in 10 frames or more fits the plane
     to those frames' feet after ``iterations`` and goes on with the term for
     ``cfg.ground_iterations``.
+    ``silhouettes``: the frames' person (and object) masks, for the person-mask term
+    (``cfg.w_silhouette``; silhouette.py).
     ``info["feet"]``: (T, F, 3) the fitted feet keypoints (metres, camera frame), for a plane.
     ``cfg.multiscale``: the pose and translation offsets are coefficients of ``fitting.hat_basis``,
     which spreads a correction along the frames in one step (the windows' few evaluations).
@@ -369,6 +375,12 @@ def fit_sequence(model: BodyModel, keypoints: np.ndarray, intrinsics: CameraIntr
         Term("init", cfg.w_init, lambda p, body, out: ((p.body_pose - pose0) ** 2).sum((1, 2)).sum()),
         Term("acceleration", cfg.w_accel, acceleration),
     ]
+    if silhouettes is not None and cfg.w_silhouette > 0:
+        from vistracker_ros.prefit.silhouette import body_point_indices
+
+        index = body_point_indices(len(model.vertex_parts), cfg.silhouette_points)
+        eq1.append(Term("silhouette", cfg.w_silhouette, lambda p, body, out: silhouettes.loss(
+            project(body.points(out, index), intrinsics), cfg.sigma_px).sum()))
     feet = foot_indices(cfg.layout)
 
     def loss_with(plane):

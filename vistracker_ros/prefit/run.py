@@ -15,13 +15,15 @@ METHODS = ("smplt", "smplt+smooth", "windowed", "windowed+smooth", "fixed-depth"
 
 def run_prefit(seq, method: str = "smplt", frames: int | None = None, init: str = "lifter",
                window: int | None = None, stride: int | None = None, model=None,
-               max_update_seconds: float | None = None) -> tuple[Results, dict]:
+               max_update_seconds: float | None = None, silhouette: float = 0.0) -> tuple[Results, dict]:
     """``seq``: a BehaveSequence. Returns its results (bodies only) and timings. A frame with
     no person in view (``fit.person_in_view``) keeps the fit's body but is marked not valid.
     ``window``, ``stride``: the windowed fit's, by default the configuration's (its ``prefit:``
     section, as the prefit node has them), as are its ``iterations`` and ``floor``;
     ``max_update_seconds``: its time bound on an update, as a live camera runs it (None: off;
-    never the configuration's, so that a benchmark does not depend on the machine's speed)."""
+    never the configuration's, so that a benchmark does not depend on the machine's speed).
+    ``silhouette`` > 0: the batch fit (smplt) also fits the person masks at this weight
+    (``prefit.silhouette``), and the shape with them."""
     from vistracker_ros.body import create_body_model
     from vistracker_ros.config import body_model_config, load_config, stage_parameters
     from vistracker_ros.prefit.fit import PrefitConfig, fit_fixed_depth, fit_sequence, person_in_view
@@ -42,6 +44,18 @@ def run_prefit(seq, method: str = "smplt", frames: int | None = None, init: str 
     section = stage_parameters("prefit", config)
     prior, cfg = PosePrior.load(), PrefitConfig() if section.get("floor", True) else PrefitConfig(w_ground=0.0)
     lifter = load_lifter() if init == "lifter" else None
+    silhouettes = None
+    if silhouette > 0:
+        if base != "smplt":
+            raise PrefitError(f"the person-mask term (silhouette {silhouette}) is in the batch fit (smplt) only, "
+                              f"not {base}")
+        from dataclasses import replace
+
+        from vistracker_ros.prefit.silhouette import Silhouettes
+
+        cfg = replace(cfg, w_silhouette=silhouette, refine_shape=True)
+        masks = [seq.frame(i) for i in range(len(keypoints))]
+        silhouettes = Silhouettes([f.person_mask for f in masks], [f.object_mask for f in masks])
     t0 = time.perf_counter()
     info: dict = {}
     if base == "fixed-depth":
@@ -52,7 +66,8 @@ def run_prefit(seq, method: str = "smplt", frames: int | None = None, init: str 
                                     int(section.get("stride", STRIDE)) if stride is None else stride,
                                     int(section.get("iterations", ITERATIONS)), max_update_seconds=max_update_seconds)
     else:
-        params, info = fit_sequence(model, keypoints, seq.intrinsics, prior, cfg, lifter=lifter)
+        params, info = fit_sequence(model, keypoints, seq.intrinsics, prior, cfg, lifter=lifter,
+                                    silhouettes=silhouettes)
     if smooth:
         params = smooth_body(load_smoothnet(SMOOTHNET_BODY_PATH), params)
     info["seconds"] = time.perf_counter() - t0

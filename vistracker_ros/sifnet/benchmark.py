@@ -290,23 +290,14 @@ def real_sample_iou(folder: Path, category: str, weights: Path, work: Path) -> d
     k1.person_mask.jpg, k1.obj_mask.jpg, k1.color.json; no intrinsics: the Kinect k1's scaled
     to the image, as for real BEHAVE data): the prefit on its keypoints, SIF-Net, and the IoU of
     the projected predicted object with the given object mask."""
-    import shutil
-
     from vistracker_ros.body import create_body_model
-    from vistracker_ros.data.behave import BehaveSequence, frame_name
+    from vistracker_ros.data.behave import single_frame_sequence
     from vistracker_ros.objects import load_template
     from vistracker_ros.prefit.run import run_prefit
     from vistracker_ros.sifnet.model import load_sifnet
     from vistracker_ros.sifnet.predict import SifNetPredictor
 
-    frame_dir = work / frame_name(0.0)
-    frame_dir.mkdir(parents=True, exist_ok=True)
-    for name in ("k1.color.jpg", "k1.person_mask.jpg", "k1.obj_mask.jpg", "k1.color.json"):
-        if not (folder / name).is_file():
-            raise FileNotFoundError(f"{folder}: no {name} (the CHORE sample layout)")
-        shutil.copy(folder / name, frame_dir / name)
-    (work / "info.json").write_text(json.dumps({"object": {"category": category}}))
-    seq = BehaveSequence(work)
+    seq = single_frame_sequence(folder, work, category)
     prefit, _ = run_prefit(seq, "smplt")
     f = seq.frame(0)
     predictor = SifNetPredictor(load_sifnet(weights), create_body_model("anny", "fitting"))

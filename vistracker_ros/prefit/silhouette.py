@@ -1,0 +1,86 @@
+"""The prefit's person-mask term: the body fills its silhouette, as well as meeting its keypoints.
+
+Per frame, two one-sided 2D distances in pixels at the 640-pixel-wide scale (as the keypoint
+term), each robust (Geman–McClure):
+- outside: body points projected off the person's mask, by the mask's distance transform
+  sampled at them (bilinear). The object's mask counts as the person's here: the object may
+  hide the body, and a body part behind it is not outside;
+- uncovered: points spread over the person's mask (its outline and inside), by their distance
+  to the nearest projected body point.
+The distance transform is computed once per mask, at ``scale`` of the image's resolution.
+"""
+from __future__ import annotations
+
+from typing import Sequence
+
+import cv2
+import numpy as np
+import torch
+
+from vistracker_ros.fitting import geman_mcclure
+
+__all__ = ["Silhouettes", "body_point_indices"]
+
+
+def body_point_indices(vertex_count: int, count: int = 400, seed: int = 0) -> torch.Tensor:
+    """(count,) vertex indices the term projects: a fixed random subset (every part of a body
+    mesh has vertices in proportion to its area, so a uniform subset covers it)."""
+    rng = np.random.default_rng(seed)
+    return torch.as_tensor(np.sort(rng.choice(vertex_count, min(count, vertex_count), replace=False)))
+
+
+class Silhouettes:
+    """The masks of T frames, ready for the term.
+
+    ``person_masks``: T (H, W) bool or None (no term for that frame); ``object_masks``: the
+    same or None. ``samples``: points on each person mask (half on its outline).
+    """
+
+    def __init__(self, person_masks: Sequence[np.ndarray | None], object_masks: Sequence[np.ndarray | None] | None = None,
+                 samples: int = 128, scale: float = 0.5, seed: int = 0, min_pixels: int = 50) -> None:
+        rng = np.random.default_rng(seed)
+        t = len(person_masks)
+        shape = next((m.shape for m in person_masks if m is not None), (2, 2))
+        self.size = (shape[1], shape[0])  # (W, H) of the images
+        small = (max(2, int(round(shape[1] * scale))), max(2, int(round(shape[0] * scale))))
+        self.dt = torch.zeros(t, 1, small[1], small[0])
+        self.points = torch.zeros(t, samples, 2)
+        self.weight = torch.zeros(t)
+        for i, person in enumerate(person_masks):
+            if person is None or person.sum() < min_pixels:
+                continue
+            covered = person | (object_masks[i] if object_masks is not None and object_masks[i] is not None
+                                else False)
+            # Distance (full-resolution px) from each pixel to the person-or-object region.
+            outside = cv2.resize((~covered).astype(np.uint8), small, interpolation=cv2.INTER_NEAREST)
+            self.dt[i, 0] = torch.from_numpy(cv2.distanceTransform(outside, cv2.DIST_L2, 3) / scale)
+            contours, _ = cv2.findContours(person.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+            outline = np.concatenate([c[:, 0] for c in contours]).astype(np.float64)
+            ys, xs = np.nonzero(person)
+            half = samples // 2
+            on_outline = outline[np.linspace(0, len(outline) - 1, half).astype(int)]
+            inside = np.stack([xs, ys], 1)[rng.choice(len(xs), samples - half, replace=len(xs) < samples - half)]
+            self.points[i] = torch.as_tensor(np.concatenate([on_outline, inside]), dtype=torch.float32)
+            self.weight[i] = 1.0
+
+    def __len__(self) -> int:
+        return len(self.weight)
+
+    def rows(self, sl: slice) -> "Silhouettes":
+        """The frames ``sl`` (a window's)."""
+        out = Silhouettes.__new__(Silhouettes)
+        out.size, out.dt, out.points, out.weight = self.size, self.dt[sl], self.points[sl], self.weight[sl]
+        return out
+
+    def loss(self, uv: torch.Tensor, sigma_px: float) -> torch.Tensor:
+        """(T, N, 2) projected body points (px) → (T,) outside + uncovered, robust, at 640 px width."""
+        scale = 640.0 / self.size[0]
+        w, h = self.size
+        grid = torch.stack([(uv[..., 0] + 0.5) / w * 2 - 1, (uv[..., 1] + 0.5) / h * 2 - 1], -1)[:, :, None]
+        # Off the image the distance is at least the border's, which padding="border" gives.
+        dist = torch.nn.functional.grid_sample(self.dt, grid, mode="bilinear", padding_mode="border",
+                                               align_corners=False)[:, 0, :, 0]           # (T, N)
+        outside = geman_mcclure(dist[..., None] * scale, sigma_px).mean(1)
+        nearest = torch.cdist(self.points, uv).min(-1).values                             # (T, S)
+        uncovered = geman_mcclure(nearest[..., None] * scale, sigma_px).mean(1)
+        return self.weight * (outside + uncovered)
