@@ -17,8 +17,6 @@ Run it alone with ``vistracker node detector``.
 """
 from __future__ import annotations
 
-import posixpath
-
 from geometry_msgs.msg import PoseStamped
 from sensor_msgs.msg import CameraInfo, Image, JointState, RegionOfInterest
 
@@ -35,12 +33,7 @@ class DetectorNode(StageNode):
 
     def __init__(self, **kwargs) -> None:
         super().__init__("detector", **kwargs)
-        image = self.param("image", "camera/image_raw", "the colour image topic")
-        folder = posixpath.dirname(image)
-        sibling = lambda name: posixpath.join(folder, name) if folder else name  # noqa: E731
-        self.topics = {"image": image, **{name: self.param(name, "", f"the {name.replace('_', ' ')} topic "
-                                                                     "(empty: next to the image)") or sibling(name)
-                                          for name in ("person_mask", "keypoints", "object_mask", "object_roi")}}
+        self.topics = self.camera_topics(("person_mask", "keypoints", "object_mask", "object_roi"))
         masks = self.param("object_masks", "track", "track: the object's masks from a box; upstream: "
                                                     "another node publishes them")
         if masks not in ("track", "upstream"):

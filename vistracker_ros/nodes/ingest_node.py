@@ -14,7 +14,6 @@ Publishes ``frame/image``, ``frame/camera_info``, ``frame/person_mask``,
 """
 from __future__ import annotations
 
-import posixpath
 from collections import deque
 
 from sensor_msgs.msg import CameraInfo, Image, JointState
@@ -36,13 +35,7 @@ class IngestNode(StageNode):
 
     def __init__(self, **kwargs) -> None:
         super().__init__("ingest", **kwargs)
-        image = self.param("image", "camera/image_raw", "the colour image topic")
-        folder = posixpath.dirname(image)
-        sibling = lambda name: posixpath.join(folder, name) if folder else name  # noqa: E731
-        self.topics = {"image": image}
-        for name in ("camera_info", "person_mask", "object_mask", "keypoints"):
-            self.topics[name] = self.param(name, "", f"the {name.replace('_', ' ')} topic (empty: next to the image)") \
-                or sibling(name)
+        self.topics = self.camera_topics(("camera_info", "person_mask", "object_mask", "keypoints"))
         slop = self.param("slop", 0.01, "seconds by which an image's masks and keypoints may be off its stamp")
         queue = self.param("sync_queue", 10, "messages per input waiting for their partners")
         fallback = self.param("intrinsics", [0.0], "fx fy cx cy (px) when no camera_info arrives "

@@ -170,6 +170,19 @@ class StageNode(Node):
                                  f"{type(default).__name__} ({description})")
         return value
 
+    def camera_topics(self, names: tuple[str, ...]) -> dict[str, str]:
+        """The ``image`` topic parameter and one per name in ``names``, whose empty default is the
+        image topic's sibling of that name (``camera/person_mask`` next to ``camera/image_raw``)."""
+        import posixpath
+
+        image = self.param("image", "camera/image_raw", "the colour image topic")
+        folder = posixpath.dirname(image)
+        topics = {"image": image}
+        for name in names:
+            given = self.param(name, "", f"the {name.replace('_', ' ')} topic (empty: next to the image)")
+            topics[name] = given or (posixpath.join(folder, name) if folder else name)
+        return topics
+
     def window_parameters(self, window: int, stride: int, iterations: int,
                           max_update_seconds: float) -> tuple[int, int, int, float]:
         """(window, stride, iterations, max_update_seconds) of a stage fitted over sliding windows
