@@ -120,6 +120,8 @@ def test_bench_detector_scores_a_split_writes_a_detected_copy_and_resumes(genera
     assert 0 < engine["smpl_cd_w10"] and 0 < detector["smpl_cd_w10"] < 5 * engine["smpl_cd_w10"]
     if REAL.exists():
         assert report["real"]["person_iou"] >= 0.8 and report["real"]["keypoint_error_median"] < 0.05
+        plain, filled = report["real_prefit"]
+        assert filled["body_iou"] > plain["body_iou"]
     before = (out / "detected" / folder.name / "detector.json").stat().st_mtime_ns
     assert main(args) == 0
     assert (out / "detected" / folder.name / "detector.json").stat().st_mtime_ns == before

@@ -137,7 +137,11 @@ def run_detector_benchmark(split: Path, out: Path, sequences: int | None = None,
     docs = list(report["per_sequence"].values())
     report["median"] = {k: float(np.nanmedian([d[k] for d in docs])) for k in docs[0] if k != "frames"}
     if real is not None:
+        from vistracker_ros.prefit.benchmark import real_photo_fit
+
         report["real"] = real_photo_figures(Path(real))
+        # The prefit on the photograph's OpenPose keypoints, without and with the person-mask term.
+        report["real_prefit"] = [real_photo_fit(Path(real), out / f"real_prefit_{w:g}", w) for w in (0.0, 1.0)]
     if prefit:
         from vistracker_ros.prefit.benchmark import run_prefit_benchmark
 
@@ -162,6 +166,9 @@ def format_detector_table(report: dict) -> str:
         lines.append(f"real photograph ({r['size'][0]}x{r['size'][1]}): keypoints vs OpenPose "
                      f"{100 * r['keypoint_error_median']:.2f} % of height, person mask IoU {r['person_iou']:.3f}, "
                      f"{r['ms']:.1f} ms")
+    for fit in report.get("real_prefit", []):
+        lines.append(f"real photograph, batch prefit on OpenPose's keypoints, person-mask term at {fit['silhouette']:g}: "
+                     f"body IoU {fit['body_iou']:.3f}, keypoints {100 * fit['keypoint_error_median']:.2f} % of height")
     if "prefit" in report:
         e, d = report["prefit"]["engine"], report["prefit"]["detector"]
         lines.append(f"prefit (windowed) SMPL CD w=1 / w=10: engine's keypoints {e['smpl_cd_w1']:.2f} / "
