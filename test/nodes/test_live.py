@@ -195,3 +195,36 @@ def _cmdline(pid: int) -> str:
         return Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
     except OSError:
         return ""
+
+
+@pytest.mark.slow
+def test_a_bare_camera_is_tracked_through_the_detector(generated, tmp_path, ros_context, spin_until):
+    """camera:TOPIC: a camera that publishes images alone; the detector makes the masks and
+    keypoints, SIGINT flushes, every frame with a person comes out tracked."""
+    import numpy as np
+
+    seq = BehaveSequence(generated[0])
+    camera, executor = _camera(ros_context, "/bare")
+    ys, xs = np.nonzero(seq.frame(0).object_mask)
+    out = tmp_path / "bare.json"
+    proc = _Run(["--source", "camera:/bare/camera/image_raw", "--namespace", "/bareg", "--out", str(out),
+                 "--object", seq.object_category, "--object-box",
+                 f"{xs.min()},{ys.min()},{xs.max() - xs.min() + 1},{ys.max() - ys.min() + 1}",
+                 "--set", "prefit.window=8", "--set", "prefit.stride=4", "--set", "prefit.iterations=5",
+                 "--set", "detector.reliable_input=true", "--set", "detector.max_queue=64",
+                 "--set", "ingest.reliable_input=true"])
+    try:
+        proc.wait_listening()
+        images = [(stamp, [m for m in messages if m[0] == "camera/image_raw"]) for stamp, messages in
+                  sequence_frames(seq)]
+        _publish(camera, executor, spin_until, images, period=0.1)
+        spin_until(executor, lambda: False, timeout=3.0)
+        proc.send_signal(signal.SIGINT)
+        output = proc.communicate(timeout=120)
+    finally:
+        _clean_up(proc, camera)
+    assert proc.returncode == 0, output
+    results = load_results(out)
+    assert [f.name for f in results.frames] == [f"t{seq.frame(i).stamp_ns * 1e-9:08.3f}" for i in range(len(seq))]
+    assert all(f.valid and f.body["transl"][2] > 0.5 for f in results.frames), output
+    assert "listening on /bare/camera/image_raw" in output

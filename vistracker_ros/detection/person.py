@@ -9,6 +9,7 @@ midpoints, and its small toes, which MediaPipe lacks, get confidence 0.
 from __future__ import annotations
 
 import os
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -78,6 +79,8 @@ class PersonDetector:
     def __init__(self, video: bool = True, min_detection_confidence: float = 0.5,
                  min_tracking_confidence: float = 0.5, mask_threshold: float = 0.5) -> None:
         os.environ.setdefault("GLOG_minloglevel", "2")  # MediaPipe's C++ logs one line per graph start
+        # mediapipe 0.10.14 calls a protobuf method that protobuf 4.25 marks deprecated, once per graph.
+        warnings.filterwarnings("ignore", message="SymbolDatabase.GetPrototype", category=UserWarning)
         try:
             from mediapipe.python.solutions import pose as mp_pose
         except ImportError as e:
