@@ -33,14 +33,16 @@ def _box(mask: np.ndarray) -> str:
 
 
 @pytest.mark.slow
-def test_a_video_is_tracked_end_to_end_with_the_videos_timing(generated, tmp_path):
+@pytest.mark.parametrize("processes", [False, True])
+def test_a_video_is_tracked_end_to_end_with_the_videos_timing(generated, tmp_path, processes):
     folder, _ = generated
     seq = BehaveSequence(folder)
     video = tmp_path / "clip.avi"
     _write_video(seq, video, fps=15.0)
     k = seq.intrinsics
     fov = math.degrees(2 * math.atan(k.width / (2 * k.fx)))
-    summary = run_graph(f"video:{video}", out=tmp_path / "out.json", namespace="/video", parameters=SMALL,
+    summary = run_graph(f"video:{video}", out=tmp_path / "out.json", namespace=f"/video{int(processes)}",
+                        processes=processes, parameters=SMALL,
                         drain_timeout=10.0, log=lambda *_: None, object_spec=seq.object_category,
                         object_box=_box(seq.frame(0).object_mask), fov_deg=fov)
     results = load_results(tmp_path / "out.json")

@@ -443,14 +443,17 @@ class _GraphRun:
         return received, published
 
     def _unreceived(self, stages: list[str], upstream: list[str], counts=None) -> dict[tuple[str, str], int]:
-        """(stage, topic) → messages the ``upstream`` stages published on the topic that the
-        stage has not received (yet), for every input topic of each of ``stages``; ``counts``:
+        """(stage, topic) → messages the ``upstream`` stages before it in the graph published on
+        the topic that the stage has not received (yet), for every input topic of each of ``stages``; ``counts``:
         ``_topic_counts()`` if the caller has them."""
         received, published = counts or self._topic_counts()
+        order = {name: i for i, name in enumerate(self.names_in_graph)}
         out = {}
         for (stage, topic), got in received.items():
             if stage in stages:
-                sent = sum(n for (s, t), n in published.items() if t == topic and s in upstream)
+                # A stage's feedback from a later one (the detector's object/pose) stops first: not lost.
+                sent = sum(n for (s, t), n in published.items() if t == topic and s in upstream
+                           and order[s] < order[stage])
                 out[(stage, topic)] = max(0, sent - got)
         return out
 
