@@ -13,13 +13,10 @@ import torch
 
 from vistracker_ros.body.layouts import layout_names
 from vistracker_ros.data.behave import BehaveSequence
+from vistracker_ros.evaluation import mask_iou
 from vistracker_ros.detection import DetectorError, ObjectMaskTracker, PersonDetector, body25_from_mediapipe, parse_box
 
 REAL = Path(__file__).resolve().parents[3] / "shared" / "real_samples" / "coco_basketball"
-
-
-def _iou(a: np.ndarray, b: np.ndarray) -> float:
-    return float((a & b).sum() / max((a | b).sum(), 1))
 
 
 @pytest.mark.skipif(not REAL.exists(), reason="the shared real sample is not here")
@@ -32,7 +29,7 @@ def test_the_detector_on_a_real_photograph_agrees_with_openpose_and_the_given_ma
     detector.close()
     assert person is not None and person.keypoints.shape == (25, 3) and person.landmarks.shape == (33, 3)
     assert person.mask.shape == given.shape
-    assert _iou(person.mask, given) >= 0.8
+    assert mask_iou(person.mask, given) >= 0.8
     ys = np.nonzero(given.any(1))[0]
     height = ys.max() - ys.min()
     both = (openpose[:, 2] > 0.3) & (person.keypoints[:, 2] > 0.3)
@@ -79,7 +76,7 @@ def test_the_object_mask_tracker_follows_a_rendered_object(generated):
         frame = seq.frame(i)
         track = tracker.track(frame.image, frame.person_mask)
         assert track.mask.shape == frame.object_mask.shape
-        ious.append(_iou(track.mask, frame.object_mask))
+        ious.append(mask_iou(track.mask, frame.object_mask))
     assert np.median(ious) >= 0.7, np.round(ious, 2)
     # Seeded and deterministic: a second run gives the same masks.
     again = ObjectMaskTracker()
@@ -147,7 +144,7 @@ def test_a_lost_object_is_reseeded_from_the_tracked_pose(generated):
     again = stream.detect(DetectionInput(f.image, object_pose=(g.object_rotation, g.object_translation),
                                          intrinsics=seq.intrinsics))
     assert RESEEDED in again.notes and "object lost" not in again.notes
-    assert _iou(again.object_mask, f.object_mask) > 0.6
+    assert mask_iou(again.object_mask, f.object_mask) > 0.6
     # Without a pose the same loss is not undone from the template.
     tracker.start(box=(xs.min(), ys.min(), xs.max() - xs.min() + 1, ys.max() - ys.min() + 1))
     stream.detect(DetectionInput(first.image))

@@ -16,16 +16,9 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from vistracker_ros.evaluation import mask_height, mask_iou
+
 __all__ = ["detect_sequence", "real_photo_figures", "run_detector_benchmark", "format_detector_table"]
-
-
-def _iou(a: np.ndarray, b: np.ndarray) -> float:
-    return float((a & b).sum() / max((a | b).sum(), 1))
-
-
-def _height(mask: np.ndarray) -> float:
-    ys = np.nonzero(mask.any(1))[0]
-    return float(ys.max() - ys.min() + 1) if len(ys) else float("nan")
 
 
 def _keypoint_error(found: np.ndarray, given: np.ndarray, height: float, min_conf: float = 0.3) -> float:
@@ -68,9 +61,9 @@ def detect_sequence(seq_dir: Path, out_dir: Path, frames: int | None = None, pro
         t2 = time.perf_counter()
         full = f.object_full_mask
         vis = float(f.object_mask.sum() / max(full.sum(), 1)) if full is not None else float("nan")
-        rows.append({"person_found": person is not None, "person_iou": _iou(pmask, f.person_mask),
-                     "object_iou": _iou(track.mask, f.object_mask), "visibility": vis, "object_lost": track.lost,
-                     "keypoint_error": _keypoint_error(kp, f.keypoints, _height(f.person_mask)),
+        rows.append({"person_found": person is not None, "person_iou": mask_iou(pmask, f.person_mask),
+                     "object_iou": mask_iou(track.mask, f.object_mask), "visibility": vis, "object_lost": track.lost,
+                     "keypoint_error": _keypoint_error(kp, f.keypoints, mask_height(f.person_mask)),
                      "person_ms": 1000 * (t1 - t0), "object_ms": 1000 * (t2 - t1)})
         frame_dir = out_dir / f.name
         frame_dir.mkdir(exist_ok=True)
@@ -117,8 +110,8 @@ def real_photo_figures(folder: Path) -> dict:
     detector.close()
     if person is None:
         return {"person_found": False}
-    return {"person_found": True, "keypoint_error_median": _keypoint_error(person.keypoints, openpose, _height(given)),
-            "person_iou": _iou(person.mask, given), "ms": float(np.median(times)),
+    return {"person_found": True, "keypoint_error_median": _keypoint_error(person.keypoints, openpose, mask_height(given)),
+            "person_iou": mask_iou(person.mask, given), "ms": float(np.median(times)),
             "size": [int(rgb.shape[1]), int(rgb.shape[0])]}
 
 

@@ -22,6 +22,10 @@ from vistracker_ros.detection.person import DetectorError
 
 __all__ = ["MaskTrack", "ObjectMaskTracker", "parse_box"]
 
+H_BINS, S_BINS = 30, 32            # the colour model's hue and saturation bins
+PERSON_STAND_IN = (255, 0, 255)    # what GrabCut sees of the person's pixels
+MAX_GRABCUT_PIXELS = 8000          # a larger crop is segmented at a lower resolution
+
 
 def parse_box(text: str | list | tuple, image_size: tuple[int, int] | None = None) -> tuple[int, int, int, int]:
     """"x,y,w,h" (px) or a 4-list → (x, y, w, h) ints; checked against ``image_size`` (width, height)."""
@@ -143,12 +147,11 @@ class ObjectMaskTracker:
             return mask, f"the mask came out with {area} pixels"
         if not box_start and area > self.max_growth * max(reference, self.min_pixels):
             return mask, f"the mask grew from {reference} to {area} pixels"
-        colours = self.colours
-        if colours is not None:
+        if self._colours is not None:
             # A mask that leaked into the floor or the wall is mostly of their colours.
             ys, xs = np.nonzero(mask)
             y0, y1, x0, x1 = ys.min(), ys.max() + 1, xs.min(), xs.max() + 1
-            prob = cv2.calcBackProject([self._hs(rgb[y0:y1, x0:x1])], [0, 1], colours, [0, 180, 0, 256], 1)
+            prob = self._object_probability(rgb[y0:y1, x0:x1])
             share = float((prob[mask[y0:y1, x0:x1]] > 0.5).mean())
             if share < self.min_colour_share:
                 return mask, f"only {100 * share:.0f} % of the mask has the object's colours"
@@ -161,8 +164,10 @@ class ObjectMaskTracker:
             return None
         return (0.5 * self._first_colours + 0.5 * self._colours).astype(np.float32)
 
-    def _hs(self, rgb: np.ndarray) -> np.ndarray:
-        return cv2.cvtColor(rgb, cv2.COLOR_RGB2HSV)
+    def _object_probability(self, rgb: np.ndarray) -> np.ndarray:
+        """(h, w, 3) uint8 RGB crop → (h, w) float32 P(object) of each pixel's hue and saturation."""
+        hsv = cv2.cvtColor(np.ascontiguousarray(rgb), cv2.COLOR_RGB2HSV)
+        return cv2.calcBackProject([hsv], [0, 1], self.colours, [0, 180, 0, 256], 1)
 
     def _learn_colours(self, rgb: np.ndarray, mask: np.ndarray, person: np.ndarray) -> None:
         """Updates P(object | hue, saturation) from the object against a band around it."""
@@ -172,7 +177,7 @@ class ObjectMaskTracker:
         x0, x1 = max(xs.min() - r, 0), min(xs.max() + r + 1, mask.shape[1])
         inside = mask[y0:y1, x0:x1]
         band = (cv2.dilate(inside.astype(np.uint8), np.ones((2 * r + 1, 2 * r + 1), np.uint8)) > 0) & ~inside
-        hsv = self._hs(rgb[y0:y1, x0:x1])
+        hsv = cv2.cvtColor(np.ascontiguousarray(rgb[y0:y1, x0:x1]), cv2.COLOR_RGB2HSV)
         hist = lambda m: cv2.calcHist([hsv], [0, 1], m.astype(np.uint8), [H_BINS, S_BINS], [0, 180, 0, 256])  # noqa: E731
         obj, bg = hist(inside), hist(band | person[y0:y1, x0:x1])
         obj, bg = obj / max(obj.sum(), 1.0), bg / max(bg.sum(), 1.0)
@@ -195,8 +200,7 @@ class ObjectMaskTracker:
         y0, y1 = int(max(centre[1] - half, 0)), int(min(centre[1] + half, h))
         if x1 - x0 < 2 or y1 - y0 < 2:
             return None
-        hsv = self._hs(rgb[y0:y1, x0:x1])
-        prob = cv2.calcBackProject([hsv], [0, 1], self.colours, [0, 180, 0, 256], 1)
+        prob = self._object_probability(rgb[y0:y1, x0:x1])
         likely = (prob > 0.6) & ~person[y0:y1, x0:x1]
         likely = cv2.morphologyEx(likely.astype(np.uint8), cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
         n, labels, stats, centres = cv2.connectedComponentsWithStats(likely, connectivity=8)
@@ -280,7 +284,7 @@ class ObjectMaskTracker:
         if self._colours is not None and not box_start:
             # Pixels of the object's colours near it are probably the object: a mask that lost a
             # part (a shadow, a moment behind the person) grows back into it.
-            prob = cv2.calcBackProject([self._hs(image)], [0, 1], self.colours, [0, 180, 0, 256], 1)
+            prob = self._object_probability(image)
             trimap[(prob > 0.6) & (trimap == cv2.GC_PR_BGD)] = cv2.GC_PR_FGD
         behind = person[y0:y1, x0:x1]
         trimap[behind] = cv2.GC_BGD
@@ -311,10 +315,6 @@ class ObjectMaskTracker:
         if scale < 1.0:
             fg = (cv2.resize(fg.astype(np.float32), trimap.shape[::-1], interpolation=cv2.INTER_LINEAR) > 0.5) & ~behind
         return _keep_touching(_crop_back(fg, (h, w), y0, x0), prior)
-
-H_BINS, S_BINS = 30, 32
-PERSON_STAND_IN = (255, 0, 255)
-MAX_GRABCUT_PIXELS = 8000
 
 
 def _centre(mask: np.ndarray) -> np.ndarray:

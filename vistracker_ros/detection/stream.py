@@ -14,9 +14,13 @@ import numpy as np
 from vistracker_ros.detection.object_mask import ObjectMaskTracker, parse_box
 from vistracker_ros.detection.person import DetectorError, PersonDetector
 
-__all__ = ["BAD_BOX", "RESEEDED", "Detection", "DetectionInput", "DetectionStream"]
+__all__ = ["BAD_BOX", "LOST", "NO_BOX", "NO_PERSON", "RESEEDED", "Detection", "DetectionInput", "DetectionStream"]
 
+# What can go wrong in a frame (the node counts each on /diagnostics).
+NO_PERSON = "no person found"
+NO_BOX = "no object box yet: the object is not tracked"
 BAD_BOX = "object box outside the image: ignored"
+LOST = "object lost"
 RESEEDED = "object re-seeded from the tracked pose"
 
 
@@ -66,7 +70,7 @@ class DetectionStream:
         notes = []
         person = self.person(image)
         if person is None:
-            notes.append("no person found")
+            notes.append(NO_PERSON)
             keypoints, person_mask = np.zeros((25, 3)), np.zeros((h, w), bool)
         else:
             keypoints, person_mask = person.keypoints, person.mask
@@ -78,7 +82,7 @@ class DetectionStream:
             except DetectorError:
                 notes.append(BAD_BOX)
         if not self.tracker.started:
-            notes.append("no object box yet: the object is not tracked")
+            notes.append(NO_BOX)
             return Detection(keypoints, person_mask, np.zeros((h, w), bool), tuple(notes))
         seed = None
         k = inputs.intrinsics
@@ -89,5 +93,5 @@ class DetectionStream:
                 notes.append(RESEEDED)
         track = self.tracker.track(image, person_mask, seed_mask=seed)
         if track.lost:
-            notes.append("object lost")
+            notes.append(LOST)
         return Detection(keypoints, person_mask, track.mask, tuple(notes))

@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
-__all__ = ["SurfaceSampler", "chamfer_cm", "v2v_cm", "acceleration_error_cm"]
+__all__ = ["SurfaceSampler", "chamfer_cm", "v2v_cm", "acceleration_error_cm", "mask_height", "mask_iou"]
 
 
 class SurfaceSampler:
@@ -56,3 +56,15 @@ def acceleration_error_cm(pred: np.ndarray, gt: np.ndarray) -> np.ndarray:
     acc_p = pred[:-2] - 2 * pred[1:-1] + pred[2:]
     acc_g = gt[:-2] - 2 * gt[1:-1] + gt[2:]
     return 100.0 * np.linalg.norm(acc_p - acc_g, axis=-1).mean(axis=-1)
+
+
+def mask_iou(a: np.ndarray, b: np.ndarray) -> float:
+    """Intersection over union of two (H, W) bool masks (0 when both are empty)."""
+    return float((a & b).sum() / max((a | b).sum(), 1))
+
+
+def mask_height(mask: np.ndarray) -> float:
+    """Rows (px) a (H, W) bool mask spans, top to bottom (NaN when empty): the person's height
+    in the image, by which 2D keypoint errors are measured."""
+    ys = np.nonzero(mask.any(1))[0]
+    return float(ys.max() - ys.min() + 1) if len(ys) else float("nan")

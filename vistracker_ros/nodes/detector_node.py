@@ -106,11 +106,7 @@ class DetectorNode(StageNode):
 
     def _publish(self, stamp: int, frame_id: str, detection) -> None:
         for note in detection.notes:
-            n = self.stats.note(note)
-            if n <= 10 or n % 100 == 0:
-                self.get_logger().warning(f"frame at stamp {stamp * 1e-9:.6f} on "
-                                          f"{self.resolve_topic_name(self.topics['image'])}: {note}"
-                                          + (f" ({n} so far)" if n > 1 else ""))
+            self.note(note, stamp, self.topics["image"])
         self.pubs["person_mask"].publish(mask_to_msg(detection.person_mask, stamp, frame_id))
         self.pubs["keypoints"].publish(keypoints_to_msg(detection.keypoints, "body25", stamp, frame_id))
         if self.track_object:

@@ -46,11 +46,10 @@ def sequence_frames(seq, frame_id: str = "camera", frames: int | None = None) ->
         ]
 
 
-def video_frames(path: str | Path, frame_id: str = "camera", fps: float = 0.0, log=print,
-                 max_bad: int = 10) -> Iterator[SourceFrame]:
+def video_frames(path: str | Path, frame_id: str = "camera", log=print, max_bad: int = 10) -> Iterator[SourceFrame]:
     """A video file's frames as images alone (the detector makes the rest), stamped from the
-    file's frame rate (``fps`` > 0 overrides it): frame i at i / fps seconds. A frame that cannot
-    be decoded is logged with its index and skipped; ``max_bad`` in a row end the stream."""
+    file's frame rate: frame i at i / fps seconds. A frame that cannot be decoded is logged with
+    its index and skipped; ``max_bad`` in a row end the stream."""
     import cv2
     from sensor_msgs.msg import Image
 
@@ -58,25 +57,25 @@ def video_frames(path: str | Path, frame_id: str = "camera", fps: float = 0.0, l
     if not cap.isOpened():
         raise SourceError(f"{path}: OpenCV cannot open this video")
     try:
-        rate = fps if fps > 0 else cap.get(cv2.CAP_PROP_FPS)
-        if not rate or rate != rate or rate <= 0:
-            raise SourceError(f"{path}: the file gives no frame rate; give one (video_fps)")
-        count = int(cap.get(cv2.CAP_PROP_FRAME_COUNT))
+        rate = cap.get(cv2.CAP_PROP_FPS)
+        if not rate > 0:  # also NaN
+            raise SourceError(f"{path}: OpenCV reads no frame rate from this video, so its frames have no stamps")
+        count = int(cap.get(cv2.CAP_PROP_FRAME_COUNT))  # ≤ 0 where the container does not say
         index, bad = 0, 0
         while count <= 0 or index < count:
             ok, bgr = cap.read()
-            if not ok:
-                if count <= 0 or index >= count - 1 or bad >= max_bad:
-                    if bad >= max_bad:
-                        log(f"error: {path}: {bad} frames in a row could not be decoded; the stream ends at frame "
-                            f"{index}")
-                    break
+            if ok:
+                bad = 0
+                stamp = int(round(index / rate * 1e9))
+                yield stamp, [("camera/image_raw", Image, image_to_msg(bgr[..., ::-1], stamp, frame_id))]
+            elif count <= 0 or index == count - 1:
+                break  # the end of the file
+            else:
+                bad += 1
                 log(f"error: {path}: frame {index} could not be decoded; skipped")
-                bad, index = bad + 1, index + 1
-                continue
-            bad = 0
-            stamp = int(round(index / rate * 1e9))
-            yield stamp, [("camera/image_raw", Image, image_to_msg(bgr[..., ::-1], stamp, frame_id))]
+                if bad >= max_bad:
+                    log(f"error: {path}: {bad} frames in a row could not be decoded; the stream ends at frame {index}")
+                    break
             index += 1
     finally:
         cap.release()

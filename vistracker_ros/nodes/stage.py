@@ -277,11 +277,20 @@ class StageNode(Node):
                 self.sync.discard(stamp_ns)
         self.stats.drop(reason, stamp_ns)
         n = self.stats.dropped[reason]
-        if n <= 10 or n % 100 == 0:  # an overloaded stream drops many a second: the log keeps a sample
+        if _logged(n):
             when = "" if stamp_ns is None else f" at stamp {stamp_ns * 1e-9:.6f}"
             so_far = "" if n <= 10 else f"; {n} for this reason so far, 1 in 100 logged"
             self.get_logger().warning(f"dropped a message on {self.resolve_topic_name(topic)}{when}: {reason}"
                                       + (f" ({detail})" if detail else "") + so_far)
+
+    def note(self, reason: str, stamp_ns: int, where: str) -> None:
+        """A frame that goes out with less than a full output: counted under ``reason`` (one of
+        a fixed set, on /diagnostics) and logged, sampled as ``reject`` samples drops."""
+        n = self.stats.note(reason)
+        if _logged(n):
+            so_far = "" if n <= 10 else f"; {n} for this reason so far, 1 in 100 logged"
+            self.get_logger().warning(f"frame at stamp {stamp_ns * 1e-9:.6f} on {self.resolve_topic_name(where)}: "
+                                      f"{reason}{so_far}")
 
     def publish_diagnostics(self) -> None:
         new_drops = self.stats.new_drops()
@@ -323,3 +332,9 @@ class StageNode(Node):
     @staticmethod
     def now_s() -> float:
         return time.perf_counter()
+
+
+def _logged(n: int) -> bool:
+    """Whether the n-th occurrence of a reason is logged: the first ten, then one in a hundred
+    (an overloaded stream drops many a second: the log keeps a sample)."""
+    return n <= 10 or n % 100 == 0

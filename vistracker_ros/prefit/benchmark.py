@@ -147,6 +147,7 @@ def real_photo_fit(folder: Path, work: Path, silhouette: float = 0.0) -> dict:
     person-mask term at weight ``silhouette`` (0: off)."""
     from vistracker_ros.body import BodyParams, create_body_model
     from vistracker_ros.data.behave import single_frame_sequence
+    from vistracker_ros.evaluation import mask_height, mask_iou
     from vistracker_ros.geometry import project, silhouette as mesh_silhouette
     from vistracker_ros.prefit.run import run_prefit
 
@@ -156,9 +157,8 @@ def real_photo_fit(folder: Path, work: Path, silhouette: float = 0.0) -> dict:
     out = model(BodyParams.from_numpy({k: v[None] for k, v in results.frames[0].body.items()}))
     f = seq.frame(0)
     drawn = mesh_silhouette(out.vertices[0].detach().numpy(), model.faces.numpy(), seq.intrinsics)
-    ys = np.nonzero(f.person_mask.any(1))[0]
     uv = project(model.keypoints(out, "body25"), seq.intrinsics)[0].detach().numpy()
     seen = f.keypoints[:, 2] > 0.2
-    err = np.linalg.norm(uv[seen] - f.keypoints[seen, :2], axis=1) / (ys.max() - ys.min() + 1)
-    return {"silhouette": silhouette, "body_iou": float((drawn & f.person_mask).sum() / (drawn | f.person_mask).sum()),
+    err = np.linalg.norm(uv[seen] - f.keypoints[seen, :2], axis=1) / mask_height(f.person_mask)
+    return {"silhouette": silhouette, "body_iou": mask_iou(drawn, f.person_mask),
             "keypoint_error_median": float(np.median(err))}

@@ -292,6 +292,7 @@ def real_sample_iou(folder: Path, category: str, weights: Path, work: Path) -> d
     the projected predicted object with the given object mask."""
     from vistracker_ros.body import create_body_model
     from vistracker_ros.data.behave import single_frame_sequence
+    from vistracker_ros.evaluation import mask_iou
     from vistracker_ros.objects import load_template
     from vistracker_ros.prefit.run import run_prefit
     from vistracker_ros.sifnet.model import load_sifnet
@@ -308,6 +309,5 @@ def real_sample_iou(folder: Path, category: str, weights: Path, work: Path) -> d
         return out | {"iou": 0.0}
     template = load_template(category)
     drawn = template.silhouette(pred.rotation, pred.translation, seq.intrinsics)
-    inter, union = np.logical_and(drawn, f.object_mask).sum(), np.logical_or(drawn, f.object_mask).sum()
-    return out | {"iou": float(inter / union) if union else 0.0, "mask_pixels": int(f.object_mask.sum()),
+    return out | {"iou": mask_iou(drawn, f.object_mask), "mask_pixels": int(f.object_mask.sum()),
                   "projected_pixels": int(drawn.sum())}
