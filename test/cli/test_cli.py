@@ -94,7 +94,7 @@ def test_bench_pipeline_writes_every_stage_scores_each_method_and_resumes(genera
                                                                          capsys):
     folder, split = generated[0], generated_split
     out = tmp_path / "out"
-    methods = ["no_joint", "no_smplt", "full_batch", "graph", "chore_like"]
+    methods = ["no_joint", "no_smplt", "full_batch", "graph", "chore_like", "phosa_like"]
     args = ["bench", "pipeline", "--data", str(split), "--out", str(out), "--methods", *methods, "--set", "iterations=20"]
     assert main(args) == 0
     assert "| full_batch |" in capsys.readouterr().out and (out / "report.md").exists()
@@ -103,6 +103,7 @@ def test_bench_pipeline_writes_every_stage_scores_each_method_and_resumes(genera
     assert report["config"]["iterations"] == 20
     frames = len(load_results(folder / "gt.json").frames)
     assert (out / "chore_sifnet" / folder.name / "evidence.npz").exists()   # conditioned on the fixed-depth prefit
+    assert (out / "prefit_per_frame" / folder.name / "results.json").exists()  # PHOSA-like's human
     assert report["methods"]["graph"]["fps"] > 0 and report["methods"]["graph"]["latency_p50_ms"] > 0
     assert (out / "occlusion.png").stat().st_size > 0
     occlusion = report["occlusion"]

@@ -247,3 +247,29 @@ def test_a_start_the_mask_contradicts_moves_to_the_masks_depth(track):
     hidden = replace(ev[0], visibility=0.1)   # too little of it seen to measure
     assert mask_translation(template, rot[0], hidden) is None
     np.testing.assert_array_equal(start_translation(template, rot[0], transl[0] * 1.4, hidden), transl[0] * 1.4)
+
+
+def test_phosa_like_fits_each_mask_from_random_starts_and_a_hand_over_the_object_pulls_it(track):
+    from vistracker_ros.body import PART_NAMES
+    from vistracker_ros.geometry import silhouette
+    from vistracker_ros.joint_optimisation.phosa_like import PhosaLikeConfig, fit_phosa_like
+
+    template, rot, transl, masks = track
+    frames = [(m, None) for m in masks[:4]]
+    frames[2] = (None, None)                      # no mask: the nearest fitted frame's pose
+    parts = np.full(50, PART_NAMES.index("torso"))
+    parts[:25] = PART_NAMES.index("left_forearm")
+    # A body off to the side, its hand 0.3 m beyond the box's centre in frame 3 only.
+    body = np.tile(transl[:4, None] + [0.9, 0.0, 0.0], (1, 50, 1))
+    body[3, :25] = transl[3] + [0.0, 0.0, 0.3] + np.random.default_rng(0).normal(0, 0.02, (25, 3))
+    cfg = PhosaLikeConfig(starts=6, iterations=40)
+    r, t, fitted = fit_phosa_like(template, frames, K, body, parts, cfg)
+    assert fitted.tolist() == [True, True, False, True]
+    assert np.array_equal(t[2], t[1]) or np.array_equal(t[2], t[3])
+    for i in (0, 1):
+        drawn = silhouette(template.posed(r[i], t[i]), template.faces, K)
+        assert (drawn & masks[i]).sum() / (drawn | masks[i]).sum() > 0.8
+        assert np.linalg.norm(t[i] - transl[i]) < 0.25           # depth from the area: a box seen obliquely
+    # The hand over the box pulls it towards itself (deeper), against its silhouette.
+    _, alone, _ = fit_phosa_like(template, frames[3:], K, body[3:, 25:], parts[25:], cfg)
+    assert t[3, 2] - transl[3, 2] > alone[0, 2] - transl[3, 2] + 0.03

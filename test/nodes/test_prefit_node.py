@@ -18,3 +18,21 @@ def test_the_floor_parameter_turns_the_floor_term_off_for_a_moving_camera(ros_co
             node.destroy_node()
     with pytest.raises(ParameterError, match="parameter floor = 'no' is not a bool"):
         PrefitNode(model=anny_prefit, context=ros_context, parameter_overrides=[Parameter("floor", value="no")])
+
+
+def test_the_person_mask_term_subscribes_the_masks_and_is_on_for_detected_sources(ros_context, anny_prefit):
+    from vistracker_ros.nodes.stages import RunContext, declaration
+
+    plain = PrefitNode(model=anny_prefit, context=ros_context)
+    masked = PrefitNode(model=anny_prefit, context=ros_context, parameter_overrides=[Parameter("silhouette", value=1.0)])
+    try:
+        assert plain.cfg.w_silhouette == 0 and "frame/person_mask" not in plain.required_inputs
+        assert masked.cfg.w_silhouette == 1.0
+        assert {"frame/person_mask", "frame/object_mask"} <= set(masked.required_inputs)
+    finally:
+        plain.destroy_node()
+        masked.destroy_node()
+    prefit = declaration("prefit")
+    assert prefit.replay({}, RunContext("video", "clip.mp4"))["silhouette"] == 1.0
+    assert prefit.live({}, RunContext("camera", "/camera/image_raw"))["silhouette"] == 1.0
+    assert "silhouette" not in prefit.replay({}, RunContext("behave", "seq")) | prefit.live({}, RunContext("topic", "x"))

@@ -30,12 +30,55 @@ def test_points_inside_the_mask_cost_nothing_outside_it_grows_and_frames_without
     assert shifted.grad[0, :, 0].mean() > 0              # the gradient pushes the points back (to −x)
 
 
-def test_only_the_batch_fit_takes_the_mask_term(generated):
+def test_frames_prepared_one_by_one_join_as_the_window_prepared_at_once():
+    rng = np.random.default_rng(0)
+    masks = [np.zeros((60, 80), bool) for _ in range(3)]
+    for i, m in enumerate(masks):
+        m[10 + i:40, 20:50 + 5 * i] = True
+    whole = Silhouettes(masks, samples=16)
+    joined = Silhouettes.cat([Silhouettes([m], samples=16) for m in masks[:2]] + [None])
+    assert torch.equal(joined.dt[:2], whole.dt[:2]) and joined.weight.tolist() == [1.0, 1.0, 0.0]
+    uv = torch.as_tensor(rng.uniform(0, 80, (3, 20, 2)), dtype=torch.float32)
+    assert joined.loss(uv, 25.0)[2] == 0 and joined.loss(uv, 25.0)[0] > 0
+    assert Silhouettes.cat([None, None]) is None
+    with pytest.raises(ValueError, match="different sizes"):
+        Silhouettes.cat([Silhouettes([masks[0]]), Silhouettes([np.ones((30, 40), bool)])])
+
+
+def test_the_per_frame_baseline_does_not_take_the_mask_term(generated):
     from vistracker_ros.data.behave import BehaveSequence
     from vistracker_ros.prefit.run import run_prefit
 
-    with pytest.raises(PrefitError, match="batch fit"):
-        run_prefit(BehaveSequence(generated[0]), "windowed", frames=8, silhouette=1.0)
+    with pytest.raises(PrefitError, match="smplt and windowed fits, not fixed-depth"):
+        run_prefit(BehaveSequence(generated[0]), "fixed-depth", frames=8, silhouette=1.0)
+
+
+def test_the_windowed_fit_fills_the_masks_where_the_keypoints_mislead_it(generated, anny_prefit):
+    """Keypoints spread 15 % wider than the person (a detector's on a small, occluded person)
+    place a too-large or too-near body; the masks pull it back onto the person."""
+    from dataclasses import replace
+
+    from vistracker_ros.data.behave import BehaveSequence
+    from vistracker_ros.evaluation import mask_iou
+    from vistracker_ros.geometry import silhouette as mesh_silhouette
+    from vistracker_ros.prefit import PosePrior, PrefitConfig, fit_windowed
+    from vistracker_ros.prefit.lifter import load_lifter
+
+    seq = BehaveSequence(generated[0])
+    kp = seq.keypoints().copy()
+    centre = kp[:, 8:9, :2]                                 # BODY_25's mid-hip
+    kp[..., :2] = centre + 1.15 * (kp[..., :2] - centre)
+    frames = [seq.frame(i) for i in range(len(kp))]
+    silhouettes = Silhouettes([f.person_mask for f in frames], [f.object_mask for f in frames], samples=64)
+    prior, lifter, cfg = PosePrior.load(), load_lifter(), PrefitConfig(silhouette_points=200)
+    ious = []
+    for weight in (0.0, 1.0):
+        params, _ = fit_windowed(anny_prefit, kp, seq.intrinsics, prior, replace(cfg, w_silhouette=weight), lifter,
+                                 window=8, stride=4, iterations=20, silhouettes=silhouettes)
+        vertices = anny_prefit(params).vertices.detach().numpy()
+        ious.append(np.mean([mask_iou(mesh_silhouette(v, anny_prefit.faces.numpy(), seq.intrinsics), f.person_mask)
+                             for v, f in zip(vertices, frames)]))
+    assert ious[1] > ious[0] + 0.03, ious
 
 
 @pytest.mark.slow

@@ -39,6 +39,9 @@ def add_parser(sub) -> None:
     pf.add_argument("--max-update-seconds", type=positive_seconds,
                     help="windowed methods: stop each update's fit at this time, as a live camera does; the "
                          "figures then depend on the machine's speed (run with --workers 1, into a new --out)")
+    pf.add_argument("--silhouette", type=float, default=0.0, metavar="W",
+                    help="also fit the person masks at weight W (the batch and windowed fits; results in "
+                         "OUT/METHOD+maskW)")
     pf.add_argument("--json", type=Path, help="write the figures here (default OUT/prefit_bench.json)")
     sf = bsub.add_parser("sifnet", help="SIF-Net (and HVOP-Net after it) over a split, with the ablation")
     sf.add_argument("--data", type=Path, required=True, help="a split folder of generated sequences")
@@ -122,7 +125,7 @@ def _hvop(args) -> int:
 def _prefit(args) -> int:
     from vistracker_ros.prefit.benchmark import format_prefit_table, run_prefit_benchmark
     report = run_prefit_benchmark(args.data, args.out, args.methods, args.sequences, args.frames, args.workers,
-                                  max_update_seconds=args.max_update_seconds)
+                                  max_update_seconds=args.max_update_seconds, silhouette=args.silhouette)
     print(format_prefit_table(report))
     path = args.json or args.out / "prefit_bench.json"
     path.write_text(json.dumps(report, indent=1))

@@ -42,7 +42,7 @@ def add_parser(sub) -> None:
                         "prior's mean pose")
     p.add_argument("--smooth", action="store_true", help="SmoothNet over the fitted poses and translations")
     p.add_argument("--silhouette", type=float, default=0.0, metavar="W",
-                   help="batch fit: also fit the person masks (the body fills its silhouette; the shape with it) "
+                   help="also fit the person masks (the body fills its silhouette; the shape with it) "
                         "at weight W (1 on real photographs: docs/prefit.md)")
 
 

@@ -13,6 +13,9 @@ translation in the camera frame). Methods:
   chore_like  CHORE's recipe: the fixed-depth prefit per frame, SIF-Net without SMPL-T conditioned
               on it, the object fitted frame by frame (field, silhouette, contacts; no temporal
               term, no HVOP-Net)
+  phosa_like  PHOSA's recipe (joint_optimisation.phosa_like): no network for the object; each
+              frame's body placed alone by its keypoints, the object fitted to its mask from
+              random starts, then pulled to a hand over it
   full_batch  the object stage over windows of 96 frames after HVOP-Net, the body rescaled
   full_online the same frame by frame as on a live camera (joint_optimisation.ObjectStageStream);
               the prefit's bodies are the batch ones still
@@ -35,7 +38,8 @@ from vistracker_ros.results import load_results, save_results
 
 __all__ = ["PIPELINE_METHODS", "KEYS", "format_pipeline_table", "run_pipeline_benchmark"]
 
-PIPELINE_METHODS = ("no_joint", "no_hvop", "no_smplt", "full_batch", "full_online", "graph", "chore_like")
+PIPELINE_METHODS = ("no_joint", "no_hvop", "no_smplt", "full_batch", "full_online", "graph", "chore_like",
+                    "phosa_like")
 # Where each method's SIF-Net outputs come from (OUT/SOURCE/SEQUENCE).
 _SIFNET_SOURCE = {"no_smplt": "no_smplt", "chore_like": "chore_sifnet"}
 # CHORE-like: each frame alone, no HVOP-Net to stay near.
@@ -74,14 +78,11 @@ def _stage_inputs(seq, out: Path, source: str, frames: int | None, progress, cho
     from vistracker_ros.sifnet.benchmark import EVIDENCE_FILE
 
     name = seq.root.name
-    prefit_file = out / ("prefit_fixed_depth" if source == "chore_sifnet" else "prefit") / name / "results.json"
+    prefit_file = out / "prefit" / name / "results.json"
     if source == "chore_sifnet":
-        from vistracker_ros.prefit.run import run_prefit
         from vistracker_ros.sifnet.benchmark import sequence_outputs, sequence_outputs_saved
 
-        if not prefit_file.exists():
-            progress(f"{name}: the fixed-depth prefit (CHORE-like)")
-            save_results(run_prefit(seq, "fixed-depth", frames)[0], prefit_file)
+        prefit_file = _prefit_file(seq, out, "fixed-depth", frames, progress)
         if not sequence_outputs_saved(out / source / name):   # its predictor only when needed
             sequence_outputs(seq, load_results(prefit_file), chore_predictor(), out / source / name, frames)
 
@@ -92,6 +93,43 @@ def _stage_inputs(seq, out: Path, source: str, frames: int | None, progress, cho
     evidence = [e if e is not None else empty_evidence(seq.intrinsics)
                 for e in load_evidence(out / source / name / EVIDENCE_FILE, seq.intrinsics, masks)]
     return load_results(prefit_file), load_results(out / source / name / "results.json"), evidence
+
+
+def _prefit_file(seq, out: Path, method: str, frames: int | None, progress) -> Path:
+    """OUT/prefit_METHOD/SEQUENCE/results.json of a per-frame prefit baseline, made the first time."""
+    from vistracker_ros.prefit.run import run_prefit
+
+    path = out / f"prefit_{method.replace('-', '_')}" / seq.root.name / "results.json"
+    if not path.exists():
+        progress(f"{seq.root.name}: the {method} prefit")
+        save_results(run_prefit(seq, method, frames)[0], path)
+    return path
+
+
+def _phosa_like_results(seq, out: Path, frames: int | None, model, progress):
+    """PHOSA-like's results for a sequence: the per-frame bodies and the objects fitted to them."""
+    import torch
+
+    from vistracker_ros.body import BodyParams
+    from vistracker_ros.joint_optimisation.phosa_like import fit_phosa_like
+    from vistracker_ros.objects import load_template
+    from vistracker_ros.results import FrameResult, Results
+
+    prefit = load_results(_prefit_file(seq, out, "per-frame", frames, progress))
+    with torch.no_grad():
+        vertices = model(BodyParams.from_numpy(prefit.stacked_body())).vertices.numpy()
+    masks = [(f.object_mask, f.person_mask) for f in (seq.frame(i) for i in range(len(prefit.frames)))]
+    template = load_template(seq.object_template or seq.object_category)
+    rot, transl, _ = fit_phosa_like(template, masks, seq.intrinsics, vertices, model.vertex_parts.numpy(),
+                                    progress=progress)
+    out_results = Results(body_model=prefit.body_model, object_category=seq.object_category,
+                          object_template=seq.object_template, fps=prefit.fps)
+    for i, f in enumerate(prefit.frames):
+        posed = np.isfinite(transl[i]).all()
+        out_results.frames.append(FrameResult(name=f.name, stamp_ns=f.stamp_ns, valid=f.valid, body=f.body,
+                                              object_rotation=rot[i] if posed else None,
+                                              object_translation=transl[i] if posed else None))
+    return out_results
 
 
 def _graph_results(seq_dir: Path, folder: Path, frames: int | None):
@@ -148,11 +186,15 @@ def run_pipeline_benchmark(split: Path, out: Path, methods=PIPELINE_METHODS, seq
                 per_seq[method][seq_dir.name] = json.loads(metrics_file.read_text())
                 continue
             source = _SIFNET_SOURCE.get(method, "sifnet")
-            if source not in inputs and method != "graph":
+            if source not in inputs and method not in ("graph", "phosa_like"):
                 inputs[source] = _stage_inputs(seq, out, source, frames, progress, chore_predictor)
             t0 = time.perf_counter()
             if method == "graph":
                 results, run = _graph_results(seq_dir, folder, frames)
+            elif method == "phosa_like":
+                results = _phosa_like_results(seq, out, frames, model, progress)
+                run = {"seconds": time.perf_counter() - t0}
+                save_results(results, folder / "results.json")
             else:
                 results = _method_results(method, seq, *inputs[source], infill, cfg, model)
                 run = {"seconds": time.perf_counter() - t0}
@@ -261,7 +303,8 @@ def plot_occlusion(report: dict, path: Path) -> Path:
 
 
 _LABELS = {"graph": "full pipeline, online (the graph)", "full_online": "full, online object stage",
-           "full_batch": "full, batch", "chore_like": "CHORE-like", "no_smplt": "without SMPL-T",
+           "full_batch": "full, batch", "chore_like": "CHORE-like", "phosa_like": "PHOSA-like",
+           "no_smplt": "without SMPL-T",
            "no_hvop": "without HVOP-Net", "no_joint": "without the joint optimisation"}
 
 
@@ -270,7 +313,7 @@ def format_pipeline_table(report: dict) -> str:
     m = report["methods"]
     lines = ["Table 1 layout (Chamfer, cm):", "", "| method | SMPL w=1 | Obj. w=1 | SMPL w=10 | Obj. w=10 |",
              "|---|---|---|---|---|"]
-    for key in ("graph", "full_online", "full_batch", "chore_like"):
+    for key in ("graph", "full_online", "full_batch", "chore_like", "phosa_like"):
         if key in m:
             r = m[key]
             lines.append(f"| {_LABELS[key]} | {r['smpl_cd_w1']:.2f} | {r['obj_cd_w1']:.2f} | {r['smpl_cd_w10']:.2f} | "

@@ -78,7 +78,8 @@ class ObjectStageConfig:
 @dataclass
 class ObjectFit:
     """rotation (T, 3, 3), translation (T, 3): template → camera; scale: k of the SMPL-T world;
-    info: the final value of each term and the time taken."""
+    info: the final value of each term and the time taken, and each frame's silhouette cost S_i
+    (``silhouette_per_frame`` (T,), pixels at 640 width; 0 without a mask)."""
 
     rotation: np.ndarray
     translation: np.ndarray
@@ -264,9 +265,7 @@ def fit_object(template: ObjectTemplate, evidence: list[FrameEvidence], rotation
         per_frame = torch.where(has_points, to_template + COVER_SHARE * to_points, torch.zeros_like(vis))
         return (vis * per_frame).sum()
 
-    def silhouette(r, t, posed, kk):
-        if not with_mask.any():
-            return None
+    def silhouette_per_frame(r, t):
         uv = project(dense[None] @ r.transpose(1, 2) + t[:, None], k)              # (T, N, 2) pixels
         h, w = outside.shape[-2:]
         at = torch.stack([2 * uv[..., 0] * mscale / w - 1, 2 * uv[..., 1] * mscale / h - 1], -1)[:, :, None]
@@ -274,8 +273,10 @@ def fit_object(template: ObjectTemplate, evidence: list[FrameEvidence], rotation
         spill = out.mean(1)
         gap = _nearest(cover, uv)
         gap = (gap * cover_valid).sum(1) / cover_valid.sum(1).clamp(min=1)
-        per_frame = torch.where(with_mask, (spill + gap) * px640, torch.zeros_like(vis))
-        return (vis * per_frame).sum()
+        return torch.where(with_mask, (spill + gap) * px640, torch.zeros_like(vis))
+
+    def silhouette(r, t, posed, kk):
+        return (vis * silhouette_per_frame(r, t)).sum() if with_mask.any() else None
 
     def acceleration(r, t, posed, kk):
         o = posed if before is None else torch.cat([before, posed])
@@ -320,7 +321,8 @@ def fit_object(template: ObjectTemplate, evidence: list[FrameEvidence], rotation
         r, t, posed = pose()
         kk = torch.exp(v["log_k"])
         values = {term.name: (None if (x := term.value(r, t, posed, kk)) is None else float(x)) for term in terms}
+        per_frame = silhouette_per_frame(r, t).numpy() if with_mask.any() else np.zeros(n_frames)
     r = roma.special_procrustes(r.detach().double()).numpy()
     info = {"loss": final, "terms": values, "seconds": time.perf_counter() - t0,
-            "contact_frames": int(c["any"].sum())}
+            "contact_frames": int(c["any"].sum()), "silhouette_per_frame": per_frame}
     return ObjectFit(r, t.detach().numpy().astype(np.float64), float(kk), info)

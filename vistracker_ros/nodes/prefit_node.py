@@ -1,7 +1,8 @@
 """The SMPL-T prefit node: the windowed fit of Eq. 1 on the stream of checked frames.
 
 Subscribes ``frame/keypoints`` and ``frame/camera_info`` (the ingest node's outputs, one
-stamp per frame). Publishes, per frame and with its stamp and frame_id, ``window`` frames
+stamp per frame), and with ``silhouette`` > 0 (the person-mask term's weight) also
+``frame/person_mask`` and ``frame/object_mask``. Publishes, per frame and with its stamp and frame_id, ``window`` frames
 after it arrived (or ``flush_after`` seconds after the input stops):
   ``body/joint_states_prefit``  sensor_msgs/JointState, the body encoding of ``messages``
   ``body/pose_prefit``          geometry_msgs/PoseStamped, the root joint in the camera frame
@@ -13,15 +14,18 @@ drops by ``drop_policy`` and counts it.
 from __future__ import annotations
 
 from geometry_msgs.msg import PoseStamped
-from sensor_msgs.msg import CameraInfo, JointState
+from sensor_msgs.msg import CameraInfo, Image, JointState
 
 from vistracker_ros.body import MAIN_JOINTS
 from vistracker_ros.nodes.messages import (MessageError, body_root_to_msg, body_to_msg, camera_info_from_msg,
-                                           keypoints_from_msg, stamp_ns)
+                                           keypoints_from_msg, mask_from_msg, stamp_ns)
 from vistracker_ros.nodes.stage import StageNode
 from vistracker_ros.runtime import ApproximateSync, Group
 
 __all__ = ["PrefitNode"]
+
+_TOPICS = {"keypoints": "frame/keypoints", "camera_info": "frame/camera_info", "person_mask": "frame/person_mask",
+           "object_mask": "frame/object_mask"}
 
 
 class PrefitNode(StageNode):
@@ -42,28 +46,35 @@ class PrefitNode(StageNode):
         body_model, body_path = self.body_model_choice()
         model = model or create_body_model(body_model, "fitting_body", body_path)
         prior, lifter = PosePrior.load(), load_lifter()
-        self.cfg = PrefitConfig() if floor else PrefitConfig(w_ground=0.0)
+        silhouette = self.param("silhouette", 0.0, "weight of the person-mask term (the body fills its silhouette; "
+                                "0: off; docs/prefit.md)")
+        self.cfg = PrefitConfig(w_silhouette=silhouette) if floor else PrefitConfig(w_ground=0.0, w_silhouette=silhouette)
+        inputs = list(_TOPICS) if silhouette > 0 else ["keypoints", "camera_info"]
         log = self.get_logger()
 
         def make_stage() -> PrefitStream:
             return PrefitStream(model, prior, self.cfg, lifter, window, stride, iterations,
                                 max_update_seconds or None, on_restart=log.warning)
 
-        self.sync = ApproximateSync(["keypoints", "camera_info"], 0, 10,
-                                    on_drop=lambda name, stamp, reason: self.reject(f"frame/{name}", stamp, reason))
+        self.sync = ApproximateSync(inputs, 0, 10,
+                                    on_drop=lambda name, stamp, reason: self.reject(_TOPICS[name], stamp, reason))
         self.run_stage(make_stage, self._publish, flush_after=flush_after, max_queue=max_queue, policy=policy)
-        self.subscribe(JointState, "frame/keypoints", lambda m: self._on("keypoints", m), frames=True)
-        self.subscribe(CameraInfo, "frame/camera_info", lambda m: self._on("camera_info", m))
+        for name in inputs:
+            kind = {"keypoints": JointState, "camera_info": CameraInfo}.get(name, Image)
+            self.subscribe(kind, _TOPICS[name], lambda m, name=name: self._on(name, m), frames=name == "keypoints")
         self.pub_joints = self.advertise(JointState, "body/joint_states_prefit")
         self.pub_root = self.advertise(PoseStamped, "body/pose_prefit")
-        self.required_inputs, self.required_outputs = ["frame/keypoints", "frame/camera_info"], ["body/joint_states_prefit"]
+        self.required_inputs = [_TOPICS[n] for n in inputs]
+        self.required_outputs = ["body/joint_states_prefit"]
 
     def _on(self, name: str, msg) -> None:
         stamp = stamp_ns(msg.header)
         try:
-            item = keypoints_from_msg(msg) if name == "keypoints" else camera_info_from_msg(msg)
+            item = {"keypoints": keypoints_from_msg, "camera_info": camera_info_from_msg,
+                    "person_mask": lambda m: mask_from_msg(m, "person mask"),
+                    "object_mask": lambda m: mask_from_msg(m, "object mask")}[name](msg)
         except MessageError as exc:
-            self.reject(f"frame/{name}", stamp, exc)
+            self.reject(_TOPICS[name], stamp, exc)
             return
         for group in self.sync.add(name, stamp, (item, msg.header.frame_id)):
             self._enqueue(group)
@@ -74,7 +85,15 @@ class PrefitNode(StageNode):
             self.reject("frame/keypoints", group.stamp_ns, "keypoint layout not the fit's",
                         f"keypoints in layout {layout}; this fit expects {self.cfg.layout}")
             return
-        self.runner.submit(group.stamp_ns, frame_id, (kp, k))
+        if "person_mask" not in group.items:
+            self.runner.submit(group.stamp_ns, frame_id, (kp, k))
+            return
+        (person, _), (obj, _) = group.items["person_mask"], group.items["object_mask"]
+        if person.shape != obj.shape or person.shape != (k.height, k.width):
+            self.reject("frame/person_mask", group.stamp_ns, "mask size differs from the camera's",
+                        f"masks {person.shape[::-1]} / {obj.shape[::-1]}, camera_info {k.width}×{k.height}")
+            return
+        self.runner.submit(group.stamp_ns, frame_id, (kp, k, person, obj))
 
     def _publish(self, stamp: int, frame_id: str, params) -> None:
         body = {k: v[0] for k, v in params.numpy().items()}

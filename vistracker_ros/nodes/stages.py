@@ -83,11 +83,17 @@ def _prefit_holds(params: dict) -> int:
     return int(params.get("window", WINDOW)) + 2 * int(params.get("stride", STRIDE))
 
 
+def _prefit_masks(params: dict, ctx: RunContext) -> dict:
+    # The built-in detector's keypoints are noisier than an upstream OpenPose's: there the
+    # person-mask term lowered the windowed CD w=10 on 5 of 6 test sequences (docs/prefit.md).
+    return {"silhouette": DETECTED_SILHOUETTE} if ctx.kind in DETECTED_SOURCES else {}
+
+
 def _prefit_replay(params: dict, ctx: RunContext) -> dict:
     # A replay's stages flush at the end of the stream, not on a pause; as fast as the graph
     # goes, the windows are bounded by their evaluations alone, so a replay gives the same
     # bodies on any machine.
-    return {"flush_after": 1e9, **({"max_update_seconds": 0.0} if ctx.rate <= 0 else {})}
+    return {"flush_after": 1e9, **({"max_update_seconds": 0.0} if ctx.rate <= 0 else {}), **_prefit_masks(params, ctx)}
 
 
 def _object(params: dict, ctx: RunContext) -> dict:
@@ -131,8 +137,10 @@ INGEST = StageDecl(
     drops_frames=True)
 PREFIT = StageDecl(
     "prefit", "vistracker_ros.nodes.prefit_node:PrefitNode",
-    inputs=("frame/keypoints", "frame/camera_info"), outputs=("body/joint_states_prefit", "body/pose_prefit"),
-    holds=_prefit_holds, replay=_prefit_replay, drops_frames=True)
+    # The masks only with the person-mask term (its ``silhouette`` weight > 0).
+    inputs=("frame/keypoints", "frame/camera_info", "frame/person_mask", "frame/object_mask"),
+    outputs=("body/joint_states_prefit", "body/pose_prefit"),
+    holds=_prefit_holds, replay=_prefit_replay, live=_prefit_masks, drops_frames=True)
 MARKERS = StageDecl(
     "markers", "vistracker_ros.nodes.markers_node:MarkersNode",
     inputs=("body/joint_states", "object/pose"), outputs=("markers", "contacts"), replay=_object, live=_object)
@@ -159,6 +167,8 @@ NODES: dict[str, StageDecl] = {d.name: d for d in (DETECTOR, INGEST, PREFIT, SIF
 GRAPH: tuple[StageDecl, ...] = tuple(d for d in NODES.values() if d.in_graph)
 # Sources that bring images alone: the detector makes their masks and keypoints, in front of ingest.
 DETECTED_SOURCES = ("video", "camera")
+# The prefit's person-mask weight on those sources.
+DETECTED_SILHOUETTE = 1.0
 
 
 def graph_for(kind: str) -> tuple[StageDecl, ...]:

@@ -1,7 +1,7 @@
 """`vistracker bench prefit`: SMPL-T and its baselines over a split, scored by the paper's protocol.
 
-Each method's results go to OUT/METHOD/SEQUENCE/results.json (a finished one is not run
-again, so the benchmark resumes); one worker process per core, one thread each, so the
+Each method's results go to OUT/METHOD/SEQUENCE/results.json (OUT/METHOD+maskW/… with the
+person-mask term at weight W; a finished one is not run again, so the benchmark resumes); one worker process per core, one thread each, so the
 reported seconds are single-core seconds per sequence.
 """
 from __future__ import annotations
@@ -32,7 +32,12 @@ def seam_step_ratios(transl: np.ndarray, stride: int = 16) -> dict[str, float]:
             "seam_step_ratio_local": float(max(local))}
 
 
-def _work(args: tuple[str, str, str, int | None, float | None]) -> dict:
+def method_label(method: str, silhouette: float = 0.0) -> str:
+    """The results folder and report key of ``method`` with the person-mask term at ``silhouette``."""
+    return f"{method}+mask{silhouette:g}" if silhouette > 0 else method
+
+
+def _work(args: tuple[str, str, str, int | None, float | None, float]) -> dict:
     import torch
 
     from vistracker_ros.data.behave import BehaveSequence
@@ -41,14 +46,14 @@ def _work(args: tuple[str, str, str, int | None, float | None]) -> dict:
     from vistracker_ros.results import save_results
 
     torch.set_num_threads(1)
-    seq_dir, method, out_dir, frames, max_update_seconds = args
+    seq_dir, method, out_dir, frames, max_update_seconds, silhouette = args
     out = Path(out_dir)
     done = out / "metrics.json"
     if done.exists():
         return json.loads(done.read_text())
     seq = BehaveSequence(Path(seq_dir))
     base, _, smooth = method.partition("+")
-    unsmoothed = out.parent.parent / base / out.name
+    unsmoothed = out.parent.parent / method_label(base, silhouette) / out.name
     if smooth and (unsmoothed / "metrics.json").exists():
         # SmoothNet over the base method's finished results: the same numbers as refitting, without the refit.
         from vistracker_ros.prefit.run import smooth_results
@@ -59,7 +64,7 @@ def _work(args: tuple[str, str, str, int | None, float | None]) -> dict:
         before = json.loads((unsmoothed / "metrics.json").read_text())
         info = {"seconds": before.get("seconds", 0.0) + time.perf_counter() - t0, "frames": before.get("frames", 0)}
     else:
-        results, info = run_prefit(seq, method, frames, max_update_seconds=max_update_seconds)
+        results, info = run_prefit(seq, method, frames, max_update_seconds=max_update_seconds, silhouette=silhouette)
     save_results(results, out / "results.json")
     report = evaluate(results, seq.ground_truth())
     doc = {k: report.metrics[k] for k in KEYS} | {k: v for k, v in info.items() if isinstance(v, (int, float))}
@@ -70,17 +75,21 @@ def _work(args: tuple[str, str, str, int | None, float | None]) -> dict:
 
 def run_prefit_benchmark(split: Path, out: Path, methods: list[str], sequences: int | None = None,
                          frames: int | None = None, workers: int = 2, progress=print,
-                         max_update_seconds: float | None = None) -> dict:
+                         max_update_seconds: float | None = None, silhouette: float = 0.0) -> dict:
     """Run and score every method on the first ``sequences`` sequences of ``split``.
-    ``max_update_seconds``: the windowed methods' time bound on an update (None: off)."""
+    ``max_update_seconds``: the windowed methods' time bound on an update (None: off);
+    ``silhouette``: the person-mask term's weight (0: off), the report's keys then
+    ``method_label``'s."""
     import multiprocessing
 
     seqs = sorted(p.parent for p in Path(split).glob("*/gt.json"))[:sequences]
     if not seqs:
         raise FileNotFoundError(f"{split}: no sequence folders with gt.json")
-    jobs = [(str(s), m, str(out / m / s.name), frames, max_update_seconds) for m in methods for s in seqs]
+    labels = {m: method_label(m, silhouette) for m in methods}
+    jobs = [(str(s), m, str(out / labels[m] / s.name), frames, max_update_seconds, silhouette)
+            for m in methods for s in seqs]
     report: dict = {"split": str(split), "sequences": [s.name for s in seqs], "methods": {},
-                    "max_update_seconds": max_update_seconds}
+                    "max_update_seconds": max_update_seconds, "silhouette": silhouette}
     per: dict[str, dict] = {m: {} for m in methods}
     t0 = time.perf_counter()
     with multiprocessing.get_context("spawn").Pool(workers) as pool:
@@ -106,7 +115,7 @@ def run_prefit_benchmark(split: Path, out: Path, methods: list[str], sequences: 
         if ups:
             summary["window_update_seconds_max"] = float(np.max(ups))
             summary["window_update_seconds_median"] = float(np.median([d["update_seconds_median"] for d in docs]))
-        report["methods"][m] = {"mean": summary, "per_sequence": per[m]}
+        report["methods"][labels[m]] = {"mean": summary, "per_sequence": per[m]}
     # The same seam figures for the true track: people stop and walk off, so a truthful track
     # has steps far above its median at some seams too.
     from vistracker_ros.data.behave import BehaveSequence

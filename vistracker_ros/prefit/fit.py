@@ -69,7 +69,8 @@ class PrefitConfig:
     ground_sigma: float = 0.3        # metres: a foot this far off the floor counts only half (val: 0.1, 0.5 the same)
     ground_iterations: int = 60      # batch: evaluations with the floor term after the plain fit (val: 5.94 at 300)
     w_silhouette: float = 0.0        # the person-mask term (silhouette.py), where masks are given; 0: off
-    silhouette_points: int = 400     # body vertices it projects
+    silhouette_points: int = 200     # body vertices it projects
+    silhouette_samples: int = 64     # points on each person mask (half on its outline)
 
     def to_dict(self) -> dict:
         return asdict(self)

@@ -9,8 +9,10 @@ from vistracker_ros.results import FrameResult, Results
 __all__ = ["METHODS", "run_prefit", "smooth_results"]
 
 # smplt: Eq. 1 over the whole sequence; windowed: the same over overlapping windows, as
-# online; fixed-depth: CHORE's per-frame baseline. "+smooth" adds SmoothNet to the first two.
-METHODS = ("smplt", "smplt+smooth", "windowed", "windowed+smooth", "fixed-depth")
+# online; fixed-depth: CHORE's per-frame baseline; per-frame: each frame placed alone by its
+# keypoints for the sequence's mean lifted shape (the fit's start; PHOSA-like's human).
+# "+smooth" adds SmoothNet to the first two.
+METHODS = ("smplt", "smplt+smooth", "windowed", "windowed+smooth", "fixed-depth", "per-frame")
 
 
 def run_prefit(seq, method: str = "smplt", frames: int | None = None, init: str = "lifter",
@@ -22,11 +24,11 @@ def run_prefit(seq, method: str = "smplt", frames: int | None = None, init: str 
     section, as the prefit node has them), as are its ``iterations`` and ``floor``;
     ``max_update_seconds``: its time bound on an update, as a live camera runs it (None: off;
     never the configuration's, so that a benchmark does not depend on the machine's speed).
-    ``silhouette`` > 0: the batch fit (smplt) also fits the person masks at this weight
+    ``silhouette`` > 0: the batch and windowed fits also fit the person masks at this weight
     (``prefit.silhouette``), and the shape with them."""
     from vistracker_ros.body import create_body_model
     from vistracker_ros.config import body_model_config, load_config, stage_parameters
-    from vistracker_ros.prefit.fit import PrefitConfig, fit_fixed_depth, fit_sequence, person_in_view
+    from vistracker_ros.prefit.fit import PrefitConfig, fit_fixed_depth, fit_sequence, initialise, person_in_view
     from vistracker_ros.prefit.lifter import load_lifter
     from vistracker_ros.prefit.prior import PosePrior
     from vistracker_ros.prefit.windowed import ITERATIONS, STRIDE, WINDOW, fit_windowed
@@ -46,8 +48,8 @@ def run_prefit(seq, method: str = "smplt", frames: int | None = None, init: str 
     lifter = load_lifter() if init == "lifter" else None
     silhouettes = None
     if silhouette > 0:
-        if base != "smplt":
-            raise PrefitError(f"the person-mask term (silhouette {silhouette}) is in the batch fit (smplt) only, "
+        if base in ("fixed-depth", "per-frame"):
+            raise PrefitError(f"the person-mask term (silhouette {silhouette}) is in the smplt and windowed fits, "
                               f"not {base}")
         from dataclasses import replace
 
@@ -55,16 +57,19 @@ def run_prefit(seq, method: str = "smplt", frames: int | None = None, init: str 
 
         cfg = replace(cfg, w_silhouette=silhouette, refine_shape=True)
         masks = [seq.frame(i) for i in range(len(keypoints))]
-        silhouettes = Silhouettes([f.person_mask for f in masks], [f.object_mask for f in masks])
+        silhouettes = Silhouettes([f.person_mask for f in masks], [f.object_mask for f in masks], cfg.silhouette_samples)
     t0 = time.perf_counter()
     info: dict = {}
     if base == "fixed-depth":
         params = fit_fixed_depth(model, keypoints, seq.intrinsics, prior, cfg, lifter)
+    elif base == "per-frame":
+        params = initialise(model, keypoints, seq.intrinsics, prior, cfg, lifter=lifter)
     elif base == "windowed":
         params, info = fit_windowed(model, keypoints, seq.intrinsics, prior, cfg, lifter,
                                     int(section.get("window", WINDOW)) if window is None else window,
                                     int(section.get("stride", STRIDE)) if stride is None else stride,
-                                    int(section.get("iterations", ITERATIONS)), max_update_seconds=max_update_seconds)
+                                    int(section.get("iterations", ITERATIONS)), max_update_seconds=max_update_seconds,
+                                    silhouettes=silhouettes)
     else:
         params, info = fit_sequence(model, keypoints, seq.intrinsics, prior, cfg, lifter=lifter,
                                     silhouettes=silhouettes)

@@ -72,6 +72,25 @@ class Silhouettes:
         out.size, out.dt, out.points, out.weight = self.size, self.dt[sl], self.points[sl], self.weight[sl]
         return out
 
+    @staticmethod
+    def cat(parts: Sequence["Silhouettes | None"]) -> "Silhouettes | None":
+        """Frames prepared one by one (a stream's) as one window; a None is a frame without
+        masks (no term). None where no frame has masks; the frames' images must share a size."""
+        given = [p for p in parts if p is not None]
+        if not given:
+            return None
+        first = given[0]
+        if any(p.size != first.size for p in given):
+            raise ValueError(f"person masks of different sizes in one window: {sorted({p.size for p in given})}")
+        empty = first.rows(slice(0, 1))
+        empty.dt, empty.points, empty.weight = (torch.zeros_like(empty.dt), torch.zeros_like(empty.points),
+                                                torch.zeros_like(empty.weight))
+        parts = [empty if p is None else p for p in parts]
+        out = Silhouettes.__new__(Silhouettes)
+        out.size = first.size
+        out.dt, out.points, out.weight = (torch.cat([getattr(p, k) for p in parts]) for k in ("dt", "points", "weight"))
+        return out
+
     def loss(self, uv: torch.Tensor, sigma_px: float) -> torch.Tensor:
         """(T, N, 2) projected body points (px) → (T,) outside + uncovered, robust, at 640 px width."""
         scale = 640.0 / self.size[0]
@@ -81,6 +100,11 @@ class Silhouettes:
         dist = torch.nn.functional.grid_sample(self.dt, grid, mode="bilinear", padding_mode="border",
                                                align_corners=False)[:, 0, :, 0]           # (T, N)
         outside = geman_mcclure(dist[..., None] * scale, sigma_px).mean(1)
-        nearest = torch.cdist(self.points, uv).min(-1).values                             # (T, S)
+        # The nearest body point found without the graph, then its distance with it: the same
+        # gradient as cdist(...).min(), whose backward costs 20× the rest of the fit.
+        with torch.no_grad():
+            index = torch.cdist(self.points, uv).argmin(-1)                                # (T, S)
+        closest = torch.gather(uv, 1, index[..., None].expand(-1, -1, 2))                  # (T, S, 2)
+        nearest = ((closest - self.points) ** 2).sum(-1).add(1e-6).sqrt()
         uncovered = geman_mcclure(nearest[..., None] * scale, sigma_px).mean(1)
         return self.weight * (outside + uncovered)

@@ -8,7 +8,10 @@ fixed context, so consecutive windows join without a kink. A window's few evalua
 on a multiscale basis (``PrefitConfig.window_multiscale``). A frame is published when it
 leaves the window, ``window`` frames after it arrived. One shape serves the whole stream:
 the mean of the lifter's per-frame shapes over the frames seen, frozen at the first
-publication (shape and distance trade off, so a shape from a few frames misplaces all).
+publication (shape and distance trade off, so a shape from a few frames misplaces all);
+with the person-mask term (``PrefitConfig.w_silhouette`` and masks pushed with the
+keypoints) the updates before it fit that shape to the masks instead, the first from the
+mean of its frames, each later one from the one before.
 The floor term (``PrefitConfig.w_ground``) pulls each window's lowest feet to one floor
 plane, fitted after every update to the feet of the frames fitted so far (the last
 FLOOR_FRAMES of them), once a whole window has been; the first windows go without it.
@@ -29,6 +32,7 @@ from vistracker_ros.geometry import CameraIntrinsics
 from vistracker_ros.prefit.fit import PrefitConfig, feet_seen, fit_sequence, initialise, lift, person_in_view
 from vistracker_ros.prefit.ground import fit_ground_plane
 from vistracker_ros.prefit.prior import PosePrior
+from vistracker_ros.prefit.silhouette import Silhouettes
 from vistracker_ros.runtime.stage import Dropped
 
 __all__ = ["ITERATIONS", "NO_PERSON", "STRIDE", "WINDOW", "PrefitStream", "PrefitWindower", "fit_windowed"]
@@ -62,7 +66,9 @@ def check_window(window: int, stride: int, iterations: int, max_update_seconds: 
 
 
 class PrefitWindower:
-    """``push(keypoints (K, 3))`` → the frames published by it, as (index, BodyParams of one row).
+    """``push(keypoints (K, 3), silhouette)`` → the frames published by it, as (index,
+    BodyParams of one row). ``silhouette``: the frame's masks (a one-frame ``Silhouettes``)
+    for the person-mask term, or None (no term for that frame).
 
     ``max_update_seconds``: stop an update's fit at this time, even before its ``iterations``
     evaluations (None: evaluations alone bound it, and the output does not depend on speed).
@@ -81,18 +87,21 @@ class PrefitWindower:
         # A live stream's bound on an update: the fit stops there, before its evaluations run out.
         self.max_update_seconds = max_update_seconds
         self.keypoints: list[np.ndarray] = []    # frames not yet published
+        self.silhouettes: list[Silhouettes | None] = []  # their masks, where the term is on
         self.solution: BodyParams | None = None  # for the leading frames of `keypoints`
         self.context: BodyParams | None = None   # the last two published frames
         self.shape: torch.Tensor | None = None
         self._shape_sum, self._shape_frames = None, 0
+        self._shape_fitted = False  # fitted to the masks (then no longer the lifters' mean)
         self.published = 0
         self.update_seconds: list[float] = []
         self._published_feet: deque[np.ndarray] = deque(maxlen=FLOOR_FRAMES)  # (F, 3) each, metres
         self._solution_feet: np.ndarray | None = None                          # (T, F, 3) of `solution`
         self.floor: tuple[np.ndarray, float] | None = None                     # (normal, offset)
 
-    def push(self, keypoints: np.ndarray) -> list[tuple[int, BodyParams]]:
+    def push(self, keypoints: np.ndarray, silhouette: Silhouettes | None = None) -> list[tuple[int, BodyParams]]:
         self.keypoints.append(np.asarray(keypoints, np.float64))
+        self.silhouettes.append(silhouette if self.cfg.w_silhouette > 0 else None)
         fitted = 0 if self.solution is None else len(self.solution.transl)
         if len(self.keypoints) - fitted < self.stride:
             return []
@@ -112,7 +121,7 @@ class PrefitWindower:
         t0 = time.perf_counter()
         kp = np.stack(self.keypoints)
         fitted = 0 if self.solution is None else len(self.solution.transl)
-        if self.published == 0:  # the shape is still the running mean
+        if self.published == 0 and not self._shape_fitted:  # the shape is still the running mean
             if self.lifter is not None:
                 shapes = lift(self.lifter, kp[fitted:], self.k)[2]
             else:
@@ -133,9 +142,15 @@ class PrefitWindower:
                                                                   self.solution.transl,
                                                                   self.shape.expand(fitted, -1)), new])
         left = None if self.max_update_seconds is None else self.max_update_seconds - (time.perf_counter() - t0)
-        self.solution, info = fit_sequence(self.model, kp, self.k, self.prior, self._window_cfg, init=init,
+        silhouettes = Silhouettes.cat(self.silhouettes)
+        # Until the shape is frozen, the masks fit it.
+        fit_shape = silhouettes is not None and self.published == 0
+        cfg = replace(self._window_cfg, refine_shape=True) if fit_shape else self._window_cfg
+        self.solution, info = fit_sequence(self.model, kp, self.k, self.prior, cfg, init=init,
                                            context=self.context, iterations=self.iterations, warm=fitted,
-                                           seconds=left, floor=self.floor)
+                                           seconds=left, floor=self.floor, silhouettes=silhouettes)
+        if fit_shape:
+            self.shape, self._shape_fitted = self.solution.shape[:1], True
         # Feet the detector did not see are the fit's guess: kept as NaN, left out of the plane.
         self._solution_feet = np.where(feet_seen(kp, self.cfg)[:, None, None], info["feet"], np.nan)
         self._fit_floor()
@@ -168,6 +183,7 @@ class PrefitWindower:
         self._published_feet.extend(self._solution_feet[:count])
         self._solution_feet = self._solution_feet[count:]
         self.keypoints = self.keypoints[count:]
+        self.silhouettes = self.silhouettes[count:]
         self.published += count
         return out
 
@@ -178,8 +194,10 @@ NO_PERSON = "no person in view"
 
 class PrefitStream:
     """The windowed prefit as an online stage (``runtime.OnlineStage``): push a frame's
-    ``(keypoints (K, 3), intrinsics)`` with its stamp, get ``(stamp, BodyParams of one row)``
-    for the frames that left the window. A frame with no keypoint above ``min_confidence``
+    ``(keypoints (K, 3), intrinsics)`` with its stamp, or ``(keypoints, intrinsics, person
+    mask, object mask)`` ((H, W) bool each, or None) for the person-mask term where
+    ``cfg.w_silhouette`` > 0, get ``(stamp, BodyParams of one row)`` for the frames that left
+    the window. A frame with no keypoint above ``min_confidence``
     is fitted with the others (the acceleration term needs every frame) but comes out as
     ``Dropped(NO_PERSON)``: its body is a guess. New intrinsics end the stream there (its
     frames are flushed) and start a new one; ``on_restart`` hears of it.
@@ -198,8 +216,8 @@ class PrefitStream:
     def pending(self) -> int:
         return len(self._held)
 
-    def push(self, stamp_ns: int, inputs: tuple[np.ndarray, CameraIntrinsics]) -> list:
-        keypoints, k = inputs
+    def push(self, stamp_ns: int, inputs: tuple) -> list:
+        keypoints, k, *masks = inputs
         out = []
         if self.windower is not None and self.windower.k != k:
             if self.on_restart is not None:
@@ -209,7 +227,10 @@ class PrefitStream:
             model, prior, cfg, lifter, window, stride, iterations, seconds = self._args
             self.windower = PrefitWindower(model, k, prior, cfg, lifter, window, stride, iterations, seconds)
         self._held.append((stamp_ns, bool(person_in_view(np.asarray(keypoints)[None], self.cfg)[0])))
-        return out + self._ready(self.windower.push(keypoints))
+        person, obj = masks if masks else (None, None)
+        silhouette = (Silhouettes([person], [obj], self.cfg.silhouette_samples)
+                      if self.cfg.w_silhouette > 0 and person is not None else None)
+        return out + self._ready(self.windower.push(keypoints, silhouette))
 
     def flush(self) -> list:
         if self.windower is None:
@@ -228,13 +249,15 @@ class PrefitStream:
 
 def fit_windowed(model: BodyModel, keypoints: np.ndarray, intrinsics: CameraIntrinsics, prior: PosePrior,
                  cfg: PrefitConfig = PrefitConfig(), lifter=None, window: int = WINDOW, stride: int = STRIDE,
-                 iterations: int = ITERATIONS, max_update_seconds: float | None = None) -> tuple[BodyParams, dict]:
+                 iterations: int = ITERATIONS, max_update_seconds: float | None = None,
+                 silhouettes: Silhouettes | None = None) -> tuple[BodyParams, dict]:
     """A whole sequence through the windower, as a live stream would go: (T, K, 3) → T bodies,
-    and the update count and times (s), with the last floor plane where one was found."""
+    and the update count and times (s), with the last floor plane where one was found.
+    ``silhouettes``: the T frames' masks, for the person-mask term (``cfg.w_silhouette``)."""
     w = PrefitWindower(model, intrinsics, prior, cfg, lifter, window, stride, iterations, max_update_seconds)
     frames = []
-    for kp in keypoints:
-        frames += w.push(kp)
+    for i, kp in enumerate(keypoints):
+        frames += w.push(kp, None if silhouettes is None else silhouettes.rows(slice(i, i + 1)))
     frames += w.flush()
     assert [i for i, _ in frames] == list(range(len(keypoints)))
     secs = np.asarray(w.update_seconds)
