@@ -249,7 +249,7 @@ def test_a_start_the_mask_contradicts_moves_to_the_masks_depth(track):
     np.testing.assert_array_equal(start_translation(template, rot[0], transl[0] * 1.4, hidden), transl[0] * 1.4)
 
 
-def test_phosa_like_fits_each_mask_from_random_starts_and_a_hand_over_the_object_pulls_it(track):
+def test_phosa_like_fits_each_mask_from_random_starts_and_scales_the_human_to_the_hand_over_it(track):
     from vistracker_ros.body import PART_NAMES
     from vistracker_ros.geometry import silhouette
     from vistracker_ros.joint_optimisation.phosa_like import PhosaLikeConfig, fit_phosa_like
@@ -259,17 +259,20 @@ def test_phosa_like_fits_each_mask_from_random_starts_and_a_hand_over_the_object
     frames[2] = (None, None)                      # no mask: the nearest fitted frame's pose
     parts = np.full(50, PART_NAMES.index("torso"))
     parts[:25] = PART_NAMES.index("left_forearm")
-    # A body off to the side, its hand 0.3 m beyond the box's centre in frame 3 only.
+    # A body off to the side; in frame 3 its hand lies on the ray of the box's centre, 1.25×
+    # as far: the human is 1.25× too large and too far.
     body = np.tile(transl[:4, None] + [0.9, 0.0, 0.0], (1, 50, 1))
-    body[3, :25] = transl[3] + [0.0, 0.0, 0.3] + np.random.default_rng(0).normal(0, 0.02, (25, 3))
-    cfg = PhosaLikeConfig(starts=6, iterations=40)
-    r, t, fitted = fit_phosa_like(template, frames, K, body, parts, cfg)
+    body[3, :25] = 1.25 * transl[3] + np.random.default_rng(0).normal(0, 0.02, (25, 3))
+    r, t, scale, fitted = fit_phosa_like(template, frames, K, body, parts, PhosaLikeConfig(starts=6))
     assert fitted.tolist() == [True, True, False, True]
     assert np.array_equal(t[2], t[1]) or np.array_equal(t[2], t[3])
     for i in (0, 1):
         drawn = silhouette(template.posed(r[i], t[i]), template.faces, K)
         assert (drawn & masks[i]).sum() / (drawn | masks[i]).sum() > 0.8
         assert np.linalg.norm(t[i] - transl[i]) < 0.25           # depth from the area: a box seen obliquely
-    # The hand over the box pulls it towards itself (deeper), against its silhouette.
-    _, alone, _ = fit_phosa_like(template, frames[3:], K, body[3:, 25:], parts[25:], cfg)
-    assert t[3, 2] - transl[3, 2] > alone[0, 2] - transl[3, 2] + 0.03
+    assert scale[:3].tolist() == [1.0, 1.0, 1.0]                  # no hand over the box
+    # Scaled, the hand meets the fitted box's surface (its far face: reached first from behind).
+    from scipy.spatial import cKDTree
+    surface = cKDTree(template_samples(template, 2000) @ r[3].T + t[3])
+    assert 0.7 < scale[3] < 0.95 and surface.query(scale[3] * body[3, :25])[0].mean() < 0.05, scale[3]
+    assert surface.query(body[3, :25])[0].mean() > 0.3

@@ -15,7 +15,7 @@ translation in the camera frame). Methods:
               term, no HVOP-Net)
   phosa_like  PHOSA's recipe (joint_optimisation.phosa_like): no network for the object; each
               frame's body placed alone by its keypoints, the object fitted to its mask from
-              random starts, then pulled to a hand over it
+              random starts, then the body scaled about the camera to meet it with a hand over it
   full_batch  the object stage over windows of 96 frames after HVOP-Net, the body rescaled
   full_online the same frame by frame as on a live camera (joint_optimisation.ObjectStageStream);
               the prefit's bodies are the batch ones still
@@ -112,6 +112,7 @@ def _phosa_like_results(seq, out: Path, frames: int | None, model, progress):
 
     from vistracker_ros.body import BodyParams
     from vistracker_ros.joint_optimisation.phosa_like import fit_phosa_like
+    from vistracker_ros.joint_optimisation.run import scale_body
     from vistracker_ros.objects import load_template
     from vistracker_ros.results import FrameResult, Results
 
@@ -120,13 +121,23 @@ def _phosa_like_results(seq, out: Path, frames: int | None, model, progress):
         vertices = model(BodyParams.from_numpy(prefit.stacked_body())).vertices.numpy()
     masks = [(f.object_mask, f.person_mask) for f in (seq.frame(i) for i in range(len(prefit.frames)))]
     template = load_template(seq.object_template or seq.object_category)
-    rot, transl, _ = fit_phosa_like(template, masks, seq.intrinsics, vertices, model.vertex_parts.numpy(),
-                                    progress=progress)
+    rot, transl, scale, _ = fit_phosa_like(template, masks, seq.intrinsics, vertices, model.vertex_parts.numpy(),
+                                           progress=progress)
+    # The bodies scaled by their frames' s, frames of one s (to 2 %) at once: the per-frame
+    # start shares one shape over the sequence, and a rescaled shape costs a fit (scale_body).
+    bodies = prefit.stacked_body()
+    rounded = np.round(scale / 0.02) * 0.02
+    for k in np.unique(rounded):
+        sel = np.flatnonzero(rounded == k)
+        scaled = scale_body(model, {key: v[sel] for key, v in bodies.items()}, float(k), iterations=20)
+        for key in bodies:
+            bodies[key][sel] = scaled[key]
     out_results = Results(body_model=prefit.body_model, object_category=seq.object_category,
                           object_template=seq.object_template, fps=prefit.fps)
     for i, f in enumerate(prefit.frames):
         posed = np.isfinite(transl[i]).all()
-        out_results.frames.append(FrameResult(name=f.name, stamp_ns=f.stamp_ns, valid=f.valid, body=f.body,
+        out_results.frames.append(FrameResult(name=f.name, stamp_ns=f.stamp_ns, valid=f.valid,
+                                              body={key: bodies[key][i] for key in bodies},
                                               object_rotation=rot[i] if posed else None,
                                               object_translation=transl[i] if posed else None))
     return out_results

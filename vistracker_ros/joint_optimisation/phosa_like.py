@@ -7,19 +7,20 @@ every frame alone, no network for the object, no temporal term.
    lowest silhouette cost is kept. The silhouette term is the object stage's (person pixels
    do not count against the object: PHOSA's occlusion-aware mask loss).
 2. **The human–object fit**: PHOSA's interaction loss pulls an object towards a hand whose 2D
-   box overlaps the object's. Here a hand (the ``left_forearm`` / ``right_forearm`` part, which
-   is the hand in CHORE's naming) whose projected centre lies in the object mask's box pulls
-   the template samples that project nearest to it onto its vertices (the object stage's
-   contact term), with the silhouette kept; the body stays as given. PHOSA also rescales the
-   human and the object; here the template's size is known, and the body (the fixed-depth
-   per-frame prefit, as CHORE-like's) is not rescaled.
+   box overlaps the object's, each with a scale of its own. Here the template's size is
+   known, so the object's depth stands and the human's scale moves: where a hand (the
+   ``left_forearm`` / ``right_forearm`` part, the hand in CHORE's naming) projects into the
+   object mask's box, the body is scaled about the camera (it projects the same) by the s
+   that brings that hand nearest the fitted object's surface. The body is each frame's own,
+   placed by its keypoints (the prefit's per-frame start); elsewhere s = 1.
 A frame without an object mask takes the pose of the nearest frame with one.
 """
 from __future__ import annotations
 
-from dataclasses import replace
+from dataclasses import dataclass, replace
 
 import numpy as np
+from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
 from vistracker_ros.body import PART_NAMES
@@ -27,13 +28,9 @@ from vistracker_ros.geometry import project
 from vistracker_ros.joint_optimisation.evidence import FrameEvidence, MaskEvidence
 from vistracker_ros.joint_optimisation.object_stage import ObjectStageConfig, fit_object, template_samples
 
-__all__ = ["PhosaLikeConfig", "fit_phosa_like"]
+__all__ = ["PhosaLikeConfig", "fit_phosa_like", "hand_scale"]
 
 HANDS = tuple(PART_NAMES.index(p) for p in ("left_forearm", "right_forearm"))
-
-
-def _silhouette_only(cfg: ObjectStageConfig, iterations: int) -> ObjectStageConfig:
-    return replace(cfg, w_field=0.0, w_accel=0.0, w_rotation=0.0, w_contact=0.0, iterations=iterations)
 
 
 def _starts(template, rotations: np.ndarray, ev: FrameEvidence) -> np.ndarray:
@@ -42,75 +39,79 @@ def _starts(template, rotations: np.ndarray, ev: FrameEvidence) -> np.ndarray:
     return np.stack([mask_translation(template, r, ev) for r in rotations])
 
 
-def _hand_pull(template, rotation: np.ndarray, translation: np.ndarray, ev: FrameEvidence,
-               vertices: np.ndarray, parts: np.ndarray, nearest: int) -> FrameEvidence | None:
-    """The evidence of the interaction term for one frame: for each hand projecting into the
-    object mask's box, the ``nearest`` template samples in the image paired with its vertices
-    (as SIF-Net's contacts would be); None when no hand does."""
-    k, mask = ev.intrinsics, ev.mask
+def hand_scale(template, rotation: np.ndarray, translation: np.ndarray, mask: MaskEvidence, intrinsics,
+               vertices: np.ndarray, parts: np.ndarray, scales: np.ndarray) -> float | None:
+    """The human's scale s of one frame (of ``scales``, a grid) that brings its hands nearest the
+    object (template at ``rotation``, ``translation``): of the hands projecting into the object
+    mask's box, the mean distance from s·(hand vertices) to the nearest template sample. None
+    when no hand projects there."""
     xs, ys = mask.coverage[:, 0], mask.coverage[:, 1]
-    box = (xs.min(), ys.min(), xs.max(), ys.max())
-    samples = template_samples(template, 300) @ rotation.T + translation
-    uv_samples = np.asarray(project(samples, k))
-    obj_pts, obj_parts, body_pts, body_parts = [], [], [], []
+    hands = []
     for part in HANDS:
         hand = vertices[parts == part]
-        if not len(hand):
-            continue
-        centre = np.asarray(project(hand.mean(0, keepdims=True), k))[0]
-        if not (box[0] <= centre[0] <= box[2] and box[1] <= centre[1] <= box[3]):
-            continue
-        pick = np.argsort(np.linalg.norm(uv_samples - centre, axis=1))[:nearest]
-        obj_pts.append(samples[pick])
-        obj_parts.append(np.full(len(pick), part))
-        body_pts.append(hand)
-        body_parts.append(np.full(len(hand), part))
-    if not obj_pts:
+        if len(hand):
+            u, v = np.asarray(project(hand.mean(0, keepdims=True), intrinsics))[0]
+            if xs.min() <= u <= xs.max() and ys.min() <= v <= ys.max():
+                hands.append(hand)
+    if not hands:
         return None
-    obj_pts, body_pts = np.concatenate(obj_pts).astype(np.float32), np.concatenate(body_pts).astype(np.float32)
-    # Distances 0 on both sides: every listed point is in contact (the contact term's sets).
-    return FrameEvidence(1.0, obj_pts, np.zeros(len(obj_pts), np.float32), np.concatenate(obj_parts).astype(np.int64),
-                         body_pts, np.zeros(len(body_pts), np.float32), np.concatenate(body_parts).astype(np.int64),
-                         mask, k)
+    tree = cKDTree(template_samples(template, 300) @ np.asarray(rotation).T + translation)
+    hand = np.concatenate(hands)
+    cost = [tree.query(s * hand)[0].mean() for s in scales]
+    return float(scales[int(np.argmin(cost))])
 
 
+@dataclass(frozen=True)
 class PhosaLikeConfig:
-    """The baseline's settings: random starts per frame and evaluations of each fit."""
+    """The baseline's settings. 8 starts of 40 evaluations on 800 samples: 0.29 s a frame at 2
+    threads, object translation 13.7 cm off (median, 30 frames of test000); 6 of 20 on 400:
+    0.14 s, 20.2 cm."""
 
-    def __init__(self, starts: int = 8, iterations: int = 40, contact_iterations: int = 30, nearest: int = 20,
-                 seed: int = 0, stage: ObjectStageConfig = ObjectStageConfig()) -> None:
-        self.starts, self.iterations, self.contact_iterations = starts, iterations, contact_iterations
-        self.nearest, self.seed, self.stage = nearest, seed, stage
+    starts: int = 8                  # random rotations per frame
+    iterations: int = 40             # loss evaluations of each silhouette fit
+    silhouette_samples: int = 800    # template samples the silhouette term projects
+    seed: int = 0
+    min_scale: float = 0.5           # the human's scales searched, in steps of scale_step
+    max_scale: float = 2.0
+    scale_step: float = 0.01
+
+    @property
+    def scales(self) -> np.ndarray:
+        return np.arange(self.min_scale, self.max_scale + self.scale_step / 2, self.scale_step)
+
+    def silhouette_stage(self) -> ObjectStageConfig:
+        """The object stage with its silhouette term alone."""
+        return replace(ObjectStageConfig(), w_field=0.0, w_accel=0.0, w_rotation=0.0, w_contact=0.0,
+                       iterations=self.iterations, silhouette_samples=self.silhouette_samples)
 
 
 def fit_phosa_like(template, masks: list[tuple[np.ndarray | None, np.ndarray | None]], intrinsics,
                    body_vertices: np.ndarray, body_parts: np.ndarray, cfg: PhosaLikeConfig = PhosaLikeConfig(),
-                   progress=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                   progress=None) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """T frames: ``masks`` (object mask, person mask) ((H, W) bool or None each), the body's
     vertices (T, V, 3) m in the camera frame and their parts (V,) → rotations (T, 3, 3),
-    translations (T, 3) (template → camera) and whether each frame was fitted (T,) rather
-    than copied from the nearest fitted frame. All frames without a mask: NaN poses."""
+    translations (T, 3) (template → camera), the human's scale per frame (T,) and whether each
+    frame was fitted (T,) rather than copied from the nearest fitted frame. All frames without
+    a mask: NaN poses."""
     t = len(masks)
     rot, transl = np.full((t, 3, 3), np.nan), np.full((t, 3), np.nan)
-    fitted = np.zeros(t, bool)
+    fitted, scale = np.zeros(t, bool), np.ones(t)
     rng = np.random.default_rng(cfg.seed)
-    silhouette = _silhouette_only(cfg.stage, cfg.iterations)
-    pull = replace(silhouette, w_contact=cfg.stage.w_contact, iterations=cfg.contact_iterations, contact_rounds=1)
+    from vistracker_ros.joint_optimisation.run import empty_evidence
+
+    silhouette, scales = cfg.silhouette_stage(), cfg.scales
     for i, (obj, person) in enumerate(masks):
         mask = MaskEvidence.of(obj, person, seed=i)
         if mask is None:
             continue
-        ev = FrameEvidence(1.0, np.zeros((0, 3), np.float32), np.zeros(0, np.float32), np.zeros(0, np.int64),
-                           np.zeros((0, 3), np.float32), np.zeros(0, np.float32), np.zeros(0, np.int64), mask, intrinsics)
+        ev = replace(empty_evidence(intrinsics), visibility=1.0, mask=mask)   # the mask alone
         starts = Rotation.random(cfg.starts, random_state=rng.integers(2 ** 31)).as_matrix()
         # The starts side by side as frames of one fit: without temporal terms they do not interact.
         fit = fit_object(template, [ev] * cfg.starts, starts, _starts(template, starts, ev), cfg=silhouette)
         best = int(np.argmin(fit.info["silhouette_per_frame"]))
         rot[i], transl[i] = fit.rotation[best], fit.translation[best]
-        contact = _hand_pull(template, rot[i], transl[i], ev, body_vertices[i], body_parts, cfg.nearest)
-        if contact is not None:
-            fit = fit_object(template, [contact], rot[i:i + 1], transl[i:i + 1], cfg=pull)
-            rot[i], transl[i] = fit.rotation[0], fit.translation[0]
+        s = hand_scale(template, rot[i], transl[i], mask, intrinsics, body_vertices[i], body_parts, scales)
+        scale[i] = 1.0 if s is None else s
         fitted[i] = True
         if progress and (i + 1) % 50 == 0:
             progress(f"PHOSA-like: {i + 1}/{t} frames")
@@ -118,4 +119,4 @@ def fit_phosa_like(template, masks: list[tuple[np.ndarray | None, np.ndarray | N
     if len(done):
         nearest = done[np.abs(np.arange(t)[:, None] - done[None]).argmin(1)]
         rot, transl = rot[nearest], transl[nearest]
-    return rot, transl, fitted
+    return rot, transl, scale, fitted
