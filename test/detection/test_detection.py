@@ -150,3 +150,32 @@ def test_a_lost_object_is_reseeded_from_the_tracked_pose(generated):
     stream.detect(DetectionInput(first.image))
     stream.detect(DetectionInput(np.zeros_like(first.image)))
     assert RESEEDED not in stream.detect(DetectionInput(f.image)).notes
+
+
+def test_the_stream_returns_each_frame_once_in_order_a_frame_late_as_detected_one_at_a_time(generated):
+    """MediaPipe on a frame overlaps the mask tracker on the frame before: the same detections."""
+    from vistracker_ros.detection import DetectionInput, DetectionStream, DetectorError
+
+    seq = BehaveSequence(generated[0])
+    frames = [seq.frame(i) for i in range(6)]
+    ys, xs = np.nonzero(frames[0].object_mask)
+    box = (xs.min(), ys.min(), xs.max() - xs.min() + 1, ys.max() - ys.min() + 1)
+    inputs = [DetectionInput(f.image, object_box=box if i == 0 else None) for i, f in enumerate(frames)]
+    alone = DetectionStream(PersonDetector(video=True), ObjectMaskTracker())
+    expected = [alone.detect(x) for x in inputs]
+    alone.close()
+    stream = DetectionStream(PersonDetector(video=True), ObjectMaskTracker())
+    out = []
+    for i, x in enumerate(inputs):
+        got = stream.push(i, x)
+        assert [s for s, _ in got] == ([] if i == 0 else [i - 1]) and stream.pending == 1
+        out += got
+    with pytest.raises(DetectorError, match="uint8 RGB"):      # a bad frame: its own error, nothing held lost
+        stream.push(99, DetectionInput(np.zeros((4, 4), np.float32)))
+    out += stream.flush()
+    stream.close()
+    assert [s for s, _ in out] == list(range(6)) and stream.pending == 0
+    for (_, d), e in zip(out, expected):
+        assert np.array_equal(d.object_mask, e.object_mask) and np.array_equal(d.person_mask, e.person_mask)
+        assert np.allclose(d.keypoints, e.keypoints) and d.notes == e.notes
+        assert d.person_ms > 0 and d.object_ms > 0

@@ -33,51 +33,56 @@ def detect_sequence(seq_dir: Path, out_dir: Path, frames: int | None = None, pro
     """The detector and mask tracker over one sequence; writes the detected copy to ``out_dir``
     and returns its figures (resumes: a finished copy's figures are read back)."""
     from vistracker_ros.data.behave import BehaveSequence
-    from vistracker_ros.detection import ObjectMaskTracker, PersonDetector
+    from vistracker_ros.detection import DetectionInput, DetectionStream, ObjectMaskTracker, PersonDetector
+    from vistracker_ros.detection.stream import LOST, NO_PERSON
 
     done = out_dir / "detector.json"
     if done.exists():
         return json.loads(done.read_text())
     seq = BehaveSequence(seq_dir)
     n = len(seq) if frames is None else min(frames, len(seq))
-    person_detector, tracker = PersonDetector(video=True), ObjectMaskTracker()
+    stream = DetectionStream(PersonDetector(video=True), ObjectMaskTracker())
     out_dir.mkdir(parents=True, exist_ok=True)
     for name in ("gt.json", "info.json"):
         if (seq_dir / name).exists() and not (out_dir / name).exists():
             os.symlink((seq_dir / name).resolve(), out_dir / name)
     rows = []
-    for i in range(n):
-        f = seq.frame(i)
-        if i == 0:
-            ys, xs = np.nonzero(f.object_mask)
-            tracker.start(box=(xs.min(), ys.min(), xs.max() - xs.min() + 1, ys.max() - ys.min() + 1))
-        t0 = time.perf_counter()
-        person = person_detector(f.image)
-        t1 = time.perf_counter()
-        h, w = f.image.shape[:2]
-        kp = person.keypoints if person is not None else np.zeros((25, 3))
-        pmask = person.mask if person is not None else np.zeros((h, w), bool)
-        track = tracker.track(f.image, pmask)
-        t2 = time.perf_counter()
+
+    def record(f, d) -> None:
         full = f.object_full_mask
         vis = float(f.object_mask.sum() / max(full.sum(), 1)) if full is not None else float("nan")
-        rows.append({"person_found": person is not None, "person_iou": mask_iou(pmask, f.person_mask),
-                     "object_iou": mask_iou(track.mask, f.object_mask), "visibility": vis, "object_lost": track.lost,
-                     "keypoint_error": _keypoint_error(kp, f.keypoints, mask_height(f.person_mask)),
-                     "person_ms": 1000 * (t1 - t0), "object_ms": 1000 * (t2 - t1)})
+        rows.append({"person_found": NO_PERSON not in d.notes, "person_iou": mask_iou(d.person_mask, f.person_mask),
+                     "object_iou": mask_iou(d.object_mask, f.object_mask), "visibility": vis,
+                     "object_lost": LOST in d.notes,
+                     "keypoint_error": _keypoint_error(d.keypoints, f.keypoints, mask_height(f.person_mask)),
+                     "person_ms": d.person_ms, "object_ms": d.object_ms})
         frame_dir = out_dir / f.name
         frame_dir.mkdir(exist_ok=True)
         colour = next(seq_dir.joinpath(f.name).glob("k1.color.*g"))
         if not (frame_dir / colour.name).exists():
             os.symlink(colour.resolve(), frame_dir / colour.name)
-        (frame_dir / "k1.color.json").write_text(json.dumps({"body_joints": kp.reshape(-1).tolist()}))
-        cv2.imwrite(str(frame_dir / "k1.person_mask.png"), pmask.astype(np.uint8) * 255)
-        cv2.imwrite(str(frame_dir / "k1.obj_rend_mask.png"), track.mask.astype(np.uint8) * 255)
+        (frame_dir / "k1.color.json").write_text(json.dumps({"body_joints": d.keypoints.reshape(-1).tolist()}))
+        cv2.imwrite(str(frame_dir / "k1.person_mask.png"), d.person_mask.astype(np.uint8) * 255)
+        cv2.imwrite(str(frame_dir / "k1.obj_rend_mask.png"), d.object_mask.astype(np.uint8) * 255)
         if full is not None:
             cv2.imwrite(str(frame_dir / "k1.obj_rend_full.png"), full.astype(np.uint8) * 255)
+
+    # The frames are read first, so that the timing is the detector's alone: read on the way, the
+    # next frame's MediaPipe would run during the reading for free.
+    frames = [seq.frame(i) for i in range(n)]
+    ys, xs = np.nonzero(frames[0].object_mask)
+    box = (xs.min(), ys.min(), xs.max() - xs.min() + 1, ys.max() - ys.min() + 1)
+    detections = []
+    t0 = time.perf_counter()
+    for i, f in enumerate(frames):
+        detections += stream.push(i, DetectionInput(f.image, object_box=box if i == 0 else None))
+    detections += stream.flush()
+    per_frame_ms = 1000 * (time.perf_counter() - t0) / n
+    for i, d in detections:
+        record(frames[i], d)
         if (i + 1) % 100 == 0:
             progress(f"  {seq_dir.name}: {i + 1}/{n} frames")
-    person_detector.close()
+    stream.close()
     visible = [r["object_iou"] for r in rows if r["visibility"] >= 0.5]
     doc = {"frames": n, "person_found": float(np.mean([r["person_found"] for r in rows])),
            "person_iou_median": float(np.median([r["person_iou"] for r in rows])),
@@ -86,7 +91,8 @@ def detect_sequence(seq_dir: Path, out_dir: Path, frames: int | None = None, pro
            "keypoint_error_median": float(np.nanmedian([r["keypoint_error"] for r in rows])),
            "person_ms": float(np.median([r["person_ms"] for r in rows])),
            "object_ms": float(np.median([r["object_ms"] for r in rows])),
-           "detector_ms": float(np.median([r["person_ms"] + r["object_ms"] for r in rows]))}
+           # Per frame of the stream: MediaPipe on one frame overlaps the tracker on the one before.
+           "detector_ms": per_frame_ms}
     done.write_text(json.dumps(doc, indent=1))
     return doc
 

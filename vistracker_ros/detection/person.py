@@ -17,7 +17,7 @@ import numpy as np
 from vistracker_ros.body.layouts import LAYOUTS
 from vistracker_ros.errors import VistrackerError
 
-__all__ = ["DetectorError", "PersonDetection", "PersonDetector", "body25_from_mediapipe"]
+__all__ = ["DetectorError", "PersonDetection", "PersonDetector", "body25_from_mediapipe", "check_image"]
 
 MODEL_COMPLEXITY = 1  # the model inside the wheel
 
@@ -59,6 +59,13 @@ def body25_from_mediapipe(landmarks: np.ndarray, image_size: tuple[int, int] | N
     return out
 
 
+def check_image(rgb) -> None:
+    """A DetectorError unless ``rgb`` is an (H, W, 3) uint8 RGB image."""
+    rgb = np.asarray(rgb)
+    if rgb.dtype != np.uint8 or rgb.ndim != 3 or rgb.shape[2] != 3:
+        raise DetectorError(f"the detector takes (H, W, 3) uint8 RGB images, got {rgb.dtype} {rgb.shape}")
+
+
 @dataclass
 class PersonDetection:
     """One frame's person: ``landmarks`` (33, 3) MediaPipe x, y (px), visibility;
@@ -94,9 +101,8 @@ class PersonDetector:
 
     def __call__(self, rgb: np.ndarray) -> PersonDetection | None:
         """(H, W, 3) uint8 RGB → the person, or None where MediaPipe finds nobody."""
+        check_image(rgb)
         rgb = np.asarray(rgb)
-        if rgb.dtype != np.uint8 or rgb.ndim != 3 or rgb.shape[2] != 3:
-            raise DetectorError(f"the detector takes (H, W, 3) uint8 RGB images, got {rgb.dtype} {rgb.shape}")
         h, w = rgb.shape[:2]
         result = self._pose.process(np.ascontiguousarray(rgb))
         if result.pose_landmarks is None:

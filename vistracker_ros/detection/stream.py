@@ -1,18 +1,23 @@
 """The detector stage on a stream: each frame's person (keypoints, mask) and object mask, in order.
 
-An ``OnlineStage`` (``runtime``): it holds no frame, so each push returns its own frame. An
-object box (x, y, w, h px) can come with any frame; the tracker starts (again) from it there.
+An ``OnlineStage`` (``runtime``). The person of a frame is found (MediaPipe, on a worker
+thread: it releases the GIL) while the object mask of the frame before is tracked on the
+caller's: on two cores a frame then costs the longer of the two instead of their sum. So it
+holds one frame: each push returns the frame before it, ``flush`` the last. An object box
+(x, y, w, h px) can come with any frame; the tracker starts (again) from it there.
 While the object is lost, a frame that comes with the latest tracked object pose (and the
 camera) re-seeds the mask tracker from the template's silhouette at that pose.
 """
 from __future__ import annotations
 
+import time
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
 
 from vistracker_ros.detection.object_mask import ObjectMaskTracker, parse_box
-from vistracker_ros.detection.person import DetectorError, PersonDetector
+from vistracker_ros.detection.person import DetectorError, PersonDetection, PersonDetector, check_image
 
 __all__ = ["BAD_BOX", "LOST", "NO_BOX", "NO_PERSON", "RESEEDED", "Detection", "DetectionInput", "DetectionStream"]
 
@@ -41,41 +46,71 @@ class Detection:
     """``keypoints`` (25, 3) BODY_25 x, y (px), confidence (all 0 where nobody was found);
     ``person_mask`` / ``object_mask`` (H, W) bool (empty where nothing was found, ``object_mask``
     None when the stream tracks no object); ``notes``: what went wrong in this frame, for the
-    node's /diagnostics (no person, object lost, a bad box)."""
+    node's /diagnostics (no person, object lost, a bad box); ``person_ms`` / ``object_ms``: the
+    time MediaPipe and the mask tracker took on it (they overlap with the next and previous
+    frame's)."""
 
     keypoints: np.ndarray
     person_mask: np.ndarray
     object_mask: np.ndarray | None
     notes: tuple[str, ...] = ()
+    person_ms: float = 0.0
+    object_ms: float = 0.0
+
+
+def _timed(detector: PersonDetector, image: np.ndarray) -> tuple[PersonDetection | None, float]:
+    t0 = time.perf_counter()
+    return detector(image), 1000 * (time.perf_counter() - t0)
 
 
 class DetectionStream:
     def __init__(self, person: PersonDetector, tracker: ObjectMaskTracker | None = None, template=None) -> None:
         """``template``: the object's ``ObjectTemplate``, for re-seeding from tracked poses (None: never)."""
         self.person, self.tracker, self.template = person, tracker, template
+        # One thread: MediaPipe's video mode takes the frames in order.
+        self._worker = ThreadPoolExecutor(1, thread_name_prefix="mediapipe")
+        self._held: tuple[int, DetectionInput, Future] | None = None
 
     @property
     def pending(self) -> int:
-        return 0
+        return 0 if self._held is None else 1
 
     def push(self, stamp_ns: int, inputs: DetectionInput) -> list[tuple[int, Detection]]:
-        return [(stamp_ns, self.detect(inputs))]
+        check_image(inputs.image)   # a bad image is this frame's error, before anything is held
+        future = self._worker.submit(_timed, self.person, np.ascontiguousarray(inputs.image))
+        held, self._held = self._held, (stamp_ns, inputs, future)
+        return self._finish(held)
 
-    def flush(self) -> list:
-        return []
+    def flush(self) -> list[tuple[int, Detection]]:
+        held, self._held = self._held, None
+        return self._finish(held)
+
+    def close(self) -> None:
+        self._worker.shutdown()
+        self.person.close()
 
     def detect(self, inputs: DetectionInput) -> Detection:
+        """One frame at once (no overlap with another): the person, then the object."""
+        return self._object(inputs, *_timed(self.person, inputs.image))
+
+    def _finish(self, held) -> list[tuple[int, Detection]]:
+        if held is None:
+            return []
+        stamp, inputs, future = held
+        return [(stamp, self._object(inputs, *future.result()))]
+
+    def _object(self, inputs: DetectionInput, person: PersonDetection | None, person_ms: float) -> Detection:
+        t0 = time.perf_counter()
         image = inputs.image
         h, w = image.shape[:2]
         notes = []
-        person = self.person(image)
         if person is None:
             notes.append(NO_PERSON)
             keypoints, person_mask = np.zeros((25, 3)), np.zeros((h, w), bool)
         else:
             keypoints, person_mask = person.keypoints, person.mask
         if self.tracker is None:
-            return Detection(keypoints, person_mask, None, tuple(notes))
+            return Detection(keypoints, person_mask, None, tuple(notes), person_ms)
         if inputs.object_box is not None:
             try:
                 self.tracker.start(box=parse_box(inputs.object_box, (w, h)))
@@ -83,7 +118,7 @@ class DetectionStream:
                 notes.append(BAD_BOX)
         if not self.tracker.started:
             notes.append(NO_BOX)
-            return Detection(keypoints, person_mask, np.zeros((h, w), bool), tuple(notes))
+            return Detection(keypoints, person_mask, np.zeros((h, w), bool), tuple(notes), person_ms)
         seed = None
         k = inputs.intrinsics
         if (self.tracker.lost_frames and self.template is not None and inputs.object_pose is not None
@@ -94,4 +129,5 @@ class DetectionStream:
         track = self.tracker.track(image, person_mask, seed_mask=seed)
         if track.lost:
             notes.append(LOST)
-        return Detection(keypoints, person_mask, track.mask, tuple(notes))
+        return Detection(keypoints, person_mask, track.mask, tuple(notes), person_ms,
+                         1000 * (time.perf_counter() - t0))

@@ -64,7 +64,8 @@ class DetectorNode(StageNode):
                                    ObjectMaskTracker(seed=seed) if self.track_object else None, template)
 
         max_queue = self.param("max_queue", 4, "frames waiting for the detector (a live camera's oldest go first)")
-        self.run_stage(make_stage, self._publish, flush_after=0.0, max_queue=max_queue)
+        # The stream holds one frame (its MediaPipe overlaps the frame before): out after a pause.
+        self.run_stage(make_stage, self._publish, flush_after=0.1, max_queue=max_queue)
         self.subscribe(Image, self.topics["image"], self._on_image, frames=True)
         self.subscribe(RegionOfInterest, self.topics["object_roi"], self._on_roi)
         self._pose = self._intrinsics = None
