@@ -117,15 +117,15 @@ def _phosa_like_results(seq, out: Path, frames: int | None, model, progress):
     from vistracker_ros.results import FrameResult, Results
 
     prefit = load_results(_prefit_file(seq, out, "per-frame", frames, progress))
+    bodies = prefit.stacked_body()
     with torch.no_grad():
-        vertices = model(BodyParams.from_numpy(prefit.stacked_body())).vertices.numpy()
+        vertices = model(BodyParams.from_numpy(bodies)).vertices.numpy()
     masks = [(f.object_mask, f.person_mask) for f in (seq.frame(i) for i in range(len(prefit.frames)))]
     template = load_template(seq.object_template or seq.object_category)
     rot, transl, scale, _ = fit_phosa_like(template, masks, seq.intrinsics, vertices, model.vertex_parts.numpy(),
                                            progress=progress)
     # The bodies scaled by their frames' s, frames of one s (to 2 %) at once: the per-frame
     # start shares one shape over the sequence, and a rescaled shape costs a fit (scale_body).
-    bodies = prefit.stacked_body()
     rounded = np.round(scale / 0.02) * 0.02
     for k in np.unique(rounded):
         sel = np.flatnonzero(rounded == k)

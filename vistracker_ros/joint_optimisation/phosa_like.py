@@ -27,6 +27,7 @@ from vistracker_ros.body import PART_NAMES
 from vistracker_ros.geometry import project
 from vistracker_ros.joint_optimisation.evidence import FrameEvidence, MaskEvidence
 from vistracker_ros.joint_optimisation.object_stage import ObjectStageConfig, fit_object, template_samples
+from vistracker_ros.joint_optimisation.run import empty_evidence, mask_translation
 
 __all__ = ["PhosaLikeConfig", "fit_phosa_like", "hand_scale"]
 
@@ -34,8 +35,6 @@ HANDS = tuple(PART_NAMES.index(p) for p in ("left_forearm", "right_forearm"))
 
 
 def _starts(template, rotations: np.ndarray, ev: FrameEvidence) -> np.ndarray:
-    from vistracker_ros.joint_optimisation.run import mask_translation
-
     return np.stack([mask_translation(template, r, ev) for r in rotations])
 
 
@@ -97,8 +96,6 @@ def fit_phosa_like(template, masks: list[tuple[np.ndarray | None, np.ndarray | N
     rot, transl = np.full((t, 3, 3), np.nan), np.full((t, 3), np.nan)
     fitted, scale = np.zeros(t, bool), np.ones(t)
     rng = np.random.default_rng(cfg.seed)
-    from vistracker_ros.joint_optimisation.run import empty_evidence
-
     silhouette, scales = cfg.silhouette_stage(), cfg.scales
     for i, (obj, person) in enumerate(masks):
         mask = MaskEvidence.of(obj, person, seed=i)

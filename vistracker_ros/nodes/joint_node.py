@@ -23,9 +23,9 @@ from geometry_msgs.msg import PoseStamped
 from sensor_msgs.msg import CameraInfo, Image, JointState, PointCloud2
 
 from vistracker_ros.body import MAIN_JOINTS
-from vistracker_ros.nodes.messages import (MessageError, body_from_msg, body_root_to_msg, body_to_msg,
-                                           camera_info_from_msg, mask_from_msg, object_pose_from_msg,
-                                           object_pose_to_msg, sif_points_from_msg, stamp_ns, visibility_from_msg)
+from vistracker_ros.nodes.messages import (FRAME_DECODERS, MessageError, body_from_msg, body_root_to_msg, body_to_msg,
+                                           object_pose_from_msg, object_pose_to_msg, sif_points_from_msg, stamp_ns,
+                                           visibility_from_msg)
 from vistracker_ros.nodes.stage import StageNode
 from vistracker_ros.runtime import ApproximateSync, Group, PoseJoin
 
@@ -84,10 +84,8 @@ class JointNode(StageNode):
     def _on(self, name: str, msg) -> None:
         stamp = stamp_ns(msg.header)
         try:
-            item = {"points": sif_points_from_msg, "visibility": visibility_from_msg,
-                    "body": lambda m: body_from_msg(m, MAIN_JOINTS), "camera_info": camera_info_from_msg,
-                    "person_mask": lambda m: mask_from_msg(m, "person mask"),
-                    "object_mask": lambda m: mask_from_msg(m, "object mask")}[name](msg)
+            item = {**FRAME_DECODERS, "points": sif_points_from_msg, "visibility": visibility_from_msg,
+                    "body": lambda m: body_from_msg(m, MAIN_JOINTS)}[name](msg)
         except MessageError as exc:
             self.reject(_TOPICS[name], stamp, exc)
             return

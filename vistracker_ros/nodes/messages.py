@@ -45,7 +45,7 @@ __all__ = ["MessageError", "stamp_ns", "header", "body_to_msg", "body_from_msg",
            "object_pose_to_msg", "object_pose_from_msg", "visibility_to_msg", "visibility_from_msg",
            "image_to_msg", "image_from_msg", "mask_to_msg", "mask_from_msg", "camera_info_to_msg",
            "camera_info_from_msg", "keypoints_to_msg", "keypoints_from_msg", "contacts_to_msg",
-           "contacts_from_msg", "sif_points_to_msg", "sif_points_from_msg", "markers_to_msg"]
+           "contacts_from_msg", "sif_points_to_msg", "sif_points_from_msg", "markers_to_msg", "FRAME_DECODERS"]
 
 
 class MessageError(InputError):
@@ -355,3 +355,10 @@ def markers_to_msg(stamp: int, frame_id: str, body: tuple[np.ndarray, np.ndarray
         m.points = [Point(x=float(x), y=float(y), z=float(z)) for x, y, z in np.asarray(contacts, float)]
     out.markers.append(m)
     return out
+
+
+# The decoder of each of a frame's topics (ingest's checked ``frame/*``), by its name there,
+# for the stages that read them.
+FRAME_DECODERS = {"image": image_from_msg, "camera_info": camera_info_from_msg,
+                  "person_mask": lambda m: mask_from_msg(m, "person mask"),
+                  "object_mask": lambda m: mask_from_msg(m, "object mask"), "keypoints": keypoints_from_msg}

@@ -17,15 +17,12 @@ from geometry_msgs.msg import PoseStamped
 from sensor_msgs.msg import CameraInfo, Image, JointState
 
 from vistracker_ros.body import MAIN_JOINTS
-from vistracker_ros.nodes.messages import (MessageError, body_root_to_msg, body_to_msg, camera_info_from_msg,
-                                           keypoints_from_msg, mask_from_msg, stamp_ns)
+from vistracker_ros.nodes.ingest_node import FRAME_TOPICS as _TOPICS
+from vistracker_ros.nodes.messages import FRAME_DECODERS, MessageError, body_root_to_msg, body_to_msg, stamp_ns
 from vistracker_ros.nodes.stage import StageNode
 from vistracker_ros.runtime import ApproximateSync, Group
 
 __all__ = ["PrefitNode"]
-
-_TOPICS = {"keypoints": "frame/keypoints", "camera_info": "frame/camera_info", "person_mask": "frame/person_mask",
-           "object_mask": "frame/object_mask"}
 
 
 class PrefitNode(StageNode):
@@ -49,7 +46,7 @@ class PrefitNode(StageNode):
         silhouette = self.param("silhouette", 0.0, "weight of the person-mask term (the body fills its silhouette; "
                                 "0: off; docs/prefit.md)")
         self.cfg = PrefitConfig(w_silhouette=silhouette) if floor else PrefitConfig(w_ground=0.0, w_silhouette=silhouette)
-        inputs = list(_TOPICS) if silhouette > 0 else ["keypoints", "camera_info"]
+        inputs = ["keypoints", "camera_info"] + (["person_mask", "object_mask"] if silhouette > 0 else [])
         log = self.get_logger()
 
         def make_stage() -> PrefitStream:
@@ -70,9 +67,7 @@ class PrefitNode(StageNode):
     def _on(self, name: str, msg) -> None:
         stamp = stamp_ns(msg.header)
         try:
-            item = {"keypoints": keypoints_from_msg, "camera_info": camera_info_from_msg,
-                    "person_mask": lambda m: mask_from_msg(m, "person mask"),
-                    "object_mask": lambda m: mask_from_msg(m, "object mask")}[name](msg)
+            item = FRAME_DECODERS[name](msg)
         except MessageError as exc:
             self.reject(_TOPICS[name], stamp, exc)
             return
