@@ -116,10 +116,10 @@ def test_replays_give_the_same_results(replays):
         for a, b in zip(ref.frames, out[name][0].frames):
             for key in ("global_orient", "body_pose", "transl", "shape"):
                 np.testing.assert_allclose(a.body[key], b.body[key], atol=1e-6, err_msg=f"{name} {a.name} {key}")
-            # Bodies equal to 1e-6 can still rank SIF-Net's search points differently (mm in its pose),
-            # and the joint optimisation's line searches follow that: a few cm and degrees at most.
-            np.testing.assert_allclose(a.object_rotation, b.object_rotation, atol=0.06, err_msg=f"{name} {a.name}")
-            np.testing.assert_allclose(a.object_translation, b.object_translation, atol=0.05, err_msg=f"{name} {a.name}")
+            # A replay depends on nothing but its inputs (no time bounds, no idle flushes, the same
+            # network weights in every process), so the object agrees to rounding too.
+            np.testing.assert_allclose(a.object_rotation, b.object_rotation, atol=1e-4, err_msg=f"{name} {a.name}")
+            np.testing.assert_allclose(a.object_translation, b.object_translation, atol=1e-4, err_msg=f"{name} {a.name}")
 
 
 def test_results_score_against_the_ground_truth(replays, tmp_path):

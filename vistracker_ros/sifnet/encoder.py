@@ -30,12 +30,14 @@ class LiteEncoder(nn.Module):
         self.stem = nn.Sequential(net._conv_stem, net._bn0, net._swish)
         self.blocks = net._blocks
         self.drop_connect = net._global_params.drop_connect_rate
+        self.requires_grad_(False)
+        # In eval mode before the dry run: in training mode it would update batch norm's ImageNet
+        # statistics from a random drop-connect pass, so that every load gave other features.
+        self.eval()
         # The last block at stride 8 and at stride 16 (the stage outputs), found by a dry run.
         with torch.no_grad():
             sizes = [x.shape[-1] for x in self._run(torch.zeros(1, 3, crop, crop))]
         self.taps = [max(i for i, s in enumerate(sizes) if s == crop // stride) for stride in (8, 16)]
-        self.requires_grad_(False)
-        self.eval()
 
     def _run(self, x: torch.Tensor):
         x = self.stem((x - 0.5) / 0.5)  # Lite models take (x − 127) / 128 of 8-bit pixels
