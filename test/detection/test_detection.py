@@ -113,6 +113,11 @@ def test_bench_detector_scores_a_split_writes_a_detected_copy_and_resumes(genera
     assert 0 < m["detector_ms"] < 1000 and 0 < m["keypoint_error_median"] < 0.15
     copy = BehaveSequence(out / "detected" / folder.name)
     assert len(copy) == 16 and copy.keypoints().shape == (16, 25, 3)
+    # MediaPipe's own landmarks beside them: their BODY_25 mapping is the keypoints written.
+    landmarks = copy.keypoints("mediapipe33")
+    assert landmarks.shape == (16, 33, 3) and (landmarks[..., 2] > 0.5).sum() > 16 * 20
+    mapped = np.stack([body25_from_mediapipe(lm, (320, 240)) for lm in landmarks])
+    np.testing.assert_allclose(mapped, copy.keypoints(), atol=1e-9)
     engine, detector = report["prefit"]["engine"], report["prefit"]["detector"]
     assert 0 < engine["smpl_cd_w10"] and 0 < detector["smpl_cd_w10"] < 5 * engine["smpl_cd_w10"]
     if REAL.exists():

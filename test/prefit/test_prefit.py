@@ -175,6 +175,31 @@ def test_windowed_fit_matches_the_batch_fit(walking, anny_prefit):
     assert steps[seams].max() <= 2 * np.median(steps)
 
 
+@pytest.mark.slow
+def test_mediapipe_landmarks_are_fitted_in_their_own_layout(walking, anny_prefit):
+    """The 33 landmarks of the true bodies (2 px noise) fitted as they are, the lifter starting
+    from their BODY_25 mapping: the track as close as the BODY_25 fit's above."""
+    from vistracker_ros.prefit import fit_windowed
+    from vistracker_ros.prefit.lifter import load_lifter
+
+    seq, gt = walking
+    with torch.no_grad():
+        truth = anny_prefit(BodyParams.from_numpy(gt))
+        uv = project(anny_prefit.keypoints(truth, "mediapipe33"), seq.intrinsics).numpy()
+    rng = np.random.default_rng(0)
+    kp = np.concatenate([uv + rng.normal(0, 2.0, uv.shape), np.full(uv.shape[:2] + (1,), 0.9)], -1)
+    cfg = PrefitConfig(layout="mediapipe33", init_iterations=20)
+    online, _ = fit_windowed(anny_prefit, kp, seq.intrinsics, PosePrior.load(), cfg, load_lifter(), window=32,
+                             stride=8, iterations=20)
+    assert _root_drift_cm(online.transl.numpy(), gt["transl"]) < 6.0
+    with torch.no_grad():
+        fitted = project(anny_prefit.keypoints(anny_prefit(online), "mediapipe33"), seq.intrinsics).numpy()
+    assert np.median(np.linalg.norm(fitted - uv, axis=-1)) < 4.0  # px at 640 × 480
+    with pytest.raises(ValueError, match="mediapipe33 keypoints have shape"):
+        fit_windowed(anny_prefit, kp[:, :25], seq.intrinsics, PosePrior.load(), cfg, load_lifter(), window=32,
+                     stride=8, iterations=1)
+
+
 def test_multiscale_offsets_reach_a_lower_loss_in_the_same_evaluations(walking, anny_prefit):
     from vistracker_ros.prefit import fit_sequence
     from vistracker_ros.fitting import hat_basis

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["MAIN_JOINTS", "LAYOUTS", "BANK", "layout_matrix", "layout_names", "side_swap"]
+__all__ = ["MAIN_JOINTS", "LAYOUTS", "BANK", "convert_keypoints", "layout_matrix", "layout_names", "side_swap"]
 
 # The posed joints, SMPL's body joints without the toes and the hand ends (held at rest).
 MAIN_JOINTS: tuple[str, ...] = (
@@ -78,6 +78,31 @@ def layout_matrix(layout: str) -> np.ndarray:
         names = entry if isinstance(entry, tuple) else (entry,)
         for name in names:
             out[k, BANK.index(name)] += 1.0 / len(names)
+    return out
+
+
+def convert_keypoints(keypoints: np.ndarray, source: str, target: str) -> np.ndarray:
+    """(..., K_source, 3) x, y, confidence in layout ``source`` → (..., K_target, 3) in ``target``.
+
+    Both layouts are entries of the bank: a target keypoint is the source's entry of the same
+    name, or the mean of the source entries it is the midpoint of (OpenPose's neck from
+    MediaPipe's shoulders) with the lower of their confidences; one the source lacks (BODY_25's
+    small toes in MediaPipe) gets confidence 0."""
+    kp = np.asarray(keypoints, np.float64)
+    src = [e if isinstance(e, tuple) else (e,) for e in LAYOUTS[source]]
+    if kp.shape[-2:] != (len(src), 3):
+        raise ValueError(f"{source} keypoints have shape {kp.shape}, expected (..., {len(src)}, 3)")
+    out = np.zeros(kp.shape[:-2] + (len(LAYOUTS[target]), 3))
+    for k, entry in enumerate(LAYOUTS[target]):
+        names = entry if isinstance(entry, tuple) else (entry,)
+        if names in src:
+            idx = [src.index(names)]
+        elif all((n,) in src for n in names):
+            idx = [src.index((n,)) for n in names]
+        else:
+            continue
+        out[..., k, :2] = kp[..., idx, :2].mean(-2)
+        out[..., k, 2] = kp[..., idx, 2].min(-1)
     return out
 
 

@@ -42,6 +42,9 @@ def add_parser(sub) -> None:
     pf.add_argument("--silhouette", type=float, default=0.0, metavar="W",
                     help="also fit the person masks at weight W (the batch and windowed fits; results in "
                          "OUT/METHOD+maskW)")
+    pf.add_argument("--layout", default="body25", choices=["body25", "mediapipe33"],
+                    help="the keypoints fitted: OpenPose BODY_25, or MediaPipe's 33 landmarks (in a `bench detector` "
+                         "copy; results in OUT/METHOD@mediapipe33)")
     pf.add_argument("--json", type=Path, help="write the figures here (default OUT/prefit_bench.json)")
     sf = bsub.add_parser("sifnet", help="SIF-Net (and HVOP-Net after it) over a split, with the ablation")
     sf.add_argument("--data", type=Path, required=True, help="a split folder of generated sequences")
@@ -125,7 +128,8 @@ def _hvop(args) -> int:
 def _prefit(args) -> int:
     from vistracker_ros.prefit.benchmark import format_prefit_table, run_prefit_benchmark
     report = run_prefit_benchmark(args.data, args.out, args.methods, args.sequences, args.frames, args.workers,
-                                  max_update_seconds=args.max_update_seconds, silhouette=args.silhouette)
+                                  max_update_seconds=args.max_update_seconds, silhouette=args.silhouette,
+                                  layout=args.layout)
     print(format_prefit_table(report))
     path = args.json or args.out / "prefit_bench.json"
     path.write_text(json.dumps(report, indent=1))

@@ -155,15 +155,24 @@ class BehaveSequence:
             keypoints=joints,
         )
 
-    def keypoints(self) -> np.ndarray:
-        """(T, 25, 3) detections of all frames, read from the k1.color.json files only."""
-        out = np.zeros((len(self.frames), 25, 3))
+    def keypoints(self, layout: str = "body25") -> np.ndarray:
+        """(T, K, 3) detections of all frames, read from the k1.color.json files only: OpenPose's
+        BODY_25 (``body_joints``), or with ``layout`` "mediapipe33" MediaPipe's 33 landmarks (the
+        ``mediapipe33`` entry that ``bench detector`` writes)."""
+        from vistracker_ros.body.layouts import layout_names
+
+        key = {"body25": "body_joints", "mediapipe33": "mediapipe33"}.get(layout)
+        if key is None:
+            raise SequenceError(f"{self.root}: no keypoints of layout {layout!r} in k1.color.json "
+                                "(body25 or mediapipe33)")
+        n = len(layout_names(layout))
+        out = np.zeros((len(self.frames), n, 3))
         for i, name in enumerate(self.frames):
             path = self._path(name, "color", (".json",))
             try:
-                out[i] = np.asarray(json.loads(path.read_text())["body_joints"], np.float64).reshape(25, 3)
+                out[i] = np.asarray(json.loads(path.read_text())[key], np.float64).reshape(n, 3)
             except (OSError, json.JSONDecodeError, KeyError, ValueError) as exc:
-                raise SequenceError(f"{path}: needs 'body_joints' with 25 × 3 numbers (frame {name}): {exc}") from exc
+                raise SequenceError(f"{path}: needs '{key}' with {n} × 3 numbers (frame {name}): {exc}") from exc
         return out
 
     def ground_truth(self) -> Results | None:

@@ -2,8 +2,9 @@
 masks on a generated split, and against OpenPose and a given mask on a real photograph.
 
 Per sequence it writes a copy in the BEHAVE layout (the images linked, the rest the
-detector's: ``k1.color.json``, ``k1.person_mask.png``, ``k1.obj_rend_mask.png``), so the
-prefit's benchmark can run on it beside the engine's: SMPL CD with the detector's keypoints.
+detector's: ``k1.color.json`` with the BODY_25 keypoints and, under ``mediapipe33``, MediaPipe's
+own landmarks, ``k1.person_mask.png``, ``k1.obj_rend_mask.png``), so the prefit's benchmark
+can run on it beside the engine's: SMPL CD with the detector's keypoints, in either layout.
 The object's mask tracking starts from the box of the first frame's true object mask.
 """
 from __future__ import annotations
@@ -61,7 +62,8 @@ def detect_sequence(seq_dir: Path, out_dir: Path, frames: int | None = None, pro
         colour = next(seq_dir.joinpath(f.name).glob("k1.color.*g"))
         if not (frame_dir / colour.name).exists():
             os.symlink(colour.resolve(), frame_dir / colour.name)
-        (frame_dir / "k1.color.json").write_text(json.dumps({"body_joints": d.keypoints.reshape(-1).tolist()}))
+        (frame_dir / "k1.color.json").write_text(json.dumps({"body_joints": d.keypoints.reshape(-1).tolist(),
+                                                             "mediapipe33": d.landmarks.reshape(-1).tolist()}))
         cv2.imwrite(str(frame_dir / "k1.person_mask.png"), d.person_mask.astype(np.uint8) * 255)
         cv2.imwrite(str(frame_dir / "k1.obj_rend_mask.png"), d.object_mask.astype(np.uint8) * 255)
         if full is not None:

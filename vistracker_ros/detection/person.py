@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from vistracker_ros.body.layouts import LAYOUTS
+from vistracker_ros.body.layouts import convert_keypoints
 from vistracker_ros.errors import VistrackerError
 
 __all__ = ["DetectorError", "PersonDetection", "PersonDetector", "body25_from_mediapipe", "check_image"]
@@ -26,37 +26,25 @@ class DetectorError(VistrackerError, ValueError):
     """The built-in detector: mediapipe missing, an image it cannot take, a bad object box."""
 
 
-def _body25_from_mediapipe_indices() -> list[tuple[int, ...]]:
-    """For each BODY_25 keypoint, the MediaPipe-33 landmarks it is the mean of (empty: none)."""
-    mediapipe = LAYOUTS["mediapipe33"]
-    out = []
-    for entry in LAYOUTS["body25"]:
-        names = entry if isinstance(entry, tuple) else (entry,)
-        out.append(tuple(mediapipe.index(n) for n in names) if all(n in mediapipe for n in names) else ())
+def in_image(keypoints: np.ndarray, image_size: tuple[int, int]) -> np.ndarray:
+    """(K, 3) x, y (px), confidence → the same with confidence 0 where the point lies outside
+    an image of ``image_size`` = (width, height)."""
+    out = np.array(keypoints, np.float64)
+    w, h = image_size
+    outside = (out[:, 0] < 0) | (out[:, 0] > w - 1) | (out[:, 1] < 0) | (out[:, 1] > h - 1)
+    out[outside, 2] = 0.0
     return out
-
-
-_BODY25_FROM_MP = _body25_from_mediapipe_indices()
 
 
 def body25_from_mediapipe(landmarks: np.ndarray, image_size: tuple[int, int] | None = None) -> np.ndarray:
-    """(33, 3) MediaPipe landmarks x, y (px), visibility → (25, 3) BODY_25 x, y (px), confidence.
-
-    A midpoint takes the lower confidence of its two ends; a keypoint outside the image
-    (``image_size`` = (width, height)), or one MediaPipe has no landmark for, gets 0."""
+    """(33, 3) MediaPipe landmarks x, y (px), visibility → (25, 3) BODY_25 x, y (px), confidence
+    (``body.layouts.convert_keypoints``); a keypoint outside the image (``image_size`` =
+    (width, height)) gets 0."""
     landmarks = np.asarray(landmarks, np.float64)
     if landmarks.shape != (33, 3):
         raise DetectorError(f"MediaPipe landmarks have shape {landmarks.shape}, expected (33, 3)")
-    out = np.zeros((25, 3))
-    for k, idx in enumerate(_BODY25_FROM_MP):
-        if idx:
-            out[k, :2] = landmarks[list(idx), :2].mean(0)
-            out[k, 2] = landmarks[list(idx), 2].min()
-    if image_size is not None:
-        w, h = image_size
-        outside = (out[:, 0] < 0) | (out[:, 0] > w - 1) | (out[:, 1] < 0) | (out[:, 1] > h - 1)
-        out[outside, 2] = 0.0
-    return out
+    out = convert_keypoints(landmarks, "mediapipe33", "body25")
+    return out if image_size is None else in_image(out, image_size)
 
 
 def check_image(rgb) -> None:
@@ -68,7 +56,7 @@ def check_image(rgb) -> None:
 
 @dataclass
 class PersonDetection:
-    """One frame's person: ``landmarks`` (33, 3) MediaPipe x, y (px), visibility;
+    """One frame's person: ``landmarks`` (33, 3) MediaPipe x, y (px), visibility (0 outside the image);
     ``keypoints`` (25, 3) BODY_25 x, y (px), confidence; ``mask`` (H, W) bool."""
 
     landmarks: np.ndarray
@@ -110,7 +98,7 @@ class PersonDetector:
         lm = np.array([[p.x * w, p.y * h, p.visibility] for p in result.pose_landmarks.landmark])
         mask = (result.segmentation_mask > self.mask_threshold if result.segmentation_mask is not None
                 else np.zeros((h, w), bool))
-        return PersonDetection(landmarks=lm, keypoints=body25_from_mediapipe(lm, (w, h)), mask=mask)
+        return PersonDetection(landmarks=in_image(lm, (w, h)), keypoints=body25_from_mediapipe(lm, (w, h)), mask=mask)
 
     def close(self) -> None:
         self._pose.close()

@@ -48,7 +48,9 @@ class Detection:
     None when the stream tracks no object); ``notes``: what went wrong in this frame, for the
     node's /diagnostics (no person, object lost, a bad box); ``person_ms`` / ``object_ms``: the
     time MediaPipe and the mask tracker took on it (they overlap with the next and previous
-    frame's)."""
+    frame's); ``landmarks`` (33, 3): MediaPipe's own, x, y (px), visibility, 0 outside the image
+    and where nobody was found (the prefit fits them in place of ``keypoints`` with layout
+    ``mediapipe33``)."""
 
     keypoints: np.ndarray
     person_mask: np.ndarray
@@ -56,6 +58,7 @@ class Detection:
     notes: tuple[str, ...] = ()
     person_ms: float = 0.0
     object_ms: float = 0.0
+    landmarks: np.ndarray | None = None
 
 
 def _timed(detector: PersonDetector, image: np.ndarray) -> tuple[PersonDetection | None, float]:
@@ -106,11 +109,11 @@ class DetectionStream:
         notes = []
         if person is None:
             notes.append(NO_PERSON)
-            keypoints, person_mask = np.zeros((25, 3)), np.zeros((h, w), bool)
+            keypoints, person_mask, landmarks = np.zeros((25, 3)), np.zeros((h, w), bool), np.zeros((33, 3))
         else:
-            keypoints, person_mask = person.keypoints, person.mask
+            keypoints, person_mask, landmarks = person.keypoints, person.mask, person.landmarks
         if self.tracker is None:
-            return Detection(keypoints, person_mask, None, tuple(notes), person_ms)
+            return Detection(keypoints, person_mask, None, tuple(notes), person_ms, landmarks=landmarks)
         if inputs.object_box is not None:
             try:
                 self.tracker.start(box=parse_box(inputs.object_box, (w, h)))
@@ -118,7 +121,8 @@ class DetectionStream:
                 notes.append(BAD_BOX)
         if not self.tracker.started:
             notes.append(NO_BOX)
-            return Detection(keypoints, person_mask, np.zeros((h, w), bool), tuple(notes), person_ms)
+            return Detection(keypoints, person_mask, np.zeros((h, w), bool), tuple(notes), person_ms,
+                             landmarks=landmarks)
         seed = None
         k = inputs.intrinsics
         if (self.tracker.lost_frames and self.template is not None and inputs.object_pose is not None
@@ -130,4 +134,4 @@ class DetectionStream:
         if track.lost:
             notes.append(LOST)
         return Detection(keypoints, person_mask, track.mask, tuple(notes), person_ms,
-                         1000 * (time.perf_counter() - t0))
+                         1000 * (time.perf_counter() - t0), landmarks)

@@ -215,12 +215,16 @@ def _solve_translation(model: BodyModel, orient: torch.Tensor, pose: torch.Tenso
     return torch.as_tensor(out, dtype=torch.float32)
 
 
-def lift(lifter: "KeypointLifter", keypoints: np.ndarray,
-         intrinsics: CameraIntrinsics) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    """The lifter's per-frame guess: (T, K, 3) keypoints → global orientation (T, 3) and
-    body pose (T, J, 3) as axis-angle, shapes (T, S)."""
+def lift(lifter: "KeypointLifter", keypoints: np.ndarray, intrinsics: CameraIntrinsics,
+         layout: str = "body25") -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """The lifter's per-frame guess: (T, K, 3) keypoints of ``layout`` → global orientation
+    (T, 3) and body pose (T, J, 3) as axis-angle, shapes (T, S). The lifter reads BODY_25:
+    another layout is converted to it first (``body.layouts.convert_keypoints``)."""
+    from vistracker_ros.body.layouts import convert_keypoints
     from vistracker_ros.prefit.lifter import keypoint_features
 
+    if layout != "body25":
+        keypoints = convert_keypoints(keypoints, layout, "body25")
     with torch.no_grad():
         r_orient, r_pose, shapes = lifter(torch.as_tensor(keypoint_features(keypoints, intrinsics)))
     return roma.rotmat_to_rotvec(r_orient), roma.rotmat_to_rotvec(r_pose), shapes
@@ -242,7 +246,7 @@ def initialise(model: BodyModel, keypoints: np.ndarray, intrinsics: CameraIntrin
     t = len(keypoints)
     default = model.default_shape
     if lifter is not None:
-        orient0, pose0, shapes = lift(lifter, keypoints, intrinsics)
+        orient0, pose0, shapes = lift(lifter, keypoints, intrinsics, cfg.layout)
         default = (shapes.mean(0) if shape is None else shape).clamp(1e-3, 1 - 1e-3)
         transl0 = _solve_translation(model, orient0, pose0, default.expand(t, -1), keypoints, intrinsics, cfg)
     else:

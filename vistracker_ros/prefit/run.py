@@ -17,7 +17,8 @@ METHODS = ("smplt", "smplt+smooth", "windowed", "windowed+smooth", "fixed-depth"
 
 def run_prefit(seq, method: str = "smplt", frames: int | None = None, init: str = "lifter",
                window: int | None = None, stride: int | None = None, model=None,
-               max_update_seconds: float | None = None, silhouette: float = 0.0) -> tuple[Results, dict]:
+               max_update_seconds: float | None = None, silhouette: float = 0.0,
+               layout: str = "body25") -> tuple[Results, dict]:
     """``seq``: a BehaveSequence. Returns its results (bodies only) and timings. A frame with
     no person in view (``fit.person_in_view``) keeps the fit's body but is marked not valid.
     ``window``, ``stride``: the windowed fit's, by default the configuration's (its ``prefit:``
@@ -25,7 +26,8 @@ def run_prefit(seq, method: str = "smplt", frames: int | None = None, init: str 
     ``max_update_seconds``: its time bound on an update, as a live camera runs it (None: off;
     never the configuration's, so that a benchmark does not depend on the machine's speed).
     ``silhouette`` > 0: the batch and windowed fits also fit the person masks at this weight
-    (``prefit.silhouette``), and the shape with them."""
+    (``prefit.silhouette``), and the shape with them. ``layout``: the keypoints fitted, OpenPose's
+    BODY_25 or MediaPipe's 33 landmarks (``BehaveSequence.keypoints``)."""
     from vistracker_ros.body import create_body_model
     from vistracker_ros.config import body_model_config, load_config, stage_parameters
     from vistracker_ros.prefit.fit import PrefitConfig, fit_fixed_depth, fit_sequence, initialise, person_in_view
@@ -37,14 +39,15 @@ def run_prefit(seq, method: str = "smplt", frames: int | None = None, init: str 
     base, _, smooth = method.partition("+")
     if method not in METHODS:
         raise PrefitError(f"unknown prefit method {method!r}; choose from {', '.join(METHODS)}")
-    keypoints = seq.keypoints()[:frames]
+    keypoints = seq.keypoints(layout)[:frames]
     names = seq.frames[:len(keypoints)]
     config = load_config()
     if model is None:
         body_model, body_path = body_model_config(config)
         model = create_body_model(body_model, "fitting_body", body_path)
     section = stage_parameters("prefit", config)
-    prior, cfg = PosePrior.load(), PrefitConfig() if section.get("floor", True) else PrefitConfig(w_ground=0.0)
+    prior = PosePrior.load()
+    cfg = PrefitConfig(layout=layout) if section.get("floor", True) else PrefitConfig(layout=layout, w_ground=0.0)
     lifter = load_lifter() if init == "lifter" else None
     silhouettes = None
     if silhouette > 0:

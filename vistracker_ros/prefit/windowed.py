@@ -123,7 +123,7 @@ class PrefitWindower:
         fitted = 0 if self.solution is None else len(self.solution.transl)
         if self.published == 0 and not self._shape_fitted:  # the shape is still the running mean
             if self.lifter is not None:
-                shapes = lift(self.lifter, kp[fitted:], self.k)[2]
+                shapes = lift(self.lifter, kp[fitted:], self.k, self.cfg.layout)[2]
             else:
                 shapes = self.model.default_shape.expand(len(kp) - fitted, -1)
             added = shapes.sum(0, keepdim=True)
