@@ -399,6 +399,34 @@ def test_turned_views_are_detections_of_the_bodies_they_return(walking, anny_pre
     assert 0.02 < (det[..., 2] < 0.3).mean() < 0.6
 
 
+def test_a_lifter_for_mediapipe_landmarks_learns_from_their_views_and_starts_the_fit(walking, anny_prefit, tmp_path):
+    """TurnedViews in MediaPipe's layout, a few training steps lowering the loss, and the
+    prefit's lift reading the 33 landmarks with it (no conversion)."""
+    from vistracker_ros.prefit.fit import lift
+    from vistracker_ros.prefit.lifter import (KeypointLifter, LifterData, LifterTrainConfig, TurnedViews, _loss,
+                                              _targets, keypoint_features, train_lifter)
+
+    seq, gt = walking
+    k = seq.intrinsics
+    cams = np.tile([k.fx, k.fy, k.cx, k.cy, k.width, k.height], (len(gt["transl"]), 1))
+    with torch.no_grad():
+        uv = project(anny_prefit.keypoints(anny_prefit(BodyParams.from_numpy(gt)), "mediapipe33"), k).numpy()
+    kp = np.concatenate([uv, np.full(uv.shape[:2] + (1,), 0.9)], -1)
+    data = LifterData(keypoint_features(kp, k), gt, cams)
+    det, _, _ = TurnedViews(data, anny_prefit, layout="mediapipe33").sample(np.random.default_rng(0), np.arange(8))
+    assert det.shape == (8, 33, 3)
+    cfg = LifterTrainConfig(iterations=150, batch=32, validate_every=50, turned=0.0, layout="mediapipe33")
+    net = train_lifter(data, data, tmp_path / "lifter.pt", cfg, model=anny_prefit)
+    assert net.layout == "mediapipe33" and net.config["in_dim"] == 33 * 3 + 3
+    rot, shape = _targets(gt)
+    x = torch.as_tensor(data.features)
+    untrained = KeypointLifter(**net.config).eval()
+    with torch.no_grad():
+        assert _loss(net, x, rot, shape, cfg)[0] < 0.8 * _loss(untrained, x, rot, shape, cfg)[0]
+    orient, pose, shapes = lift(net, kp, k, "mediapipe33")
+    assert orient.shape == (40, 3) and pose.shape[0] == 40 and shapes.shape[0] == 40
+
+
 def test_the_cli_fit_takes_the_window_from_the_configuration(generated, anny_prefit, monkeypatch):
     import copy
 

@@ -45,6 +45,8 @@ def add_parser(sub) -> None:
     pf.add_argument("--layout", default="body25", choices=["body25", "mediapipe33"],
                     help="the keypoints fitted: OpenPose BODY_25, or MediaPipe's 33 landmarks (in a `bench detector` "
                          "copy; results in OUT/METHOD@mediapipe33)")
+    pf.add_argument("--lifter", type=Path, help="the lifter's weights (default: the packaged BODY_25 lifter, which "
+                                                "reads other layouts mapped to BODY_25); another lifter, another --out")
     pf.add_argument("--json", type=Path, help="write the figures here (default OUT/prefit_bench.json)")
     sf = bsub.add_parser("sifnet", help="SIF-Net (and HVOP-Net after it) over a split, with the ablation")
     sf.add_argument("--data", type=Path, required=True, help="a split folder of generated sequences")
@@ -129,7 +131,7 @@ def _prefit(args) -> int:
     from vistracker_ros.prefit.benchmark import format_prefit_table, run_prefit_benchmark
     report = run_prefit_benchmark(args.data, args.out, args.methods, args.sequences, args.frames, args.workers,
                                   max_update_seconds=args.max_update_seconds, silhouette=args.silhouette,
-                                  layout=args.layout)
+                                  layout=args.layout, lifter=args.lifter)
     print(format_prefit_table(report))
     path = args.json or args.out / "prefit_bench.json"
     path.write_text(json.dumps(report, indent=1))

@@ -47,6 +47,9 @@ def add_parser(sub) -> None:
     li.add_argument("--val", type=Path, help="validation split folder; the best weights on it are kept")
     li.add_argument("--out", type=Path, help="where to write the weights (default: the packaged file)")
     li.add_argument("--iterations", type=int, default=12000)
+    li.add_argument("--layout", default="body25", choices=["body25", "mediapipe33"],
+                    help="the keypoints it reads: OpenPose BODY_25, or MediaPipe's 33 landmarks (in `bench detector` "
+                         "copies of the splits)")
     li.add_argument("--seed", type=int, default=0)
     li.add_argument("--checkpoint", type=Path, help="resumable training state (default: OUT.ckpt)")
     sf = tsub.add_parser("sifnet", help="SIF-Net (object pose, visibility and contacts per frame)")
@@ -152,10 +155,10 @@ def _lifter(args) -> int:
     from vistracker_ros.prefit.lifter import LIFTER_PATH, LifterTrainConfig, load_lifter_data, train_lifter
 
     torch.set_num_threads(int(os.environ.get("VISTRACKER_THREADS", "2")))
-    out = args.out or LIFTER_PATH
-    train = load_lifter_data(args.data)
-    val = load_lifter_data(args.val) if args.val else None
-    cfg = LifterTrainConfig(iterations=args.iterations, seed=args.seed)
+    out = args.out or (LIFTER_PATH if args.layout == "body25" else LIFTER_PATH.with_name(f"lifter_anny_{args.layout}.pt"))
+    train = load_lifter_data(args.data, args.layout)
+    val = load_lifter_data(args.val, args.layout) if args.val else None
+    cfg = LifterTrainConfig(iterations=args.iterations, seed=args.seed, layout=args.layout)
     train_lifter(train, val, out, cfg, checkpoint=args.checkpoint or out.with_suffix(".ckpt"))
     print(f"keypoint lifter from {len(train.features)} frames written to {out}")
     return 0

@@ -25,7 +25,9 @@ class DetectorNoise:
     """Noise model; all rates per keypoint per frame unless stated."""
 
     def __init__(self, sigma_px: float = 1.5, sigma_per_m: float = 0.9, blur: float = 0.12,
-                 outlier_rate: float = 0.01, swap_rate: float = 0.01, self_margin_m: float = 0.12) -> None:
+                 outlier_rate: float = 0.01, swap_rate: float = 0.01, self_margin_m: float = 0.12,
+                 layout: str = "body25") -> None:
+        self.flip = BODY25_FLIP if layout == "body25" else side_swap(layout_names(layout))  # the swaps' order
         self.sigma_px = sigma_px
         self.sigma_per_m = sigma_per_m
         self.blur = blur
@@ -74,7 +76,7 @@ class DetectorNoise:
         det[outlier] += rng.normal(0, 0.3 * scale, (outlier.sum(), 2))
         conf[outlier] = rng.uniform(0.1, 0.6, outlier.sum())
         if rng.random() < self.swap_rate:
-            det, conf = det[BODY25_FLIP], conf[BODY25_FLIP]
+            det, conf = det[self.flip], conf[self.flip]
         conf[dropped | (occ == 3)] = 0.0
         det[conf == 0] = 0.0
         return np.concatenate([det, conf[:, None]], 1)

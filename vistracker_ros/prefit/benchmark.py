@@ -39,7 +39,7 @@ def method_label(method: str, silhouette: float = 0.0, layout: str = "body25") -
     return label if layout == "body25" else f"{label}@{layout}"
 
 
-def _work(args: tuple[str, str, str, int | None, float | None, float, str]) -> dict:
+def _work(args: tuple[str, str, str, int | None, float | None, float, str, str | None]) -> dict:
     import torch
 
     from vistracker_ros.data.behave import BehaveSequence
@@ -48,7 +48,7 @@ def _work(args: tuple[str, str, str, int | None, float | None, float, str]) -> d
     from vistracker_ros.results import save_results
 
     torch.set_num_threads(1)
-    seq_dir, method, out_dir, frames, max_update_seconds, silhouette, layout = args
+    seq_dir, method, out_dir, frames, max_update_seconds, silhouette, layout, lifter = args
     out = Path(out_dir)
     done = out / "metrics.json"
     if done.exists():
@@ -67,7 +67,7 @@ def _work(args: tuple[str, str, str, int | None, float | None, float, str]) -> d
         info = {"seconds": before.get("seconds", 0.0) + time.perf_counter() - t0, "frames": before.get("frames", 0)}
     else:
         results, info = run_prefit(seq, method, frames, max_update_seconds=max_update_seconds, silhouette=silhouette,
-                                   layout=layout)
+                                   layout=layout, lifter_path=lifter)
     save_results(results, out / "results.json")
     report = evaluate(results, seq.ground_truth())
     doc = {k: report.metrics[k] for k in KEYS} | {k: v for k, v in info.items() if isinstance(v, (int, float))}
@@ -79,21 +79,23 @@ def _work(args: tuple[str, str, str, int | None, float | None, float, str]) -> d
 def run_prefit_benchmark(split: Path, out: Path, methods: list[str], sequences: int | None = None,
                          frames: int | None = None, workers: int = 2, progress=print,
                          max_update_seconds: float | None = None, silhouette: float = 0.0,
-                         layout: str = "body25") -> dict:
+                         layout: str = "body25", lifter: Path | None = None) -> dict:
     """Run and score every method on the first ``sequences`` sequences of ``split``.
     ``max_update_seconds``: the windowed methods' time bound on an update (None: off);
     ``silhouette``: the person-mask term's weight (0: off); ``layout``: the keypoints fitted
-    (``BehaveSequence.keypoints``); the report's keys are ``method_label``'s."""
+    (``BehaveSequence.keypoints``); ``lifter``: the lifter's weights (None: the packaged ones); the
+    report's keys are ``method_label``'s."""
     import multiprocessing
 
     seqs = sorted(p.parent for p in Path(split).glob("*/gt.json"))[:sequences]
     if not seqs:
         raise FileNotFoundError(f"{split}: no sequence folders with gt.json")
     labels = {m: method_label(m, silhouette, layout) for m in methods}
-    jobs = [(str(s), m, str(out / labels[m] / s.name), frames, max_update_seconds, silhouette, layout)
-            for m in methods for s in seqs]
+    jobs = [(str(s), m, str(out / labels[m] / s.name), frames, max_update_seconds, silhouette, layout,
+             None if lifter is None else str(lifter)) for m in methods for s in seqs]
     report: dict = {"split": str(split), "sequences": [s.name for s in seqs], "methods": {},
-                    "max_update_seconds": max_update_seconds, "silhouette": silhouette, "layout": layout}
+                    "max_update_seconds": max_update_seconds, "silhouette": silhouette, "layout": layout,
+                    "lifter": None if lifter is None else str(lifter)}
     per: dict[str, dict] = {m: {} for m in methods}
     t0 = time.perf_counter()
     with multiprocessing.get_context("spawn").Pool(workers) as pool:

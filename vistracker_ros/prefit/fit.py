@@ -218,13 +218,14 @@ def _solve_translation(model: BodyModel, orient: torch.Tensor, pose: torch.Tenso
 def lift(lifter: "KeypointLifter", keypoints: np.ndarray, intrinsics: CameraIntrinsics,
          layout: str = "body25") -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """The lifter's per-frame guess: (T, K, 3) keypoints of ``layout`` → global orientation
-    (T, 3) and body pose (T, J, 3) as axis-angle, shapes (T, S). The lifter reads BODY_25:
-    another layout is converted to it first (``body.layouts.convert_keypoints``)."""
+    (T, 3) and body pose (T, J, 3) as axis-angle, shapes (T, S). Keypoints of another layout
+    than the lifter's are converted to its own first (``body.layouts.convert_keypoints``:
+    MediaPipe's 33 → BODY_25)."""
     from vistracker_ros.body.layouts import convert_keypoints
     from vistracker_ros.prefit.lifter import keypoint_features
 
-    if layout != "body25":
-        keypoints = convert_keypoints(keypoints, layout, "body25")
+    if layout != lifter.layout:
+        keypoints = convert_keypoints(keypoints, layout, lifter.layout)
     with torch.no_grad():
         r_orient, r_pose, shapes = lifter(torch.as_tensor(keypoint_features(keypoints, intrinsics)))
     return roma.rotmat_to_rotvec(r_orient), roma.rotmat_to_rotvec(r_pose), shapes

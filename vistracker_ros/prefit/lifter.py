@@ -61,11 +61,11 @@ class KeypointLifter(nn.Module):
     """(B, 3K + 3) features → global orientation (B, 3, 3), joint rotations (B, J, 3, 3), shape (B, S)."""
 
     def __init__(self, in_dim: int, joints: int, shape_dim: int, hidden: int = 512, blocks: int = 2,
-                 dropout: float = 0.1) -> None:
+                 dropout: float = 0.1, layout: str = "body25") -> None:
         super().__init__()
         self.config = dict(in_dim=in_dim, joints=joints, shape_dim=shape_dim, hidden=hidden, blocks=blocks,
-                           dropout=dropout)
-        self.joints, self.shape_dim = joints, shape_dim
+                           dropout=dropout, layout=layout)
+        self.joints, self.shape_dim, self.layout = joints, shape_dim, layout  # layout: the keypoints it reads
         self.inp = nn.Sequential(nn.Linear(in_dim, hidden), nn.LeakyReLU(0.1))
         self.blocks = nn.ModuleList(
             nn.Sequential(nn.Linear(hidden, hidden), nn.LayerNorm(hidden), nn.LeakyReLU(0.1), nn.Dropout(dropout),
@@ -105,6 +105,7 @@ class LifterTrainConfig:
     lr: float = 1e-3
     w_shape: float = 1.0
     turned: float = 0.5           # share of each batch drawn as new views (TurnedViews); 0: the split's only
+    layout: str = "body25"        # the keypoints it reads (BehaveSequence.keypoints)
     mirrored: float = 0.0         # share of those views mirrored left to right (0.5 tried: val CD w=10 worse)
     validate_every: int = 1000
     seed: int = 0
@@ -140,7 +141,7 @@ class TurnedViews:
 
     OCCLUDER_NAMES = ("right_wrist", "left_wrist", "right_elbow", "left_elbow", "right_knee", "left_knee")
 
-    def __init__(self, data: LifterData, model=None, mirrored: float = 0.0) -> None:
+    def __init__(self, data: LifterData, model=None, mirrored: float = 0.0, layout: str = "body25") -> None:
         from vistracker_ros.body import create_body_model
         from vistracker_ros.body.layouts import layout_names
         from vistracker_ros.data.detector import DetectorNoise
@@ -148,14 +149,14 @@ class TurnedViews:
         self.model = model if model is not None else create_body_model("anny", "fitting_body")
         self.bodies = {k: torch.as_tensor(v, dtype=torch.float32) for k, v in data.bodies.items()}
         self.cameras = np.asarray(data.cameras, np.float64)
-        self.mirrored = mirrored
-        self.detector = DetectorNoise()
-        names = layout_names("body25")
+        self.mirrored, self.layout = mirrored, layout
+        self.detector = DetectorNoise(layout=layout)
+        names = layout_names(layout)
         self.occluder_joints = np.array([names.index(n) for n in self.OCCLUDER_NAMES])
 
     def sample(self, rng: np.random.Generator,
                idx: np.ndarray) -> tuple[np.ndarray, dict[str, np.ndarray], np.ndarray]:
-        """New views of the frames ``idx`` (B,): detections (B, 25, 3) (pixels, confidence),
+        """New views of the frames ``idx`` (B,): detections (B, K, 3) of the layout (pixels, confidence),
         the body arrays seen, and the cameras (B, 4) fx, fy, cx, cy."""
         from vistracker_ros.body import BodyParams
 
@@ -182,7 +183,7 @@ class TurnedViews:
         params = BodyParams(orient, body.body_pose, torch.as_tensor(transl, dtype=torch.float32), body.shape)
         with torch.no_grad():
             out = self.model(params)
-            keypoints = self.model.keypoints(out, "body25")
+            keypoints = self.model.keypoints(out, self.layout)
             points = torch.cat([keypoints, out.vertices], 1).numpy().astype(np.float64)
         # Each view has its own camera, so the projection is written out (geometry.project takes one).
         z = points[..., 2]
@@ -229,10 +230,10 @@ def train_lifter(train: LifterData, val: LifterData | None, out: Path, cfg: Lift
     Keeps the weights with the lowest loss on ``val``'s detections (the last ones without it)."""
     rot, shape = _targets(train.bodies)
     x = torch.as_tensor(train.features)
-    views = TurnedViews(train, model, cfg.mirrored) if cfg.turned > 0 else None
+    views = TurnedViews(train, model, cfg.mirrored, cfg.layout) if cfg.turned > 0 else None
     turned = int(round(cfg.batch * cfg.turned))
     state = TrainState(cfg.seed)
-    net = KeypointLifter(x.shape[1], rot.shape[1] - 1, shape.shape[1])
+    net = KeypointLifter(x.shape[1], rot.shape[1] - 1, shape.shape[1], layout=cfg.layout)
     opt = torch.optim.AdamW(net.parameters(), lr=cfg.lr, weight_decay=1e-4)
     run = dict(asdict(cfg), data=data_fingerprint([x.numpy(), rot.numpy(), shape.numpy(), train.cameras]))
     if val is not None:
@@ -264,8 +265,9 @@ def train_lifter(train: LifterData, val: LifterData | None, out: Path, cfg: Lift
     return load_lifter(out)
 
 
-def load_lifter_data(folder: str | Path) -> LifterData:
-    """Every frame of a split folder with ground truth: its detections' features, body and camera."""
+def load_lifter_data(folder: str | Path, layout: str = "body25") -> LifterData:
+    """Every frame of a split folder with ground truth: its detections' features (keypoints of
+    ``layout``), body and camera."""
     from vistracker_ros.data.behave import BehaveSequence
 
     roots = sorted(p.parent for p in Path(folder).glob("*/gt.json"))
@@ -277,7 +279,7 @@ def load_lifter_data(folder: str | Path) -> LifterData:
         gt = seq.ground_truth()
         by_name = {f.name: f for f in gt.frames if f.valid and f.body is not None}
         keep = [i for i, name in enumerate(seq.frames) if name in by_name]
-        feats.append(keypoint_features(seq.keypoints()[keep], seq.intrinsics))
+        feats.append(keypoint_features(seq.keypoints(layout)[keep], seq.intrinsics))
         bodies.append(gt.stacked_body([by_name[seq.frames[i]] for i in keep]))
         k = seq.intrinsics
         cameras.append(np.tile([k.fx, k.fy, k.cx, k.cy, k.width, k.height], (len(keep), 1)))

@@ -18,7 +18,7 @@ METHODS = ("smplt", "smplt+smooth", "windowed", "windowed+smooth", "fixed-depth"
 def run_prefit(seq, method: str = "smplt", frames: int | None = None, init: str = "lifter",
                window: int | None = None, stride: int | None = None, model=None,
                max_update_seconds: float | None = None, silhouette: float = 0.0,
-               layout: str = "body25") -> tuple[Results, dict]:
+               layout: str = "body25", lifter_path=None) -> tuple[Results, dict]:
     """``seq``: a BehaveSequence. Returns its results (bodies only) and timings. A frame with
     no person in view (``fit.person_in_view``) keeps the fit's body but is marked not valid.
     ``window``, ``stride``: the windowed fit's, by default the configuration's (its ``prefit:``
@@ -27,7 +27,8 @@ def run_prefit(seq, method: str = "smplt", frames: int | None = None, init: str 
     never the configuration's, so that a benchmark does not depend on the machine's speed).
     ``silhouette`` > 0: the batch and windowed fits also fit the person masks at this weight
     (``prefit.silhouette``), and the shape with them. ``layout``: the keypoints fitted, OpenPose's
-    BODY_25 or MediaPipe's 33 landmarks (``BehaveSequence.keypoints``)."""
+    BODY_25 or MediaPipe's 33 landmarks (``BehaveSequence.keypoints``); ``lifter_path``: the
+    lifter's weights (None: the packaged BODY_25 lifter, which reads other layouts converted)."""
     from vistracker_ros.body import create_body_model
     from vistracker_ros.config import body_model_config, load_config, stage_parameters
     from vistracker_ros.prefit.fit import PrefitConfig, fit_fixed_depth, fit_sequence, initialise, person_in_view
@@ -48,7 +49,7 @@ def run_prefit(seq, method: str = "smplt", frames: int | None = None, init: str 
     section = stage_parameters("prefit", config)
     prior = PosePrior.load()
     cfg = PrefitConfig(layout=layout) if section.get("floor", True) else PrefitConfig(layout=layout, w_ground=0.0)
-    lifter = load_lifter() if init == "lifter" else None
+    lifter = (load_lifter() if lifter_path is None else load_lifter(lifter_path)) if init == "lifter" else None
     silhouettes = None
     if silhouette > 0:
         if base in ("fixed-depth", "per-frame"):
