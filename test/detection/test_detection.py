@@ -129,6 +129,26 @@ def test_bench_detector_scores_a_split_writes_a_detected_copy_and_resumes(genera
     assert (out / "detected" / folder.name / "detector.json").stat().st_mtime_ns == before
 
 
+def test_bench_detector_starts_the_object_where_it_first_shows(generated, tmp_path):
+    """A sequence that opens with the object hidden: its tracking starts from the first frame
+    with a true object mask; the frames before it get empty masks, none is lost."""
+    import shutil
+
+    from vistracker_ros.detection.benchmark import detect_sequence
+
+    copy = tmp_path / "hidden_first"
+    shutil.copytree(generated[0], copy)
+    first = BehaveSequence(copy).frames[:2]
+    for name in first:
+        path = copy / name / "k1.obj_rend_mask.png"
+        cv2.imwrite(str(path), np.zeros_like(cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)))
+    doc = detect_sequence(copy, tmp_path / "out" / copy.name, frames=6, progress=lambda *_: None)
+    assert doc["frames"] == 6
+    detected = BehaveSequence(tmp_path / "out" / copy.name)
+    masks = [detected.frame(i).object_mask for i in range(6)]
+    assert not masks[0].any() and not masks[1].any() and all(m.any() for m in masks[2:])
+
+
 def test_a_lost_object_is_reseeded_from_the_tracked_pose(generated):
     from vistracker_ros.detection import DetectionInput, DetectionStream
     from vistracker_ros.detection.stream import RESEEDED

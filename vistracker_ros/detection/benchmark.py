@@ -5,7 +5,7 @@ Per sequence it writes a copy in the BEHAVE layout (the images linked, the rest 
 detector's: ``k1.color.json`` with the BODY_25 keypoints and, under ``mediapipe33``, MediaPipe's
 own landmarks, ``k1.person_mask.png``, ``k1.obj_rend_mask.png``), so the prefit's benchmark
 can run on it beside the engine's: SMPL CD with the detector's keypoints, in either layout.
-The object's mask tracking starts from the box of the first frame's true object mask.
+The object's mask tracking starts from the box of the true object mask in the first frame that shows it.
 """
 from __future__ import annotations
 
@@ -72,12 +72,16 @@ def detect_sequence(seq_dir: Path, out_dir: Path, frames: int | None = None, pro
     # The frames are read first, so that the timing is the detector's alone: read on the way, the
     # next frame's MediaPipe would run during the reading for free.
     frames = [seq.frame(i) for i in range(n)]
-    ys, xs = np.nonzero(frames[0].object_mask)
-    box = (xs.min(), ys.min(), xs.max() - xs.min() + 1, ys.max() - ys.min() + 1)
+    # The object's box where it is first in view (a sequence may open with it hidden).
+    start = next((i for i, f in enumerate(frames) if f.object_mask.any()), None)
+    box = None
+    if start is not None:
+        ys, xs = np.nonzero(frames[start].object_mask)
+        box = (xs.min(), ys.min(), xs.max() - xs.min() + 1, ys.max() - ys.min() + 1)
     detections = []
     t0 = time.perf_counter()
     for i, f in enumerate(frames):
-        detections += stream.push(i, DetectionInput(f.image, object_box=box if i == 0 else None))
+        detections += stream.push(i, DetectionInput(f.image, object_box=box if i == start else None))
     detections += stream.flush()
     per_frame_ms = 1000 * (time.perf_counter() - t0) / n
     for i, d in detections:
