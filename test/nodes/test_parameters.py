@@ -35,3 +35,15 @@ def test_every_parameter_is_in_the_readme_and_the_configuration(name, ros_contex
     config = set(load_config()[name]["ros__parameters"])
     assert not declared - SHARED - FROM_BODY - config, f"vistracker.yaml lacks {sorted(declared - SHARED - config)}"
     assert not config - declared, f"vistracker.yaml sets {sorted(config - declared)}, which {name} does not declare"
+
+
+@pytest.mark.parametrize("name", ["prefit", "sifnet", "joint"])
+def test_a_replay_holds_every_frame_in_flight_in_each_stage_queue(name):
+    """A window's bodies reach SIF-Net at once: in a replay no stage's queue is shorter than the
+    frames in flight (a 150-frame replay once lost 85 frames to SIF-Net's queue of 64)."""
+    from vistracker_ros.nodes.stages import RunContext, declaration
+
+    decl = declaration(name)
+    params = node_parameters(name)
+    assert decl.replay(params, RunContext("behave", "seq", max_in_flight=400))["max_queue"] == 400
+    assert decl.replay({**params, "max_queue": 500}, RunContext("behave", "seq", max_in_flight=400))["max_queue"] == 500

@@ -89,11 +89,17 @@ def _prefit_masks(params: dict, ctx: RunContext) -> dict:
     return {"silhouette": DETECTED_SILHOUETTE} if ctx.kind in DETECTED_SOURCES else {}
 
 
+def _replay_queue(params: dict, ctx: RunContext, default: int) -> dict:
+    # A replay loses no frame to a full stage queue: it holds every frame in flight.
+    return {"max_queue": max(int(params.get("max_queue", default)), ctx.max_in_flight)}
+
+
 def _prefit_replay(params: dict, ctx: RunContext) -> dict:
     # A replay's stages flush at the end of the stream, not on a pause; as fast as the graph
     # goes, the windows are bounded by their evaluations alone, so a replay gives the same
     # bodies on any machine.
-    return {"flush_after": 1e9, **({"max_update_seconds": 0.0} if ctx.rate <= 0 else {}), **_prefit_masks(params, ctx)}
+    return {"flush_after": 1e9, **({"max_update_seconds": 0.0} if ctx.rate <= 0 else {}), **_prefit_masks(params, ctx),
+            **_replay_queue(params, ctx, 256)}
 
 
 def _object(params: dict, ctx: RunContext) -> dict:
@@ -119,7 +125,7 @@ def _joint_replay(params: dict, ctx: RunContext) -> dict:
     # is bounded by its evaluations alone, so a replay gives the same poses on any machine.
     return {**_object(params, ctx), "flush_after": 1e9,
             "sync_queue": max(int(params.get("sync_queue", 300)), ctx.max_in_flight),
-            **({"max_update_seconds": 0.0} if ctx.rate <= 0 else {})}
+            **({"max_update_seconds": 0.0} if ctx.rate <= 0 else {}), **_replay_queue(params, ctx, 256)}
 
 
 DETECTOR = StageDecl(
@@ -148,8 +154,10 @@ SIFNET = StageDecl(
     "sifnet", "vistracker_ros.nodes.sifnet_node:SifNetNode",
     inputs=("frame/image", "frame/camera_info", "frame/person_mask", "frame/object_mask", "body/joint_states_prefit"),
     outputs=("object/pose_raw", "object/visibility", "contacts_raw", "sifnet/points"),
-    # A frame waits for its body: the prefit's hold, which a replay's in-flight count covers.
-    replay=lambda params, ctx: {"max_waiting": max(int(params.get("max_waiting", 160)), ctx.max_in_flight)})
+    # A frame waits for its body: the prefit's hold, which a replay's in-flight count covers; the
+    # bodies of a window come at once, and the network's queue takes them all.
+    replay=lambda params, ctx: {"max_waiting": max(int(params.get("max_waiting", 160)), ctx.max_in_flight),
+                                **_replay_queue(params, ctx, 64)})
 HVOP = StageDecl(
     "hvop", "vistracker_ros.nodes.hvop_node:HvopNode",
     inputs=("body/joint_states_prefit", "object/pose_raw", "object/visibility"), outputs=("object/pose_hvop",),
