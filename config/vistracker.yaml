@@ -47,6 +47,7 @@ prefit:
     max_update_seconds: 0.45     # a live camera's bound on an update: the fit stops early (0: its evaluations alone bound it)
     floor: true                  # the floor term (feet on one plane in the camera frame); false for a moving camera
     silhouette: 0.0              # the person-mask term's weight (0: off); video: and camera: sources set 1
+    lifter: ""                   # the lifter's weights (empty: the packaged one); video: and camera: sources set the MediaPipe-trained one
     flush_after: 1.0
     max_queue: 256
     drop_policy: drop_oldest     # or drop_newest

@@ -35,4 +35,20 @@ def test_the_person_mask_term_subscribes_the_masks_and_is_on_for_detected_source
     prefit = declaration("prefit")
     assert prefit.replay({}, RunContext("video", "clip.mp4"))["silhouette"] == 1.0
     assert prefit.live({}, RunContext("camera", "/camera/image_raw"))["silhouette"] == 1.0
-    assert "silhouette" not in prefit.replay({}, RunContext("behave", "seq")) | prefit.live({}, RunContext("topic", "x"))
+    upstream = prefit.replay({}, RunContext("behave", "seq")) | prefit.live({}, RunContext("topic", "x"))
+    assert "silhouette" not in upstream and "lifter" not in upstream
+
+
+def test_detected_sources_start_from_the_lifter_trained_on_the_detector(ros_context, anny_prefit):
+    from vistracker_ros.nodes.stages import RunContext, declaration
+    from vistracker_ros.prefit.lifter import LIFTER_MEDIAPIPE_PATH, load_lifter
+
+    path = declaration("prefit").replay({}, RunContext("video", "clip.mp4"))["lifter"]
+    assert path == str(LIFTER_MEDIAPIPE_PATH) and load_lifter(path).layout == "body25"
+    node = PrefitNode(model=anny_prefit, context=ros_context, parameter_overrides=[Parameter("lifter", value=path)])
+    try:
+        assert node.lifter_path == path
+    finally:
+        node.destroy_node()
+    with pytest.raises(FileNotFoundError, match="nowhere.pt"):
+        PrefitNode(model=anny_prefit, context=ros_context, parameter_overrides=[Parameter("lifter", value="/nowhere.pt")])

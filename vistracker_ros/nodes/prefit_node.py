@@ -42,7 +42,9 @@ class PrefitNode(StageNode):
         floor = self.param("floor", True, "pull the feet to the floor plane seen so far (false for a moving camera)")
         body_model, body_path = self.body_model_choice()
         model = model or create_body_model(body_model, "fitting_body", body_path)
-        prior, lifter = PosePrior.load(), load_lifter()
+        self.lifter_path = self.param("lifter", "", "the lifter's weights (empty: the packaged one for upstream "
+                                      "OpenPose keypoints; video: and camera: sources set the one trained on MediaPipe's)")
+        prior, lifter = PosePrior.load(), load_lifter(self.lifter_path) if self.lifter_path else load_lifter()
         silhouette = self.param("silhouette", 0.0, "weight of the person-mask term (the body fills its silhouette; "
                                 "0: off; docs/prefit.md)")
         self.cfg = PrefitConfig(w_silhouette=silhouette) if floor else PrefitConfig(w_ground=0.0, w_silhouette=silhouette)

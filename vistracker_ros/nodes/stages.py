@@ -85,8 +85,13 @@ def _prefit_holds(params: dict) -> int:
 
 def _prefit_masks(params: dict, ctx: RunContext) -> dict:
     # The built-in detector's keypoints are noisier than an upstream OpenPose's: there the
-    # person-mask term lowered the windowed CD w=10 on 5 of 6 test sequences (docs/prefit.md).
-    return {"silhouette": DETECTED_SILHOUETTE} if ctx.kind in DETECTED_SOURCES else {}
+    # person-mask term lowered the windowed CD w=10 on 5 of 6 test sequences (docs/prefit.md),
+    # and the lifter trained on MediaPipe's own keypoints starts the fit (docs/detection.md).
+    from vistracker_ros.prefit.lifter import LIFTER_MEDIAPIPE_PATH
+
+    if ctx.kind not in DETECTED_SOURCES:
+        return {}
+    return {"silhouette": DETECTED_SILHOUETTE, "lifter": str(LIFTER_MEDIAPIPE_PATH)}
 
 
 def _replay_queue(params: dict, ctx: RunContext, default: int) -> dict:

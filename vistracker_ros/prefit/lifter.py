@@ -25,10 +25,13 @@ from torch import nn
 from vistracker_ros.geometry import CameraIntrinsics
 from vistracker_ros.training import TrainState, data_fingerprint, load_network, save_network, train_network
 
-__all__ = ["LIFTER_PATH", "KeypointLifter", "LifterData", "LifterTrainConfig", "TurnedViews", "keypoint_features",
+__all__ = ["LIFTER_MEDIAPIPE_PATH", "LIFTER_PATH", "KeypointLifter", "LifterData", "LifterTrainConfig", "TurnedViews", "keypoint_features",
            "load_lifter", "load_lifter_data", "train_lifter"]
 
 LIFTER_PATH = Path(__file__).with_name("data") / "lifter_anny_body25.pt"
+# The same network trained on the built-in detector's (MediaPipe's) keypoints of the training
+# split, mapped to BODY_25: what video: and camera: sources start their fit from.
+LIFTER_MEDIAPIPE_PATH = LIFTER_PATH.with_name("lifter_anny_body25_mediapipe.pt")
 MIN_CONFIDENCE = 0.2
 
 
