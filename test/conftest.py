@@ -15,6 +15,18 @@ from vistracker_ros.data.engine import Engine
 from vistracker_ros.data.scene import sample_scene, split_pool
 
 
+@pytest.fixture(autouse=True)
+def _keep_torch_threads():
+    """A test, or a command it runs in this process (the benchmarks set one thread), leaves
+    torch's thread count as it found it: the graph's replays compare nodes in this process
+    with nodes in their own, and their floats agree only at the same count."""
+    import torch
+
+    threads = torch.get_num_threads()
+    yield
+    torch.set_num_threads(threads)
+
+
 @pytest.fixture(scope="session")
 def anny_full():
     return create_body_model("anny", "full")

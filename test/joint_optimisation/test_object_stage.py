@@ -22,11 +22,19 @@ OFF = ObjectStageConfig(w_field=0.0, w_silhouette=0.0, w_accel=0.0, w_rotation=0
                         fit_scale=False, iterations=150)
 
 
+@pytest.fixture(scope="module", autouse=True)
+def _one_thread():
+    """These fits at one thread, as they were tuned; the tests after them get torch's count back."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+
 @pytest.fixture(scope="module")
 def track():
     """A medium box turning and sliding 2.5 m in front of the camera: template, rotations (T, 3, 3),
     translations (T, 3) and its rendered masks (T, H, W)."""
-    torch.set_num_threads(1)
     template = load_template("boxmedium")
     rot = Rotation.from_rotvec(np.outer(np.linspace(0, 0.5, T), [0.2, 1, 0.1])).as_matrix() @ \
         Rotation.from_rotvec([0.3, 0.2, 0]).as_matrix()
