@@ -118,10 +118,10 @@ def test_replays_give_the_same_results(replays):
                 np.testing.assert_allclose(a.body[key], b.body[key], atol=1e-6, err_msg=f"{name} {a.name} {key}")
             # A replay depends on nothing but its inputs (no time bounds, no idle flushes, the same
             # network weights in every process): in this process the bag's objects are the folder's
-            # to rounding. The node processes start from a fresh state, while the tests before this
-            # one leave this process's (its threads' floating-point state) changed: floats a few ulp
-            # apart, which the joint optimisation's line searches carry to millimetres and tenths
-            # of a degree (0.009 in a rotation entry, seen in a full run).
+            # to rounding. The node processes start fresh; in a full run the tests before this one
+            # leave some state of this process changed (not its torch thread count, which conftest
+            # restores), and the joint optimisation's line searches carry the float differences to
+            # millimetres and tenths of a degree (0.009 in a rotation entry, seen in a full run).
             atol = 1e-4 if name == "bag" else 0.05
             np.testing.assert_allclose(a.object_rotation, b.object_rotation, atol=atol, err_msg=f"{name} {a.name}")
             np.testing.assert_allclose(a.object_translation, b.object_translation, atol=atol, err_msg=f"{name} {a.name}")
