@@ -17,6 +17,7 @@ from vistracker_ros.cli.prefit_cmd import positive_seconds
 
 
 def add_parser(sub) -> None:
+    from vistracker_ros.data.behave import DETECTION_LAYOUTS
     from vistracker_ros.prefit.run import METHODS
 
     p = sub.add_parser("bench", help="run a benchmark over a generated split", description=__doc__,
@@ -42,7 +43,7 @@ def add_parser(sub) -> None:
     pf.add_argument("--silhouette", type=float, default=0.0, metavar="W",
                     help="also fit the person masks at weight W (the batch and windowed fits; results in "
                          "OUT/METHOD+maskW)")
-    pf.add_argument("--layout", default="body25", choices=["body25", "mediapipe33"],
+    pf.add_argument("--layout", default="body25", choices=list(DETECTION_LAYOUTS),
                     help="the keypoints fitted: OpenPose BODY_25, or MediaPipe's 33 landmarks (in a `bench detector` "
                          "copy; results in OUT/METHOD@mediapipe33)")
     pf.add_argument("--lifter", type=Path, help="the lifter's weights (default: the packaged BODY_25 lifter, which "

@@ -17,6 +17,8 @@ from pathlib import Path
 
 
 def add_parser(sub) -> None:
+    from vistracker_ros.data.behave import DETECTION_LAYOUTS
+
     p = sub.add_parser("train", help="reproduce the shipped learned components", description=__doc__,
                        formatter_class=argparse.RawDescriptionHelpFormatter)
     tsub = p.add_subparsers(dest="train_command", metavar="WHAT", required=True)
@@ -47,7 +49,7 @@ def add_parser(sub) -> None:
     li.add_argument("--val", type=Path, help="validation split folder; the best weights on it are kept")
     li.add_argument("--out", type=Path, help="where to write the weights (default: the packaged file)")
     li.add_argument("--iterations", type=int, default=12000)
-    li.add_argument("--layout", default="body25", choices=["body25", "mediapipe33"],
+    li.add_argument("--layout", default="body25", choices=list(DETECTION_LAYOUTS),
                     help="the keypoints it reads: OpenPose BODY_25, or MediaPipe's 33 landmarks (in `bench detector` "
                          "copies of the splits)")
     li.add_argument("--seed", type=int, default=0)

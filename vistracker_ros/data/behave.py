@@ -27,7 +27,12 @@ from vistracker_ros.errors import VistrackerError
 from vistracker_ros.geometry import KINECT_K1, CameraIntrinsics
 from vistracker_ros.results import Results, load_results
 
-__all__ = ["BehaveFrame", "BehaveSequence", "SequenceError", "SequenceWriter", "frame_name", "single_frame_sequence"]
+__all__ = ["DETECTION_LAYOUTS", "BehaveFrame", "BehaveSequence", "SequenceError", "SequenceWriter", "frame_name",
+           "single_frame_sequence"]
+
+# The keypoint layouts a frame's k1.color.json may hold, by their key there (OpenPose's, and
+# MediaPipe's own landmarks, which `bench detector` writes beside their BODY_25 mapping).
+DETECTION_LAYOUTS = {"body25": "body_joints", "mediapipe33": "mediapipe33"}
 
 _FRAME_RE = re.compile(r"^t(\d+)\.(\d{3})$")
 _KINECT = "k1"
@@ -161,7 +166,7 @@ class BehaveSequence:
         ``mediapipe33`` entry that ``bench detector`` writes)."""
         from vistracker_ros.body.layouts import layout_names
 
-        key = {"body25": "body_joints", "mediapipe33": "mediapipe33"}.get(layout)
+        key = DETECTION_LAYOUTS.get(layout)
         if key is None:
             raise SequenceError(f"{self.root}: no keypoints of layout {layout!r} in k1.color.json "
                                 "(body25 or mediapipe33)")

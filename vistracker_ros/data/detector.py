@@ -15,10 +15,7 @@ import numpy as np
 from vistracker_ros.body.layouts import layout_names, side_swap
 from vistracker_ros.data.render import ID_BODY, ID_OBJECT
 
-__all__ = ["DetectorNoise", "BODY25_FLIP"]
-
-
-BODY25_FLIP = side_swap(layout_names("body25"))
+__all__ = ["DetectorNoise"]
 
 
 class DetectorNoise:
@@ -27,7 +24,7 @@ class DetectorNoise:
     def __init__(self, sigma_px: float = 1.5, sigma_per_m: float = 0.9, blur: float = 0.12,
                  outlier_rate: float = 0.01, swap_rate: float = 0.01, self_margin_m: float = 0.12,
                  layout: str = "body25") -> None:
-        self.flip = BODY25_FLIP if layout == "body25" else side_swap(layout_names(layout))  # the swaps' order
+        self.flip = side_swap(layout_names(layout))  # a left/right swap's keypoint order
         self.sigma_px = sigma_px
         self.sigma_per_m = sigma_per_m
         self.blur = blur

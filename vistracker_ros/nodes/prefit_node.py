@@ -44,7 +44,7 @@ class PrefitNode(StageNode):
         model = model or create_body_model(body_model, "fitting_body", body_path)
         self.lifter_path = self.param("lifter", "", "the lifter's weights (empty: the packaged one for upstream "
                                       "OpenPose keypoints; video: and camera: sources set the one trained on MediaPipe's)")
-        prior, lifter = PosePrior.load(), load_lifter(self.lifter_path) if self.lifter_path else load_lifter()
+        prior, lifter = PosePrior.load(), load_lifter(self.lifter_path or None)
         silhouette = self.param("silhouette", 0.0, "weight of the person-mask term (the body fills its silhouette; "
                                 "0: off; docs/prefit.md)")
         self.cfg = PrefitConfig(w_silhouette=silhouette) if floor else PrefitConfig(w_ground=0.0, w_silhouette=silhouette)

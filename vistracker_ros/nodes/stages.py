@@ -83,7 +83,7 @@ def _prefit_holds(params: dict) -> int:
     return int(params.get("window", WINDOW)) + 2 * int(params.get("stride", STRIDE))
 
 
-def _prefit_masks(params: dict, ctx: RunContext) -> dict:
+def _prefit_detected(params: dict, ctx: RunContext) -> dict:
     # The built-in detector's keypoints are noisier than an upstream OpenPose's: there the
     # person-mask term lowered the windowed CD w=10 on 5 of 6 test sequences (docs/prefit.md),
     # and the lifter trained on MediaPipe's own keypoints starts the fit (docs/detection.md).
@@ -103,7 +103,7 @@ def _prefit_replay(params: dict, ctx: RunContext) -> dict:
     # A replay's stages flush at the end of the stream, not on a pause; as fast as the graph
     # goes, the windows are bounded by their evaluations alone, so a replay gives the same
     # bodies on any machine.
-    return {"flush_after": 1e9, **({"max_update_seconds": 0.0} if ctx.rate <= 0 else {}), **_prefit_masks(params, ctx),
+    return {"flush_after": 1e9, **({"max_update_seconds": 0.0} if ctx.rate <= 0 else {}), **_prefit_detected(params, ctx),
             **_replay_queue(params, ctx, 256)}
 
 
@@ -151,7 +151,7 @@ PREFIT = StageDecl(
     # The masks only with the person-mask term (its ``silhouette`` weight > 0).
     inputs=("frame/keypoints", "frame/camera_info", "frame/person_mask", "frame/object_mask"),
     outputs=("body/joint_states_prefit", "body/pose_prefit"),
-    holds=_prefit_holds, replay=_prefit_replay, live=_prefit_masks, drops_frames=True)
+    holds=_prefit_holds, replay=_prefit_replay, live=_prefit_detected, drops_frames=True)
 MARKERS = StageDecl(
     "markers", "vistracker_ros.nodes.markers_node:MarkersNode",
     inputs=("body/joint_states", "object/pose"), outputs=("markers", "contacts"), replay=_object, live=_object)

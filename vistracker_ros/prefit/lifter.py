@@ -96,9 +96,9 @@ class KeypointLifter(nn.Module):
         save_network(self, path, **meta)
 
 
-def load_lifter(path: str | Path = LIFTER_PATH) -> KeypointLifter:
-    """The trained keypoint lifter in eval mode."""
-    return load_network(KeypointLifter, path, "vistracker train lifter")
+def load_lifter(path: str | Path | None = None) -> KeypointLifter:
+    """The trained keypoint lifter in eval mode (None: the packaged BODY_25 one)."""
+    return load_network(KeypointLifter, LIFTER_PATH if path is None else path, "vistracker train lifter")
 
 
 @dataclass

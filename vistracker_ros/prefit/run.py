@@ -49,7 +49,7 @@ def run_prefit(seq, method: str = "smplt", frames: int | None = None, init: str 
     section = stage_parameters("prefit", config)
     prior = PosePrior.load()
     cfg = PrefitConfig(layout=layout) if section.get("floor", True) else PrefitConfig(layout=layout, w_ground=0.0)
-    lifter = (load_lifter() if lifter_path is None else load_lifter(lifter_path)) if init == "lifter" else None
+    lifter = load_lifter(lifter_path) if init == "lifter" else None
     silhouettes = None
     if silhouette > 0:
         if base in ("fixed-depth", "per-frame"):
