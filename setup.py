@@ -11,7 +11,7 @@ setup(
     packages=find_packages(exclude=["test", "test.*"]),
     # Learned weights that ship with the package (each with the command that reproduces it):
     # every file in a stage's data/ folder (test_packaging checks that a wheel holds them all).
-    package_data={f"{package_name}.{stage}": ["data/*"] for stage in ("prefit", "smoothnet", "hvop", "sifnet")},
+    package_data={f"{package_name}.{stage}": ["data/*"] for stage in ("prefit", "smoothnet", "hvop", "sifnet", "detection")},
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml"]),

@@ -22,7 +22,9 @@ detector:                        # in front of ingest for video: and camera: sou
     object: ""                   # category or mesh: a lost object's mask re-seeded from the tracked pose
     mask_threshold: 0.5          # MediaPipe's segmentation probability for a person pixel
     min_detection_confidence: 0.5
+    min_tracking_confidence: 0.7
     seed: 0                      # GrabCut's k-means: the masks repeat exactly
+    facing_check: true           # swap MediaPipe's sides where the facing check sees the person turned away
     max_queue: 4                 # frames waiting for the detector (a live camera's oldest go first)
     reliable_input: false
 ingest:

@@ -204,3 +204,77 @@ def test_the_stream_returns_each_frame_once_in_order_a_frame_late_as_detected_on
         assert np.array_equal(d.object_mask, e.object_mask) and np.array_equal(d.person_mask, e.person_mask)
         assert np.allclose(d.keypoints, e.keypoints) and d.notes == e.notes
         assert d.person_ms > 0 and d.object_ms > 0
+
+
+def test_facing_labels_and_the_side_swap():
+    from vistracker_ros.detection.facing import facing_labels, labels_face_camera, unmirror
+
+    # The canonical body (y up, facing +z) upright in the camera frame (y down) faces the camera
+    # when turned by π about x, and turns its back to it when turned by π about z.
+    cos = facing_labels(np.array([[np.pi, 0, 0], [0, 0, np.pi]]), np.array([[0.0, 0.0, 3.0], [0.5, 0.0, 3.0]]))
+    assert cos[0] > 0.99 and cos[1] < -0.95
+    k = np.zeros((25, 3))
+    k[:, 2] = 1.0
+    k[:, 1] = np.linspace(100, 300, 25)
+    k[2, 0], k[5, 0] = 200, 260                     # right shoulder left of the left one: facing
+    assert labels_face_camera(k)
+    k[2, 0], k[5, 0] = 260, 200
+    assert not labels_face_camera(k)
+    lm = np.arange(99, dtype=float).reshape(33, 3)
+    names = layout_names("mediapipe33")
+    swapped = unmirror(lm)
+    assert np.array_equal(swapped[names.index("left_shoulder")], lm[names.index("right_shoulder")])
+    assert np.array_equal(swapped[names.index("nose")], lm[names.index("nose")])
+    assert np.array_equal(unmirror(swapped), lm)
+
+
+def test_the_facing_check_swaps_the_sides_only_of_a_person_it_sees_turned_away(generated):
+    """The shipped classifier tells the generated frames' facing apart; MediaPipe's sides are
+    swapped only where it says 'turned away' and the labels say 'facing the camera'."""
+    from vistracker_ros.detection import DetectionInput, DetectionStream, PersonDetection
+    from vistracker_ros.detection.facing import (facing_crop, facing_labels, labels_face_camera, load_facing,
+                                                 turned_away, unmirror)
+    from vistracker_ros.detection.stream import UNMIRRORED
+
+    facing = load_facing()
+    seq = BehaveSequence(generated[0])
+    gt = seq.ground_truth().frames
+    # The shipped weights on the generated frames (the engine's keypoints and masks).
+    right = total = 0
+    for i in range(0, len(seq), 2):
+        f = seq.frame(i)
+        cos = facing_labels(np.asarray(gt[i].body["global_orient"])[None], np.asarray(gt[i].body["transl"])[None])[0]
+        p = facing.p_away(f.image, f.person_mask, f.keypoints)
+        if p is None or abs(cos) < 0.3:
+            continue
+        total += 1
+        right += (p > 0.5) == (cos < 0)
+    assert total >= 5 and right / total >= 0.8, (right, total)
+    assert facing_crop(seq.frame(0).image, seq.frame(0).person_mask, np.zeros((25, 3))) is None
+    # The stream with the check on the generated frames, which MediaPipe labels as turned away:
+    # nothing swapped, the same detections.
+    frames = [seq.frame(i) for i in range(0, len(seq), 6)]
+    plain = DetectionStream(PersonDetector(video=False))
+    checked = DetectionStream(PersonDetector(video=False), facing=facing)
+    for f in frames:
+        a, b = plain.detect(DetectionInput(f.image)), checked.detect(DetectionInput(f.image))
+        assert not labels_face_camera(a.keypoints)
+        assert UNMIRRORED not in b.notes and np.allclose(b.keypoints, a.keypoints)
+    plain.close()
+    checked.close()
+    # Landmarks that face the camera: a head that says 'turned away' swaps them, one that says
+    # 'facing' leaves them; landmarks turned away are never swapped.
+    person = PersonDetector(video=False)(frames[0].image)
+    h, w = frames[0].image.shape[:2]
+    front = PersonDetection(unmirror(person.landmarks), body25_from_mediapipe(unmirror(person.landmarks), (w, h)),
+                            person.mask)
+    assert labels_face_camera(front.keypoints)
+    with torch.no_grad():
+        facing.head.weight.zero_()
+        facing.head.bias.fill_(10.0)
+    back = turned_away(facing, frames[0].image, front)
+    assert np.allclose(back.landmarks, person.landmarks) and np.allclose(back.keypoints, person.keypoints)
+    assert turned_away(facing, frames[0].image, person) is None
+    with torch.no_grad():
+        facing.head.bias.fill_(-10.0)
+    assert turned_away(facing, frames[0].image, front) is None

@@ -86,6 +86,10 @@ def add_parser(sub) -> None:
                                               "shared/real_samples/coco_basketball): keypoints vs OpenPose, mask IoU")
     dt.add_argument("--prefit", action="store_true", help="also the windowed prefit on the detector's keypoints "
                                                           "beside the engine's (SMPL CD)")
+    dt.add_argument("--tracking-confidence", type=float, help="MediaPipe's min_tracking_confidence (default: the "
+                                                              "detector node's, 0.7)")
+    dt.add_argument("--no-facing", action="store_true", help="without the facing check (MediaPipe's sides as they "
+                                                              "come)")
     dt.add_argument("--json", type=Path, help="write the figures here (default OUT/detector_bench.json)")
     sk = bsub.add_parser("soak", help="a sequence looped as a live camera through the graph for a long time")
     sk.add_argument("--source", required=True, help="behave:DIR, the sequence to loop")
@@ -194,7 +198,8 @@ def _pipeline(args) -> int:
 def _detector(args) -> int:
     from vistracker_ros.detection.benchmark import format_detector_table, run_detector_benchmark
 
-    report = run_detector_benchmark(args.data, args.out, args.sequences, args.frames, args.real, args.prefit)
+    report = run_detector_benchmark(args.data, args.out, args.sequences, args.frames, args.real, args.prefit,
+                                    tracking_confidence=args.tracking_confidence, facing=not args.no_facing)
     print(format_detector_table(report))
     path = args.json or args.out / "detector_bench.json"
     path.write_text(json.dumps(report, indent=1))

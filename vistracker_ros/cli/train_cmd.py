@@ -4,6 +4,7 @@
   smoothnet   SmoothNet for object rotation, on predictor-like rotations of a training split
   hvop        HVOP-Net, on a training split's pose sequences, picked on a validation split
   lifter      the prefit's per-frame initialiser, 2D keypoints → body, on a training split's detections
+  facing      the detector's check for people turned away, on `bench detector` copies of the splits
   sifnet      SIF-Net, on a training split's frames (labels precomputed once), picked on a validation split
 
 Each writes the packaged file unless --out says otherwise. The networks resume from
@@ -54,6 +55,15 @@ def add_parser(sub) -> None:
                          "copies of the splits)")
     li.add_argument("--seed", type=int, default=0)
     li.add_argument("--checkpoint", type=Path, help="resumable training state (default: OUT.ckpt)")
+    fc = tsub.add_parser("facing", help="the detector's check for people turned away (MediaPipe's mirrored back views)")
+    fc.add_argument("--data", type=Path, required=True, help="a `bench detector` copy of the training split "
+                                                            "(OUT/detected: the detector's keypoints and masks)")
+    fc.add_argument("--val", type=Path, help="the same of the validation split; the best weights on it are kept")
+    fc.add_argument("--out", type=Path, help="where to write the weights (default: the packaged file)")
+    fc.add_argument("--every", type=int, default=10, help="every N-th frame of each sequence (default 10)")
+    fc.add_argument("--iterations", type=int, default=2000)
+    fc.add_argument("--seed", type=int, default=0)
+    fc.add_argument("--checkpoint", type=Path, help="resumable training state (default: OUT.ckpt)")
     sf = tsub.add_parser("sifnet", help="SIF-Net (object pose, visibility and contacts per frame)")
     sf.add_argument("--data", type=Path, nargs="+", required=True,
                     help="training split folder(s) (BEHAVE layout with gt.json), e.g. the benchmark's train split "
@@ -166,6 +176,21 @@ def _lifter(args) -> int:
     return 0
 
 
+def _facing(args) -> int:
+    import torch
+
+    from vistracker_ros.detection.facing import FACING_PATH, train_facing
+
+    torch.set_num_threads(int(os.environ.get("VISTRACKER_THREADS", "2")))
+    out = args.out or FACING_PATH
+    result = train_facing(args.data, args.val, out, args.every, args.iterations, seed=args.seed,
+                          checkpoint=args.checkpoint or out.with_suffix(".ckpt"))
+    val = "" if result["val_error"] is None else f", validation error {result['val_error']:.3f}"
+    print(f"facing classifier from {result['frames']} frames (training error {result['train_error']:.3f}{val}) "
+          f"written to {out}")
+    return 0
+
+
 def _sifnet(args) -> int:
     import time
 
@@ -203,5 +228,5 @@ def _sifnet(args) -> int:
 
 
 def run(args: argparse.Namespace) -> int:
-    return {"prior": _prior, "smoothnet": _smoothnet, "hvop": _hvop, "lifter": _lifter,
+    return {"prior": _prior, "smoothnet": _smoothnet, "hvop": _hvop, "lifter": _lifter, "facing": _facing,
             "sifnet": _sifnet}[args.train_command](args)

@@ -30,19 +30,25 @@ def _keypoint_error(found: np.ndarray, given: np.ndarray, height: float, min_con
     return float(np.median(np.linalg.norm(found[both, :2] - given[both, :2], axis=1)) / height)
 
 
-def detect_sequence(seq_dir: Path, out_dir: Path, frames: int | None = None, progress=print) -> dict:
+def detect_sequence(seq_dir: Path, out_dir: Path, frames: int | None = None, progress=print,
+                    tracking_confidence: float | None = None, facing: bool = True) -> dict:
     """The detector and mask tracker over one sequence; writes the detected copy to ``out_dir``
-    and returns its figures (resumes: a finished copy's figures are read back)."""
+    and returns its figures (resumes: a finished copy's figures are read back).
+    ``tracking_confidence``: MediaPipe's ``min_tracking_confidence`` (None: the detector's default);
+    ``facing``: with the facing check (detection.facing), as the detector node runs by default."""
     from vistracker_ros.data.behave import BehaveSequence
     from vistracker_ros.detection import DetectionInput, DetectionStream, ObjectMaskTracker, PersonDetector
-    from vistracker_ros.detection.stream import LOST, NO_PERSON
+    from vistracker_ros.detection.facing import load_facing
+    from vistracker_ros.detection.stream import LOST, NO_PERSON, UNMIRRORED
 
     done = out_dir / "detector.json"
     if done.exists():
         return json.loads(done.read_text())
     seq = BehaveSequence(seq_dir)
     n = len(seq) if frames is None else min(frames, len(seq))
-    stream = DetectionStream(PersonDetector(video=True), ObjectMaskTracker())
+    person = PersonDetector(video=True) if tracking_confidence is None else \
+        PersonDetector(video=True, min_tracking_confidence=tracking_confidence)
+    stream = DetectionStream(person, ObjectMaskTracker(), facing=load_facing() if facing else None)
     out_dir.mkdir(parents=True, exist_ok=True)
     for name in ("gt.json", "info.json"):
         if (seq_dir / name).exists() and not (out_dir / name).exists():
@@ -54,7 +60,7 @@ def detect_sequence(seq_dir: Path, out_dir: Path, frames: int | None = None, pro
         vis = float(f.object_mask.sum() / max(full.sum(), 1)) if full is not None else float("nan")
         rows.append({"person_found": NO_PERSON not in d.notes, "person_iou": mask_iou(d.person_mask, f.person_mask),
                      "object_iou": mask_iou(d.object_mask, f.object_mask), "visibility": vis,
-                     "object_lost": LOST in d.notes,
+                     "object_lost": LOST in d.notes, "unmirrored": UNMIRRORED in d.notes,
                      "keypoint_error": _keypoint_error(d.keypoints, f.keypoints, mask_height(f.person_mask)),
                      "person_ms": d.person_ms, "object_ms": d.object_ms})
         frame_dir = out_dir / f.name
@@ -94,6 +100,7 @@ def detect_sequence(seq_dir: Path, out_dir: Path, frames: int | None = None, pro
            "person_iou_median": float(np.median([r["person_iou"] for r in rows])),
            "object_iou_median_visible": float(np.median(visible)) if visible else float("nan"),
            "object_lost_frames": int(sum(r["object_lost"] for r in rows)),
+           "unmirrored_frames": int(sum(r["unmirrored"] for r in rows)),
            "keypoint_error_median": float(np.nanmedian([r["keypoint_error"] for r in rows])),
            "person_ms": float(np.median([r["person_ms"] for r in rows])),
            "object_ms": float(np.median([r["object_ms"] for r in rows])),
@@ -103,48 +110,54 @@ def detect_sequence(seq_dir: Path, out_dir: Path, frames: int | None = None, pro
     return doc
 
 
-def real_photo_figures(folder: Path) -> dict:
+def real_photo_figures(folder: Path, facing: bool = True) -> dict:
     """The detector on a photograph in the CHORE sample layout (``k1.color.jpg``, ``k1.color.json``
     with OpenPose's ``body_joints``, ``k1.person_mask.jpg``): keypoint error (fraction of the
-    person's height) and mask IoU."""
-    from vistracker_ros.detection import PersonDetector
+    person's height) and mask IoU; with the facing check unless ``facing`` is False."""
+    from vistracker_ros.detection import DetectionInput, DetectionStream, PersonDetector
+    from vistracker_ros.detection.facing import load_facing
+    from vistracker_ros.detection.stream import NO_PERSON, UNMIRRORED
 
     rgb = cv2.imread(str(folder / "k1.color.jpg"))[..., ::-1].copy()
     given = cv2.imread(str(next(folder.glob("k1.person_mask.*"))), cv2.IMREAD_GRAYSCALE) > 127
     openpose = np.asarray(json.loads((folder / "k1.color.json").read_text())["body_joints"]).reshape(25, 3)
     detector = PersonDetector(video=False)
-    person = detector(rgb)
+    stream = DetectionStream(detector, facing=load_facing() if facing else None)
+    found = stream.detect(DetectionInput(rgb))
     times = []
     for _ in range(5):
         t0 = time.perf_counter()
         detector(rgb)
         times.append(1000 * (time.perf_counter() - t0))
-    detector.close()
-    if person is None:
+    stream.close()
+    if NO_PERSON in found.notes:
         return {"person_found": False}
-    return {"person_found": True, "keypoint_error_median": _keypoint_error(person.keypoints, openpose, mask_height(given)),
-            "person_iou": mask_iou(person.mask, given), "ms": float(np.median(times)),
+    return {"person_found": True, "keypoint_error_median": _keypoint_error(found.keypoints, openpose, mask_height(given)),
+            "person_iou": mask_iou(found.person_mask, given), "ms": float(np.median(times)),
+            "unmirrored": UNMIRRORED in found.notes,
             "size": [int(rgb.shape[1]), int(rgb.shape[0])]}
 
 
 def run_detector_benchmark(split: Path, out: Path, sequences: int | None = None, frames: int | None = None,
-                           real: Path | None = None, prefit: bool = False, progress=print) -> dict:
+                           real: Path | None = None, prefit: bool = False, progress=print,
+                           tracking_confidence: float | None = None, facing: bool = True) -> dict:
     seqs = sorted(p.parent for p in Path(split).glob("*/gt.json"))[:sequences]
     if not seqs:
         raise FileNotFoundError(f"{split}: no sequence folders with gt.json")
     report: dict = {"split": str(split), "sequences": [s.name for s in seqs], "per_sequence": {}}
     for k, s in enumerate(seqs, 1):
-        doc = detect_sequence(s, out / "detected" / s.name, frames, progress)
+        doc = detect_sequence(s, out / "detected" / s.name, frames, progress, tracking_confidence, facing)
         report["per_sequence"][s.name] = doc
         progress(f"[{k}/{len(seqs)}] {s.name}: person IoU {doc['person_iou_median']:.3f}, object IoU (vis ≥ 0.5) "
                  f"{doc['object_iou_median_visible']:.3f}, keypoints {100 * doc['keypoint_error_median']:.1f} % of "
                  f"height, {doc['detector_ms']:.1f} ms/frame")
     docs = list(report["per_sequence"].values())
-    report["median"] = {k: float(np.nanmedian([d[k] for d in docs])) for k in docs[0] if k != "frames"}
+    report["median"] = {k: float(np.nanmedian([d.get(k, np.nan) for d in docs])) for k in docs[0] if k != "frames"}
+    report["unmirrored_frames"] = int(sum(d.get("unmirrored_frames", 0) for d in docs))
     if real is not None:
         from vistracker_ros.prefit.benchmark import real_photo_fit
 
-        report["real"] = real_photo_figures(Path(real))
+        report["real"] = real_photo_figures(Path(real), facing)
         # The prefit on the photograph's OpenPose keypoints, without and with the person-mask term.
         report["real_prefit"] = [real_photo_fit(Path(real), out / f"real_prefit_{w:g}", w) for w in (0.0, 1.0)]
     if prefit:
@@ -163,7 +176,8 @@ def format_detector_table(report: dict) -> str:
     lines = [f"built-in detector on {len(report['sequences'])} sequences of {report['split']} (medians over sequences)",
              f"person found in {100 * m['person_found']:.1f} % of frames; person mask IoU {m['person_iou_median']:.3f}; "
              f"object mask IoU (visibility ≥ 0.5) {m['object_iou_median_visible']:.3f}",
-             f"keypoints vs the engine's: {100 * m['keypoint_error_median']:.1f} % of the person's height",
+             f"keypoints vs the engine's: {100 * m['keypoint_error_median']:.1f} % of the person's height; sides "
+             f"swapped by the facing check in {report.get('unmirrored_frames', 0)} frames",
              f"time per frame: person {m['person_ms']:.1f} ms, object mask {m['object_ms']:.1f} ms, "
              f"together {m['detector_ms']:.1f} ms"]
     if "real" in report and report["real"].get("person_found"):

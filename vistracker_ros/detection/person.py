@@ -17,9 +17,13 @@ import numpy as np
 from vistracker_ros.body.layouts import convert_keypoints
 from vistracker_ros.errors import VistrackerError
 
-__all__ = ["DetectorError", "PersonDetection", "PersonDetector", "body25_from_mediapipe", "check_image"]
+__all__ = ["TRACKING_CONFIDENCE", "DetectorError", "PersonDetection", "PersonDetector", "body25_from_mediapipe", "check_image"]
 
 MODEL_COMPLEXITY = 1  # the model inside the wheel
+# In video mode MediaPipe keeps tracking its person while the landmark model's own confidence
+# stays above this, and detects afresh below it. At its default 0.5 it tracked a table as a
+# person for 22 frames while the real one walked into view (test007; docs/detection.md).
+TRACKING_CONFIDENCE = 0.7
 
 
 class DetectorError(VistrackerError, ValueError):
@@ -68,11 +72,12 @@ class PersonDetector:
     """MediaPipe Pose on RGB frames of one stream (``video``: it tracks the person from frame to
     frame, faster than detecting anew; False for unrelated images).
 
-    ``mask_threshold``: the segmentation's probability above which a pixel is the person's.
+    ``mask_threshold``: the segmentation's probability above which a pixel is the person's;
+    ``min_tracking_confidence``: below it, MediaPipe looks for the person anew (TRACKING_CONFIDENCE).
     """
 
     def __init__(self, video: bool = True, min_detection_confidence: float = 0.5,
-                 min_tracking_confidence: float = 0.5, mask_threshold: float = 0.5) -> None:
+                 min_tracking_confidence: float = TRACKING_CONFIDENCE, mask_threshold: float = 0.5) -> None:
         os.environ.setdefault("GLOG_minloglevel", "2")  # MediaPipe's C++ logs one line per graph start
         # mediapipe 0.10.14 calls a protobuf method that protobuf 4.25 marks deprecated, once per graph.
         warnings.filterwarnings("ignore", message="SymbolDatabase.GetPrototype", category=UserWarning)

@@ -7,6 +7,8 @@ holds one frame: each push returns the frame before it, ``flush`` the last. An o
 (x, y, w, h px) can come with any frame; the tracker starts (again) from it there.
 While the object is lost, a frame that comes with the latest tracked object pose (and the
 camera) re-seeds the mask tracker from the template's silhouette at that pose.
+A person MediaPipe names as facing the camera whom the facing check (``detection.facing``)
+sees turned away gets their landmarks' sides swapped, on the caller's thread too.
 """
 from __future__ import annotations
 
@@ -17,9 +19,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from vistracker_ros.detection.object_mask import ObjectMaskTracker, parse_box
+from vistracker_ros.detection.facing import AWAY_ABOVE, turned_away
 from vistracker_ros.detection.person import DetectorError, PersonDetection, PersonDetector, check_image
 
-__all__ = ["BAD_BOX", "LOST", "NO_BOX", "NO_PERSON", "RESEEDED", "Detection", "DetectionInput", "DetectionStream"]
+__all__ = ["BAD_BOX", "LOST", "NO_BOX", "NO_PERSON", "RESEEDED", "UNMIRRORED", "Detection", "DetectionInput",
+           "DetectionStream"]
 
 # What can go wrong in a frame (the node counts each on /diagnostics).
 NO_PERSON = "no person found"
@@ -27,6 +31,7 @@ NO_BOX = "no object box yet: the object is not tracked"
 BAD_BOX = "object box outside the image: ignored"
 LOST = "object lost"
 RESEEDED = "object re-seeded from the tracked pose"
+UNMIRRORED = "person turned away: sides swapped"
 
 
 @dataclass
@@ -67,9 +72,12 @@ def _timed(detector: PersonDetector, image: np.ndarray) -> tuple[PersonDetection
 
 
 class DetectionStream:
-    def __init__(self, person: PersonDetector, tracker: ObjectMaskTracker | None = None, template=None) -> None:
-        """``template``: the object's ``ObjectTemplate``, for re-seeding from tracked poses (None: never)."""
+    def __init__(self, person: PersonDetector, tracker: ObjectMaskTracker | None = None, template=None,
+                 facing=None, away_above: float = AWAY_ABOVE) -> None:
+        """``template``: the object's ``ObjectTemplate``, for re-seeding from tracked poses (None: never);
+        ``facing``: a ``detection.facing.FacingClassifier`` (None: MediaPipe's sides as they come)."""
         self.person, self.tracker, self.template = person, tracker, template
+        self.facing, self.away_above = facing, away_above
         # One thread: MediaPipe's video mode takes the frames in order.
         self._worker = ThreadPoolExecutor(1, thread_name_prefix="mediapipe")
         self._held: tuple[int, DetectionInput, Future] | None = None
@@ -107,6 +115,11 @@ class DetectionStream:
         image = inputs.image
         h, w = image.shape[:2]
         notes = []
+        if person is not None and self.facing is not None:
+            swapped = turned_away(self.facing, image, person, self.away_above)
+            if swapped is not None:
+                person = swapped
+                notes.append(UNMIRRORED)
         if person is None:
             notes.append(NO_PERSON)
             keypoints, person_mask, landmarks = np.zeros((25, 3)), np.zeros((h, w), bool), np.zeros((33, 3))

@@ -21,6 +21,8 @@ from geometry_msgs.msg import PoseStamped
 from sensor_msgs.msg import CameraInfo, Image, JointState, RegionOfInterest
 
 from vistracker_ros.detection import DetectionInput, DetectionStream, ObjectMaskTracker, PersonDetector
+from vistracker_ros.detection.facing import load_facing
+from vistracker_ros.detection.person import TRACKING_CONFIDENCE
 from vistracker_ros.nodes.messages import (MessageError, camera_info_from_msg, image_from_msg, keypoints_to_msg,
                                            mask_to_msg, object_pose_from_msg, stamp_ns)
 from vistracker_ros.nodes.stage import ParameterError, StageNode
@@ -45,7 +47,11 @@ class DetectorNode(StageNode):
         self._box = tuple(box) if len(box) == 4 else None
         threshold = self.param("mask_threshold", 0.5, "segmentation probability above which a pixel is the person's")
         confidence = self.param("min_detection_confidence", 0.5, "MediaPipe's person detection threshold")
+        tracking = self.param("min_tracking_confidence", TRACKING_CONFIDENCE,
+                              "below it MediaPipe looks for the person anew instead of tracking")
         seed = self.param("seed", 0, "the mask tracker's random seed (GrabCut's k-means)")
+        facing = self.param("facing_check", True, "swap MediaPipe's sides for a person the facing check sees "
+                                                  "turned away (its mirrored back views)")
         spec = self.param("object", "", "object category or mesh file, to re-seed a lost object's mask from the "
                                         "tracked pose (empty: never)")
         self.track_object = masks == "track"
@@ -60,8 +66,9 @@ class DetectorNode(StageNode):
 
         def make_stage() -> DetectionStream:
             return DetectionStream(PersonDetector(video=True, min_detection_confidence=confidence,
-                                                  mask_threshold=threshold),
-                                   ObjectMaskTracker(seed=seed) if self.track_object else None, template)
+                                                  min_tracking_confidence=tracking, mask_threshold=threshold),
+                                   ObjectMaskTracker(seed=seed) if self.track_object else None, template,
+                                   facing=load_facing() if facing else None)
 
         max_queue = self.param("max_queue", 4, "frames waiting for the detector (a live camera's oldest go first)")
         # The stream holds one frame (its MediaPipe overlaps the frame before): out after a pause.
