@@ -181,6 +181,35 @@ def test_the_predictor_gives_a_pose_or_visibility_zero(tiny_sifnet, generated, a
     assert empty.rotation is None and empty.visibility == 0.0 and empty.contacts is None
 
 
+def test_the_body_moved_onto_sif_nets_human_surface_is_kept_in_the_evidence(tiny_sifnet, generated, anny_fitting,
+                                                                              tmp_path):
+    from vistracker_ros.data.behave import BehaveSequence
+    from vistracker_ros.joint_optimisation.evidence import FrameEvidence, load_evidence, save_evidence
+    from vistracker_ros.sifnet import SifNetPredictor, load_sifnet
+
+    weights, *_ = tiny_sifnet
+    seq = BehaveSequence(generated[0])
+    f, g = seq.frame(3), seq.ground_truth().frames[3]
+    predictor = SifNetPredictor(load_sifnet(weights), anny_fitting, points=1000, keep=200, human_steps=3)
+    out = predictor.predict(predictor.prepare(f.image, f.person_mask, f.object_mask, seq.intrinsics), g.body)
+    assert out.human_surface.shape == out.human_points.shape
+    # Each vertex moves by at most its predicted distance per step (p ← p − f·∇f/|∇f|), three steps.
+    moved = np.linalg.norm(out.human_surface - out.human_points, axis=1)
+    assert moved.max() > 0 and np.all(moved <= 3 * 0.5)
+    net = predictor.net
+    parts = anny_fitting.vertex_parts.numpy()
+    path = tmp_path / "evidence.npz"
+    save_evidence(path, [FrameEvidence.of(out, parts, None, None, seq.intrinsics), None])
+    back = load_evidence(path, seq.intrinsics)
+    assert back[1] is None and np.allclose(back[0].body_surface, out.human_surface, atol=1e-6)
+    # Without the moves nothing is stored, and nothing is read back.
+    plain = SifNetPredictor(net, anny_fitting, points=1000, keep=200)
+    out0 = plain.predict(plain.prepare(f.image, f.person_mask, f.object_mask, seq.intrinsics), g.body)
+    assert out0.human_surface is None
+    save_evidence(path, [FrameEvidence.of(out0, parts, None, None, seq.intrinsics)])
+    assert load_evidence(path, seq.intrinsics)[0].body_surface is None
+
+
 @pytest.mark.slow
 def test_training_runs_under_torchrun_with_two_processes(tiny_sifnet, generated_split, tmp_path):
     """The same command under torchrun: DistributedDataParallel on CPU (gloo), rank 0 writes the weights."""

@@ -64,7 +64,9 @@ class FrameEvidence:
     body_vertices (V, 3): the SMPL-T body the prediction was conditioned on, with each vertex's
     predicted distance to the object body_udf_o (V,) and its part body_parts (V,);
     mask: the object mask's evidence (None: no mask, the silhouette term is off for the frame);
-    intrinsics: the camera.
+    intrinsics: the camera;
+    body_surface (V, 3): the body's vertices moved onto SIF-Net's human surface, where the
+    prediction computed it (``SifNetPredictor.human_steps``), else None.
     SIF-Net's points live in the conditioning body's world: a body fitted s times too large
     and too far gives points s times farther too (monocular scale)."""
 
@@ -77,6 +79,7 @@ class FrameEvidence:
     body_parts: np.ndarray
     mask: MaskEvidence | None
     intrinsics: CameraIntrinsics
+    body_surface: np.ndarray | None = None
 
     @staticmethod
     def of(output, body_parts: np.ndarray, object_mask: np.ndarray | None, person_mask: np.ndarray | None,
@@ -86,7 +89,8 @@ class FrameEvidence:
                              np.asarray(output.object_udf_h, np.float32), np.asarray(output.object_parts, np.int64),
                              np.asarray(output.human_points, np.float32), np.asarray(output.human_udf_o, np.float32),
                              np.asarray(body_parts, np.int64), MaskEvidence.of(object_mask, person_mask, seed),
-                             intrinsics)
+                             intrinsics, None if output.human_surface is None
+                             else np.asarray(output.human_surface, np.float32))
 
 
 _POINT_KEYS = ("object_points", "object_udf_h", "object_parts")
@@ -103,6 +107,9 @@ def save_evidence(path, evidence: list[FrameEvidence | None]) -> None:
         for key in keys:
             parts = [getattr(e, key) for e in evidence if e is not None]
             arrays[key] = np.concatenate(parts) if parts else np.zeros((0,))
+    surfaces = [e.body_surface for e in evidence if e is not None]
+    if surfaces and all(s is not None for s in surfaces):   # kept only where every frame has one
+        arrays["body_surface"] = np.concatenate(surfaces)
     np.savez_compressed(path, **arrays)
 
 
@@ -120,9 +127,10 @@ def load_evidence(path, intrinsics: CameraIntrinsics, masks=None, seed: int = 0)
         o = slice(starts["object_counts"][i], starts["object_counts"][i + 1])
         b = slice(starts["body_counts"][i], starts["body_counts"][i + 1])
         mask = None if masks is None else MaskEvidence.of(*masks(i), seed)
+        surface = d["body_surface"][b].reshape(-1, 3).astype(np.float32) if "body_surface" in d else None
         out.append(FrameEvidence(float(vis), d["object_points"][o].reshape(-1, 3).astype(np.float32),
                                  d["object_udf_h"][o].astype(np.float32), d["object_parts"][o].astype(np.int64),
                                  d["body_vertices"][b].reshape(-1, 3).astype(np.float32),
                                  d["body_udf_o"][b].astype(np.float32), d["body_parts"][b].astype(np.int64),
-                                 mask, intrinsics))
+                                 mask, intrinsics, surface))
     return out

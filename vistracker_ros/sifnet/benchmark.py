@@ -9,7 +9,11 @@ figures (supplementary table "Importance of SMPL-T conditioning", plus what a ro
     body root's own absolute error, cm;
   - the symmetry-aware rotation error in bins of the true visibility, raw and after
     HVOP-Net / SLERP; the visibility's mean absolute error;
-  - contact precision and recall over (frame, body part) pairs against the ground truth's.
+  - contact precision and recall over (frame, body part) pairs against the ground truth's;
+  - the human side: how far the SMPL-T body's vertices lie from the true body surface, and
+    how far the same vertices moved onto SIF-Net's human surface do (both shifted by the same
+    offset, the SMPL-T body's centroid onto the truth's): what the joint optimisation's body
+    stage (Eq. 3) could gain from SIF-Net's human field.
 Results go to OUT/METHOD/SEQUENCE/results.json, with SIF-Net's points of each frame in
 evidence.npz beside them for `bench pipeline` (resumable: a finished sequence is read back).
 """
@@ -30,6 +34,8 @@ VIS_BINS = ((0.0, 0.3), (0.3, 0.5), (0.5, 1.01))
 # walking up to it) are reported apart too.
 NEAR_M = 1.0
 EVIDENCE_FILE = "evidence.npz"
+# Moves of the SMPL-T vertices onto SIF-Net's human surface, for the human-side figures.
+HUMAN_STEPS = 3
 
 
 def sequence_outputs_saved(folder: Path) -> bool:
@@ -150,13 +156,40 @@ def _sequence_metrics(pred: Results, gt: Results, template, infillers: dict) -> 
     return rows
 
 
+def _human_surface_rows(rows: list[dict], evidence, gt: Results, body_model, names: list[str]) -> None:
+    """Adds to each row (frame) the mean distance, cm, from the SMPL-T vertices to the true body
+    surface (human_smplt_cm) and from the same vertices moved onto SIF-Net's human surface
+    (human_sifnet_cm), both shifted by the SMPL-T centroid's offset from the truth's (the field
+    is conditioned on the SMPL-T body's position: only its change of shape is measured)."""
+    import torch
+    from scipy.spatial import cKDTree
+
+    from vistracker_ros.body import BodyParams
+    from vistracker_ros.evaluation.metrics import SurfaceSampler
+
+    sampler = SurfaceSampler(body_model.faces.numpy(), 10_000)
+    gt_by = {f.name: f for f in gt.frames}
+    for r in rows:
+        e = evidence[r["index"]]
+        g = gt_by[names[r["index"]]]
+        if e is None or e.body_surface is None or g.body is None:
+            continue
+        with torch.no_grad():
+            true = body_model(BodyParams.from_numpy({k: np.asarray(v)[None] for k, v in g.body.items()})).vertices[0]
+        true = true.numpy()
+        tree = cKDTree(sampler.sample(true, r["index"]))
+        shift = true.mean(0) - e.body_vertices.mean(0)
+        r["human_smplt_cm"] = 100 * float(tree.query(e.body_vertices + shift)[0].mean())
+        r["human_sifnet_cm"] = 100 * float(tree.query(e.body_surface + shift)[0].mean())
+
+
 def _summary(rows: list[dict], infillers, near: bool = True) -> dict:
     def med(key, sel=lambda r: True):
         vals = [r[key] for r in rows if key in r and sel(r)]
         return (float(np.median(vals)) if vals else float("nan")), len(vals)
 
     s = {}
-    for key in ("cd_cm", "v2v_cm", "rel_cm", "abs_cm", "body_abs_cm", "rot_deg"):
+    for key in ("cd_cm", "v2v_cm", "rel_cm", "abs_cm", "body_abs_cm", "rot_deg", "human_smplt_cm", "human_sifnet_cm"):
         vals = [r[key] for r in rows if key in r]
         s[key + "_mean"] = float(np.mean(vals)) if vals else float("nan")
         s[key + "_median"] = float(np.median(vals)) if vals else float("nan")
@@ -190,6 +223,7 @@ def run_sifnet_benchmark(split: Path, out: Path, weights: dict[str, Path], seque
     from vistracker_ros.body import create_body_model
     from vistracker_ros.data.behave import BehaveSequence
     from vistracker_ros.hvop import HVOP_PATH, HVOPInfill, SlerpInfill, load_hvop
+    from vistracker_ros.joint_optimisation.evidence import load_evidence
     from vistracker_ros.objects import load_template
     from vistracker_ros.prefit.run import run_prefit
     from vistracker_ros.sifnet.model import load_sifnet
@@ -200,7 +234,8 @@ def run_sifnet_benchmark(split: Path, out: Path, weights: dict[str, Path], seque
     if not seqs:
         raise FileNotFoundError(f"{split}: no sequence folders with gt.json")
     body_model = create_body_model("anny", "fitting")
-    predictors = {name: SifNetPredictor(load_sifnet(path), body_model) for name, path in weights.items()}
+    predictors = {name: SifNetPredictor(load_sifnet(path), body_model, human_steps=HUMAN_STEPS)
+                  for name, path in weights.items()}
     infillers = {"hvop": HVOPInfill(load_hvop(HVOP_PATH), load_smoothnet()), "slerp": SlerpInfill()}
     rows: dict[str, list] = {name: [] for name in weights}
     times: dict[str, dict[str, list]] = {name: {"prepare": [], "predict": []} for name in weights}
@@ -220,6 +255,8 @@ def run_sifnet_benchmark(split: Path, out: Path, weights: dict[str, Path], seque
             for key in times[name]:
                 times[name][key] += t[key]
             seq_rows = _sequence_metrics(pred, gt, template, infillers)
+            _human_surface_rows(seq_rows, load_evidence(out / name / seq_dir.name / EVIDENCE_FILE, seq.intrinsics),
+                                gt, body_model, [f.name for f in pred.frames])
             for r in seq_rows:
                 r["sequence"] = seq_dir.name
             rows[name] += seq_rows
@@ -257,6 +294,10 @@ def format_sifnet_table(report: dict) -> str:
                       f"{s[f'rot_slerp_deg_median_{tag}']:.1f}°"]
         lines.append(f"| {name} | " + " | ".join(cells) + f" | {s['rot_deg_median_vis_0.5_1.0']:.1f}° | "
                      f"{s['frames_vis_0.0_0.3']} |")
+    lines += ["", "| method | body vertices to the true surface, cm: SMPL-T | moved onto SIF-Net's human surface |",
+              "|---|---|---|"]
+    for name, s in report["methods"].items():
+        lines.append(f"| {name} | {s['human_smplt_cm_mean']:.2f} | {s['human_sifnet_cm_mean']:.2f} |")
     return "\n".join(lines)
 
 

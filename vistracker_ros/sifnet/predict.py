@@ -54,7 +54,9 @@ class SifNetOutput:
     object_points (N, 3) found on the object surface, with the predicted human distance
     object_udf_h (N,) and body part object_parts (N,); human_points (M, 3) the SMPL-T vertices,
     with their predicted distance to the human surface human_udf_h (M,), body part human_parts (M,)
-    and distance to the object human_udf_o (M,); contacts: the body–object pairs (objects.contacts.Contacts)."""
+    and distance to the object human_udf_o (M,); contacts: the body–object pairs (objects.contacts.Contacts);
+    human_surface (M, 3): the SMPL-T vertices moved onto the predicted human surface (the
+    predictor's ``human_steps``), None unless asked for."""
 
     rotation: np.ndarray | None
     translation: np.ndarray | None
@@ -67,6 +69,7 @@ class SifNetOutput:
     human_parts: np.ndarray
     human_udf_o: np.ndarray
     contacts: Contacts | None
+    human_surface: np.ndarray | None = None
 
     def contact_parts(self) -> list[str]:
         return [] if self.contacts is None else self.contacts.part_names()
@@ -99,12 +102,15 @@ class SifNetPredictor:
         ray_extent: metres before and behind the body centre that the starting points on the
             object mask's rays span.
         seed: the starting points' random stream (the same frame gives the same output).
+        human_steps: moves of the SMPL-T vertices onto the predicted human surface (0: not
+            done; `bench sifnet` measures whether that surface is nearer the true body).
     """
 
     def __init__(self, net: SIFNet, body_model, points: int = 2000, keep: int = 300, steps: int = 5,
                  keep_below: float = 0.01, contact_below: float = CONTACT_M, ray_extent: float = 1.0,
-                 seed: int = 0) -> None:
+                 seed: int = 0, human_steps: int = 0) -> None:
         self.net, self.body_model = net, body_model
+        self.human_steps = human_steps
         self.preparer = FramePreparer(body_model, net.config["crop"])
         self.points, self.keep, self.steps = points, keep, steps
         self.keep_below, self.contact_below, self.seed = keep_below, contact_below, seed
@@ -134,8 +140,11 @@ class SifNetPredictor:
                                             torch.from_numpy(centre[None]))
         query = lambda p: {k: v[0] for k, v in self.net.query(feats, p[None]).items()}  # noqa: E731
         human = self._human(query, verts)
+        surface = (surface_search(lambda p: query(p)["udf_h"], verts, self.human_steps).numpy()
+                   if self.human_steps > 0 else None)
         if not len(frame.object_pixels):
-            return SifNetOutput(None, None, 0.0, np.zeros((0, 3)), np.zeros(0), np.zeros(0, np.int64), *human, None)
+            return SifNetOutput(None, None, 0.0, np.zeros((0, 3)), np.zeros(0), np.zeros(0, np.int64), *human, None,
+                                surface)
         rng = np.random.default_rng(self.seed)
         start = torch.from_numpy(self._starts(rng, frame, centre))
         with torch.no_grad():
@@ -154,7 +163,7 @@ class SifNetPredictor:
         obj_pts, obj_h = found[kept].numpy(), out["udf_h"][kept].numpy()
         obj_parts = out["parts"][kept].argmax(-1).numpy()
         contacts = self._contacts(verts.numpy(), human[3], obj_pts, obj_h, obj_parts)
-        return SifNetOutput(rot, transl, vis, obj_pts, obj_h, obj_parts, *human, contacts)
+        return SifNetOutput(rot, transl, vis, obj_pts, obj_h, obj_parts, *human, contacts, surface)
 
     def _starts(self, rng: np.random.Generator, frame: PreparedFrame, centre: np.ndarray) -> np.ndarray:
         n_ray = self.points // 2
