@@ -232,8 +232,8 @@ def test_the_facing_check_swaps_the_sides_only_of_a_person_it_sees_turned_away(g
     """The shipped classifier tells the generated frames' facing apart; MediaPipe's sides are
     swapped only where it says 'turned away' and the labels say 'facing the camera'."""
     from vistracker_ros.detection import DetectionInput, DetectionStream, PersonDetection
-    from vistracker_ros.detection.facing import (facing_crop, facing_labels, labels_face_camera, load_facing,
-                                                 turned_away, unmirror)
+    from vistracker_ros.detection.facing import (FacingCheck, facing_crop, facing_labels, labels_face_camera,
+                                                 load_facing, unmirror)
     from vistracker_ros.detection.stream import UNMIRRORED
 
     facing = load_facing()
@@ -255,7 +255,7 @@ def test_the_facing_check_swaps_the_sides_only_of_a_person_it_sees_turned_away(g
     # nothing swapped, the same detections.
     frames = [seq.frame(i) for i in range(0, len(seq), 6)]
     plain = DetectionStream(PersonDetector(video=False))
-    checked = DetectionStream(PersonDetector(video=False), facing=facing)
+    checked = DetectionStream(PersonDetector(video=False), facing=FacingCheck(facing, every=1))
     for f in frames:
         a, b = plain.detect(DetectionInput(f.image)), checked.detect(DetectionInput(f.image))
         assert not labels_face_camera(a.keypoints)
@@ -272,9 +272,17 @@ def test_the_facing_check_swaps_the_sides_only_of_a_person_it_sees_turned_away(g
     with torch.no_grad():
         facing.head.weight.zero_()
         facing.head.bias.fill_(10.0)
-    back = turned_away(facing, frames[0].image, front)
+    check = FacingCheck(facing, every=1)
+    back = check(frames[0].image, front)
     assert np.allclose(back.landmarks, person.landmarks) and np.allclose(back.keypoints, person.keypoints)
-    assert turned_away(facing, frames[0].image, person) is None
+    assert check(frames[0].image, person) is None
     with torch.no_grad():
         facing.head.bias.fill_(-10.0)
-    assert turned_away(facing, frames[0].image, front) is None
+    assert check(frames[0].image, front) is None
+    # In a stream one run's probability stands for the frames up to the next run.
+    lazy = FacingCheck(facing, every=3)
+    assert lazy(frames[0].image, front) is None
+    with torch.no_grad():
+        facing.head.bias.fill_(10.0)
+    assert lazy(frames[0].image, front) is None and lazy(frames[0].image, front) is None
+    assert lazy(frames[0].image, front) is not None

@@ -38,7 +38,7 @@ def detect_sequence(seq_dir: Path, out_dir: Path, frames: int | None = None, pro
     ``facing``: with the facing check (detection.facing), as the detector node runs by default."""
     from vistracker_ros.data.behave import BehaveSequence
     from vistracker_ros.detection import DetectionInput, DetectionStream, ObjectMaskTracker, PersonDetector
-    from vistracker_ros.detection.facing import load_facing
+    from vistracker_ros.detection.facing import FacingCheck, load_facing
     from vistracker_ros.detection.stream import LOST, NO_PERSON, UNMIRRORED
 
     done = out_dir / "detector.json"
@@ -48,7 +48,7 @@ def detect_sequence(seq_dir: Path, out_dir: Path, frames: int | None = None, pro
     n = len(seq) if frames is None else min(frames, len(seq))
     person = PersonDetector(video=True) if tracking_confidence is None else \
         PersonDetector(video=True, min_tracking_confidence=tracking_confidence)
-    stream = DetectionStream(person, ObjectMaskTracker(), facing=load_facing() if facing else None)
+    stream = DetectionStream(person, ObjectMaskTracker(), facing=FacingCheck(load_facing()) if facing else None)
     out_dir.mkdir(parents=True, exist_ok=True)
     for name in ("gt.json", "info.json"):
         if (seq_dir / name).exists() and not (out_dir / name).exists():
@@ -115,14 +115,14 @@ def real_photo_figures(folder: Path, facing: bool = True) -> dict:
     with OpenPose's ``body_joints``, ``k1.person_mask.jpg``): keypoint error (fraction of the
     person's height) and mask IoU; with the facing check unless ``facing`` is False."""
     from vistracker_ros.detection import DetectionInput, DetectionStream, PersonDetector
-    from vistracker_ros.detection.facing import load_facing
+    from vistracker_ros.detection.facing import FacingCheck, load_facing
     from vistracker_ros.detection.stream import NO_PERSON, UNMIRRORED
 
     rgb = cv2.imread(str(folder / "k1.color.jpg"))[..., ::-1].copy()
     given = cv2.imread(str(next(folder.glob("k1.person_mask.*"))), cv2.IMREAD_GRAYSCALE) > 127
     openpose = np.asarray(json.loads((folder / "k1.color.json").read_text())["body_joints"]).reshape(25, 3)
     detector = PersonDetector(video=False)
-    stream = DetectionStream(detector, facing=load_facing() if facing else None)
+    stream = DetectionStream(detector, facing=FacingCheck(load_facing()) if facing else None)
     found = stream.detect(DetectionInput(rgb))
     times = []
     for _ in range(5):

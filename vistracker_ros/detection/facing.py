@@ -23,8 +23,8 @@ from torch import nn
 
 from vistracker_ros.body.layouts import layout_names, side_swap
 
-__all__ = ["AWAY_ABOVE", "FACING_PATH", "FacingClassifier", "facing_crop", "facing_labels", "labels_face_camera",
-           "load_facing", "train_facing", "turned_away", "unmirror"]
+__all__ = ["AWAY_ABOVE", "FACING_EVERY", "FACING_PATH", "FacingCheck", "FacingClassifier", "facing_crop", "facing_labels", "labels_face_camera",
+           "load_facing", "train_facing", "unmirror"]
 
 FACING_PATH = Path(__file__).parent / "data" / "facing_lite0.pt"
 CROP = 96
@@ -35,6 +35,7 @@ _R_SHOULDER, _L_SHOULDER = 2, 5
 _SWAP33 = side_swap(layout_names("mediapipe33"))
 # The probability of turned away above which MediaPipe's sides are swapped.
 AWAY_ABOVE = 0.8
+FACING_EVERY = 4   # frames per run of the classifier in a stream (FacingCheck)
 
 
 def facing_crop(rgb: np.ndarray, person_mask: np.ndarray, keypoints: np.ndarray) -> np.ndarray | None:
@@ -68,18 +69,33 @@ def unmirror(landmarks: np.ndarray) -> np.ndarray:
     return np.asarray(landmarks)[_SWAP33]
 
 
-def turned_away(facing: "FacingClassifier", rgb: np.ndarray, person, away_above: float = AWAY_ABOVE):
-    """A ``PersonDetection`` with its sides swapped where MediaPipe's labels face the camera and
-    ``facing`` sees the person turned away (probability above ``away_above``); None otherwise."""
-    from vistracker_ros.detection.person import PersonDetection, body25_from_mediapipe
+class FacingCheck:
+    """One stream's check: ``__call__(rgb, person)`` gives a ``PersonDetection`` with its sides
+    swapped where MediaPipe's labels face the camera and the classifier sees the person turned
+    away (probability above ``away_above``), None otherwise.
 
-    if not labels_face_camera(person.keypoints):
-        return None
-    away = facing.p_away(rgb, person.mask, person.keypoints)
-    if away is None or away <= away_above:
-        return None
-    landmarks = unmirror(person.landmarks)
-    return PersonDetection(landmarks, body25_from_mediapipe(landmarks, (rgb.shape[1], rgb.shape[0])), person.mask)
+    The classifier runs on one frame in ``every`` whose labels face the camera and its
+    probability stands for the frames between: a person turns around over seconds, and a run
+    costs 5–10 ms on this CPU beside MediaPipe (the stream's budget is 40 ms a frame)."""
+
+    def __init__(self, classifier: "FacingClassifier", away_above: float = AWAY_ABOVE, every: int = FACING_EVERY):
+        self.classifier, self.away_above, self.every = classifier, away_above, max(1, int(every))
+        self._frame = 0
+        self._last: tuple[int, float | None] | None = None   # (frame, probability) of the latest run
+
+    def __call__(self, rgb: np.ndarray, person):
+        from vistracker_ros.detection.person import PersonDetection, body25_from_mediapipe
+
+        self._frame += 1
+        if not labels_face_camera(person.keypoints):
+            return None
+        if self._last is None or self._frame - self._last[0] >= self.every:
+            self._last = (self._frame, self.classifier.p_away(rgb, person.mask, person.keypoints))
+        away = self._last[1]
+        if away is None or away <= self.away_above:
+            return None
+        landmarks = unmirror(person.landmarks)
+        return PersonDetection(landmarks, body25_from_mediapipe(landmarks, (rgb.shape[1], rgb.shape[0])), person.mask)
 
 
 class FacingClassifier(nn.Module):

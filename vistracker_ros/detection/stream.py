@@ -19,7 +19,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from vistracker_ros.detection.object_mask import ObjectMaskTracker, parse_box
-from vistracker_ros.detection.facing import AWAY_ABOVE, turned_away
 from vistracker_ros.detection.person import DetectorError, PersonDetection, PersonDetector, check_image
 
 __all__ = ["BAD_BOX", "LOST", "NO_BOX", "NO_PERSON", "RESEEDED", "UNMIRRORED", "Detection", "DetectionInput",
@@ -73,11 +72,10 @@ def _timed(detector: PersonDetector, image: np.ndarray) -> tuple[PersonDetection
 
 class DetectionStream:
     def __init__(self, person: PersonDetector, tracker: ObjectMaskTracker | None = None, template=None,
-                 facing=None, away_above: float = AWAY_ABOVE) -> None:
+                 facing=None) -> None:
         """``template``: the object's ``ObjectTemplate``, for re-seeding from tracked poses (None: never);
-        ``facing``: a ``detection.facing.FacingClassifier`` (None: MediaPipe's sides as they come)."""
-        self.person, self.tracker, self.template = person, tracker, template
-        self.facing, self.away_above = facing, away_above
+        ``facing``: a ``detection.facing.FacingCheck`` (None: MediaPipe's sides as they come)."""
+        self.person, self.tracker, self.template, self.facing = person, tracker, template, facing
         # One thread: MediaPipe's video mode takes the frames in order.
         self._worker = ThreadPoolExecutor(1, thread_name_prefix="mediapipe")
         self._held: tuple[int, DetectionInput, Future] | None = None
@@ -116,7 +114,7 @@ class DetectionStream:
         h, w = image.shape[:2]
         notes = []
         if person is not None and self.facing is not None:
-            swapped = turned_away(self.facing, image, person, self.away_above)
+            swapped = self.facing(image, person)
             if swapped is not None:
                 person = swapped
                 notes.append(UNMIRRORED)

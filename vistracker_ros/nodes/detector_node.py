@@ -21,7 +21,7 @@ from geometry_msgs.msg import PoseStamped
 from sensor_msgs.msg import CameraInfo, Image, JointState, RegionOfInterest
 
 from vistracker_ros.detection import DetectionInput, DetectionStream, ObjectMaskTracker, PersonDetector
-from vistracker_ros.detection.facing import load_facing
+from vistracker_ros.detection.facing import FacingCheck, load_facing
 from vistracker_ros.detection.person import TRACKING_CONFIDENCE
 from vistracker_ros.nodes.messages import (MessageError, camera_info_from_msg, image_from_msg, keypoints_to_msg,
                                            mask_to_msg, object_pose_from_msg, stamp_ns)
@@ -68,7 +68,7 @@ class DetectorNode(StageNode):
             return DetectionStream(PersonDetector(video=True, min_detection_confidence=confidence,
                                                   min_tracking_confidence=tracking, mask_threshold=threshold),
                                    ObjectMaskTracker(seed=seed) if self.track_object else None, template,
-                                   facing=load_facing() if facing else None)
+                                   facing=FacingCheck(load_facing()) if facing else None)
 
         max_queue = self.param("max_queue", 4, "frames waiting for the detector (a live camera's oldest go first)")
         # The stream holds one frame (its MediaPipe overlaps the frame before): out after a pause.
