@@ -18,6 +18,7 @@ detector:                        # in front of ingest for video: and camera: sou
     object_mask: ""
     object_roi: ""               # sensor_msgs/RegionOfInterest: (re)starts the object's mask tracking
     object_masks: track          # track (from object_box / object_roi) | upstream (another node's masks)
+    object_segmenter: learned    # learned (the trained segmenter) | grabcut: how the tracked mask is refined
     object_box: [0]              # x y w h (px) of the object in the first frame ([0]: none yet)
     object: ""                   # category or mesh: a lost object's mask re-seeded from the tracked pose
     mask_threshold: 0.5          # MediaPipe's segmentation probability for a person pixel

@@ -65,11 +65,15 @@ def test_body25_from_mediapipe_matches_the_body_models_own_body25(anny_fitting):
     assert (outside[:, 2] == 0).all()
 
 
-def test_the_object_mask_tracker_follows_a_rendered_object(generated):
+@pytest.mark.parametrize("refine", ["grabcut", "learned"])
+def test_the_object_mask_tracker_follows_a_rendered_object(generated, refine):
+    from vistracker_ros.detection.segmenter import load_segmenter
+
     seq = BehaveSequence(generated[0])
     first = seq.frame(0)
     ys, xs = np.nonzero(first.object_mask)
-    tracker = ObjectMaskTracker()
+    segmenter = load_segmenter() if refine == "learned" else None
+    tracker = ObjectMaskTracker(segmenter=segmenter)
     tracker.start(box=(xs.min(), ys.min(), xs.max() - xs.min() + 1, ys.max() - ys.min() + 1))
     ious = []
     for i in range(len(seq)):
@@ -79,12 +83,37 @@ def test_the_object_mask_tracker_follows_a_rendered_object(generated):
         ious.append(mask_iou(track.mask, frame.object_mask))
     assert np.median(ious) >= 0.7, np.round(ious, 2)
     # Seeded and deterministic: a second run gives the same masks.
-    again = ObjectMaskTracker()
+    again = ObjectMaskTracker(segmenter=segmenter)
     again.start(box=(xs.min(), ys.min(), xs.max() - xs.min() + 1, ys.max() - ys.min() + 1))
     twice = [again.track(seq.frame(i).image, seq.frame(i).person_mask).mask for i in range(3)]
-    once = ObjectMaskTracker()
+    once = ObjectMaskTracker(segmenter=segmenter)
     once.start(box=(xs.min(), ys.min(), xs.max() - xs.min() + 1, ys.max() - ys.min() + 1))
     assert all((once.track(seq.frame(i).image, seq.frame(i).person_mask).mask == twice[i]).all() for i in range(3))
+
+
+def test_the_segmenter_learns_a_generated_objects_mask_from_a_perturbed_earlier_one(generated_split, tmp_path):
+    """A few steps of `train_segmenter` on one short sequence: the object's masks from the
+    perturbed masks of earlier frames, better than those priors themselves."""
+    from vistracker_ros.detection.segmenter import (MaskSegmenter, crop_box, load_segmenter, perturbed_prior,
+                                                    train_segmenter)
+
+    out = tmp_path / "seg.pt"
+    result = train_segmenter(generated_split, generated_split, out, every=1, iterations=120, batch=8, lr=1e-2)
+    assert result["samples"] >= 8 and result["val_iou"] >= 0.6, result
+    net = load_segmenter(out)
+    assert isinstance(net, MaskSegmenter)
+    seq = BehaveSequence(next(generated_split.iterdir()))
+    rng = np.random.default_rng(3)
+    gains = []
+    for t in range(7, len(seq), 3):
+        f, before = seq.frame(t), seq.frame(t - 1).object_mask
+        prior = perturbed_prior(before, rng)
+        mask = net.segment(f.image, prior, f.person_mask)
+        assert mask.shape == f.object_mask.shape
+        gains.append(mask_iou(mask, f.object_mask) - mask_iou(prior, f.object_mask))
+    assert np.mean(gains) > 0, gains
+    assert crop_box(np.zeros((4, 4), bool)) is None
+    assert not net.segment(seq.frame(0).image, np.zeros((240, 320), bool), seq.frame(0).person_mask).any()
 
 
 def test_a_bad_box_or_no_start_is_named():

@@ -90,6 +90,8 @@ def add_parser(sub) -> None:
                                                               "detector node's, 0.7)")
     dt.add_argument("--no-facing", action="store_true", help="without the facing check (MediaPipe's sides as they "
                                                               "come)")
+    dt.add_argument("--grabcut", action="store_true", help="the object's masks by GrabCut, not the learned "
+                                                            "segmenter")
     dt.add_argument("--json", type=Path, help="write the figures here (default OUT/detector_bench.json)")
     sk = bsub.add_parser("soak", help="a sequence looped as a live camera through the graph for a long time")
     sk.add_argument("--source", required=True, help="behave:DIR, the sequence to loop")
@@ -199,7 +201,8 @@ def _detector(args) -> int:
     from vistracker_ros.detection.benchmark import format_detector_table, run_detector_benchmark
 
     report = run_detector_benchmark(args.data, args.out, args.sequences, args.frames, args.real, args.prefit,
-                                    tracking_confidence=args.tracking_confidence, facing=not args.no_facing)
+                                    tracking_confidence=args.tracking_confidence, facing=not args.no_facing,
+                                    segmenter=not args.grabcut)
     print(format_detector_table(report))
     path = args.json or args.out / "detector_bench.json"
     path.write_text(json.dumps(report, indent=1))

@@ -5,6 +5,7 @@
   hvop        HVOP-Net, on a training split's pose sequences, picked on a validation split
   lifter      the prefit's per-frame initialiser, 2D keypoints → body, on a training split's detections
   facing      the detector's check for people turned away, on `bench detector` copies of the splits
+  segmenter   the detector's object masks, on a training split's frames, picked on a validation split
   sifnet      SIF-Net, on a training split's frames (labels precomputed once), picked on a validation split
 
 Each writes the packaged file unless --out says otherwise. The networks resume from
@@ -64,6 +65,14 @@ def add_parser(sub) -> None:
     fc.add_argument("--iterations", type=int, default=2000)
     fc.add_argument("--seed", type=int, default=0)
     fc.add_argument("--checkpoint", type=Path, help="resumable training state (default: OUT.ckpt)")
+    sg = tsub.add_parser("segmenter", help="the detector's object masks from the expected mask and the image")
+    sg.add_argument("--data", type=Path, required=True, help="training split folder, e.g. BENCH/train")
+    sg.add_argument("--val", type=Path, help="validation split folder; the best weights on it are kept")
+    sg.add_argument("--out", type=Path, help="where to write the weights (default: the packaged file)")
+    sg.add_argument("--every", type=int, default=2, help="every N-th frame of each training sequence (default 2)")
+    sg.add_argument("--iterations", type=int, default=4000)
+    sg.add_argument("--seed", type=int, default=0)
+    sg.add_argument("--checkpoint", type=Path, help="resumable training state (default: OUT.ckpt)")
     sf = tsub.add_parser("sifnet", help="SIF-Net (object pose, visibility and contacts per frame)")
     sf.add_argument("--data", type=Path, nargs="+", required=True,
                     help="training split folder(s) (BEHAVE layout with gt.json), e.g. the benchmark's train split "
@@ -191,6 +200,20 @@ def _facing(args) -> int:
     return 0
 
 
+def _segmenter(args) -> int:
+    import torch
+
+    from vistracker_ros.detection.segmenter import SEGMENTER_PATH, train_segmenter
+
+    torch.set_num_threads(int(os.environ.get("VISTRACKER_THREADS", "2")))
+    out = args.out or SEGMENTER_PATH
+    result = train_segmenter(args.data, args.val, out, args.every, args.iterations, seed=args.seed,
+                             checkpoint=args.checkpoint or out.with_suffix(".ckpt"))
+    val = "" if result["val_iou"] is None else f", validation IoU {result['val_iou']:.3f}"
+    print(f"object segmenter from {result['samples']} samples{val} written to {out}")
+    return 0
+
+
 def _sifnet(args) -> int:
     import time
 
@@ -229,4 +252,4 @@ def _sifnet(args) -> int:
 
 def run(args: argparse.Namespace) -> int:
     return {"prior": _prior, "smoothnet": _smoothnet, "hvop": _hvop, "lifter": _lifter, "facing": _facing,
-            "sifnet": _sifnet}[args.train_command](args)
+            "segmenter": _segmenter, "sifnet": _sifnet}[args.train_command](args)

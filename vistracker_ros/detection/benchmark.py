@@ -31,14 +31,16 @@ def _keypoint_error(found: np.ndarray, given: np.ndarray, height: float, min_con
 
 
 def detect_sequence(seq_dir: Path, out_dir: Path, frames: int | None = None, progress=print,
-                    tracking_confidence: float | None = None, facing: bool = True) -> dict:
+                    tracking_confidence: float | None = None, facing: bool = True, segmenter: bool = True) -> dict:
     """The detector and mask tracker over one sequence; writes the detected copy to ``out_dir``
     and returns its figures (resumes: a finished copy's figures are read back).
     ``tracking_confidence``: MediaPipe's ``min_tracking_confidence`` (None: the detector's default);
-    ``facing``: with the facing check (detection.facing), as the detector node runs by default."""
+    ``facing``: with the facing check (detection.facing), ``segmenter``: the object's masks by the
+    learned segmenter (detection.segmenter; False: GrabCut), as the detector node runs by default."""
     from vistracker_ros.data.behave import BehaveSequence
     from vistracker_ros.detection import DetectionInput, DetectionStream, ObjectMaskTracker, PersonDetector
     from vistracker_ros.detection.facing import FacingCheck, load_facing
+    from vistracker_ros.detection.segmenter import load_segmenter
     from vistracker_ros.detection.stream import LOST, NO_PERSON, UNMIRRORED
 
     done = out_dir / "detector.json"
@@ -48,7 +50,8 @@ def detect_sequence(seq_dir: Path, out_dir: Path, frames: int | None = None, pro
     n = len(seq) if frames is None else min(frames, len(seq))
     person = PersonDetector(video=True) if tracking_confidence is None else \
         PersonDetector(video=True, min_tracking_confidence=tracking_confidence)
-    stream = DetectionStream(person, ObjectMaskTracker(), facing=FacingCheck(load_facing()) if facing else None)
+    tracker = ObjectMaskTracker(segmenter=load_segmenter() if segmenter else None)
+    stream = DetectionStream(person, tracker, facing=FacingCheck(load_facing()) if facing else None)
     out_dir.mkdir(parents=True, exist_ok=True)
     for name in ("gt.json", "info.json"):
         if (seq_dir / name).exists() and not (out_dir / name).exists():
@@ -140,13 +143,14 @@ def real_photo_figures(folder: Path, facing: bool = True) -> dict:
 
 def run_detector_benchmark(split: Path, out: Path, sequences: int | None = None, frames: int | None = None,
                            real: Path | None = None, prefit: bool = False, progress=print,
-                           tracking_confidence: float | None = None, facing: bool = True) -> dict:
+                           tracking_confidence: float | None = None, facing: bool = True,
+                           segmenter: bool = True) -> dict:
     seqs = sorted(p.parent for p in Path(split).glob("*/gt.json"))[:sequences]
     if not seqs:
         raise FileNotFoundError(f"{split}: no sequence folders with gt.json")
     report: dict = {"split": str(split), "sequences": [s.name for s in seqs], "per_sequence": {}}
     for k, s in enumerate(seqs, 1):
-        doc = detect_sequence(s, out / "detected" / s.name, frames, progress, tracking_confidence, facing)
+        doc = detect_sequence(s, out / "detected" / s.name, frames, progress, tracking_confidence, facing, segmenter)
         report["per_sequence"][s.name] = doc
         progress(f"[{k}/{len(seqs)}] {s.name}: person IoU {doc['person_iou_median']:.3f}, object IoU (vis ≥ 0.5) "
                  f"{doc['object_iou_median_visible']:.3f}, keypoints {100 * doc['keypoint_error_median']:.1f} % of "

@@ -20,7 +20,7 @@ import numpy as np
 
 from vistracker_ros.detection.person import DetectorError
 
-__all__ = ["MaskTrack", "ObjectMaskTracker", "parse_box"]
+__all__ = ["MaskTrack", "ObjectMaskTracker", "mask_box", "parse_box"]
 
 H_BINS, S_BINS = 30, 32            # the colour model's hue and saturation bins
 PERSON_STAND_IN = (255, 0, 255)    # what GrabCut sees of the person's pixels
@@ -60,11 +60,13 @@ class ObjectMaskTracker:
     ``iterations``: GrabCut's; ``min_pixels``: a smaller mask is a lost object; ``max_growth``:
     a mask this many times the good masks' (slowly averaged) size is a lost object (it leaked into
     the background), and so is one whose pixels are less than ``min_colour_share`` of the
-    object's colours.
+    object's colours. ``segmenter``: a ``detection.segmenter.MaskSegmenter`` segments each frame
+    from the expected mask instead of GrabCut (None: GrabCut).
     """
 
     def __init__(self, band: float = 0.15, reach: float = 0.6, iterations: int = 2, min_pixels: int = 40,
-                 max_growth: float = 2.5, min_colour_share: float = 0.5, seed: int = 0) -> None:
+                 max_growth: float = 2.5, min_colour_share: float = 0.5, seed: int = 0, segmenter=None) -> None:
+        self.segmenter = segmenter
         self.band, self.reach, self.iterations, self.min_colour_share = band, reach, iterations, min_colour_share
         self.min_pixels, self.max_growth = min_pixels, max_growth
         self.seed = seed
@@ -140,8 +142,11 @@ class ObjectMaskTracker:
         return MaskTrack(mask)
 
     def _segment(self, rgb, prior, person, box_start: bool, reference: int) -> tuple[np.ndarray, str]:
-        """GrabCut from ``prior``; the mask and, if it is not the object's, why."""
-        mask = self._grabcut(rgb, prior, person, box_start)
+        """GrabCut (or the segmenter) from ``prior``; the mask and, if it is not the object's, why."""
+        if self.segmenter is None:
+            mask = self._grabcut(rgb, prior, person, box_start)
+        else:
+            mask = _keep_touching(self.segmenter.segment(rgb, prior, person), prior)
         area = int(mask.sum())
         if area < self.min_pixels:
             return mask, f"the mask came out with {area} pixels"
@@ -149,8 +154,7 @@ class ObjectMaskTracker:
             return mask, f"the mask grew from {reference} to {area} pixels"
         if self._colours is not None:
             # A mask that leaked into the floor or the wall is mostly of their colours.
-            ys, xs = np.nonzero(mask)
-            y0, y1, x0, x1 = ys.min(), ys.max() + 1, xs.min(), xs.max() + 1
+            x0, y0, x1, y1 = mask_box(mask)
             prob = self._object_probability(rgb[y0:y1, x0:x1])
             share = float((prob[mask[y0:y1, x0:x1]] > 0.5).mean())
             if share < self.min_colour_share:
@@ -172,9 +176,9 @@ class ObjectMaskTracker:
     def _learn_colours(self, rgb: np.ndarray, mask: np.ndarray, person: np.ndarray) -> None:
         """Updates P(object | hue, saturation) from the object against a band around it."""
         r = max(5, int(round(0.5 * np.sqrt(mask.sum()))))
-        ys, xs = np.nonzero(mask)
-        y0, y1 = max(ys.min() - r, 0), min(ys.max() + r + 1, mask.shape[0])
-        x0, x1 = max(xs.min() - r, 0), min(xs.max() + r + 1, mask.shape[1])
+        bx0, by0, bx1, by1 = mask_box(mask)
+        y0, y1 = max(by0 - r, 0), min(by1 + r, mask.shape[0])
+        x0, x1 = max(bx0 - r, 0), min(bx1 + r, mask.shape[1])
         inside = mask[y0:y1, x0:x1]
         band = (cv2.dilate(inside.astype(np.uint8), np.ones((2 * r + 1, 2 * r + 1), np.uint8)) > 0) & ~inside
         hsv = cv2.cvtColor(np.ascontiguousarray(rgb[y0:y1, x0:x1]), cv2.COLOR_RGB2HSV)
@@ -232,12 +236,12 @@ class ObjectMaskTracker:
         """The previous mask shifted by the median flow of its corners from the previous frame."""
         if self._gray is None or self._gray.shape != gray.shape:
             return mask
-        ys, xs = np.nonzero(mask)
-        if not len(ys):
+        box = mask_box(mask)
+        if box is None:
             return mask
         # Corners on and just around the object, found in its box alone (the whole image costs 6 ms).
-        y0, y1 = max(ys.min() - 4, 0), min(ys.max() + 5, mask.shape[0])
-        x0, x1 = max(xs.min() - 4, 0), min(xs.max() + 5, mask.shape[1])
+        y0, y1 = max(box[1] - 4, 0), min(box[3] + 4, mask.shape[0])
+        x0, x1 = max(box[0] - 4, 0), min(box[2] + 4, mask.shape[1])
         region = cv2.dilate(mask[y0:y1, x0:x1].astype(np.uint8), np.ones((5, 5), np.uint8))
         corners = cv2.goodFeaturesToTrack(np.ascontiguousarray(self._gray[y0:y1, x0:x1]), maxCorners=60,
                                           qualityLevel=0.01, minDistance=4, mask=region)
@@ -317,9 +321,16 @@ class ObjectMaskTracker:
         return _keep_touching(_crop_back(fg, (h, w), y0, x0), prior)
 
 
+def mask_box(mask: np.ndarray) -> tuple[int, int, int, int] | None:
+    """(H, W) bool → the box x0, y0, x1, y1 (px, end exclusive) of its pixels; None if empty.
+    OpenCV's, since np.nonzero over a 640×480 mask costs 0.7 ms and a frame needs several."""
+    x, y, w, h = cv2.boundingRect(np.ascontiguousarray(mask, np.uint8))
+    return (x, y, x + w, y + h) if w else None
+
+
 def _centre(mask: np.ndarray) -> np.ndarray:
-    ys, xs = np.nonzero(mask)
-    return np.array([xs.mean(), ys.mean()]) if len(xs) else np.zeros(2)
+    m = cv2.moments(np.ascontiguousarray(mask, np.uint8), binaryImage=True)
+    return np.array([m["m10"] / m["m00"], m["m01"] / m["m00"]]) if m["m00"] else np.zeros(2)
 
 
 def _crop_back(crop: np.ndarray, shape: tuple[int, int], y0: int, x0: int) -> np.ndarray:

@@ -23,6 +23,7 @@ from sensor_msgs.msg import CameraInfo, Image, JointState, RegionOfInterest
 from vistracker_ros.detection import DetectionInput, DetectionStream, ObjectMaskTracker, PersonDetector
 from vistracker_ros.detection.facing import FacingCheck, load_facing
 from vistracker_ros.detection.person import TRACKING_CONFIDENCE
+from vistracker_ros.detection.segmenter import load_segmenter
 from vistracker_ros.nodes.messages import (MessageError, camera_info_from_msg, image_from_msg, keypoints_to_msg,
                                            mask_to_msg, object_pose_from_msg, stamp_ns)
 from vistracker_ros.nodes.stage import ParameterError, StageNode
@@ -50,6 +51,10 @@ class DetectorNode(StageNode):
         tracking = self.param("min_tracking_confidence", TRACKING_CONFIDENCE,
                               "below it MediaPipe looks for the person anew instead of tracking")
         seed = self.param("seed", 0, "the mask tracker's random seed (GrabCut's k-means)")
+        learned = self.param("object_segmenter", "learned", "the object's masks by the learned segmenter "
+                                                            "('learned') or by GrabCut ('grabcut')")
+        if learned not in ("learned", "grabcut"):
+            raise ParameterError(f"node detector: parameter object_segmenter = {learned!r}: use learned or grabcut")
         facing = self.param("facing_check", True, "swap MediaPipe's sides for a person the facing check sees "
                                                   "turned away (its mirrored back views)")
         spec = self.param("object", "", "object category or mesh file, to re-seed a lost object's mask from the "
@@ -67,7 +72,8 @@ class DetectorNode(StageNode):
         def make_stage() -> DetectionStream:
             return DetectionStream(PersonDetector(video=True, min_detection_confidence=confidence,
                                                   min_tracking_confidence=tracking, mask_threshold=threshold),
-                                   ObjectMaskTracker(seed=seed) if self.track_object else None, template,
+                                   ObjectMaskTracker(seed=seed, segmenter=load_segmenter() if learned == "learned"
+                                                     else None) if self.track_object else None, template,
                                    facing=FacingCheck(load_facing()) if facing else None)
 
         max_queue = self.param("max_queue", 4, "frames waiting for the detector (a live camera's oldest go first)")
