@@ -4,6 +4,7 @@ tracker on a rendered sequence."""
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
 
 import cv2
@@ -91,15 +92,19 @@ def test_the_object_mask_tracker_follows_a_rendered_object(generated, refine):
     assert all((once.track(seq.frame(i).image, seq.frame(i).person_mask).mask == twice[i]).all() for i in range(3))
 
 
-def test_the_segmenter_learns_a_generated_objects_mask_from_a_perturbed_earlier_one(generated_split, tmp_path):
-    """A few steps of `train_segmenter` on one short sequence: the object's masks from the
-    perturbed masks of earlier frames, better than those priors themselves."""
-    from vistracker_ros.detection.segmenter import (MaskSegmenter, crop_box, load_segmenter, perturbed_prior,
-                                                    train_segmenter)
+def test_the_segmenter_learns_a_generated_objects_mask_from_a_perturbed_earlier_one(generated_split, tmp_path, capsys):
+    """A few steps of `vistracker train segmenter` on one short sequence: the object's masks from
+    the perturbed masks of earlier frames, better than those priors themselves."""
+    from vistracker_ros.detection.segmenter import MaskSegmenter, crop_box, load_segmenter, perturbed_prior
+
+    from vistracker_ros.cli.main import main
 
     out = tmp_path / "seg.pt"
-    result = train_segmenter(generated_split, generated_split, out, every=1, iterations=120, batch=8, lr=1e-2)
-    assert result["samples"] >= 8 and result["val_iou"] >= 0.6, result
+    assert main(["train", "segmenter", "--data", str(generated_split), "--val", str(generated_split), "--out", str(out),
+                 "--every", "1", "--iterations", "120"]) == 0
+    said = capsys.readouterr().out
+    samples, iou = re.search(r"samples (\d+), val iou ([0-9.]+)", said).groups()
+    assert int(samples) >= 8 and float(iou) >= 0.6, said
     net = load_segmenter(out)
     assert isinstance(net, MaskSegmenter)
     seq = BehaveSequence(next(generated_split.iterdir()))

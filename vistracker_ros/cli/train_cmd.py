@@ -56,23 +56,21 @@ def add_parser(sub) -> None:
                          "copies of the splits)")
     li.add_argument("--seed", type=int, default=0)
     li.add_argument("--checkpoint", type=Path, help="resumable training state (default: OUT.ckpt)")
-    fc = tsub.add_parser("facing", help="the detector's check for people turned away (MediaPipe's mirrored back views)")
-    fc.add_argument("--data", type=Path, required=True, help="a `bench detector` copy of the training split "
-                                                            "(OUT/detected: the detector's keypoints and masks)")
-    fc.add_argument("--val", type=Path, help="the same of the validation split; the best weights on it are kept")
-    fc.add_argument("--out", type=Path, help="where to write the weights (default: the packaged file)")
-    fc.add_argument("--every", type=int, default=10, help="every N-th frame of each sequence (default 10)")
-    fc.add_argument("--iterations", type=int, default=2000)
-    fc.add_argument("--seed", type=int, default=0)
-    fc.add_argument("--checkpoint", type=Path, help="resumable training state (default: OUT.ckpt)")
-    sg = tsub.add_parser("segmenter", help="the detector's object masks from the expected mask and the image")
-    sg.add_argument("--data", type=Path, required=True, help="training split folder, e.g. BENCH/train")
-    sg.add_argument("--val", type=Path, help="validation split folder; the best weights on it are kept")
-    sg.add_argument("--out", type=Path, help="where to write the weights (default: the packaged file)")
-    sg.add_argument("--every", type=int, default=2, help="every N-th frame of each training sequence (default 2)")
-    sg.add_argument("--iterations", type=int, default=4000)
-    sg.add_argument("--seed", type=int, default=0)
-    sg.add_argument("--checkpoint", type=Path, help="resumable training state (default: OUT.ckpt)")
+    # The detector's two small networks take the same arguments.
+    for name, helptext, data_help, every, iterations in (
+            ("facing", "the detector's check for people turned away (MediaPipe's mirrored back views)",
+             "a `bench detector` copy of the training split (OUT/detected: the detector's keypoints and masks)",
+             10, 2000),
+            ("segmenter", "the detector's object masks from the expected mask and the image",
+             "training split folder, e.g. BENCH/train", 2, 4000)):
+        dn = tsub.add_parser(name, help=helptext)
+        dn.add_argument("--data", type=Path, required=True, help=data_help)
+        dn.add_argument("--val", type=Path, help="the same of the validation split; the best weights on it are kept")
+        dn.add_argument("--out", type=Path, help="where to write the weights (default: the packaged file)")
+        dn.add_argument("--every", type=int, default=every, help=f"every N-th frame of each sequence (default {every})")
+        dn.add_argument("--iterations", type=int, default=iterations)
+        dn.add_argument("--seed", type=int, default=0)
+        dn.add_argument("--checkpoint", type=Path, help="resumable training state (default: OUT.ckpt)")
     sf = tsub.add_parser("sifnet", help="SIF-Net (object pose, visibility and contacts per frame)")
     sf.add_argument("--data", type=Path, nargs="+", required=True,
                     help="training split folder(s) (BEHAVE layout with gt.json), e.g. the benchmark's train split "
@@ -185,32 +183,22 @@ def _lifter(args) -> int:
     return 0
 
 
-def _facing(args) -> int:
+def _detector_network(args) -> int:
+    """`train facing` and `train segmenter`."""
     import torch
 
-    from vistracker_ros.detection.facing import FACING_PATH, train_facing
+    from vistracker_ros.detection import facing, segmenter
 
     torch.set_num_threads(int(os.environ.get("VISTRACKER_THREADS", "2")))
-    out = args.out or FACING_PATH
-    result = train_facing(args.data, args.val, out, args.every, args.iterations, seed=args.seed,
-                          checkpoint=args.checkpoint or out.with_suffix(".ckpt"))
-    val = "" if result["val_error"] is None else f", validation error {result['val_error']:.3f}"
-    print(f"facing classifier from {result['frames']} frames (training error {result['train_error']:.3f}{val}) "
-          f"written to {out}")
-    return 0
-
-
-def _segmenter(args) -> int:
-    import torch
-
-    from vistracker_ros.detection.segmenter import SEGMENTER_PATH, train_segmenter
-
-    torch.set_num_threads(int(os.environ.get("VISTRACKER_THREADS", "2")))
-    out = args.out or SEGMENTER_PATH
-    result = train_segmenter(args.data, args.val, out, args.every, args.iterations, seed=args.seed,
-                             checkpoint=args.checkpoint or out.with_suffix(".ckpt"))
-    val = "" if result["val_iou"] is None else f", validation IoU {result['val_iou']:.3f}"
-    print(f"object segmenter from {result['samples']} samples{val} written to {out}")
+    path, train, what = {"facing": (facing.FACING_PATH, facing.train_facing, "facing classifier"),
+                         "segmenter": (segmenter.SEGMENTER_PATH, segmenter.train_segmenter, "object segmenter")
+                         }[args.train_command]
+    out = args.out or path
+    result = train(args.data, args.val, out, args.every, args.iterations, seed=args.seed,
+                   checkpoint=args.checkpoint or out.with_suffix(".ckpt"))
+    figures = ", ".join(f"{k.replace('_', ' ')} {v:.3f}" if isinstance(v, float) else f"{k} {v}"
+                        for k, v in result.items() if v is not None)
+    print(f"{what} ({figures}) written to {out}")
     return 0
 
 
@@ -251,5 +239,5 @@ def _sifnet(args) -> int:
 
 
 def run(args: argparse.Namespace) -> int:
-    return {"prior": _prior, "smoothnet": _smoothnet, "hvop": _hvop, "lifter": _lifter, "facing": _facing,
-            "segmenter": _segmenter, "sifnet": _sifnet}[args.train_command](args)
+    return {"prior": _prior, "smoothnet": _smoothnet, "hvop": _hvop, "lifter": _lifter, "facing": _detector_network,
+            "segmenter": _detector_network, "sifnet": _sifnet}[args.train_command](args)
