@@ -199,9 +199,11 @@ def _pipeline(args) -> int:
 
 def _detector(args) -> int:
     from vistracker_ros.detection.benchmark import format_detector_table, run_detector_benchmark
+    from vistracker_ros.detection.person import TRACKING_CONFIDENCE
 
+    confidence = TRACKING_CONFIDENCE if args.tracking_confidence is None else args.tracking_confidence
     report = run_detector_benchmark(args.data, args.out, args.sequences, args.frames, args.real, args.prefit,
-                                    tracking_confidence=args.tracking_confidence, facing=not args.no_facing,
+                                    tracking_confidence=confidence, facing=not args.no_facing,
                                     segmenter=not args.grabcut)
     print(format_detector_table(report))
     path = args.json or args.out / "detector_bench.json"

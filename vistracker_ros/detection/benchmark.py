@@ -17,6 +17,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from vistracker_ros.detection.person import TRACKING_CONFIDENCE
 from vistracker_ros.evaluation import mask_height, mask_iou
 
 __all__ = ["detect_sequence", "real_photo_figures", "run_detector_benchmark", "format_detector_table"]
@@ -31,10 +32,11 @@ def _keypoint_error(found: np.ndarray, given: np.ndarray, height: float, min_con
 
 
 def detect_sequence(seq_dir: Path, out_dir: Path, frames: int | None = None, progress=print,
-                    tracking_confidence: float | None = None, facing: bool = True, segmenter: bool = True) -> dict:
+                    tracking_confidence: float = TRACKING_CONFIDENCE, facing: bool = True,
+                    segmenter: bool = True) -> dict:
     """The detector and mask tracker over one sequence; writes the detected copy to ``out_dir``
     and returns its figures (resumes: a finished copy's figures are read back).
-    ``tracking_confidence``: MediaPipe's ``min_tracking_confidence`` (None: the detector's default);
+    ``tracking_confidence``: MediaPipe's ``min_tracking_confidence``;
     ``facing``: with the facing check (detection.facing), ``segmenter``: the object's masks by the
     learned segmenter (detection.segmenter; False: GrabCut), as the detector node runs by default."""
     from vistracker_ros.data.behave import BehaveSequence
@@ -48,8 +50,7 @@ def detect_sequence(seq_dir: Path, out_dir: Path, frames: int | None = None, pro
         return json.loads(done.read_text())
     seq = BehaveSequence(seq_dir)
     n = len(seq) if frames is None else min(frames, len(seq))
-    person = PersonDetector(video=True) if tracking_confidence is None else \
-        PersonDetector(video=True, min_tracking_confidence=tracking_confidence)
+    person = PersonDetector(video=True, min_tracking_confidence=tracking_confidence)
     tracker = ObjectMaskTracker(segmenter=load_segmenter() if segmenter else None)
     stream = DetectionStream(person, tracker, facing=FacingCheck(load_facing()) if facing else None)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -143,7 +144,7 @@ def real_photo_figures(folder: Path, facing: bool = True) -> dict:
 
 def run_detector_benchmark(split: Path, out: Path, sequences: int | None = None, frames: int | None = None,
                            real: Path | None = None, prefit: bool = False, progress=print,
-                           tracking_confidence: float | None = None, facing: bool = True,
+                           tracking_confidence: float = TRACKING_CONFIDENCE, facing: bool = True,
                            segmenter: bool = True) -> dict:
     seqs = sorted(p.parent for p in Path(split).glob("*/gt.json"))[:sequences]
     if not seqs:

@@ -16,12 +16,12 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import cv2
 import numpy as np
 import torch
 from torch import nn
 
 from vistracker_ros.body.layouts import layout_names, side_swap
+from vistracker_ros.detection.crops import lite_features, square_crop
 
 __all__ = ["AWAY_ABOVE", "FACING_EVERY", "FACING_PATH", "FacingCheck", "FacingClassifier", "facing_crop", "facing_labels", "labels_face_camera",
            "load_facing", "train_facing", "unmirror"]
@@ -47,11 +47,8 @@ def facing_crop(rgb: np.ndarray, person_mask: np.ndarray, keypoints: np.ndarray)
     if len(p) < 4:
         return None
     (x0, y0), (x1, y1) = p.min(0), p.max(0)
-    cx, cy = (x0 + x1) / 2, (y0 + y1) / 2
-    s = CROP / (1.3 * max(x1 - x0, y1 - y0, 16.0))
-    warp = np.array([[s, 0, CROP / 2 - cx * s], [0, s, CROP / 2 - cy * s]])
-    masked = rgb * np.asarray(person_mask, bool)[..., None].astype(np.uint8)
-    return cv2.warpAffine(masked, warp, (CROP, CROP), flags=cv2.INTER_AREA)
+    box = ((x0 + x1) / 2, (y0 + y1) / 2, 1.3 * max(x1 - x0, y1 - y0, 16.0))
+    return square_crop(rgb * np.asarray(person_mask, bool)[..., None].astype(np.uint8), box, CROP)
 
 
 def labels_face_camera(keypoints: np.ndarray, margin: float = 0.1) -> bool:
@@ -119,10 +116,8 @@ class FacingClassifier(nn.Module):
         self.register_buffer("scale", torch.ones(self.features_dim))
 
     def features(self, crops: np.ndarray) -> torch.Tensor:
-        x = torch.from_numpy(np.ascontiguousarray(crops)).permute(0, 3, 1, 2).float() / 255
-        with torch.no_grad():
-            s8, s16 = self.encoder(x)
-            return torch.cat([s8.mean((2, 3)), nn.functional.adaptive_avg_pool2d(s16, 2).flatten(1)], 1)
+        s8, s16 = lite_features(self.encoder, crops)
+        return torch.cat([s8.mean((2, 3)), nn.functional.adaptive_avg_pool2d(s16, 2).flatten(1)], 1)
 
     def logits(self, features: torch.Tensor) -> torch.Tensor:
         """(B, 488) raw features → (B,) logits of facing away."""

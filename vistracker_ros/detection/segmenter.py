@@ -23,6 +23,8 @@ import numpy as np
 import torch
 from torch import nn
 
+from vistracker_ros.detection.crops import lite_features, square_crop, square_warp
+
 __all__ = ["CROP", "SEGMENTER_PATH", "MaskSegmenter", "crop_box", "load_segmenter", "train_segmenter"]
 
 SEGMENTER_PATH = Path(__file__).parent / "data" / "segmenter_lite0.pt"
@@ -42,18 +44,6 @@ def crop_box(prior: np.ndarray) -> tuple[float, float, float] | None:
         return None
     x0, y0, x1, y1 = box
     return (x0 + x1) / 2, (y0 + y1) / 2, CONTEXT * max(x1 - x0, y1 - y0) + MARGIN
-
-
-def _warp(box: tuple[float, float, float], size: int) -> np.ndarray:
-    """The 2×3 affine map of image pixels onto a size×size crop of ``box``."""
-    cx, cy, side = box
-    s = size / side
-    return np.array([[s, 0, size / 2 - cx * s], [0, s, size / 2 - cy * s]])
-
-
-def _crop(image: np.ndarray, box, size: int, nearest: bool = False) -> np.ndarray:
-    return cv2.warpAffine(np.ascontiguousarray(image), _warp(box, size), (size, size),
-                          flags=cv2.INTER_NEAREST if nearest else cv2.INTER_AREA)
 
 
 def _conv(cin: int, cout: int) -> nn.Sequential:
@@ -89,9 +79,7 @@ class MaskSegmenter(nn.Module):
 
     def features(self, crops: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
         """(B, CROP, CROP, 3) uint8 → the encoder's two maps (no gradient)."""
-        x = torch.from_numpy(np.ascontiguousarray(crops)).permute(0, 3, 1, 2).float() / 255
-        with torch.no_grad():
-            s8, s16 = self.encoder(x)
+        s8, s16 = lite_features(self.encoder, crops)
         return s8, s16
 
     def segment(self, rgb: np.ndarray, prior: np.ndarray, person: np.ndarray) -> np.ndarray:
@@ -102,11 +90,12 @@ class MaskSegmenter(nn.Module):
         if box is None:
             return np.zeros((h, w), bool)
         inputs = _inputs(rgb, prior, person, box)
+        s8, s16 = self.features(inputs["crop"][None])
         with torch.no_grad():
-            s8, s16 = self.features(inputs["crop"][None])
-            logits = self.decode(s8, s16, *_decoder_inputs(inputs))[0, 0].numpy()
+            logits = self.decode(s8, s16, _colours(inputs["rgb"][None]),
+                                 torch.from_numpy(inputs["masks"][None]).float())[0, 0].numpy()
         # Back onto the image: the crop's probabilities warped into the frame.
-        full = cv2.warpAffine(logits, _warp(box, OUT), (w, h), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
+        full = cv2.warpAffine(logits, square_warp(box, OUT), (w, h), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
                               borderMode=cv2.BORDER_CONSTANT, borderValue=-10.0)
         return full > 0
 
@@ -114,13 +103,13 @@ class MaskSegmenter(nn.Module):
 def _inputs(rgb: np.ndarray, prior: np.ndarray, person: np.ndarray, box) -> dict[str, np.ndarray]:
     """One sample's crops: the encoder's (CROP, CROP, 3) uint8 and the decoder's (OUT, OUT, 3)
     colours and (2, OUT, OUT) uint8 masks."""
-    masks = np.stack([_crop(m.astype(np.uint8), box, OUT, nearest=True) for m in (prior, person)])
-    return {"crop": _crop(rgb, box, CROP), "rgb": _crop(rgb, box, OUT), "masks": masks}
+    masks = np.stack([square_crop(m.astype(np.uint8), box, OUT, nearest=True) for m in (prior, person)])
+    return {"crop": square_crop(rgb, box, CROP), "rgb": square_crop(rgb, box, OUT), "masks": masks}
 
 
-def _decoder_inputs(inputs: dict[str, np.ndarray]) -> tuple[torch.Tensor, torch.Tensor]:
-    rgb = torch.from_numpy(np.ascontiguousarray(inputs["rgb"])).permute(2, 0, 1).float()[None] / 255
-    return rgb, torch.from_numpy(inputs["masks"]).float()[None]
+def _colours(rgb: np.ndarray) -> torch.Tensor:
+    """(B, OUT, OUT, 3) uint8 → the decoder's (B, 3, OUT, OUT) colours in [0, 1]."""
+    return torch.from_numpy(np.ascontiguousarray(rgb)).permute(0, 3, 1, 2).float() / 255
 
 
 def load_segmenter(path: str | Path = SEGMENTER_PATH) -> MaskSegmenter:
@@ -181,7 +170,7 @@ def _prepare_sequence(net: MaskSegmenter, seq_dir: Path, every: int, seed: int) 
         out["s16"].append(s16[0].half().numpy())
         out["rgb"].append(inputs["rgb"])
         out["masks"].append(inputs["masks"])
-        out["target"].append(_crop(f.object_mask.astype(np.uint8), box, OUT, nearest=True))
+        out["target"].append(square_crop(f.object_mask.astype(np.uint8), box, OUT, nearest=True))
     shapes = {"s8": (40, CROP // 8, CROP // 8), "s16": (112, CROP // 16, CROP // 16), "rgb": (OUT, OUT, 3),
               "masks": (2, OUT, OUT), "target": (OUT, OUT)}
     return {k: np.stack(v) if v else np.zeros((0, *shapes[k]), np.float16 if k[0] == "s" else np.uint8)
@@ -211,7 +200,7 @@ def _prepare(net: MaskSegmenter, folder: Path, every: int, seed: int, progress=p
 
 def _batch(data: dict, idx: np.ndarray) -> tuple[torch.Tensor, ...]:
     return (torch.from_numpy(data["s8"][idx]), torch.from_numpy(data["s16"][idx]),
-            torch.from_numpy(data["rgb"][idx]).permute(0, 3, 1, 2).float() / 255,
+            _colours(data["rgb"][idx]),
             torch.from_numpy(data["masks"][idx]).float(), torch.from_numpy(data["target"][idx]).float()[:, None])
 
 
