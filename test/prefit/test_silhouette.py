@@ -90,3 +90,75 @@ def test_on_a_real_photograph_the_body_fills_its_silhouette_and_keeps_its_keypoi
     filled = real_photo_fit(REAL, tmp_path / "filled", silhouette=1.0)
     assert plain["body_iou"] < 0.66 and filled["body_iou"] >= 0.7
     assert filled["keypoint_error_median"] <= plain["keypoint_error_median"] + 0.002
+
+
+def _collapsed(kp: np.ndarray, factor: float = 0.35) -> np.ndarray:
+    """BODY_25 keypoints squeezed towards the mid-hip in height: MediaPipe's head and shoulders
+    at the hips of a far person seen from behind."""
+    out = kp.copy()
+    out[..., 1] = kp[..., 8:9, 1] + factor * (kp[..., 1] - kp[..., 8:9, 1])
+    return out
+
+
+def test_keypoints_that_do_not_span_their_mask_are_told_apart(generated):
+    from vistracker_ros.data.behave import BehaveSequence
+    from vistracker_ros.prefit.silhouette import keypoints_span_mask
+
+    seq = BehaveSequence(generated[0])
+    kp, frame = seq.keypoints()[0], seq.frame(0)
+    assert keypoints_span_mask(kp, frame.person_mask)
+    assert not keypoints_span_mask(_collapsed(kp), frame.person_mask)
+    few = kp.copy()
+    few[4:, 2] = 0.0                                         # 4 confident keypoints: too few to tell
+    assert keypoints_span_mask(_collapsed(few), frame.person_mask)
+    assert keypoints_span_mask(_collapsed(kp), np.zeros_like(frame.person_mask))  # no mask: nothing to tell
+    both = Silhouettes([frame.person_mask] * 2, samples=16, keypoints=np.stack([kp, _collapsed(kp)]))
+    assert both.keypoints_agree.tolist() == [True, False]
+    assert Silhouettes([frame.person_mask], samples=16).keypoints_agree.tolist() == [True]
+
+
+@pytest.mark.skipif(not REAL.exists(), reason="the shared real sample is not here")
+def test_a_real_photographs_openpose_keypoints_span_its_mask(tmp_path):
+    from vistracker_ros.data.behave import single_frame_sequence
+    from vistracker_ros.prefit.silhouette import keypoints_span_mask
+
+    seq = single_frame_sequence(REAL, tmp_path)
+    assert keypoints_span_mask(seq.keypoints()[0], seq.frame(0).person_mask)
+
+
+def test_frames_whose_keypoints_collapse_are_carried_by_the_mask_and_their_neighbours(generated, anny_prefit):
+    """Keypoints squeezed into the lower body in the middle frames of each window: trusted, they
+    pull those bodies small and away; not trusted (the check), the masks and the frames
+    around carry them, and the bodies stay near the fit to the true keypoints."""
+    from dataclasses import replace
+
+    from vistracker_ros.data.behave import BehaveSequence
+    from vistracker_ros.prefit import PosePrior, PrefitConfig, fit_windowed
+    from vistracker_ros.prefit.lifter import load_lifter
+
+    seq = BehaveSequence(generated[0])
+    clean = seq.keypoints()
+    bad = np.arange(len(clean)) % 8 >= 4                    # frames 4–7, 12–15
+    kp = clean.copy()
+    kp[bad] = _collapsed(kp[bad])
+    frames = [seq.frame(i) for i in range(len(kp))]
+    prior, lifter = PosePrior.load(), load_lifter()
+    cfg = PrefitConfig(silhouette_points=200, w_silhouette=1.0)
+
+    def centres(keypoints, off_mask):
+        silhouettes = Silhouettes([f.person_mask for f in frames], [f.object_mask for f in frames], samples=64,
+                                  keypoints=keypoints)
+        params, _ = fit_windowed(anny_prefit, keypoints, seq.intrinsics, prior,
+                                 replace(cfg, w_keypoints_off_mask=off_mask), lifter, window=8, stride=4,
+                                 iterations=20, silhouettes=silhouettes)
+        with torch.no_grad():
+            return silhouettes.keypoints_agree.numpy(), anny_prefit(params).vertices.mean(1).numpy()
+
+    agree, reference = centres(clean, 1.0)
+    assert agree.all()
+    agree, trusted = centres(kp, 1.0)
+    assert agree.tolist() == (~bad).tolist()
+    _, carried = centres(kp, cfg.w_keypoints_off_mask)
+    off_trusted = np.linalg.norm(trusted - reference, axis=1)[bad].mean()
+    off_carried = np.linalg.norm(carried - reference, axis=1)[bad].mean()
+    assert off_carried < 0.5 * off_trusted, (off_carried, off_trusted)

@@ -36,7 +36,7 @@ if TYPE_CHECKING:
     from vistracker_ros.prefit.lifter import KeypointLifter
     from vistracker_ros.prefit.silhouette import Silhouettes
 
-__all__ = ["PrefitConfig", "feet_seen", "fit_fixed_depth", "fit_sequence", "initialise", "lift", "person_in_view"]
+__all__ = ["PrefitConfig", "carry_untrusted", "feet_seen", "fit_fixed_depth", "fit_sequence", "initialise", "lift", "person_in_view"]
 
 
 @dataclass
@@ -71,6 +71,8 @@ class PrefitConfig:
     w_silhouette: float = 0.0        # the person-mask term (silhouette.py), where masks are given; 0: off
     silhouette_points: int = 200     # body vertices it projects
     silhouette_samples: int = 64     # points on each person mask (half on its outline)
+    w_keypoints_off_mask: float = 0.0  # with the mask term: the keypoint term's share in frames whose
+    #                                    keypoints do not span their mask (silhouette.keypoints_span_mask)
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -290,6 +292,22 @@ def initialise(model: BodyModel, keypoints: np.ndarray, intrinsics: CameraIntrin
     return BodyParams(*(x.detach() for x in (params().global_orient, params().body_pose, params().transl, params().shape)))
 
 
+def carry_untrusted(init: BodyParams, agree: torch.Tensor, seen: np.ndarray, first: int = 0) -> BodyParams:
+    """``init`` with each frame from ``first`` on whose keypoints do not span its mask (``agree``
+    (T,) bool False) starting where the latest earlier frame starts whose keypoints do and
+    are there at all (``seen`` (T,) bool, ``person_in_view``): the lifter reads a collapsed
+    skeleton as a small, far body. Without such a frame it keeps its own start."""
+    orient, pose, transl = init.global_orient.clone(), init.body_pose.clone(), init.transl.clone()
+    good = agree.numpy() & seen
+    source = None
+    for i in range(len(good)):
+        if i >= first and seen[i] and not good[i] and source is not None:
+            orient[i], pose[i], transl[i] = orient[source], pose[source], transl[source]
+        if good[i]:
+            source = i
+    return BodyParams(orient, pose, transl, init.shape)
+
+
 def fit_sequence(model: BodyModel, keypoints: np.ndarray, intrinsics: CameraIntrinsics, prior: PosePrior,
                  cfg: PrefitConfig = PrefitConfig(), init: BodyParams | None = None,
                  log=None, lifter: "KeypointLifter | None" = None, context: BodyParams | None = None,
@@ -325,6 +343,8 @@ def fit_sequence(model: BodyModel, keypoints: np.ndarray, intrinsics: CameraIntr
     t0 = time.perf_counter()
     if init is None:
         init = initialise(model, keypoints, intrinsics, prior, cfg, lifter=lifter)
+        if silhouettes is not None and cfg.w_silhouette > 0:
+            init = carry_untrusted(init, silhouettes.keypoints_agree, person_in_view(keypoints, cfg))
         if cfg.smooth_init_frames > 0:
             init = BodyParams(init.global_orient, init.body_pose, smooth_track(init.transl, cfg.smooth_init_frames),
                               init.shape)
@@ -375,8 +395,11 @@ def fit_sequence(model: BodyModel, keypoints: np.ndarray, intrinsics: CameraIntr
         return body.acceleration(h).sum() if len(h) > 2 else None
 
     # Eq. 1, each term of (p, body, out) with its weight.
+    trust = torch.ones(len(keypoints))
+    if silhouettes is not None and cfg.w_silhouette > 0:
+        trust = torch.where(silhouettes.keypoints_agree, 1.0, cfg.w_keypoints_off_mask)
     eq1 = [
-        Term("keypoints", cfg.w_keypoints, lambda p, body, out: problem.keypoint_loss(out).sum()),
+        Term("keypoints", cfg.w_keypoints, lambda p, body, out: (trust * problem.keypoint_loss(out)).sum()),
         Term("prior", cfg.w_prior, lambda p, body, out: prior(p.body_pose).sum()),
         Term("init", cfg.w_init, lambda p, body, out: ((p.body_pose - pose0) ** 2).sum((1, 2)).sum()),
         Term("acceleration", cfg.w_accel, acceleration),

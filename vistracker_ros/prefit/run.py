@@ -61,7 +61,8 @@ def run_prefit(seq, method: str = "smplt", frames: int | None = None, init: str 
 
         cfg = replace(cfg, w_silhouette=silhouette, refine_shape=True)
         masks = [seq.frame(i) for i in range(len(keypoints))]
-        silhouettes = Silhouettes([f.person_mask for f in masks], [f.object_mask for f in masks], cfg.silhouette_samples)
+        silhouettes = Silhouettes([f.person_mask for f in masks], [f.object_mask for f in masks], cfg.silhouette_samples,
+                                  keypoints=keypoints, layout=layout)
     t0 = time.perf_counter()
     info: dict = {}
     if base == "fixed-depth":

@@ -29,7 +29,8 @@ from vistracker_ros.body import BodyModel, BodyParams
 from vistracker_ros.errors import PrefitError
 from vistracker_ros.fitting import smooth_track
 from vistracker_ros.geometry import CameraIntrinsics
-from vistracker_ros.prefit.fit import PrefitConfig, feet_seen, fit_sequence, initialise, lift, person_in_view
+from vistracker_ros.prefit.fit import (PrefitConfig, carry_untrusted, feet_seen, fit_sequence, initialise, lift,
+                                      person_in_view)
 from vistracker_ros.prefit.ground import fit_ground_plane
 from vistracker_ros.prefit.prior import PosePrior
 from vistracker_ros.prefit.silhouette import Silhouettes
@@ -124,6 +125,13 @@ class PrefitWindower:
         if self.published == 0 and not self._shape_fitted:  # the shape is still the running mean
             if self.lifter is not None:
                 shapes = lift(self.lifter, kp[fitted:], self.k, self.cfg.layout)[2]
+                # Frames with no person, or whose keypoints collapsed, say nothing of the shape.
+                usable = torch.as_tensor(person_in_view(kp[fitted:], self.cfg))
+                given = Silhouettes.cat(self.silhouettes[fitted:])
+                if given is not None:
+                    usable = usable & given.keypoints_agree
+                if usable.any():
+                    shapes = shapes[usable]
             else:
                 shapes = self.model.default_shape.expand(len(kp) - fitted, -1)
             added = shapes.sum(0, keepdim=True)
@@ -134,6 +142,11 @@ class PrefitWindower:
         # would disagree with the frames before them by the size difference.
         new = initialise(self.model, kp[fitted:], self.k, self.prior, self.cfg, lifter=self.lifter,
                          shape=self.shape[0])
+        silhouettes = Silhouettes.cat(self.silhouettes)
+        if silhouettes is not None:  # frames whose keypoints collapsed start from one before them
+            start = new if self.solution is None else _cat([self.solution, new])
+            new = _rows(carry_untrusted(start, silhouettes.keypoints_agree, person_in_view(kp, self.cfg), first=fitted),
+                        slice(fitted, None))
         # New frames' depths from their keypoints alone are noisy: filter them with the frames before.
         track = new.transl if self.solution is None else torch.cat([self.solution.transl, new.transl])
         transl = smooth_track(track, self.cfg.smooth_init_frames)[-len(new.transl):]
@@ -142,7 +155,6 @@ class PrefitWindower:
                                                                   self.solution.transl,
                                                                   self.shape.expand(fitted, -1)), new])
         left = None if self.max_update_seconds is None else self.max_update_seconds - (time.perf_counter() - t0)
-        silhouettes = Silhouettes.cat(self.silhouettes)
         # Until the shape is frozen, the masks fit it.
         fit_shape = silhouettes is not None and self.published == 0
         cfg = replace(self._window_cfg, refine_shape=True) if fit_shape else self._window_cfg
@@ -228,7 +240,8 @@ class PrefitStream:
             self.windower = PrefitWindower(model, k, prior, cfg, lifter, window, stride, iterations, seconds)
         self._held.append((stamp_ns, bool(person_in_view(np.asarray(keypoints)[None], self.cfg)[0])))
         person, obj = masks if masks else (None, None)
-        silhouette = (Silhouettes([person], [obj], self.cfg.silhouette_samples)
+        silhouette = (Silhouettes([person], [obj], self.cfg.silhouette_samples,
+                                  keypoints=np.asarray(keypoints)[None], layout=self.cfg.layout)
                       if self.cfg.w_silhouette > 0 and person is not None else None)
         return out + self._ready(self.windower.push(keypoints, silhouette))
 
