@@ -113,6 +113,10 @@ def test_bench_pipeline_writes_every_stage_scores_each_method_and_resumes(genera
         m = report["per_sequence"][method][folder.name]
         assert m["frames"] == frames and 0 < m["obj_transl_cm"] < 100 and 0 < m["smpl_cd_w1"] < 15
         assert len(load_results(out / "pipeline" / method / folder.name / "results.json").frames) == frames
+    # full_batch's bodies went through the body stage (Eq. 3), no_joint's are the prefit's.
+    refined, prefit = (load_results(out / "pipeline" / m / folder.name / "results.json").stacked_body()["body_pose"]
+                       for m in ("full_batch", "no_joint"))
+    assert report["body_stage"]["w_human"] > 0 and 0 < np.abs(refined - prefit).max() < 0.5
     before = (out / "pipeline" / "full_batch" / folder.name / "metrics.json").stat().st_mtime_ns
     assert main(args) == 0
     assert (out / "pipeline" / "full_batch" / folder.name / "metrics.json").stat().st_mtime_ns == before

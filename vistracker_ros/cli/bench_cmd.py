@@ -76,6 +76,8 @@ def add_parser(sub) -> None:
     pl.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                     help="an object-stage setting (joint_optimisation.ObjectStageConfig), e.g. w_silhouette=3; "
                          "use a new --out for each")
+    pl.add_argument("--no-body-stage", action="store_true",
+                    help="the batch methods without the joint optimisation's body stage (Eq. 3); another --out")
     pl.add_argument("--json", type=Path, help="write the figures here (default OUT/metrics.json)")
     dt = bsub.add_parser("detector", help="the built-in detector against the engine's keypoints and masks")
     dt.add_argument("--data", type=Path, required=True, help="a split folder of generated sequences")
@@ -182,8 +184,11 @@ def _pipeline(args) -> int:
                                                             occlusion_errors, plot_occlusion, run_pipeline_benchmark)
 
     torch.set_num_threads(int(os.environ.get("VISTRACKER_THREADS", "2")))
+    from vistracker_ros.joint_optimisation.body_stage import BodyStageConfig
+
     report = run_pipeline_benchmark(args.data, args.out, args.methods, args.sequences, args.frames,
-                                    config_with(args.set), args.weights)
+                                    config_with(args.set), args.weights,
+                                    body=None if args.no_body_stage else BodyStageConfig())
     report["occlusion"] = occlusion_errors(args.data, args.out, list(report["methods"]), report["sequences"])
     report["metric_noise"] = metric_noise(args.data, args.out, report["sequences"])
     table = format_pipeline_table(report)

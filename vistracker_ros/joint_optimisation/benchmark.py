@@ -33,6 +33,7 @@ from pathlib import Path
 
 import numpy as np
 
+from vistracker_ros.joint_optimisation.body_stage import BodyStageConfig
 from vistracker_ros.joint_optimisation.object_stage import ObjectStageConfig
 from vistracker_ros.results import load_results, save_results
 
@@ -44,13 +45,21 @@ PIPELINE_METHODS = ("no_joint", "no_hvop", "no_smplt", "full_batch", "full_onlin
 _SIFNET_SOURCE = {"no_smplt": "no_smplt", "chore_like": "chore_sifnet"}
 # CHORE-like: each frame alone, no HVOP-Net to stay near.
 CHORE_CONFIG = {"w_accel": 0.0, "w_rotation": 0.0}
+# The batch methods with the joint optimisation start it with the body stage (Eq. 3); the
+# online ones do not have it yet.
+BODY_STAGE_METHODS = ("no_hvop", "no_smplt", "full_batch")
 CHAMFER_KEYS = ("smpl_cd_w1", "smpl_cd_w10", "obj_cd_w1", "obj_cd_w10")
 KEYS = (*CHAMFER_KEYS, "obj_rot_sym_deg", "obj_transl_cm", "body_root_cm")
 
 
-def _method_results(method: str, seq, prefit, raw, evidence, infill, cfg: ObjectStageConfig, model):
+def _method_results(method: str, seq, prefit, raw, evidence, infill, cfg: ObjectStageConfig, model,
+                    body: BodyStageConfig | None = None):
+    from vistracker_ros.joint_optimisation.body_stage import fit_body_results
     from vistracker_ros.joint_optimisation.run import fit_object_online, fit_object_windows, joint_results, object_init
     from vistracker_ros.objects import load_template
+
+    if body is not None and method in BODY_STAGE_METHODS:
+        prefit = fit_body_results(prefit, seq.keypoints(), seq.intrinsics, evidence, body)
 
     template = load_template(seq.object_template or seq.object_category)
     # no_joint keeps SIF-Net's translation: the ablation without the joint optimisation.
@@ -163,7 +172,8 @@ def _body_root_cm(pred, gt) -> float:
 
 def run_pipeline_benchmark(split: Path, out: Path, methods=PIPELINE_METHODS, sequences: int | None = None,
                            frames: int | None = None, cfg: ObjectStageConfig = ObjectStageConfig(),
-                           weights: Path | None = None, progress=print) -> dict:
+                           weights: Path | None = None, progress=print,
+                           body: BodyStageConfig | None = BodyStageConfig()) -> dict:
     import torch
 
     from vistracker_ros.body import create_body_model
@@ -207,7 +217,7 @@ def run_pipeline_benchmark(split: Path, out: Path, methods=PIPELINE_METHODS, seq
                 run = {"seconds": time.perf_counter() - t0}
                 save_results(results, folder / "results.json")
             else:
-                results = _method_results(method, seq, *inputs[source], infill, cfg, model)
+                results = _method_results(method, seq, *inputs[source], infill, cfg, model, body)
                 run = {"seconds": time.perf_counter() - t0}
                 save_results(results, folder / "results.json")
             seconds = run["seconds"]
@@ -228,7 +238,8 @@ def run_pipeline_benchmark(split: Path, out: Path, methods=PIPELINE_METHODS, seq
             summary[method].update({k: float(np.mean([r[k] for r in rows.values()]))
                                     for k in ("fps", "latency_p50_ms", "latency_p90_ms")})
     return {"split": str(split), "sequences": [s.name for s in seqs], "threads": torch.get_num_threads(),
-            "config": cfg.to_dict(), "methods": summary, "per_sequence": per_seq}
+            "config": cfg.to_dict(), "body_stage": None if body is None else body.to_dict(), "methods": summary,
+            "per_sequence": per_seq}
 
 
 def metric_noise(split: Path, out: Path, sequences: list[str]) -> dict:

@@ -314,7 +314,8 @@ def fit_sequence(model: BodyModel, keypoints: np.ndarray, intrinsics: CameraIntr
                  iterations: int | None = None, warm: int = 0,
                  seconds: float | None = None,
                  floor: tuple[np.ndarray, float] | None = None,
-                 silhouettes: "Silhouettes | None" = None) -> tuple[BodyParams, dict]:
+                 silhouettes: "Silhouettes | None" = None,
+                 extra_terms: list[Term] = ()) -> tuple[BodyParams, dict]:
     """Eq. 1 over a whole sequence (or window): (T, K, 3) keypoints → T bodies sharing one shape.
 
     Returns the parameters and timings/losses. ``init`` warm-starts (e.g. the previous window).
@@ -336,6 +337,8 @@ def fit_sequence(model: BodyModel, keypoints: np.ndarray, intrinsics: CameraIntr
     ``cfg.ground_iterations``.
     ``silhouettes``: the frames' person (and object) masks, for the person-mask term
     (``cfg.w_silhouette``; silhouette.py).
+    ``extra_terms``: more terms of (params, shaped body, its output), as Eq. 1's (the joint
+    optimisation's body stage adds SIF-Net's human field so, Eq. 3).
     ``info["feet"]``: (T, F, 3) the fitted feet keypoints (metres, camera frame), for a plane.
     ``cfg.multiscale``: the pose and translation offsets are coefficients of ``fitting.hat_basis``,
     which spreads a correction along the frames in one step (the windows' few evaluations).
@@ -410,6 +413,7 @@ def fit_sequence(model: BodyModel, keypoints: np.ndarray, intrinsics: CameraIntr
         index = body_point_indices(len(model.vertex_parts), cfg.silhouette_points)
         eq1.append(Term("silhouette", cfg.w_silhouette, lambda p, body, out: silhouettes.loss(
             project(body.points(out, index), intrinsics), cfg.sigma_px).sum()))
+    eq1 += list(extra_terms)
     feet = foot_indices(cfg.layout)
 
     def loss_with(plane):
