@@ -94,6 +94,7 @@ class _CountingNode(StageNode):
 
         super().__init__("counting", **kwargs)
         self.subscribe(JointState, "body/joint_states", lambda msg: None, frames=True)
+        self.subscribe(JointState, "feedback", lambda msg: None)   # not one per frame
 
 
 def _upstream_report(count: int, node: str = "/prefit"):
@@ -117,6 +118,7 @@ def test_messages_an_upstream_node_published_and_that_never_came_are_reported_lo
         Parameter("diagnostics_period", value=0.2)])
     peer = Node("upstream", context=ros_context)
     pub = peer.create_publisher(JointState, "body/joint_states", RELIABLE)
+    feedback = peer.create_publisher(JointState, "feedback", RELIABLE)
     diag = peer.create_publisher(DiagnosticArray, "/diagnostics", 10)
     heard: list[DiagnosticStatus] = []
     peer.create_subscription(DiagnosticArray, "/diagnostics",
@@ -143,6 +145,11 @@ def test_messages_an_upstream_node_published_and_that_never_came_are_reported_lo
         pub.publish(JointState())
         assert spin_until(executor, lambda: node.stats.dropped["arrived after stop"] == 1)
         assert node.stats.frames_dropped == 1 and node.stats.received == 7
+        # What is not a frame's own input (a fed-back pose) is counted on its topic, not as a frame.
+        assert spin_until(executor, lambda: feedback.get_subscription_count() > 0)
+        feedback.publish(JointState())
+        assert spin_until(executor, lambda: values().get("received on /feedback") == "1", timeout=5.0)
+        assert node.stats.frames_dropped == 1 and node.stats.dropped["arrived after stop"] == 1
     finally:
         node.destroy_node()
         peer.destroy_node()

@@ -95,8 +95,10 @@ class StageNode(Node):
 
     def subscribe(self, msg_type, topic: str, callback, frames: bool = False) -> None:
         """An input: each message is counted on its topic (and as a ``received`` frame for the
-        one input per frame that ``frames`` marks); once the node stopped, it is dropped
-        (``arrived after stop``) instead of handed to ``callback``."""
+        one input per frame that ``frames`` marks); once the node stopped, it is not handed to
+        ``callback``, and a frame's input counts as a frame dropped (``arrived after stop``). The
+        other inputs (a fed-back pose, camera_info) are counted on their topic only: the frames
+        they belong to are counted on their own inputs."""
         from vistracker_ros.nodes.messages import stamp_ns
 
         name = self.resolve_topic_name(topic)
@@ -106,7 +108,8 @@ class StageNode(Node):
             self._received_on[name] += 1
             self.stats.received += frames
             if not self.accepting:
-                self.stats.drop(AFTER_STOP, stamp_ns(msg.header))
+                if frames:
+                    self.stats.drop(AFTER_STOP, stamp_ns(msg.header))
                 return
             callback(msg)
 
