@@ -21,6 +21,17 @@ def test_round_trip_keeps_every_field(tmp_path, short_sequence):
         assert b.object_visibility == a.object_visibility
 
 
+def test_new_bodies_replace_the_old_and_leave_the_rest(short_sequence):
+    arrays = short_sequence.stacked_body()
+    arrays["transl"] = arrays["transl"] + 1.0
+    moved = short_sequence.with_bodies(arrays)
+    assert moved.body_model == short_sequence.body_model and len(moved.frames) == len(short_sequence.frames)
+    for a, b, t in zip(short_sequence.frames, moved.frames, arrays["transl"]):
+        np.testing.assert_array_equal(b.body["transl"], t)
+        assert not np.allclose(a.body["transl"], t)          # the original is left as it was
+        assert b.name == a.name and b.stamp_ns == a.stamp_ns and b.object_rotation is a.object_rotation
+
+
 def _doc(tmp_path, short_sequence):
     save_results(short_sequence, tmp_path / "r.json")
     return json.loads((tmp_path / "r.json").read_text())

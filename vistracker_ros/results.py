@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import json
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -89,6 +89,12 @@ class Results:
         frames = self.frames if frames is None else frames
         keys = ("global_orient", "body_pose", "transl", "shape")
         return {k: np.stack([np.asarray(f.body[k], np.float32) for f in frames]) for k in keys}
+
+    def with_bodies(self, arrays: dict[str, np.ndarray]) -> "Results":
+        """The same results with each frame's body replaced by row i of ``arrays`` (body arrays
+        stacked over the frames, as ``stacked_body`` gives them); all else kept."""
+        return replace(self, frames=[replace(f, body={k: arrays[k][i] for k in arrays})
+                                     for i, f in enumerate(self.frames)])
 
 
 def _floats(value, shape: tuple[int, ...] | None, where: str) -> np.ndarray:

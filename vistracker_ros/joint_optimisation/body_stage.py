@@ -90,20 +90,12 @@ def fit_body(model: BodyModel, prefit: BodyParams, keypoints: np.ndarray, intrin
 
 def fit_body_results(prefit, keypoints: np.ndarray, intrinsics: CameraIntrinsics,
                      evidence: list[FrameEvidence | None], cfg: BodyStageConfig = BodyStageConfig()):
-    """``fit_body`` on a sequence's prefit ``Results`` (bodies only used) → the same results with
-    the refined bodies; ``keypoints`` (T, K, 3) BODY_25 of the same frames."""
+    """``fit_body`` on a sequence's prefit ``Results`` → the same results with the refined bodies; ``keypoints`` (T, K, 3) BODY_25 of the same frames."""
     from vistracker_ros.body import create_body_model
     from vistracker_ros.prefit import PosePrior
-    from vistracker_ros.results import FrameResult, Results
 
     model = create_body_model(prefit.body_model, "fitting_body")
     start = BodyParams.from_numpy(prefit.stacked_body())
     params, _ = fit_body(model, start, np.asarray(keypoints)[:len(prefit.frames)], intrinsics, PosePrior.load(),
                          evidence, cfg)
-    arrays = params.numpy()
-    out = Results(body_model=prefit.body_model, object_category=prefit.object_category,
-                  object_template=prefit.object_template, fps=prefit.fps)
-    for i, f in enumerate(prefit.frames):
-        out.frames.append(FrameResult(name=f.name, stamp_ns=f.stamp_ns, valid=f.valid,
-                                      body={k: arrays[k][i] for k in arrays}))
-    return out
+    return prefit.with_bodies(params.numpy())

@@ -101,11 +101,4 @@ def smooth_results(results: Results) -> Results:
     from vistracker_ros.smoothnet import SMOOTHNET_BODY_PATH, load_smoothnet, smooth_body
 
     params = smooth_body(load_smoothnet(SMOOTHNET_BODY_PATH), BodyParams.from_numpy(results.stacked_body()))
-    arrays = params.numpy()
-    out = Results(body_model=results.body_model, object_category=results.object_category,
-                  object_template=results.object_template, fps=results.fps)
-    for i, f in enumerate(results.frames):
-        out.frames.append(FrameResult(name=f.name, stamp_ns=f.stamp_ns, valid=f.valid, body={k: arrays[k][i] for k in arrays},
-                                      object_rotation=f.object_rotation, object_translation=f.object_translation,
-                                      object_visibility=f.object_visibility))
-    return out
+    return results.with_bodies(params.numpy())

@@ -122,14 +122,15 @@ class PrefitWindower:
         t0 = time.perf_counter()
         kp = np.stack(self.keypoints)
         fitted = 0 if self.solution is None else len(self.solution.transl)
+        silhouettes = Silhouettes.cat(self.silhouettes)
+        seen = person_in_view(kp, self.cfg)
         if self.published == 0 and not self._shape_fitted:  # the shape is still the running mean
             if self.lifter is not None:
                 shapes = lift(self.lifter, kp[fitted:], self.k, self.cfg.layout)[2]
                 # Frames with no person, or whose keypoints collapsed, say nothing of the shape.
-                usable = torch.as_tensor(person_in_view(kp[fitted:], self.cfg))
-                given = Silhouettes.cat(self.silhouettes[fitted:])
-                if given is not None:
-                    usable = usable & given.keypoints_agree
+                usable = torch.as_tensor(seen[fitted:])
+                if silhouettes is not None:
+                    usable = usable & silhouettes.keypoints_agree[fitted:]
                 if usable.any():
                     shapes = shapes[usable]
             else:
@@ -142,11 +143,9 @@ class PrefitWindower:
         # would disagree with the frames before them by the size difference.
         new = initialise(self.model, kp[fitted:], self.k, self.prior, self.cfg, lifter=self.lifter,
                          shape=self.shape[0])
-        silhouettes = Silhouettes.cat(self.silhouettes)
         if silhouettes is not None:  # frames whose keypoints collapsed start from one before them
             start = new if self.solution is None else _cat([self.solution, new])
-            new = _rows(carry_untrusted(start, silhouettes.keypoints_agree, person_in_view(kp, self.cfg), first=fitted),
-                        slice(fitted, None))
+            new = _rows(carry_untrusted(start, silhouettes.keypoints_agree, seen, first=fitted), slice(fitted, None))
         # New frames' depths from their keypoints alone are noisy: filter them with the frames before.
         track = new.transl if self.solution is None else torch.cat([self.solution.transl, new.transl])
         transl = smooth_track(track, self.cfg.smooth_init_frames)[-len(new.transl):]
