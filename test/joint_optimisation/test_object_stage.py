@@ -13,7 +13,7 @@ from scipy.spatial.transform import Rotation
 
 from vistracker_ros.geometry import CameraIntrinsics
 from vistracker_ros.joint_optimisation.evidence import FrameEvidence, MaskEvidence
-from vistracker_ros.joint_optimisation.object_stage import ObjectStageConfig, fit_object, template_samples
+from vistracker_ros.joint_optimisation.object_stage import ObjectStageConfig, fit_object, in_reach, template_samples
 from vistracker_ros.objects import load_template
 
 K = CameraIntrinsics(300.0, 300.0, 160.0, 120.0, 320, 240)
@@ -237,6 +237,29 @@ def test_the_joint_stream_keeps_every_frame_in_order_with_its_body(track):
     passed = [p for s, x in zip(stamps, inputs) for p in through.push(s, x)]
     assert [s for s, _ in passed] == stamps and through.pending == 0
     np.testing.assert_array_equal(passed[-1][1].rotation, r0[-1])
+
+
+def test_sif_nets_evidence_does_not_pull_an_object_lying_outside_its_box(track):
+    """A box on the floor beyond the person, SIF-Net's points on it said to touch the body
+    (its field is trained and searched within ±1 m of the body: of an object farther off it
+    says nothing). Started at the mask's depth, the fit stays there when the body is 2 m
+    nearer the camera; 0.5 m nearer, within the box, the contacts pull the box to the body."""
+    template, rot, transl, masks = track
+    blob = np.random.default_rng(5).normal(0, 0.2, (300, 3)).astype(np.float32)
+    cfg = replace(OFF, w_field=900.0, w_silhouette=1.0, w_contact=1e3, iterations=100)
+    errors = {}
+    for name, gap in (("far", 2.0), ("near", 0.5)):
+        ev = _evidence(template, rot, transl, masks)
+        for i, e in enumerate(ev):
+            body = transl[i] - [0.0, 0.0, gap]
+            e.object_udf_h = np.full(len(e.object_points), 0.01, np.float32)
+            e.object_parts = np.full(len(e.object_points), 5)
+            e.body_vertices = np.concatenate([blob + body, e.object_points[:30] - [0.0, 0.0, gap]]).astype(np.float32)
+            e.body_parts, e.body_udf_o = np.full(330, 5), np.full(330, 0.01, np.float32)
+        assert in_reach(ev, transl).tolist() == [name == "near"] * T
+        fit = fit_object(template, ev, rot, transl, cfg=cfg)
+        errors[name] = 100 * np.linalg.norm(fit.translation - transl, axis=1).max()
+    assert errors["far"] < 8.0 and errors["near"] > 20.0, errors
 
 
 def test_a_start_the_mask_contradicts_moves_to_the_masks_depth(track):

@@ -28,6 +28,10 @@ with v_i SIF-Net's visibility and
     monocular guess (a child fitted as an adult farther away); the template's size and the
     silhouette fix the object's absolute depth, so k·(points, body) lets the two agree, and
     the body is then k times larger and farther (``scale``). k = 1 without ``fit_scale``.
+
+F_i and C_i count only in frames whose start lies within SIF-Net's box (±1 m around the body
+centre, ``in_reach``): its field is trained and searched there, and of an object lying
+farther off (the mask's start, ``run.start_translation``) its points say nothing.
 """
 from __future__ import annotations
 
@@ -46,8 +50,9 @@ from vistracker_ros.geometry import project
 from vistracker_ros.joint_optimisation.evidence import FrameEvidence
 from vistracker_ros.objects import ObjectTemplate
 from vistracker_ros.sifnet.dataset import rotation_equivalents
+from vistracker_ros.sifnet.inputs import HALF_EXTENT
 
-__all__ = ["ObjectFit", "ObjectStageConfig", "contact_sets", "fit_object", "template_samples"]
+__all__ = ["ObjectFit", "ObjectStageConfig", "contact_sets", "fit_object", "in_reach", "template_samples"]
 
 
 
@@ -155,6 +160,17 @@ def contact_sets(samples: cKDTree, rotation: np.ndarray, translation: np.ndarray
     return pairs[:, 0], pairs[:, 1], ev.body_vertices[body], ev.body_parts[body]
 
 
+def in_reach(evidence: list[FrameEvidence], translation: np.ndarray) -> np.ndarray:
+    """(T,) bool: frames whose object centre ``translation`` (T, 3) m lies within SIF-Net's box
+    (±HALF_EXTENT on each axis) around the mean of the SMPL-T vertices; a frame without a body
+    counts as in reach (it has no SIF-Net points either)."""
+    out = np.ones(len(evidence), bool)
+    for i, (e, t) in enumerate(zip(evidence, np.asarray(translation))):
+        if len(e.body_vertices):
+            out[i] = np.abs(t - e.body_vertices.mean(0)).max() <= HALF_EXTENT
+    return out
+
+
 FAR = 1.0e4   # metres or pixels: where padding points lie, so that no nearest-neighbour search picks them
 
 
@@ -218,7 +234,8 @@ def fit_object(template: ObjectTemplate, evidence: list[FrameEvidence], rotation
     grid = _distance_grid(template)
     vis = torch.tensor([e.visibility for e in evidence], dtype=torch.float32)
     sif, sif_valid = _padded([e.object_points for e in evidence], 3, FAR)
-    has_points = sif_valid.any(1)
+    reach = torch.from_numpy(in_reach(evidence, translation))
+    has_points = sif_valid.any(1) & reach
     k = evidence[0].intrinsics
     px640 = 640.0 / k.width
     masks = [e.mask for e in evidence]
@@ -240,7 +257,7 @@ def fit_object(template: ObjectTemplate, evidence: list[FrameEvidence], rotation
         c["obj_part"] = _padded([s[1][:, None] for s in sets], 1)[0][..., 0]
         c["body"], c["body_valid"] = _padded([s[2] for s in sets], 3)
         c["body_part"] = _padded([s[3][:, None] for s in sets], 1)[0][..., 0]
-        c["any"] = c["obj_valid"].any(1) & c["body_valid"].any(1)
+        c["any"] = c["obj_valid"].any(1) & c["body_valid"].any(1) & reach
 
     associate(rotation, translation)
     before = None
