@@ -243,7 +243,8 @@ def test_sif_nets_evidence_does_not_pull_an_object_lying_outside_its_box(track):
     """A box on the floor beyond the person, SIF-Net's points on it said to touch the body
     (its field is trained and searched within ±1 m of the body: of an object farther off it
     says nothing). Started at the mask's depth, the fit stays there when the body is 2 m
-    nearer the camera; 0.5 m nearer, within the box, the contacts pull the box to the body."""
+    nearer the camera; 0.5 m nearer, within the box, the contacts pull the box to the body. A
+    body fitted 30 % too far (monocular scale) still has the box in reach."""
     template, rot, transl, masks = track
     blob = np.random.default_rng(5).normal(0, 0.2, (300, 3)).astype(np.float32)
     cfg = replace(OFF, w_field=900.0, w_silhouette=1.0, w_contact=1e3, iterations=100)
@@ -260,6 +261,9 @@ def test_sif_nets_evidence_does_not_pull_an_object_lying_outside_its_box(track):
         fit = fit_object(template, ev, rot, transl, cfg=cfg)
         errors[name] = 100 * np.linalg.norm(fit.translation - transl, axis=1).max()
     assert errors["far"] < 8.0 and errors["near"] > 20.0, errors
+    # Held at its true depth by a body fitted 30 % too far and too tall (monocular scale): in reach.
+    held = [replace(e, body_vertices=(blob + 1.3 * t).astype(np.float32)) for e, t in zip(ev, transl)]
+    assert in_reach(held, transl).all()
 
 
 def test_a_start_the_mask_contradicts_moves_to_the_masks_depth(track):

@@ -160,14 +160,23 @@ def contact_sets(samples: cKDTree, rotation: np.ndarray, translation: np.ndarray
     return pairs[:, 0], pairs[:, 1], ev.body_vertices[body], ev.body_parts[body]
 
 
+# The prefit's body may lie this many times too far or too near along its rays (its log-depth
+# error has sd 0.11 over the test split, docs/sifnet.md: three of them), and SIF-Net's box with it.
+REACH_SCALE = 1.4
+
+
 def in_reach(evidence: list[FrameEvidence], translation: np.ndarray) -> np.ndarray:
     """(T,) bool: frames whose object centre ``translation`` (T, 3) m lies within SIF-Net's box
-    (±HALF_EXTENT on each axis) around the mean of the SMPL-T vertices; a frame without a body
-    counts as in reach (it has no SIF-Net points either)."""
+    (±HALF_EXTENT on each axis) around the mean c of the SMPL-T vertices, for some scale k of
+    the body in [1/REACH_SCALE, REACH_SCALE] (k·c: the body slid along its ray, monocular
+    scale): a held object placed at its true depth by the mask is in reach of a body fitted 30 %
+    too far. A frame without a body counts as in reach (it has no SIF-Net points either)."""
     out = np.ones(len(evidence), bool)
+    ks = np.geomspace(1 / REACH_SCALE, REACH_SCALE, 41)
     for i, (e, t) in enumerate(zip(evidence, np.asarray(translation))):
         if len(e.body_vertices):
-            out[i] = np.abs(t - e.body_vertices.mean(0)).max() <= HALF_EXTENT
+            c = e.body_vertices.mean(0)
+            out[i] = (np.abs(t - ks[:, None] * c).max(1) <= HALF_EXTENT).any()
     return out
 
 
