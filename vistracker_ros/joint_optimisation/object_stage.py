@@ -30,8 +30,9 @@ with v_i SIF-Net's visibility and
     the body is then k times larger and farther (``scale``). k = 1 without ``fit_scale``.
 
 F_i and C_i count only in frames whose start lies within SIF-Net's box (±1 m around the body
-centre, ``in_reach``): its field is trained and searched there, and of an object lying
-farther off (the mask's start, ``run.start_translation``) its points say nothing.
+centre, allowing for the body's monocular scale: ``in_reach``): its field is trained and
+searched there, and of an object lying farther off (the mask's start,
+``run.start_translation``) its points say nothing.
 """
 from __future__ import annotations
 
