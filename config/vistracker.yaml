@@ -2,7 +2,7 @@
 # ROS nodes read their section as `node_name: ros__parameters:`; the CLI reads the same file.
 # Every node also takes reliable_input and input_depth (ingest: false, the sensor-data QoS, 10;
 # the others, which read stage outputs: true, 300), output_depth (300), diagnostics_period (1.0 s),
-# loss_grace (2.0 s) and silent_after (5.0 s); `vistracker run` sets the first two for a replay.
+# loss_grace (2.0 s), silent_after (5.0 s) and threads (1); `vistracker run` sets the first two for a replay.
 body:
   model: anny            # anny | smpl; every node that poses a body gets it as body_model
   model_path: ""         # SMPL only: your SMPL_NEUTRAL.pkl (cannot ship with the package); body_model_path
@@ -54,7 +54,6 @@ prefit:
     flush_after: 1.0
     max_queue: 256
     drop_policy: drop_oldest     # or drop_newest
-    threads: 0                   # torch threads (0: torch's default)
 sifnet:
   ros__parameters:
     weights: ""                  # empty: the packaged weights
@@ -64,7 +63,6 @@ sifnet:
     max_waiting: 160             # frames waiting for their SMPL-T body (the prefit's lag)
     max_queue: 64
     drop_policy: drop_oldest
-    threads: 0
 markers:
   ros__parameters:
     object: ""                   # category or mesh file; `run` sets it from a sequence
@@ -92,4 +90,3 @@ joint:
     flush_after: 1.0
     max_queue: 256
     drop_policy: drop_oldest
-    threads: 0

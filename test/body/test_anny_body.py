@@ -79,6 +79,18 @@ def test_the_one_shape_skinning_is_the_same_body_with_the_same_gradients(anny_pr
         assert ((grad_f - grad_g).norm() / grad_g.norm()) < 1e-4
 
 
+def test_one_frames_posed_vertices_are_the_models_for_every_shape_a_stream_brings(anny_fitting):
+    p = random_params(6, len(MAIN_JOINTS), seed=5)
+    with torch.no_grad():
+        ref = anny_fitting(p).vertices.numpy()
+    for _ in range(2):   # the second pass poses from the kept shaped models
+        for i in range(6):
+            verts = anny_fitting.posed_vertices({k: getattr(p, k)[i].numpy() for k in
+                                                 ("global_orient", "body_pose", "transl", "shape")})
+            assert verts.shape == (1229, 3) and abs(verts - ref[i]).max() < 1e-5
+    assert len(anny_fitting._shaped_cache) == 4   # the last four shapes, not every one seen
+
+
 def test_translation_is_the_root_joint_and_orientation_turns_about_it(anny_fitting):
     p = random_params(2, len(MAIN_JOINTS), seed=2)
     out = anny_fitting(p)

@@ -12,7 +12,8 @@ from vistracker_ros.nodes.graph import node_parameters
 from vistracker_ros.nodes.stages import NODES
 
 README = (Path(__file__).resolve().parents[2] / "README.md").read_text()
-SHARED = {"reliable_input", "input_depth", "output_depth", "diagnostics_period", "loss_grace", "silent_after"}
+SHARED = {"reliable_input", "input_depth", "output_depth", "diagnostics_period", "loss_grace", "silent_after",
+          "threads"}
 FROM_BODY = {"body_model", "body_model_path"}  # the configuration's body: section
 
 

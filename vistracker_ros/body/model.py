@@ -21,6 +21,8 @@ from vistracker_ros.body.layouts import MAIN_JOINTS, layout_matrix, side_swap
 from vistracker_ros.errors import VistrackerError
 from vistracker_ros.geometry.rotations import second_difference
 
+_SHAPED_CACHE = 4   # shapes posed_vertices keeps
+
 __all__ = ["BodyModel", "BodyModelError", "BodyOutput", "BodyParams", "ShapedBody", "ShapedOutput"]
 
 
@@ -86,6 +88,7 @@ class BodyModel(ABC, torch.nn.Module):
     def __init__(self) -> None:
         super().__init__()
         self._layouts: dict[str, torch.Tensor] = {}
+        self._shaped_cache: dict[bytes, ShapedBody] = {}   # posed_vertices' last shapes
 
     @property
     def num_joints(self) -> int:
@@ -113,6 +116,24 @@ class BodyModel(ABC, torch.nn.Module):
     @abstractmethod
     def forward(self, params: BodyParams) -> BodyOutput:
         """Pose a batch of bodies."""
+
+    def posed_vertices(self, body: dict[str, np.ndarray]) -> np.ndarray:
+        """(V, 3) float32 vertices, metres, of one body (BodyParams arrays without the batch
+        axis), without gradients. A stream's bodies keep their shape for many frames, so the
+        shaped model (``shaped``) of the last few shapes is kept: Anny's own forward rebuilds
+        its rest model at every call, four times the cost of posing a shaped one."""
+        shape = np.asarray(body["shape"], np.float32).reshape(-1)
+        key = shape.tobytes()
+        cache = self._shaped_cache
+        with torch.no_grad():
+            if key not in cache:
+                if len(cache) >= _SHAPED_CACHE:
+                    cache.pop(next(iter(cache)))
+                cache[key] = self.shaped(torch.from_numpy(shape))
+            shaped = cache[key]
+            out = shaped(*(torch.as_tensor(np.asarray(body[k], np.float32))[None]
+                           for k in ("global_orient", "body_pose", "transl")))
+            return shaped.points(out, torch.arange(len(self.vertex_parts)))[0].numpy()
 
     def shaped(self, shape: torch.Tensor) -> "ShapedBody":
         """The model with one shape (S,) held fixed, for fits that keep the shape; a model

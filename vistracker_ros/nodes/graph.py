@@ -83,6 +83,16 @@ class _StopFlag:
         return self.event.is_set()
 
 
+def _freeze_startup_objects() -> None:
+    """Moves what the nodes loaded (models, weights, message types) out of the garbage
+    collector's reach: a frame's messages (the markers' 7 000 points) start collections that
+    would otherwise walk all of it each time, a fifth of the markers node's time."""
+    import gc
+
+    gc.collect()
+    gc.freeze()
+
+
 def run_node(name: str, namespace: str = "", parameters: dict | None = None, ros_args: list[str] | None = None) -> int:
     """One stage alone in this process (``vistracker node NAME``), until SIGINT or SIGTERM."""
     import rclpy
@@ -94,6 +104,7 @@ def run_node(name: str, namespace: str = "", parameters: dict | None = None, ros
                signal_handler_options=SignalHandlerOptions.NO)
     stop = _StopFlag()
     node = create_stage(name, rclpy.get_default_context(), namespace, node_parameters_under(ros_args, name, parameters))
+    _freeze_startup_objects()
     executor = SingleThreadedExecutor()
     executor.add_node(node)
     try:
@@ -254,6 +265,7 @@ class _GraphRun:
         self.restart, self.namespace = restart, namespace  # restarts allowed per node
         self.stages = {} if processes else {n: create_stage(n, self.ctx, namespace, self.params[n])
                                             for n in self.names_in_graph}
+        _freeze_startup_objects()
         keep = out is not None or not self.live
         # On a live topic the run hears the camera's images too: when each frame came in, for latency.
         image = self.params[self.names_in_graph[0]].get("image", self.where) if self.live else None

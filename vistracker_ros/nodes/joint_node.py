@@ -49,7 +49,6 @@ class JointNode(StageNode):
         window, stride, iterations, seconds = self.window_parameters(ONLINE_WINDOW, ONLINE_STRIDE, ONLINE_ITERATIONS, 0.5)
         flush_after = self.param("flush_after", 1.0, "seconds without input after which pending frames go out")
         queue = self.param("sync_queue", 300, "messages per input waiting for their partners")
-        self.torch_threads()
         template = load_template(spec) if spec else None
         if template is None:
             self.get_logger().warning(NO_TEMPLATE)

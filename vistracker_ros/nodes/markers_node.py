@@ -12,12 +12,11 @@ image came from.
 """
 from __future__ import annotations
 
-import torch
 from geometry_msgs.msg import PoseStamped
 from sensor_msgs.msg import JointState, PointCloud2
 from visualization_msgs.msg import MarkerArray
 
-from vistracker_ros.body import MAIN_JOINTS, BodyParams
+from vistracker_ros.body import MAIN_JOINTS
 from vistracker_ros.nodes.messages import (MessageError, body_from_msg, contacts_to_msg, markers_to_msg,
                                            object_pose_from_msg, stamp_ns)
 from vistracker_ros.nodes.stage import StageNode
@@ -86,8 +85,7 @@ class MarkersNode(StageNode):
 
     def _draw(self, group: Group, pose) -> None:
         stamp, body, frame = group.stamp_ns, group.items["body"], group.items["frame_id"]
-        with torch.no_grad():
-            verts = self.model(BodyParams.from_numpy({k: v[None] for k, v in body.items()})).vertices[0].numpy()
+        verts = self.model.posed_vertices(body)
         obj = contacts = None
         if pose is not None:
             obj = (self.template.posed(*pose), self.template.faces)

@@ -342,7 +342,7 @@ def markers_to_msg(stamp: int, frame_id: str, body: tuple[np.ndarray, np.ndarray
             m.pose.orientation.w = 1.0
             m.scale.x = m.scale.y = m.scale.z = 1.0
             m.color = _colour(rgba)
-            m.points = [Point(x=float(x), y=float(y), z=float(z)) for x, y, z in tri]
+            m.points = [Point(x=x, y=y, z=z) for x, y, z in tri.tolist()]   # tolist: half the time of numpy rows
         out.markers.append(m)
     m = Marker(header=header(stamp, frame_id), ns="contacts", id=2)
     if contacts is None or len(contacts) == 0:
@@ -352,7 +352,7 @@ def markers_to_msg(stamp: int, frame_id: str, body: tuple[np.ndarray, np.ndarray
         m.pose.orientation.w = 1.0
         m.scale.x = m.scale.y = m.scale.z = 0.03
         m.color = _colour((0.9, 0.1, 0.1, 1.0))
-        m.points = [Point(x=float(x), y=float(y), z=float(z)) for x, y, z in np.asarray(contacts, float)]
+        m.points = [Point(x=x, y=y, z=z) for x, y, z in np.asarray(contacts, float).tolist()]
     out.markers.append(m)
     return out
 

@@ -37,7 +37,6 @@ class PrefitNode(StageNode):
         flush_after = self.param("flush_after", 1.0, "seconds without input after which pending frames go out")
         policy = self.param("drop_policy", "drop_oldest", "when the queue is full: drop_oldest or drop_newest")
         max_queue = self.param("max_queue", 256, "frames waiting for the fit before drops start")
-        self.torch_threads()
         # The floor plane is fitted in the camera frame over the stream: a moving camera's floor moves.
         floor = self.param("floor", True, "pull the feet to the floor plane seen so far (false for a moving camera)")
         body_model, body_path = self.body_model_choice()

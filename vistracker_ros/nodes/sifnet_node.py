@@ -48,7 +48,6 @@ class SifNetNode(StageNode):
         keep = self.param("keep", 300, "of them, the ones nearest the object that are moved onto it")
         steps = self.param("steps", 5, "surface search steps")
         max_waiting = self.param("max_waiting", 160, "frames waiting for their SMPL-T body before drops start")
-        self.torch_threads()
         body_model, body_path = self.body_model_choice()
         model = create_body_model(body_model, "fitting", body_path)
         predictor = SifNetPredictor(load_sifnet(Path(weights) if weights else SIFNET_PATH), model, points=points,

@@ -92,6 +92,7 @@ class StageNode(Node):
         self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, 50)
         self.create_timer(self.diagnostics_period, self.publish_diagnostics)
+        self.torch_threads()
 
     def subscribe(self, msg_type, topic: str, callback, frames: bool = False) -> None:
         """An input: each message is counted on its topic (and as a ``received`` frame for the
@@ -201,8 +202,11 @@ class StageNode(Node):
         return window, stride, iterations, seconds
 
     def torch_threads(self) -> None:
-        """The ``threads`` parameter: torch's threads in this process (0: torch's default)."""
-        threads = self.param("threads", 0, "torch threads (0: torch's default)")
+        """The ``threads`` parameter: torch's threads in this process (0: torch's default, one per
+        core). One by default: the graph's stages run side by side, and on two cores two
+        threads each spent their time waiting for each other (one process per node: 2.31 →
+        4.61 frames/s, docs/benchmarks.md)."""
+        threads = self.param("threads", 1, "torch threads (1: the stages share the cores; 0: torch's default)")
         if threads > 0:
             import torch
 

@@ -20,7 +20,6 @@ import numpy as np
 import roma
 import torch
 
-from vistracker_ros.body import BodyParams
 from vistracker_ros.geometry import CameraIntrinsics
 from vistracker_ros.objects.contacts import Contacts
 from vistracker_ros.runtime.stage import Dropped
@@ -128,8 +127,7 @@ class SifNetPredictor:
 
     def predict(self, frame: PreparedFrame, body: dict[str, np.ndarray]) -> SifNetOutput:
         """body: one SMPL-T body (BodyParams arrays without the batch axis)."""
-        with torch.no_grad():
-            verts = self.body_model(BodyParams.from_numpy({k: np.asarray(v)[None] for k, v in body.items()})).vertices[0]
+        verts = torch.from_numpy(self.body_model.posed_vertices(body))
         centre = np.asarray(body["transl"], np.float32)
         k = frame.k
         with torch.no_grad():
