@@ -337,12 +337,14 @@ def markers_to_msg(stamp: int, frame_id: str, body: tuple[np.ndarray, np.ndarray
             m.action = Marker.DELETE
         else:
             verts, faces = mesh
-            tri = np.asarray(verts, float)[np.asarray(faces).reshape(-1)]
+            # One Point per vertex, listed once per corner: a vertex is in about six triangles,
+            # and building the Points is most of a frame's markers.
+            corners = [Point(x=x, y=y, z=z) for x, y, z in np.asarray(verts, float).tolist()]
             m.type, m.action = Marker.TRIANGLE_LIST, Marker.ADD
             m.pose.orientation.w = 1.0
             m.scale.x = m.scale.y = m.scale.z = 1.0
             m.color = _colour(rgba)
-            m.points = [Point(x=x, y=y, z=z) for x, y, z in tri.tolist()]   # tolist: half the time of numpy rows
+            m.points = [corners[i] for i in np.asarray(faces).reshape(-1).tolist()]
         out.markers.append(m)
     m = Marker(header=header(stamp, frame_id), ns="contacts", id=2)
     if contacts is None or len(contacts) == 0:

@@ -61,8 +61,16 @@ def crop_image(image: np.ndarray, person_mask: np.ndarray, object_mask: np.ndarr
 
     image (H, W, 3) uint8 RGB; masks (H, W) bool. Outside the image is zero."""
     s = crop.size / res
+    # Only the pixels the warp can read (the box and two pixels round it) are stacked: the
+    # rest of the image would be converted for nothing. Within the image, the same result.
+    h, w = person_mask.shape
+    x_lo, y_lo = max(0, int(np.floor(crop.x0)) - 2), max(0, int(np.floor(crop.y0)) - 2)
+    x_hi, y_hi = min(w, int(np.ceil(crop.x0 + crop.size)) + 3), min(h, int(np.ceil(crop.y0 + crop.size)) + 3)
+    if x_lo >= x_hi or y_lo >= y_hi:
+        x_lo, y_lo, x_hi, y_hi = 0, 0, w, h
+    image, person_mask, object_mask = (a[y_lo:y_hi, x_lo:x_hi] for a in (image, person_mask, object_mask))
     # dst pixel centre j ↔ source x = x0 − ½ + (j + ½)·s, in OpenCV's pixel-centre coordinates.
-    warp = np.array([[s, 0, crop.x0 - 0.5 + 0.5 * s], [0, s, crop.y0 - 0.5 + 0.5 * s]], np.float64)
+    warp = np.array([[s, 0, crop.x0 - x_lo - 0.5 + 0.5 * s], [0, s, crop.y0 - y_lo - 0.5 + 0.5 * s]], np.float64)
     flags = cv2.INTER_AREA | cv2.WARP_INVERSE_MAP if s > 1 else cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP
     union = (person_mask | object_mask).astype(np.float32)
     stack = np.concatenate([image.astype(np.float32) / 255.0 * union[..., None],
