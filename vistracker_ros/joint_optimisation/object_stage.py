@@ -12,8 +12,9 @@ with v_i SIF-Net's visibility and
   - F_i: SIF-Net's points on the object surface against the posed template, both ways, each
     distance clamped at δ_o: the points' distances to the template's surface (a signed
     distance grid in the template's frame, sampled trilinearly), and, with a quarter of the
-    weight, the template's surface samples O_i to the nearest point (so that the points cover
-    the template rather than one face of it). The authors query the network at the
+    weight, 100 template surface samples to the nearest point (so that the points cover the
+    template rather than one face of it; with the 300 of O_i the search for the nearest cost a
+    quarter of the stage's time, for the same fit). The authors query the network at the
     template's vertices at every step; the points SIF-Net's surface search already found are
     its zero level set, and these distances cost a thousandth of a network pass here.
   - S_i: projected surface samples outside both the object and the person masks, by their
@@ -63,6 +64,7 @@ class ObjectStageConfig:
     split, with the sweep in docs/joint_optimisation.md) and the stage's settings."""
 
     samples: int = 300               # template surface samples (field, acceleration, contacts)
+    cover_samples: int = 100         # of them, for the field's cover direction (nearest-point search at each evaluation)
     silhouette_samples: int = 800    # projected for the silhouette (fewer leave gaps between them in the mask)
     w_field: float = 30.0            # λ_o, on the mean clamped distance, metres
     field_clamp: float = 0.1         # δ_o, metres
@@ -231,6 +233,7 @@ def fit_object(template: ObjectTemplate, evidence: list[FrameEvidence], rotation
     samples_np = template_samples(template, cfg.samples)
     samples = torch.from_numpy(samples_np)
     dense = torch.from_numpy(template_samples(template, cfg.silhouette_samples, seed=1))
+    cover_samples = torch.from_numpy(template_samples(template, cfg.cover_samples, seed=2))
     r0 = torch.as_tensor(np.asarray(rotation), dtype=torch.float32)
     t_init = torch.as_tensor(np.asarray(translation), dtype=torch.float32)
     r_hvop = r0 if hvop_rotation is None else torch.as_tensor(np.asarray(hvop_rotation), dtype=torch.float32)
@@ -288,7 +291,8 @@ def fit_object(template: ObjectTemplate, evidence: list[FrameEvidence], rotation
         local = (points - t[:, None]) @ r                                          # into the template frame
         to_template = _template_distance(grid, local).clamp(max=cfg.field_clamp)   # padding: clamped, masked below
         to_template = (to_template * sif_valid).sum(1) / sif_valid.sum(1).clamp(min=1)
-        to_points = _nearest(posed, points).clamp(max=cfg.field_clamp).mean(1)
+        cover = cover_samples[None] @ r.transpose(1, 2) + t[:, None]
+        to_points = _nearest(cover, points).clamp(max=cfg.field_clamp).mean(1)
         per_frame = torch.where(has_points, to_template + COVER_SHARE * to_points, torch.zeros_like(vis))
         return (vis * per_frame).sum()
 
