@@ -54,7 +54,8 @@ from vistracker_ros.objects import ObjectTemplate
 from vistracker_ros.sifnet.dataset import rotation_equivalents
 from vistracker_ros.sifnet.inputs import HALF_EXTENT
 
-__all__ = ["ObjectFit", "ObjectStageConfig", "contact_sets", "fit_object", "in_reach", "template_samples"]
+__all__ = ["ObjectFit", "ObjectStageConfig", "contact_sets", "fit_object", "in_reach", "prepare_template",
+           "template_samples"]
 
 
 
@@ -212,6 +213,14 @@ def _nearest(a: torch.Tensor, b: torch.Tensor, b_valid: torch.Tensor | None = No
         idx = d.argmin(2)
     nearest = torch.gather(b, 1, idx[..., None].expand(-1, -1, b.shape[-1]))
     return (a - nearest).pow(2).sum(-1).clamp(min=1e-12).sqrt()
+
+
+def prepare_template(template: ObjectTemplate, cfg: ObjectStageConfig) -> None:
+    """What ``fit_object`` derives from the template (its distance grid and surface samples),
+    made now: a stream's first update would otherwise stall on it (seconds on a busy machine)."""
+    _distance_grid(template)
+    for n, seed in ((cfg.samples, 0), (cfg.silhouette_samples, 1), (cfg.cover_samples, 2)):
+        template_samples(template, n, seed)
 
 
 def fit_object(template: ObjectTemplate, evidence: list[FrameEvidence], rotation: np.ndarray, translation: np.ndarray,

@@ -10,7 +10,7 @@ import torch
 
 from vistracker_ros.body import BodyModel, BodyParams
 from vistracker_ros.joint_optimisation.evidence import FrameEvidence
-from vistracker_ros.joint_optimisation.object_stage import ObjectStageConfig, fit_object
+from vistracker_ros.joint_optimisation.object_stage import ObjectStageConfig, fit_object, prepare_template
 from vistracker_ros.results import FrameResult, Results
 
 __all__ = ["BATCH_WINDOW", "ONLINE_ITERATIONS", "ONLINE_STRIDE", "ONLINE_WINDOW", "JointInput", "JointOutput",
@@ -154,6 +154,7 @@ class ObjectStageStream:
             raise ValueError(f"object stage stride {stride} must lie in (0, window {window}]")
         self.template, self.window, self.stride, self.seconds = template, window, stride, max_update_seconds
         self.cfg = replace(cfg, iterations=iterations)
+        prepare_template(template, self.cfg)
         self.evidence: list[FrameEvidence] = []
         self.start_rot: list[np.ndarray] = []      # HVOP-Net's, the start and the deviation term's
         self.start_transl: list[np.ndarray] = []
