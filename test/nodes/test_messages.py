@@ -61,6 +61,12 @@ def test_markers_carry_the_meshes_in_the_camera_frame():
     assert body.ns == "body" and body.type == body.TRIANGLE_LIST and len(body.points) == 6
     assert body.points[4].x == 1.0 and body.header.frame_id == "cam" and body.header.stamp.nanosec == 9
     assert obj.action == obj.DELETE and len(contacts.points) == 1
+    # Corners share their vertex's Point: what goes on the wire is still every corner.
+    from rclpy.serialization import deserialize_message, serialize_message
+    from visualization_msgs.msg import MarkerArray
+
+    sent = deserialize_message(serialize_message(msg), MarkerArray).markers[0].points
+    np.testing.assert_array_equal([[p.x, p.y, p.z] for p in sent], verts[faces.reshape(-1)])
 
 
 def test_contacts_round_trip_and_a_foreign_cloud_is_refused():
