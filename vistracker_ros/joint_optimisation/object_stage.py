@@ -65,7 +65,7 @@ class ObjectStageConfig:
     split, with the sweep in docs/joint_optimisation.md) and the stage's settings."""
 
     samples: int = 300               # template surface samples (field, acceleration, contacts)
-    cover_samples: int = 100         # of them, for the field's cover direction (nearest-point search at each evaluation)
+    cover_samples: int = 100         # others, for the field's cover direction (a nearest-point search at each evaluation)
     silhouette_samples: int = 800    # projected for the silhouette (fewer leave gaps between them in the mask)
     w_field: float = 30.0            # λ_o, on the mean clamped distance, metres
     field_clamp: float = 0.1         # δ_o, metres
@@ -215,12 +215,18 @@ def _nearest(a: torch.Tensor, b: torch.Tensor, b_valid: torch.Tensor | None = No
     return (a - nearest).pow(2).sum(-1).clamp(min=1e-12).sqrt()
 
 
+def _sample_sets(template: ObjectTemplate, cfg: ObjectStageConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The template's surface samples fit_object uses, each set seeded apart: O_i (field,
+    acceleration, contacts), the silhouette's and the field's cover direction's."""
+    return (template_samples(template, cfg.samples), template_samples(template, cfg.silhouette_samples, seed=1),
+            template_samples(template, cfg.cover_samples, seed=2))
+
+
 def prepare_template(template: ObjectTemplate, cfg: ObjectStageConfig) -> None:
     """What ``fit_object`` derives from the template (its distance grid and surface samples),
     made now: a stream's first update would otherwise stall on it (seconds on a busy machine)."""
     _distance_grid(template)
-    for n, seed in ((cfg.samples, 0), (cfg.silhouette_samples, 1), (cfg.cover_samples, 2)):
-        template_samples(template, n, seed)
+    _sample_sets(template, cfg)
 
 
 def fit_object(template: ObjectTemplate, evidence: list[FrameEvidence], rotation: np.ndarray, translation: np.ndarray,
@@ -239,10 +245,8 @@ def fit_object(template: ObjectTemplate, evidence: list[FrameEvidence], rotation
     n_frames = len(evidence)
     if not (len(rotation) == len(translation) == n_frames):
         raise ValueError(f"{n_frames} frames of evidence, {len(rotation)} rotations, {len(translation)} translations")
-    samples_np = template_samples(template, cfg.samples)
-    samples = torch.from_numpy(samples_np)
-    dense = torch.from_numpy(template_samples(template, cfg.silhouette_samples, seed=1))
-    cover_samples = torch.from_numpy(template_samples(template, cfg.cover_samples, seed=2))
+    samples_np, dense_np, cover_np = _sample_sets(template, cfg)
+    samples, dense, cover_samples = (torch.from_numpy(a) for a in (samples_np, dense_np, cover_np))
     r0 = torch.as_tensor(np.asarray(rotation), dtype=torch.float32)
     t_init = torch.as_tensor(np.asarray(translation), dtype=torch.float32)
     r_hvop = r0 if hvop_rotation is None else torch.as_tensor(np.asarray(hvop_rotation), dtype=torch.float32)

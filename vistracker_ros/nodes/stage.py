@@ -204,8 +204,8 @@ class StageNode(Node):
     def torch_threads(self) -> None:
         """The ``threads`` parameter: torch's threads in this process (0: torch's default, one per
         core). One by default: the graph's stages run side by side, and on two cores two
-        threads each spent their time waiting for each other (one process per node: 2.31 →
-        4.61 frames/s, docs/benchmarks.md)."""
+        threads each spent their time waiting for each other (docs/benchmarks.md, "Runtime
+        throughput")."""
         threads = self.param("threads", 1, "torch threads (1: the stages share the cores; 0: torch's default)")
         if threads > 0:
             import torch
