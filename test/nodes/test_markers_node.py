@@ -89,3 +89,26 @@ def test_a_window_of_bodies_published_at_once_reaches_the_markers_node_whole(ros
     assert values["received on /body/joint_states"] == "64" and values["published on /markers"] == "64"
     assert values["dropped"] == "0"
     node.destroy_node()
+
+
+def test_without_a_markers_subscriber_the_contacts_still_come_and_no_markers_are_built(ros_context, spin_until,
+                                                                                       peer, anny_fitting):
+    node = MarkersNode(model=anny_fitting, context=ros_context, parameter_overrides=[
+        Parameter("object", value="boxsmall"), Parameter("reliable_input", value=True),
+        Parameter("diagnostics_period", value=0.2)])
+    p = peer(node, {"body": (JointState, "body/joint_states"), "object": (PoseStamped, "object/pose")},
+             (PointCloud2, "contacts"))
+    assert spin_until(p.executor, p.connected)
+    body = {"global_orient": np.array([np.pi, 0.0, 0.0]), "body_pose": np.zeros((len(MAIN_JOINTS), 3)),
+            "transl": np.array([0.0, 0.0, 3.0]), "shape": np.full(anny_fitting.shape_dim, 0.5)}
+    stamps = [10**9 + i * 33_333_333 for i in range(3)]
+    for stamp in stamps:
+        p.pubs["object"].publish(object_pose_to_msg(np.eye(3), np.array([0.0, 0.0, 3.0]), stamp, "camera"))
+        p.executor.spin_once(timeout_sec=0.01)
+        p.pubs["body"].publish(body_to_msg(body, MAIN_JOINTS, stamp, "camera"))
+        p.executor.spin_once(timeout_sec=0.01)
+    assert spin_until(p.executor, lambda: len(p.got) == 3, timeout=10.0), len(p.got)
+    assert [stamp_ns(m.header) for m in p.got] == stamps
+    assert len(contacts_from_msg(p.got[0])["parts"]) > 0   # the box at the body's root
+    assert node.pub.count == 0 and node.stats.processed == 3
+    node.destroy_node()

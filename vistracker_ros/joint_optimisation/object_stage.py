@@ -49,6 +49,7 @@ from scipy.spatial import cKDTree
 
 from vistracker_ros.fitting import Term, energy, optimise
 from vistracker_ros.geometry import project
+from vistracker_ros.geometry.nearest import nearest_distance
 from vistracker_ros.joint_optimisation.evidence import FrameEvidence
 from vistracker_ros.objects import ObjectTemplate
 from vistracker_ros.sifnet.dataset import rotation_equivalents
@@ -198,23 +199,6 @@ def _padded(arrays: list[np.ndarray], dim: int, fill: float = 0.0) -> tuple[torc
     return torch.from_numpy(out), torch.from_numpy(valid)
 
 
-def _nearest(a: torch.Tensor, b: torch.Tensor, b_valid: torch.Tensor | None = None,
-             labels: tuple[torch.Tensor, torch.Tensor] | None = None) -> torch.Tensor:
-    """(T, N, D), (T, M, D) → (T, N) the distance from each point of a to the nearest valid point
-    of b (with ``labels`` (T, N), (T, M): of the same label). The nearest one is found without
-    the graph and the distance taken to it alone: the gradient of the minimum, at a fraction of
-    differentiating the whole distance matrix."""
-    with torch.no_grad():
-        d = torch.cdist(a, b)
-        if b_valid is not None:
-            d = d.masked_fill(~b_valid[:, None], float("inf"))
-        if labels is not None:
-            d = d.masked_fill(labels[0][:, :, None] != labels[1][:, None], float("inf"))
-        idx = d.argmin(2)
-    nearest = torch.gather(b, 1, idx[..., None].expand(-1, -1, b.shape[-1]))
-    return (a - nearest).pow(2).sum(-1).clamp(min=1e-12).sqrt()
-
-
 def _sample_sets(template: ObjectTemplate, cfg: ObjectStageConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The template's surface samples fit_object uses, each set seeded apart: O_i (field,
     acceleration, contacts), the silhouette's and the field's cover direction's."""
@@ -305,7 +289,7 @@ def fit_object(template: ObjectTemplate, evidence: list[FrameEvidence], rotation
         to_template = _template_distance(grid, local).clamp(max=cfg.field_clamp)   # padding: clamped, masked below
         to_template = (to_template * sif_valid).sum(1) / sif_valid.sum(1).clamp(min=1)
         cover = cover_samples[None] @ r.transpose(1, 2) + t[:, None]
-        to_points = _nearest(cover, points).clamp(max=cfg.field_clamp).mean(1)
+        to_points = nearest_distance(cover, points).clamp(max=cfg.field_clamp).mean(1)
         per_frame = torch.where(has_points, to_template + COVER_SHARE * to_points, torch.zeros_like(vis))
         return (vis * per_frame).sum()
 
@@ -315,7 +299,7 @@ def fit_object(template: ObjectTemplate, evidence: list[FrameEvidence], rotation
         at = torch.stack([2 * uv[..., 0] * mscale / w - 1, 2 * uv[..., 1] * mscale / h - 1], -1)[:, :, None]
         out = F.grid_sample(outside[:, None], at, padding_mode="border", align_corners=False)[:, 0, :, 0]
         spill = out.mean(1)
-        gap = _nearest(cover, uv)
+        gap = nearest_distance(cover, uv)
         gap = (gap * cover_valid).sum(1) / cover_valid.sum(1).clamp(min=1)
         return torch.where(with_mask, (spill + gap) * px640, torch.zeros_like(vis))
 
@@ -338,8 +322,8 @@ def fit_object(template: ObjectTemplate, evidence: list[FrameEvidence], rotation
             return None
         obj = torch.gather(posed, 1, c["obj_idx"][..., None].expand(-1, -1, 3))
         body = kk * c["body"]
-        to_body = _nearest(obj, body, c["body_valid"], (c["obj_part"], c["body_part"])) ** 2
-        to_obj = _nearest(body, obj, c["obj_valid"], (c["body_part"], c["obj_part"])) ** 2
+        to_body = nearest_distance(obj, body, c["body_valid"], (c["obj_part"], c["body_part"])) ** 2
+        to_obj = nearest_distance(body, obj, c["obj_valid"], (c["body_part"], c["obj_part"])) ** 2
         to_body = (to_body * c["obj_valid"]).sum(1) / c["obj_valid"].sum(1).clamp(min=1)
         to_obj = (to_obj * c["body_valid"]).sum(1) / c["body_valid"].sum(1).clamp(min=1)
         return torch.where(c["any"], to_body + to_obj, torch.zeros_like(vis)).sum()

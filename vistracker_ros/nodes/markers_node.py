@@ -1,7 +1,8 @@
 """The markers node: the tracked meshes and their contacts, in the camera frame, for robots and viewers.
 
 Subscribes ``body/joint_states`` (the body encoding) and ``object/pose`` (PoseStamped).
-For every body it publishes ``markers`` (visualization_msgs/MarkerArray) with the body mesh
+For every body it publishes ``markers`` (visualization_msgs/MarkerArray; only while the topic
+has a subscriber) with the body mesh
 and, when the ``object`` parameter names the object's template and a pose comes for the same
 stamp (a body waits for it: up to ``object_wait`` bodies), the object mesh and the contacts
 as spheres; and then ``contacts``
@@ -90,8 +91,11 @@ class MarkersNode(StageNode):
         if pose is not None:
             obj = (self.template.posed(*pose), self.template.faces)
             contacts = find_contacts(verts, self.parts, *pose, self.surface, self.contact_distance)
-        self.pub.publish(markers_to_msg(stamp, frame, body=(verts, self.faces), obj=obj,
-                                        contacts=None if contacts is None else contacts.body_points))
+        # Built only while something draws them (RViz, a bag): 7 000 points a frame cost the node
+        # more than its contacts, and a message no subscriber has matched goes nowhere anyway.
+        if self.pub.get_subscription_count():
+            self.pub.publish(markers_to_msg(stamp, frame, body=(verts, self.faces), obj=obj,
+                                            contacts=None if contacts is None else contacts.body_points))
         if contacts is not None:
             self.pub_contacts.publish(contacts_to_msg(contacts, stamp, frame))
         self.stats.processed += 1

@@ -23,6 +23,7 @@ import numpy as np
 import torch
 
 from vistracker_ros.fitting import geman_mcclure
+from vistracker_ros.geometry.nearest import nearest_index
 
 __all__ = ["Silhouettes", "body_point_indices", "keypoints_span_mask"]
 
@@ -147,10 +148,7 @@ class Silhouettes:
         dist = torch.nn.functional.grid_sample(self.dt, grid, mode="bilinear", padding_mode="border",
                                                align_corners=False)[:, 0, :, 0]           # (T, N)
         outside = geman_mcclure(dist[..., None] * scale, sigma_px).mean(1)
-        # The nearest body point found without the graph, then its distance with it: the same
-        # gradient as cdist(...).min(), whose backward costs 20× the rest of the fit.
-        with torch.no_grad():
-            index = torch.cdist(self.points, uv).argmin(-1)                                # (T, S)
+        index = nearest_index(self.points, uv)                                             # (T, S)
         closest = torch.gather(uv, 1, index[..., None].expand(-1, -1, 2))                  # (T, S, 2)
         nearest = ((closest - self.points) ** 2).sum(-1).add(1e-6).sqrt()
         uncovered = geman_mcclure(nearest[..., None] * scale, sigma_px).mean(1)
