@@ -23,7 +23,7 @@ import numpy as np
 
 from vistracker_ros.errors import VistrackerError
 
-__all__ = ["GraphError", "RunSummary", "configure_dds", "create_stage", "node_parameters", "node_parameters_under",
+__all__ = ["GraphError", "RunSummary", "configure_dds", "create_stage", "make_executor", "node_parameters", "node_parameters_under",
            "run_graph", "run_node"]
 
 
@@ -93,10 +93,19 @@ def _freeze_startup_objects() -> None:
     gc.freeze()
 
 
+def make_executor(context=None):
+    """The executor every vistracker process spins: rclpy's EventsExecutor, whose wait loop is
+    C++. The Python SingleThreadedExecutor rebuilds its wait set at every message, which cost
+    each node a few seconds of CPU over a 300-frame replay (5.7–6.6 → 7.6 frames/s, one process
+    per node)."""
+    from rclpy.experimental import EventsExecutor
+
+    return EventsExecutor(context=context)
+
+
 def run_node(name: str, namespace: str = "", parameters: dict | None = None, ros_args: list[str] | None = None) -> int:
     """One stage alone in this process (``vistracker node NAME``), until SIGINT or SIGTERM."""
     import rclpy
-    from rclpy.executors import SingleThreadedExecutor
     from rclpy.signals import SignalHandlerOptions
 
     configure_dds()
@@ -105,7 +114,7 @@ def run_node(name: str, namespace: str = "", parameters: dict | None = None, ros
     stop = _StopFlag()
     node = create_stage(name, rclpy.get_default_context(), namespace, node_parameters_under(ros_args, name, parameters))
     _freeze_startup_objects()
-    executor = SingleThreadedExecutor()
+    executor = make_executor()
     executor.add_node(node)
     try:
         while not stop:
@@ -233,7 +242,6 @@ class _GraphRun:
                  fov_deg: float = 0.0) -> None:
         import rclpy
         from rclpy.context import Context
-        from rclpy.executors import SingleThreadedExecutor
         from rclpy.signals import SignalHandlerOptions
 
         from vistracker_ros.nodes.recorder import BagRecorder, ResultsRecorder
@@ -273,7 +281,7 @@ class _GraphRun:
         self.bag = BagRecorder(record, context=self.ctx, namespace=namespace) if record else None
         self.src = (SourceNode(clock=self.kind == "bag", context=self.ctx, namespace=namespace)
                     if not self.live else None)
-        self.executor = SingleThreadedExecutor(context=self.ctx)
+        self.executor = make_executor(self.ctx)
         for node in self._nodes():
             self.executor.add_node(node)
 

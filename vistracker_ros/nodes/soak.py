@@ -66,11 +66,10 @@ def run_soak(source: str, minutes: float, fps: float | None = None, frames: int 
     (default: the sequence's) and returns the samples, the slopes and the run's summary."""
     import rclpy
     from rclpy.context import Context
-    from rclpy.executors import SingleThreadedExecutor
     from sensor_msgs.msg import JointState
 
     from vistracker_ros.data.behave import BehaveSequence
-    from vistracker_ros.nodes.graph import GraphError, configure_dds
+    from vistracker_ros.nodes.graph import GraphError, configure_dds, make_executor
     from vistracker_ros.nodes.messages import stamp_ns
     from vistracker_ros.nodes.sources import SourceNode, sequence_frames
     from vistracker_ros.nodes.stage import RELIABLE
@@ -96,7 +95,7 @@ def run_soak(source: str, minutes: float, fps: float | None = None, frames: int 
             latencies.append(time.perf_counter() - t)
 
     camera.create_subscription(JointState, "/soak/body/joint_states", on_body, RELIABLE)
-    executor = SingleThreadedExecutor(context=ctx)
+    executor = make_executor(ctx)
     executor.add_node(camera)
     summary_file = Path(tempfile.mkdtemp(prefix="vistracker_soak_")) / "summary.json"
     cmd = [sys.executable, "-m", "vistracker_ros.cli.main", "run", "--source", "topic:/soak_camera/camera/image_raw",
