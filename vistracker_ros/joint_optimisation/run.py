@@ -47,9 +47,9 @@ def _silhouette_area_m2(template, rotation: np.ndarray, res: float = 0.005) -> f
     lo = xy.min(0)
     size = np.ceil((xy.max(0) - lo) / res).astype(int) + 2
     grid = np.zeros((size[1], size[0]), np.uint8)
-    px = np.round((xy - lo) / res).astype(np.int32)
-    for face in template.faces:
-        cv2.fillConvexPoly(grid, px[face], 1)
+    triangles = np.round((xy - lo) / res).astype(np.int32)[np.asarray(template.faces)]   # (F, 3, 2), indexed once
+    for triangle in triangles:
+        cv2.fillConvexPoly(grid, triangle, 1)
     return float(grid.sum()) * res * res
 
 
