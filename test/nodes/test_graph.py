@@ -176,3 +176,19 @@ def test_frames_without_a_person_in_view_are_counted_not_published(generated, tm
     assert prefit["received"] == "16" and prefit["processed"] == "13"
     assert prefit["dropped: no person in view"] == "3"
     assert [f.valid for f in load_results(tmp_path / "out.json").frames] == [False] * 3 + [True] * 13
+
+
+def test_the_executor_is_the_events_one_and_falls_back_where_stderr_is_no_file(ros_context, monkeypatch):
+    import io
+    import sys
+
+    from rclpy.executors import SingleThreadedExecutor
+
+    from vistracker_ros.nodes.graph import make_executor
+
+    monkeypatch.setattr(sys, "stderr", sys.__stderr__)
+    assert type(make_executor(ros_context)).__name__ == "EventsExecutor"
+    monkeypatch.setattr(sys, "stderr", io.StringIO())
+    executor = make_executor(ros_context)
+    assert isinstance(executor, SingleThreadedExecutor)
+    executor.spin_once(timeout_sec=0)   # usable

@@ -97,10 +97,17 @@ def make_executor(context=None):
     """The executor every vistracker process spins: rclpy's EventsExecutor, whose wait loop is
     C++. The Python SingleThreadedExecutor rebuilds its wait set at every message, which cost
     each node a few seconds of CPU over a 300-frame replay (5.7–6.6 → 7.6 frames/s, one process
-    per node)."""
+    per node). Where ``sys.stderr`` is no file (pytest's capsys, a notebook), the Python one:
+    EventsExecutor's constructor enables faulthandler on it and fails there."""
+    import io
+
+    from rclpy.executors import SingleThreadedExecutor
     from rclpy.experimental import EventsExecutor
 
-    return EventsExecutor(context=context)
+    try:
+        return EventsExecutor(context=context)
+    except io.UnsupportedOperation:
+        return SingleThreadedExecutor(context=context)
 
 
 def run_node(name: str, namespace: str = "", parameters: dict | None = None, ros_args: list[str] | None = None) -> int:
