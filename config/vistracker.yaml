@@ -59,7 +59,7 @@ sifnet:
     weights: ""                  # empty: the packaged weights
     points: 2000                 # surface search: starting points,
     keep: 300                    #   of them moved onto the object,
-    steps: 5                     #   moves
+    steps: 3                     #   moves
     max_waiting: 160             # frames waiting for their SMPL-T body (the prefit's lag)
     max_queue: 64
     drop_policy: drop_oldest

@@ -46,7 +46,7 @@ class SifNetNode(StageNode):
         weights = self.param("weights", "", "SIF-Net weights file (empty: the packaged ones)")
         points = self.param("points", 2000, "query points the surface search starts from")
         keep = self.param("keep", 300, "of them, the ones nearest the object that are moved onto it")
-        steps = self.param("steps", 5, "surface search steps")
+        steps = self.param("steps", 3, "surface search steps")
         max_waiting = self.param("max_waiting", 160, "frames waiting for their SMPL-T body before drops start")
         body_model, body_path = self.body_model_choice()
         model = create_body_model(body_model, "fitting", body_path)

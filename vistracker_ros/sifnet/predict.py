@@ -105,7 +105,7 @@ class SifNetPredictor:
             done; `bench sifnet` measures whether that surface is nearer the true body).
     """
 
-    def __init__(self, net: SIFNet, body_model, points: int = 2000, keep: int = 300, steps: int = 5,
+    def __init__(self, net: SIFNet, body_model, points: int = 2000, keep: int = 300, steps: int = 3,
                  keep_below: float = 0.01, contact_below: float = CONTACT_M, ray_extent: float = 1.0,
                  seed: int = 0, human_steps: int = 0) -> None:
         self.net, self.body_model = net, body_model
