@@ -23,8 +23,8 @@ import numpy as np
 
 from vistracker_ros.errors import VistrackerError
 
-__all__ = ["GraphError", "RunSummary", "configure_dds", "create_stage", "make_executor", "node_parameters", "node_parameters_under",
-           "run_graph", "run_node"]
+__all__ = ["GraphError", "RunSummary", "configure_dds", "create_stage", "make_executor", "node_parameters",
+           "node_parameters_under", "run_graph", "run_node"]
 
 
 class GraphError(VistrackerError, ValueError):
@@ -95,9 +95,8 @@ def _freeze_startup_objects() -> None:
 
 def make_executor(context=None):
     """The executor every vistracker process spins: rclpy's EventsExecutor, whose wait loop is
-    C++. The Python SingleThreadedExecutor rebuilds its wait set at every message, which cost
-    each node a few seconds of CPU over a 300-frame replay (5.7–6.6 → 7.6 frames/s, one process
-    per node). Where ``sys.stderr`` is no file (pytest's capsys, a notebook), the Python one:
+    C++. The Python SingleThreadedExecutor rebuilds its wait set at every message (its cost:
+    docs/benchmarks.md, "Runtime throughput"). Where ``sys.stderr`` is no file (pytest's capsys, a notebook), the Python one:
     EventsExecutor's constructor enables faulthandler on it and fails there."""
     import io
 

@@ -87,13 +87,13 @@ class MarkersNode(StageNode):
     def _draw(self, group: Group, pose) -> None:
         stamp, body, frame = group.stamp_ns, group.items["body"], group.items["frame_id"]
         verts = self.model.posed_vertices(body)
-        obj = contacts = None
+        contacts = None
         if pose is not None:
-            obj = (self.template.posed(*pose), self.template.faces)
             contacts = find_contacts(verts, self.parts, *pose, self.surface, self.contact_distance)
         # Built only while something draws them (RViz, a bag): 7 000 points a frame cost the node
         # more than its contacts, and a message no subscriber has matched goes nowhere anyway.
         if self.pub.get_subscription_count():
+            obj = None if pose is None else (self.template.posed(*pose), self.template.faces)
             self.pub.publish(markers_to_msg(stamp, frame, body=(verts, self.faces), obj=obj,
                                             contacts=None if contacts is None else contacts.body_points))
         if contacts is not None:
