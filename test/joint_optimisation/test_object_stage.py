@@ -206,7 +206,7 @@ def test_the_joint_stream_keeps_every_frame_in_order_with_its_body(track):
     """Frames before the object was first seen go out at once with their body; the rest come
     from the object stage's windows, one output per frame, in stamp order; without a template
     HVOP-Net's poses pass through."""
-    from vistracker_ros.joint_optimisation.run import JointInput, JointStream, ObjectStageStream
+    from vistracker_ros.joint_optimisation.run import JointInput, JointStream, ObjectStageStream, start_translation
 
     template, rot, transl, masks = track
     ev = _evidence(template, rot, transl, masks)
@@ -225,9 +225,10 @@ def test_the_joint_stream_keeps_every_frame_in_order_with_its_body(track):
     out += stream.flush()
     assert [s for s, _ in out] == stamps and stream.pending == 0
     assert all(o.body is b for (_, o), b in zip(out, bodies))
-    # The object stage's own result, frame for frame.
+    # The object stage's own result from the same starts, frame for frame.
     objects = ObjectStageStream(template, cfg, window=4, stride=2, iterations=30)
-    alone = [p for e, r, t in zip(ev, r0, t0) for p in objects.push(e, r, t)] + objects.flush()
+    alone = [p for e, r, t in zip(ev, r0, t0) for p in objects.push(e, r, start_translation(template, r, t, e))]
+    alone += objects.flush()
     for (_, o), (_, r, t, _) in zip(out[2:], alone):
         np.testing.assert_allclose(o.translation, t, atol=1e-6)
         np.testing.assert_allclose(o.rotation, r, atol=1e-6)
@@ -267,19 +268,25 @@ def test_sif_nets_evidence_does_not_pull_an_object_lying_outside_its_box(track):
 
 
 def test_a_start_the_mask_contradicts_moves_to_the_masks_depth(track):
-    """The mask's area and the template's size put the object on its ray at the right depth; a
-    start within the depth gap is kept, one a metre off is moved there."""
-    from vistracker_ros.joint_optimisation.run import mask_translation, start_translation
+    """The mask's area and the template's size put the object on its ray at the right depth. A
+    partly hidden object's start within the depth gap is kept, one a metre off is moved there;
+    a fully visible object's start is the mask's whatever SIF-Net's."""
+    from vistracker_ros.joint_optimisation.run import START_MASK_VISIBILITY, mask_translation, start_translation
 
     template, rot, transl, masks = track
-    ev = _evidence(template, rot, transl, masks, vis=1.0)
+    seen = _evidence(template, rot, transl, masks, vis=1.0)
     for i in range(T):
-        t = mask_translation(template, rot[i], ev[i])
+        t = mask_translation(template, rot[i], seen[i])
         assert abs(t[2] / transl[i, 2] - 1) < 0.05 and np.linalg.norm(t - transl[i]) < 0.15, (t, transl[i])
         near = transl[i] + [0.05, 0.0, 0.2]
-        np.testing.assert_array_equal(start_translation(template, rot[i], near, ev[i]), near)
-        np.testing.assert_allclose(start_translation(template, rot[i], transl[i] * 1.4, ev[i]), t)
-    hidden = replace(ev[0], visibility=0.1)   # too little of it seen to measure
+        np.testing.assert_allclose(start_translation(template, rot[i], near, seen[i]), t)
+        # Half of it hidden (the mask's area counted back over the visibility): SIF-Net's stands.
+        half = replace(seen[i], visibility=0.5, mask=replace(seen[i].mask, area=0.5 * seen[i].mask.area))
+        assert 0.5 < START_MASK_VISIBILITY
+        np.testing.assert_allclose(mask_translation(template, rot[i], half), t, rtol=1e-6)
+        np.testing.assert_array_equal(start_translation(template, rot[i], near, half), near)
+        np.testing.assert_allclose(start_translation(template, rot[i], transl[i] * 1.4, half), t, rtol=1e-6)
+    hidden = replace(seen[0], visibility=0.1)   # too little of it seen to measure
     assert mask_translation(template, rot[0], hidden) is None
     np.testing.assert_array_equal(start_translation(template, rot[0], transl[0] * 1.4, hidden), transl[0] * 1.4)
 

@@ -37,6 +37,11 @@ class ObjectInit:
 # A start whose depth the mask contradicts by more than this (relative) is moved to the mask's.
 START_DEPTH_GAP = 0.25
 START_MIN_VISIBILITY = 0.3
+# From this SIF-Net visibility up the mask's depth is the start whatever SIF-Net's: on the
+# validation split the mask's log-depth error (median) is 0.02 at visibility ≥ 0.95 and 0.05 at
+# 0.85–0.95, SIF-Net's 0.20 and 0.12 there (an object lying off, away from the body, is where its
+# field says least); below 0.7 SIF-Net's is the better (docs/joint_optimisation.md).
+START_MASK_VISIBILITY = 0.85
 
 
 def _silhouette_area_m2(template, rotation: np.ndarray, res: float = 0.005) -> float:
@@ -75,15 +80,17 @@ def mask_translation(template, rotation: np.ndarray, evidence: FrameEvidence) ->
 
 
 def start_translation(template, rotation: np.ndarray, translation: np.ndarray, evidence: FrameEvidence) -> np.ndarray:
-    """The object stage's start for a frame: ``translation`` (SIF-Net's), unless the mask puts
-    the object more than START_DEPTH_GAP deeper or nearer (SIF-Net's field covers ±1 m around
-    the body: an object farther off lands anywhere); then the mask's. Chosen on validation
-    sequences over a rule that allows any visibility from SIF-Net's less 0.3 up to 1 (it lost
-    on the keyboard lying on a table, object CD w=1 41.9 against 31.1 cm)."""
+    """The object stage's start for a frame: the mask's translation where SIF-Net's visibility
+    is at least START_MASK_VISIBILITY or the mask puts the object more than START_DEPTH_GAP
+    deeper or nearer than ``translation`` (SIF-Net's: its field covers ±1 m around the body, an
+    object farther off lands anywhere); otherwise SIF-Net's. The gap rule was chosen on
+    validation sequences over one that allows any visibility from SIF-Net's less 0.3 up to 1
+    (it lost on the keyboard lying on a table, object CD w=1 41.9 against 31.1 cm)."""
     from_mask = mask_translation(template, rotation, evidence)
-    if from_mask is None or abs(translation[2] / from_mask[2] - 1.0) <= START_DEPTH_GAP:
-        return np.asarray(translation, float)
-    return from_mask
+    if from_mask is not None and (evidence.visibility >= START_MASK_VISIBILITY
+                                  or abs(translation[2] / from_mask[2] - 1.0) > START_DEPTH_GAP):
+        return from_mask
+    return np.asarray(translation, float)
 
 
 def object_init(raw: Results, prefit: Results, infill, template=None,
