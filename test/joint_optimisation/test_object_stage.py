@@ -275,6 +275,7 @@ def test_a_start_the_mask_contradicts_moves_to_the_masks_depth(track):
 
     template, rot, transl, masks = track
     seen = _evidence(template, rot, transl, masks, vis=1.0)
+    assert 0.5 < START_MASK_VISIBILITY   # the half-hidden case below is under it
     for i in range(T):
         t = mask_translation(template, rot[i], seen[i])
         assert abs(t[2] / transl[i, 2] - 1) < 0.05 and np.linalg.norm(t - transl[i]) < 0.15, (t, transl[i])
@@ -282,7 +283,6 @@ def test_a_start_the_mask_contradicts_moves_to_the_masks_depth(track):
         np.testing.assert_allclose(start_translation(template, rot[i], near, seen[i]), t)
         # Half of it hidden (the mask's area counted back over the visibility): SIF-Net's stands.
         half = replace(seen[i], visibility=0.5, mask=replace(seen[i].mask, area=0.5 * seen[i].mask.area))
-        assert 0.5 < START_MASK_VISIBILITY
         np.testing.assert_allclose(mask_translation(template, rot[i], half), t, rtol=1e-6)
         np.testing.assert_array_equal(start_translation(template, rot[i], near, half), near)
         np.testing.assert_allclose(start_translation(template, rot[i], transl[i] * 1.4, half), t, rtol=1e-6)

@@ -96,8 +96,9 @@ def _freeze_startup_objects() -> None:
 def make_executor(context=None):
     """The executor every vistracker process spins: rclpy's EventsExecutor, whose wait loop is
     C++. The Python SingleThreadedExecutor rebuilds its wait set at every message (its cost:
-    docs/benchmarks.md, "Runtime throughput"). Where ``sys.stderr`` is no file (pytest's capsys, a notebook), the Python one:
-    EventsExecutor's constructor enables faulthandler on it and fails there."""
+    docs/benchmarks.md, "Runtime throughput"). Where ``sys.stderr`` is no file (pytest's
+    capsys, a notebook), the Python one: EventsExecutor's constructor enables faulthandler on
+    it and fails there."""
     import io
 
     from rclpy.executors import SingleThreadedExecutor

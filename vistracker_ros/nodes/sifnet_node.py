@@ -41,12 +41,12 @@ class SifNetNode(StageNode):
         super().__init__("sifnet", **kwargs)
         from vistracker_ros.body import create_body_model
         from vistracker_ros.sifnet import SIFNET_PATH, SifNetPredictor, load_sifnet
-        from vistracker_ros.sifnet.predict import SifNetStream
+        from vistracker_ros.sifnet.predict import SEARCH_KEEP, SEARCH_POINTS, SEARCH_STEPS, SifNetStream
 
         weights = self.param("weights", "", "SIF-Net weights file (empty: the packaged ones)")
-        points = self.param("points", 2000, "query points the surface search starts from")
-        keep = self.param("keep", 300, "of them, the ones nearest the object that are moved onto it")
-        steps = self.param("steps", 3, "surface search steps")
+        points = self.param("points", SEARCH_POINTS, "query points the surface search starts from")
+        keep = self.param("keep", SEARCH_KEEP, "of them, the ones nearest the object that are moved onto it")
+        steps = self.param("steps", SEARCH_STEPS, "surface search steps")
         max_waiting = self.param("max_waiting", 160, "frames waiting for their SMPL-T body before drops start")
         body_model, body_path = self.body_model_choice()
         model = create_body_model(body_model, "fitting", body_path)

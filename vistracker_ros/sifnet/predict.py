@@ -29,6 +29,9 @@ from vistracker_ros.sifnet.model import SIFNet
 __all__ = ["PreparedFrame", "SifNetOutput", "SifNetPredictor", "surface_search"]
 
 CONTACT_M = 0.08
+# The surface search's defaults (the sifnet node and config/vistracker.yaml start from them):
+# starting points, the ones nearest the object that are moved onto it, and their moves.
+SEARCH_POINTS, SEARCH_KEEP, SEARCH_STEPS = 2000, 300, 3
 
 
 @dataclass
@@ -105,9 +108,9 @@ class SifNetPredictor:
             done; `bench sifnet` measures whether that surface is nearer the true body).
     """
 
-    def __init__(self, net: SIFNet, body_model, points: int = 2000, keep: int = 300, steps: int = 3,
-                 keep_below: float = 0.01, contact_below: float = CONTACT_M, ray_extent: float = 1.0,
-                 seed: int = 0, human_steps: int = 0) -> None:
+    def __init__(self, net: SIFNet, body_model, points: int = SEARCH_POINTS, keep: int = SEARCH_KEEP,
+                 steps: int = SEARCH_STEPS, keep_below: float = 0.01, contact_below: float = CONTACT_M,
+                 ray_extent: float = 1.0, seed: int = 0, human_steps: int = 0) -> None:
         self.net, self.body_model = net, body_model
         self.human_steps = human_steps
         self.preparer = FramePreparer(body_model, net.config["crop"])
