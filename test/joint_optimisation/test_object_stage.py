@@ -318,3 +318,22 @@ def test_phosa_like_fits_each_mask_from_random_starts_and_scales_the_human_to_th
     surface = cKDTree(template_samples(template, 2000) @ r[3].T + t[3])
     assert 0.7 < scale[3] < 0.95 and surface.query(scale[3] * body[3, :25])[0].mean() < 0.05, scale[3]
     assert surface.query(body[3, :25])[0].mean() > 0.3
+
+
+def test_the_masks_translation_centres_the_templates_silhouette_on_the_mask():
+    """A toolbox's vertex mean (its origin) lies off its silhouette's centre (the handle's
+    vertices pull it up): the mask's translation still puts the template where it was drawn,
+    not its origin on the ray through the mask's centre."""
+    from vistracker_ros.joint_optimisation.run import mask_translation
+
+    template = load_template("toolbox")
+    for rotvec, transl in (([0.0, 0.6, 0.0], [0.3, 0.5, 3.0]), ([0.4, -1.2, 0.1], [-0.5, 0.2, 2.4])):
+        rot = Rotation.from_rotvec(rotvec).as_matrix()
+        mask = template.silhouette(rot, np.asarray(transl), K)
+        evidence = replace(_evidence(template, rot[None].repeat(T, 0), np.tile(transl, (T, 1)), vis=1.0)[0],
+                           mask=MaskEvidence.of(mask, None))
+        ray = np.array([(evidence.mask.centre[0] - K.cx) / K.fx, (evidence.mask.centre[1] - K.cy) / K.fy, 1.0])
+        on_ray = ray * transl[2] - transl   # the origin on the mask centre's ray, at the true depth
+        assert np.linalg.norm(on_ray[:2]) > 0.03   # the premise: that would be centimetres off
+        t = mask_translation(template, rot, evidence)
+        assert np.linalg.norm((t - transl)[:2]) < 0.015 and abs(t[2] / transl[2] - 1) < 0.03, (t, transl)

@@ -44,10 +44,11 @@ START_MIN_VISIBILITY = 0.3
 START_MASK_VISIBILITY = 0.85
 
 
-def _silhouette_area_m2(template, rotation: np.ndarray, res: float = 0.005) -> float:
-    """The template's silhouette along the z axis at ``rotation``, m² (orthographic),
-    rasterised at ``res`` m: a hull would count a chair's gaps, cv2.fillPoly's even-odd rule
-    drops overlapping faces, so face by face."""
+def _silhouette_along_z(template, rotation: np.ndarray, res: float = 0.005) -> tuple[float, np.ndarray]:
+    """The template's silhouette along the z axis at ``rotation`` (orthographic), rasterised at
+    ``res`` m: its area (m²) and its centroid (2,) in x, y (m, from the template's origin). A
+    hull would count a chair's gaps, cv2.fillPoly's even-odd rule drops overlapping faces, so
+    face by face."""
     xy = (np.asarray(template.vertices) @ np.asarray(rotation).T)[:, :2]
     lo = xy.min(0)
     size = np.ceil((xy.max(0) - lo) / res).astype(int) + 2
@@ -55,14 +56,15 @@ def _silhouette_area_m2(template, rotation: np.ndarray, res: float = 0.005) -> f
     triangles = np.round((xy - lo) / res).astype(np.int32)[np.asarray(template.faces)]   # (F, 3, 2), indexed once
     for triangle in triangles:
         cv2.fillConvexPoly(grid, triangle, 1)
-    return float(grid.sum()) * res * res
+    rows, cols = np.nonzero(grid)
+    return float(len(rows)) * res * res, lo + res * np.array([cols.mean(), rows.mean()])
 
 
 def mask_translation(template, rotation: np.ndarray, evidence: FrameEvidence) -> np.ndarray | None:
-    """The translation (3,) m the object mask implies for the template at ``rotation``: on the
-    ray through the mask's centre, at the depth where the template covers the mask's area over
-    SIF-Net's visibility (the hidden part counted back). None without a mask or below
-    START_MIN_VISIBILITY (too little of it to measure)."""
+    """The translation (3,) m the object mask implies for the template at ``rotation``: its
+    silhouette's centre on the ray through the mask's centre, at the depth where the template
+    covers the mask's area over SIF-Net's visibility (the hidden part counted back). None
+    without a mask or below START_MIN_VISIBILITY (too little of it to measure)."""
     from scipy.spatial.transform import Rotation
 
     mask, k = evidence.mask, evidence.intrinsics
@@ -73,10 +75,14 @@ def mask_translation(template, rotation: np.ndarray, evidence: FrameEvidence) ->
     d = ray / np.linalg.norm(ray)
     # Seen along its ray (a thin object's area changes fast with the angle); a patch of area A
     # there, off the optical axis by θ, covers f²·A / (z²·cos θ) pixels.
-    to_ray, _ = Rotation.align_vectors([[0.0, 0.0, 1.0]], [d])
-    area = _silhouette_area_m2(template, to_ray.as_matrix() @ np.asarray(rotation))
+    to_ray = Rotation.align_vectors([[0.0, 0.0, 1.0]], [d])[0].as_matrix()
+    area, centroid = _silhouette_along_z(template, to_ray @ np.asarray(rotation))
     z = np.sqrt(k.fx * k.fy * area / (full * d[2]))
-    return z * ray
+    # The mask's centre is the silhouette's, not the template origin's (its vertex mean: a
+    # handle or a backrest pulls it off): on val000 the origin on that ray put a toolbox
+    # resting on the floor 10 cm below it. Seen from this far the silhouette is near
+    # orthographic, so its centroid sits at the origin plus the offset across the ray.
+    return z * ray - to_ray.T @ np.array([centroid[0], centroid[1], 0.0])
 
 
 def start_translation(template, rotation: np.ndarray, translation: np.ndarray, evidence: FrameEvidence) -> np.ndarray:
