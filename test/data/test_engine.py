@@ -14,17 +14,8 @@ from vistracker_ros.data.behave import BehaveSequence
 from vistracker_ros.data.engine import benchmark_plan
 from vistracker_ros.data.programs import PROGRAMS
 from vistracker_ros.data.scene import SPLITS
-from vistracker_ros.geometry import project
+from vistracker_ros.geometry import fill_triangles, project
 from vistracker_ros.objects import CATEGORIES, build_category
-
-
-def _silhouette(points_uv: np.ndarray, faces: np.ndarray, shape) -> np.ndarray:
-    """Rasterise projected triangles with OpenCV (independent of the GL renderer)."""
-    out = np.zeros(shape, np.uint8)
-    tris = np.rint(points_uv[faces]).astype(np.int32)
-    for t in tris:
-        cv2.fillConvexPoly(out, t, 1)
-    return out.astype(bool)
 
 
 def test_masks_match_projected_meshes(generated, anny_full):
@@ -37,20 +28,16 @@ def test_masks_match_projected_meshes(generated, anny_full):
         f = gt.frames[i]
         with torch.no_grad():
             verts = anny_full(BodyParams.from_numpy({k: v[None] for k, v in f.body.items()})).vertices[0].numpy()
-        body = _silhouette(project(verts, seq.intrinsics), anny_full.faces.numpy(), frame.person_mask.shape)
-        obj = _silhouette(project(template.posed(f.object_rotation, f.object_translation), seq.intrinsics),
-                          template.faces, frame.person_mask.shape)
-        # Pixel-centre conventions differ by at most a pixel at silhouette borders.
-        grow = lambda m: cv2.dilate(m.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
-        shrink = lambda m: cv2.erode(m.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
-        assert (frame.object_full_mask & ~grow(obj)).sum() <= 2
-        assert (shrink(obj) & ~frame.object_full_mask).sum() <= 2
+        body = fill_triangles(project(verts, seq.intrinsics), anny_full.faces.numpy(), frame.person_mask.shape)
+        obj = fill_triangles(project(template.posed(f.object_rotation, f.object_translation), seq.intrinsics),
+                             template.faces, frame.person_mask.shape)
+        # Both fill pixel centres, so they agree to the pixel (here exactly), but for a centre on an edge.
+        assert (frame.object_full_mask ^ obj).sum() <= 0.002 * obj.sum() + 2
         assert (frame.object_mask & ~frame.object_full_mask).sum() == 0
         # The person mask is the body silhouette minus what the object hides in front.
-        assert (frame.person_mask & ~grow(body)).sum() <= 0.01 * body.sum() + 3
-        unhidden = shrink(body) & ~grow(obj)
-        # (OpenCV fills 1-pixel gaps between limbs that GL leaves open.)
-        assert (unhidden & ~frame.person_mask).sum() <= 0.04 * unhidden.sum() + 3
+        assert (frame.person_mask & ~body).sum() <= 0.002 * body.sum() + 2
+        unhidden = body & ~obj
+        assert (unhidden & ~frame.person_mask).sum() <= 0.002 * unhidden.sum() + 2
         assert frame.person_mask.sum() > 100
 
 

@@ -34,3 +34,20 @@ def test_projection_and_scaled_intrinsics():
     uv = project(np.array([[0.0, 0.0, 2.0], [1.0, -0.5, 2.0]]), k)
     np.testing.assert_allclose(uv[0], [k.cx, k.cy])
     np.testing.assert_allclose(uv[1], [k.cx + k.fx * 0.5, k.cy - k.fy * 0.25])
+
+
+def test_fill_triangles_takes_pixel_centres_only():
+    """A strip 2.2 pixels wide covers the two columns whose centres it holds (OpenCV's fill
+    would take the third and fourth its edges touch); a large triangle's pixel count is its
+    area; a triangle beyond the image is clipped; a degenerate one fills nothing."""
+    from vistracker_ros.geometry import fill_triangles
+
+    quad = np.array([[10.2, 10.1], [12.4, 10.1], [12.4, 110.1], [10.2, 110.1]])
+    strip = fill_triangles(quad, np.array([[0, 1, 2], [0, 2, 3]]), (200, 200))
+    assert strip.sum() == 200 and strip[:, 10:12].sum() == 200
+    tri = np.array([[3.3, 4.1], [150.7, 20.2], [60.1, 170.9]])
+    area = 0.5 * abs(np.cross(tri[1] - tri[0], tri[2] - tri[0]))
+    assert fill_triangles(tri, np.array([[0, 1, 2]]), (200, 200)).sum() == pytest.approx(area, rel=0.002)
+    big = fill_triangles(np.array([[-50.0, -50.0], [300.0, -50.0], [-50.0, 300.0]]), np.array([[0, 1, 2]]), (100, 120))
+    assert big.shape == (100, 120) and big.all()
+    assert not fill_triangles(np.array([[1.0, 1.0], [5.0, 5.0], [9.0, 9.0]]), np.array([[0, 1, 2]]), (20, 20)).any()

@@ -336,4 +336,22 @@ def test_the_masks_translation_centres_the_templates_silhouette_on_the_mask():
         on_ray = ray * transl[2] - transl   # the origin on the mask centre's ray, at the true depth
         assert np.linalg.norm(on_ray[:2]) > 0.03   # the premise: that would be centimetres off
         t = mask_translation(template, rot, evidence)
-        assert np.linalg.norm((t - transl)[:2]) < 0.015 and abs(t[2] / transl[2] - 1) < 0.03, (t, transl)
+        # Across the ray the orthographic centroid is off the perspective one by a centimetre here;
+        # the depth was 1.6–1.9 % too near with OpenCV's fill, whose silhouettes were too large.
+        assert np.linalg.norm((t - transl)[:2]) < 0.02 and abs(t[2] / transl[2] - 1) < 0.0125, (t, transl)
+
+
+def test_the_templates_silhouette_area_matches_a_ten_times_finer_raster():
+    """A chair (thin legs, slats) and a keyboard (thin) at random rotations: the area the mask's
+    depth comes from is within 1 % of a raster ten times finer. OpenCV's fill, which takes
+    every cell an edge touches, made the chair's 9 % and the keyboard's 15 % too large at 5 mm."""
+    from vistracker_ros.joint_optimisation.run import _silhouette_along_z
+
+    for name in ("chairwood", "keyboard"):
+        template = load_template(name)
+        for rotvec in ([0.3, 2.0, -0.4], [1.4, 0.2, 0.7]):
+            rot = Rotation.from_rotvec(rotvec).as_matrix()
+            area, centroid = _silhouette_along_z(template, rot)
+            fine_area, fine_centroid = _silhouette_along_z(template, rot, cells=2000)
+            assert abs(area / fine_area - 1) < 0.01, (name, area, fine_area)
+            assert np.linalg.norm(centroid - fine_centroid) < 0.003

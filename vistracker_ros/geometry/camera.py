@@ -6,7 +6,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-__all__ = ["CameraIntrinsics", "KINECT_K1", "project", "silhouette"]
+__all__ = ["CameraIntrinsics", "KINECT_K1", "fill_triangles", "project", "silhouette"]
 
 
 @dataclass(frozen=True)
@@ -68,17 +68,47 @@ def project(points, intrinsics: CameraIntrinsics, min_depth: float = 1e-3):
     return uv * np.asarray(scale) + np.asarray(offset)
 
 
+def fill_triangles(points: np.ndarray, faces: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+    """(H, W) bool: the pixels whose centres lie in any of the triangles ``faces`` (F, 3) of
+    ``points`` (V, 2) in pixel coordinates (x, y); pixel (row i, column j) has its centre at
+    (j + 0.5, i + 0.5), as OpenGL's rasteriser and the renderer's masks have.
+
+    By hand because OpenCV's fillConvexPoly also fills every pixel an edge touches: a chair's
+    silhouette drawn at 5 mm came out 9 % too large (a keyboard's 15 %), and its depth from
+    the area 4 % too far. A scanline fill, vectorised: each triangle's span on each row of
+    pixel centres it crosses, summed into a difference array along the rows."""
+    h, w = shape
+    tri = np.asarray(points, np.float64)[np.asarray(faces)]            # (F, 3, 2)
+    edge1, edge2 = tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]
+    tri = tri[np.abs(edge1[:, 0] * edge2[:, 1] - edge1[:, 1] * edge2[:, 0]) > 1e-12]   # no zero-area ones
+    y0 = np.clip(np.ceil(tri[..., 1].min(1) - 0.5), 0, h).astype(np.int64)
+    y1 = np.clip(np.floor(tri[..., 1].max(1) - 0.5), -1, h - 1).astype(np.int64)
+    rows_per = np.maximum(y1 - y0 + 1, 0)
+    face = np.repeat(np.arange(len(tri)), rows_per)
+    row = y0[face] + np.arange(len(face)) - np.repeat(np.cumsum(rows_per) - rows_per, rows_per)
+    yc = row + 0.5
+    xl, xr = np.full(len(face), np.inf), np.full(len(face), -np.inf)
+    for a, b in ((0, 1), (1, 2), (2, 0)):
+        p, q = tri[face, a], tri[face, b]
+        crosses = (np.minimum(p[:, 1], q[:, 1]) <= yc) & (yc <= np.maximum(p[:, 1], q[:, 1])) & (p[:, 1] != q[:, 1])
+        t = np.where(crosses, (yc - p[:, 1]) / np.where(crosses, q[:, 1] - p[:, 1], 1.0), 0.0)
+        x = p[:, 0] + t * (q[:, 0] - p[:, 0])
+        xl = np.where(crosses, np.minimum(xl, x), xl)
+        xr = np.where(crosses, np.maximum(xr, x), xr)
+    j0 = np.clip(np.ceil(xl - 0.5), 0, w).astype(np.int64)
+    j1 = np.clip(np.floor(xr - 0.5), -1, w - 1).astype(np.int64)
+    keep = np.isfinite(xl) & (j0 <= j1)
+    row, j0, j1 = row[keep], j0[keep], j1[keep]
+    diff = (np.bincount(row * (w + 1) + j0, minlength=h * (w + 1))
+            - np.bincount(row * (w + 1) + j1 + 1, minlength=h * (w + 1))).reshape(h, w + 1)
+    return np.cumsum(diff[:, :w], axis=1) > 0
+
+
 def silhouette(vertices: np.ndarray, faces: np.ndarray, intrinsics: CameraIntrinsics) -> np.ndarray:
     """(H, W) bool: the pixels a mesh ((V, 3) metres in the camera frame, (F, 3) faces) covers
-    in the image of ``intrinsics``; all False if a vertex is behind the camera. Face by face:
-    cv2.fillPoly on a list of triangles applies the even-odd rule, so overlapping ones would cancel."""
-    import cv2
-
-    drawn = np.zeros((intrinsics.height, intrinsics.width), np.uint8)
+    in the image of ``intrinsics`` (``fill_triangles``' rule); all False if a vertex is behind
+    the camera."""
     vertices = np.asarray(vertices, np.float64)
     if (vertices[:, 2] <= 1e-3).any():
-        return drawn.astype(bool)
-    uv = np.round(np.asarray(project(vertices, intrinsics)) * 16).astype(np.int32)
-    for tri in np.asarray(faces):
-        cv2.fillConvexPoly(drawn, uv[tri], 1, shift=4)
-    return drawn.astype(bool)
+        return np.zeros((intrinsics.height, intrinsics.width), bool)
+    return fill_triangles(np.asarray(project(vertices, intrinsics)), faces, (intrinsics.height, intrinsics.width))

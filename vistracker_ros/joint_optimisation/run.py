@@ -4,11 +4,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import cv2
 import numpy as np
 import torch
 
 from vistracker_ros.body import BodyModel, BodyParams
+from vistracker_ros.geometry import fill_triangles
 from vistracker_ros.joint_optimisation.evidence import FrameEvidence
 from vistracker_ros.joint_optimisation.object_stage import ObjectStageConfig, fit_object, prepare_template
 from vistracker_ros.results import FrameResult, Results
@@ -44,20 +44,18 @@ START_MIN_VISIBILITY = 0.3
 START_MASK_VISIBILITY = 0.85
 
 
-def _silhouette_along_z(template, rotation: np.ndarray, res: float = 0.005) -> tuple[float, np.ndarray]:
-    """The template's silhouette along the z axis at ``rotation`` (orthographic), rasterised at
-    ``res`` m: its area (m²) and its centroid (2,) in x, y (m, from the template's origin). A
-    hull would count a chair's gaps, cv2.fillPoly's even-odd rule drops overlapping faces, so
-    face by face."""
+def _silhouette_along_z(template, rotation: np.ndarray, cells: int = 200) -> tuple[float, np.ndarray]:
+    """The template's silhouette along the z axis at ``rotation`` (orthographic), rasterised by
+    pixel centres (``geometry.fill_triangles``: a hull would count a chair's gaps) with
+    ``cells`` cells across its longer side: its area (m²) and its centroid (2,) in x, y (m,
+    from the template's origin). At 200 the area is within 1 % of a raster 10 times finer
+    (a chair, a keyboard, boxes) at a few milliseconds."""
     xy = (np.asarray(template.vertices) @ np.asarray(rotation).T)[:, :2]
-    lo = xy.min(0)
-    size = np.ceil((xy.max(0) - lo) / res).astype(int) + 2
-    grid = np.zeros((size[1], size[0]), np.uint8)
-    triangles = np.round((xy - lo) / res).astype(np.int32)[np.asarray(template.faces)]   # (F, 3, 2), indexed once
-    for triangle in triangles:
-        cv2.fillConvexPoly(grid, triangle, 1)
-    rows, cols = np.nonzero(grid)
-    return float(len(rows)) * res * res, lo + res * np.array([cols.mean(), rows.mean()])
+    res = float((xy.max(0) - xy.min(0)).max()) / cells
+    lo = xy.min(0) - res            # a cell of margin
+    size = np.ceil((xy.max(0) - lo) / res).astype(int) + 1
+    rows, cols = np.nonzero(fill_triangles((xy - lo) / res, template.faces, (size[1], size[0])))
+    return float(len(rows)) * res * res, lo + res * (np.array([cols.mean(), rows.mean()]) + 0.5)
 
 
 def mask_translation(template, rotation: np.ndarray, evidence: FrameEvidence) -> np.ndarray | None:
