@@ -57,6 +57,7 @@ prefit:
 sifnet:
   ros__parameters:
     weights: ""                  # empty: the packaged weights
+    object: ""                   # category or mesh file (its symmetry); `run` sets it from a sequence
     points: 2000                 # surface search: starting points,
     keep: 300                    #   of them moved onto the object,
     steps: 3                     #   moves

@@ -151,6 +151,27 @@ def test_the_rotation_loss_is_zero_exactly_on_the_equivalent_poses(symmetry):
     assert (loss(r_gt @ other) > 1e-3) == (symmetry.kind != "spherical")
 
 
+def test_the_points_rotations_of_a_symmetric_template_are_averaged_as_one_member():
+    """Points answering two members of a box's class (R and R turned a half turn): their plain
+    mean is neither; the class mean is R's member within the noise."""
+    from scipy.spatial.transform import Rotation
+
+    from vistracker_ros.sifnet.predict import class_mean
+
+    box = Symmetry.box()
+    r = Rotation.from_rotvec([0.3, -0.5, 0.2]).as_matrix()
+    rng = np.random.default_rng(0)
+    noise = Rotation.from_rotvec(rng.normal(0, 0.05, (100, 3))).as_matrix()
+    answers = np.where(np.arange(100)[:, None, None] < 50, r, r @ box.rotations[3]) @ noise
+    rotations = torch.tensor(answers, dtype=torch.float32)
+    plain = class_mean(rotations, None).numpy()
+    assert box.error_deg(r[None], plain[None])[0] > 30
+    assert box.error_deg(r[None], class_mean(rotations, box).numpy()[None])[0] < 1.5
+    # No symmetry: the plain mean.
+    np.testing.assert_allclose(class_mean(rotations[:60], Symmetry.none()).numpy(),
+                               class_mean(rotations[:60], None).numpy())
+
+
 def test_the_training_frames_hold_labelled_points_and_a_tiny_network_learns_from_them(tiny_sifnet):
     weights, data, before, after = tiny_sifnet
     assert data["points"].shape == (8, 1024, 3) and data["maps0"].shape[1:] == (40, 20, 20)

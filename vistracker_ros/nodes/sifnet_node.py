@@ -40,6 +40,7 @@ class SifNetNode(StageNode):
     def __init__(self, **kwargs) -> None:
         super().__init__("sifnet", **kwargs)
         from vistracker_ros.body import create_body_model
+        from vistracker_ros.objects import load_template
         from vistracker_ros.sifnet import SIFNET_PATH, SifNetPredictor, load_sifnet
         from vistracker_ros.sifnet.predict import SEARCH_KEEP, SEARCH_POINTS, SEARCH_STEPS, SifNetStream
 
@@ -48,11 +49,14 @@ class SifNetNode(StageNode):
         keep = self.param("keep", SEARCH_KEEP, "of them, the ones nearest the object that are moved onto it")
         steps = self.param("steps", SEARCH_STEPS, "surface search steps")
         max_waiting = self.param("max_waiting", 160, "frames waiting for their SMPL-T body before drops start")
+        spec = self.param("object", "", "object category or mesh file, whose symmetry the points' rotations are "
+                                        "averaged over (empty: as an object without one)")
+        symmetry = load_template(spec).symmetry if spec else None
         body_model, body_path = self.body_model_choice()
         model = create_body_model(body_model, "fitting", body_path)
         predictor = SifNetPredictor(load_sifnet(Path(weights) if weights else SIFNET_PATH), model, points=points,
                                     keep=keep, steps=steps)
-        self.run_stage(lambda: SifNetStream(predictor), self._publish, flush_after=0.0,
+        self.run_stage(lambda: SifNetStream(predictor, symmetry), self._publish, flush_after=0.0,
                        max_queue=self.param("max_queue", 64, "frames waiting for the network before drops start"),
                        policy=self.param("drop_policy", "drop_oldest", "when the queue is full: drop_oldest or drop_newest"))
         self.sync = ApproximateSync(list(_TOPICS), 0, max_waiting,

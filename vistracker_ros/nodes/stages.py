@@ -161,8 +161,10 @@ SIFNET = StageDecl(
     outputs=("object/pose_raw", "object/visibility", "contacts_raw", "sifnet/points"),
     # A frame waits for its body: the prefit's hold, which a replay's in-flight count covers; the
     # bodies of a window come at once, and the network's queue takes them all.
-    replay=lambda params, ctx: {"max_waiting": max(int(params.get("max_waiting", 160)), ctx.max_in_flight),
-                                **_replay_queue(params, ctx, 64)})
+    replay=lambda params, ctx: {**_object(params, ctx),
+                                "max_waiting": max(int(params.get("max_waiting", 160)), ctx.max_in_flight),
+                                **_replay_queue(params, ctx, 64)},
+    live=_object)
 HVOP = StageDecl(
     "hvop", "vistracker_ros.nodes.hvop_node:HvopNode",
     inputs=("body/joint_states_prefit", "object/pose_raw", "object/visibility"), outputs=("object/pose_hvop",),

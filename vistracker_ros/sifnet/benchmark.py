@@ -66,8 +66,10 @@ def predict_sequence(seq, prefit: Results, predictor, frames: int | None = None,
     """SIF-Net over a sequence's frames with the prefit's bodies: results with object poses,
     visibilities and contact parts; and the time spent per frame (seconds). ``outputs``, when
     given, receives each frame's SifNetOutput (None for a frame without body or masks)."""
+    from vistracker_ros.objects import load_template
     from vistracker_ros.sifnet.inputs import SifNetInputError
 
+    symmetry = load_template(seq.object_template or seq.object_category).symmetry
     out = Results(body_model=prefit.body_model, object_category=seq.object_category,
                   object_template=seq.object_template, fps=seq.fps)
     bodies = {f.name: f for f in prefit.frames}
@@ -86,7 +88,7 @@ def predict_sequence(seq, prefit: Results, predictor, frames: int | None = None,
                 prepared = None
             t1 = time.perf_counter()
             if prepared is not None:
-                pred = predictor.predict(prepared, body.body)
+                pred = predictor.predict(prepared, body.body, symmetry)
                 times["prepare"].append(t1 - t0)
                 times["predict"].append(time.perf_counter() - t1)
                 result.object_visibility = pred.visibility
@@ -343,12 +345,12 @@ def real_sample_iou(folder: Path, category: str, weights: Path, work: Path) -> d
     prefit, _ = run_prefit(seq, "smplt")
     f = seq.frame(0)
     predictor = SifNetPredictor(load_sifnet(weights), create_body_model("anny", "fitting"))
+    template = load_template(category)
     pred = predictor.predict(predictor.prepare(f.image, f.person_mask, f.object_mask, seq.intrinsics),
-                             prefit.frames[0].body)
+                             prefit.frames[0].body, template.symmetry)
     out = {"sample": str(folder), "category": category, "visibility": pred.visibility}
     if pred.rotation is None:
         return out | {"iou": 0.0}
-    template = load_template(category)
     drawn = template.silhouette(pred.rotation, pred.translation, seq.intrinsics)
     return out | {"iou": mask_iou(drawn, f.object_mask), "mask_pixels": int(f.object_mask.sum()),
                   "projected_pixels": int(drawn.sum())}

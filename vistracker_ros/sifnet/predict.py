@@ -2,8 +2,8 @@
 
 As the authors' code: query points around the body centre are moved onto the object
 surface along the predicted distance's gradient (p ← p − f·∇f/|∇f|), those that land within
-``keep_below`` of it are kept, and their rotations (averaged, then projected to SO(3)),
-object centres and visibilities are averaged. On this CPU the search starts from fewer
+``keep_below`` of it are kept, and their rotations (averaged as members of one symmetry
+class, ``class_mean``), object centres and visibilities are averaged. On this CPU the search starts from fewer
 points, chosen well: half on the rays of the object mask's pixels (depth within ±1 m of the
 body centre, where the field was trained: farther out it is unreliable), half in the box
 around the body; only the ``keep`` nearest to the object
@@ -128,8 +128,9 @@ class SifNetPredictor:
         ys, xs = np.nonzero(object_mask)
         return PreparedFrame(maps, torch.from_numpy(masks[None]), box, k, np.stack([xs, ys], 1).astype(np.float32))
 
-    def predict(self, frame: PreparedFrame, body: dict[str, np.ndarray]) -> SifNetOutput:
-        """body: one SMPL-T body (BodyParams arrays without the batch axis)."""
+    def predict(self, frame: PreparedFrame, body: dict[str, np.ndarray], symmetry=None) -> SifNetOutput:
+        """body: one SMPL-T body (BodyParams arrays without the batch axis); symmetry: the
+        template's (``objects.Symmetry``), whose members the points' rotations are averaged as one."""
         verts = torch.from_numpy(self.body_model.posed_vertices(body))
         centre = np.asarray(body["transl"], np.float32)
         k = frame.k
@@ -158,7 +159,7 @@ class SifNetPredictor:
         kept = torch.nonzero(f < self.keep_below)[:, 0]
         if len(kept) < 10:   # too few on the surface: the 10 nearest to it still say where it is
             kept = torch.argsort(f)[:10]
-        rot = roma.special_procrustes(out["rotation"][kept].mean(0)).numpy().astype(np.float64)
+        rot = class_mean(out["rotation"][kept], symmetry).numpy().astype(np.float64)
         transl = centre + out["centre"][kept].mean(0).numpy()
         vis = float(out["visibility"][kept].mean().clamp(0, 1))
         obj_pts, obj_h = found[kept].numpy(), out["udf_h"][kept].numpy()
@@ -203,16 +204,34 @@ class SifNetPredictor:
                         distances=udf_o[body_i], signed=udf_o)
 
 
+def class_mean(rotations: torch.Tensor, symmetry=None, rounds: int = 3) -> torch.Tensor:
+    """The mean rotation (3, 3) of the points' predicted (N, 3, 3) matrices, projected to SO(3).
+    The loss accepts any member of a symmetric template's class (a box turned a half turn), so
+    points may answer different members, whose plain mean is none of them: each point's member
+    nearest the current mean (through the loss's weight M) is averaged instead, a few rounds."""
+    mean = roma.special_procrustes(rotations.mean(0))
+    if symmetry is None or symmetry.kind in ("none", "spherical"):
+        return mean
+    from vistracker_ros.sifnet.dataset import rotation_equivalents
+
+    g, m = (torch.from_numpy(a) for a in rotation_equivalents(symmetry))
+    members = rotations[:, None] @ g[None]                                          # (N, G, 3, 3)
+    for _ in range(rounds):
+        best = ((members - mean) @ m).pow(2).sum((-1, -2)).argmin(1)
+        mean = roma.special_procrustes(members[torch.arange(len(rotations)), best].mean(0))
+    return mean
+
+
 class SifNetStream:
     """SIF-Net as an online stage (``runtime.OnlineStage``): ``push(stamp, (frame, body))`` with a
     frame's image and masks (a dict: image, person_mask, object_mask, k) and its SMPL-T body →
     [(stamp, SifNetOutput)] at once, or ``Dropped`` when both masks are empty. Frames are
-    independent, so nothing is held."""
+    independent, so nothing is held. symmetry: the template's (``SifNetPredictor.predict``)."""
 
     pending = 0
 
-    def __init__(self, predictor: SifNetPredictor) -> None:
-        self.predictor = predictor
+    def __init__(self, predictor: SifNetPredictor, symmetry=None) -> None:
+        self.predictor, self.symmetry = predictor, symmetry
 
     def push(self, stamp_ns: int, inputs) -> list:
         frame, body = inputs
@@ -220,7 +239,7 @@ class SifNetStream:
             prepared = self.predictor.prepare(frame["image"], frame["person_mask"], frame["object_mask"], frame["k"])
         except SifNetInputError:
             return [(stamp_ns, Dropped("person and object masks empty"))]
-        return [(stamp_ns, self.predictor.predict(prepared, body))]
+        return [(stamp_ns, self.predictor.predict(prepared, body, self.symmetry))]
 
     def flush(self) -> list:
         return []
