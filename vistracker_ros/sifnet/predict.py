@@ -3,11 +3,11 @@
 As the authors' code: query points around the body centre are moved onto the object
 surface along the predicted distance's gradient (p ← p − f·∇f/|∇f|), those that land within
 ``keep_below`` of it are kept, and their rotations (averaged as members of one symmetry
-class, ``class_mean``), object centres and visibilities are averaged. On this CPU the search starts from fewer
-points, chosen well: half on the rays of the object mask's pixels (depth within ±1 m of the
-body centre, where the field was trained: farther out it is unreliable), half in the box
-around the body; only the ``keep`` nearest to the object
-(one forward pass, no gradient) are moved.
+class, ``class_mean``), object centres and visibilities are averaged. On this CPU the
+search starts from fewer points, chosen well: half on the rays of the object mask's pixels
+(depth within ±1 m of the body centre, where the field was trained: farther out it is
+unreliable), half in the box around the body; only the ``keep`` nearest to the object (one
+forward pass, no gradient) are moved.
 
 Contacts: SMPL-T vertices whose predicted object distance is under ``contact_below`` and
 found object points whose predicted human distance is under it, paired by body part.
