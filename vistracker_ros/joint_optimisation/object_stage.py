@@ -52,7 +52,7 @@ from vistracker_ros.geometry import project
 from vistracker_ros.geometry.nearest import nearest_distance
 from vistracker_ros.joint_optimisation.evidence import FrameEvidence
 from vistracker_ros.objects import ObjectTemplate
-from vistracker_ros.sifnet.dataset import rotation_equivalents
+from vistracker_ros.sifnet.dataset import nearest_members, rotation_equivalents
 from vistracker_ros.sifnet.inputs import HALF_EXTENT
 
 __all__ = ["ObjectFit", "ObjectStageConfig", "contact_sets", "fit_object", "in_reach", "prepare_template",
@@ -234,12 +234,10 @@ def fit_object(template: ObjectTemplate, evidence: list[FrameEvidence], rotation
     r0 = torch.as_tensor(np.asarray(rotation), dtype=torch.float32)
     t_init = torch.as_tensor(np.asarray(translation), dtype=torch.float32)
     r_hvop = r0 if hvop_rotation is None else torch.as_tensor(np.asarray(hvop_rotation), dtype=torch.float32)
-    sym_g, sym_m = (torch.from_numpy(a) for a in rotation_equivalents(template.symmetry))
+    sym_m = torch.from_numpy(rotation_equivalents(template.symmetry)[1])
     # The member of HVOP-Net's rotation class nearest the start, once (a symmetric object's
     # rotation is a class; the term must not pull towards another member of it).
-    cands = r_hvop[:, None] @ sym_g[None]                                          # (T, G, 3, 3)
-    best = ((cands - r0[:, None]) @ sym_m).pow(2).sum((-1, -2)).argmin(1)
-    r_ref = cands[torch.arange(n_frames), best]
+    r_ref = nearest_members(r_hvop, r0, template.symmetry)
 
     grid = _distance_grid(template)
     vis = torch.tensor([e.visibility for e in evidence], dtype=torch.float32)

@@ -29,7 +29,7 @@ from vistracker_ros.results import load_results
 from vistracker_ros.sifnet.inputs import CROP, FramePreparer, MeshSampler, SifNetInputError
 from vistracker_ros.sifnet.labels import SurfaceSamples, sample_queries
 
-__all__ = ["CACHE_VERSION", "build_cache", "load_cache", "perturb_like_prefit", "rotation_equivalents"]
+__all__ = ["CACHE_VERSION", "build_cache", "load_cache", "nearest_members", "perturb_like_prefit", "rotation_equivalents"]
 
 CACHE_VERSION = 1
 MAX_EQUIVALENTS = 8
@@ -55,6 +55,16 @@ def rotation_equivalents(symmetry: Symmetry) -> tuple[np.ndarray, np.ndarray]:
     elif symmetry.kind == "spherical":
         m = np.zeros((3, 3))
     return g.astype(np.float32), m.astype(np.float32)
+
+
+def nearest_members(rotations: torch.Tensor, reference: torch.Tensor, symmetry: Symmetry) -> torch.Tensor:
+    """Each of the rotations (N, 3, 3) replaced by the member of its symmetry class nearest the
+    reference ((N, 3, 3), or (3, 3) for all), measured as the rotation loss measures (its M)."""
+    g, m = (torch.from_numpy(a) for a in rotation_equivalents(symmetry))
+    members = rotations[:, None] @ g[None]                                          # (N, G, 3, 3)
+    reference = reference.expand(len(rotations), 3, 3)
+    best = ((members - reference[:, None]) @ m).pow(2).sum((-1, -2)).argmin(1)
+    return members[torch.arange(len(rotations)), best]
 
 
 def perturb_like_prefit(body: dict[str, np.ndarray], rng: np.random.Generator) -> dict[str, np.ndarray]:

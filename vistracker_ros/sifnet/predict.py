@@ -212,13 +212,10 @@ def class_mean(rotations: torch.Tensor, symmetry=None, rounds: int = 3) -> torch
     mean = roma.special_procrustes(rotations.mean(0))
     if symmetry is None or symmetry.kind in ("none", "spherical"):
         return mean
-    from vistracker_ros.sifnet.dataset import rotation_equivalents
+    from vistracker_ros.sifnet.dataset import nearest_members
 
-    g, m = (torch.from_numpy(a) for a in rotation_equivalents(symmetry))
-    members = rotations[:, None] @ g[None]                                          # (N, G, 3, 3)
     for _ in range(rounds):
-        best = ((members - mean) @ m).pow(2).sum((-1, -2)).argmin(1)
-        mean = roma.special_procrustes(members[torch.arange(len(rotations)), best].mean(0))
+        mean = roma.special_procrustes(nearest_members(rotations, mean, symmetry).mean(0))
     return mean
 
 
