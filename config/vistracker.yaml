@@ -49,6 +49,7 @@ prefit:
     iterations: 60
     max_update_seconds: 0.45     # a live camera's bound on an update: the fit stops early (0: its evaluations alone bound it)
     floor: true                  # the floor term (feet on one plane in the camera frame); false for a moving camera
+    level_camera: true           # the floor's plane has no roll (a tripod, a robot's head); false for a camera tilted sideways
     silhouette: 0.0              # the person-mask term's weight (0: off); video: and camera: sources set 1
     lifter: ""                   # the lifter's weights (empty: the packaged one); video: and camera: sources set the MediaPipe-trained one
     flush_after: 1.0

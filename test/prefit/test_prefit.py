@@ -254,11 +254,12 @@ def test_ground_plane_is_found_among_feet_with_wrong_depths():
     assert inliers[~wrong].mean() > 0.95 and inliers[wrong].mean() < 0.2
 
 
-def test_feet_along_one_line_place_no_floor():
+def test_feet_along_one_line_place_a_level_floor_only():
     from vistracker_ros.prefit.ground import fit_ground_plane
 
     # A walk straight towards the camera: the feet span 4 m in depth but 2 cm across, which
-    # leaves the plane's roll about the walking line to the noise.
+    # leaves a free plane's roll about the walking line to the noise; a level camera's plane
+    # has no roll to find.
     rng = np.random.default_rng(1)
     t = 64
     floor = np.stack([rng.normal(0.3, 0.02, t), 1.0 + rng.normal(0, 0.02, t), rng.uniform(2.0, 6.0, t)], 1)
@@ -266,10 +267,45 @@ def test_feet_along_one_line_place_no_floor():
     feet = np.repeat(floor[:, None], 6, axis=1) - np.array([0, 1, 0]) * rng.uniform(0.01, 0.2, (t, 6, 1))
     feet[:, 0] = floor
     with pytest.raises(ValueError, match="spread 0.0"):
-        fit_ground_plane(feet)
-    feet[:, :, 0] += rng.uniform(-1.0, 1.0, (t, 1))  # the same walk, wandering 2 m across
+        fit_ground_plane(feet, level=False)
     n, c, _ = fit_ground_plane(feet)
+    assert n[0] == 0.0 and np.degrees(np.arccos(-n[1])) < 1.0 and abs(c + 1.0) < 0.02
+    wandering = feet.copy()
+    wandering[:, :, 0] += rng.uniform(-1.0, 1.0, (t, 1))  # the same walk, wandering 2 m across
+    n, c, _ = fit_ground_plane(wandering, level=False)
     assert np.degrees(np.arccos(-n[1])) < 2.0 and abs(c + 1.0) < 0.03
+    # Across the image at one depth, the level plane's pitch is not determined.
+    across = feet[:, :, [2, 1, 0]] + np.array([-4.0, 0.0, 3.7])
+    with pytest.raises(ValueError, match="spread 0.0"):
+        fit_ground_plane(across)
+
+
+def test_a_crouch_placed_too_far_does_not_tilt_the_floor():
+    from vistracker_ros.prefit.ground import fit_ground_plane
+
+    # test001's case: 100 upright walking frames on the floor (a camera pitched down 10°), then
+    # 150 frames of a crouching push placed 12–23 % too far along their rays, whose torsos
+    # lean 30° forwards. By inliers alone the crouch wins and tilts the plane.
+    rng = np.random.default_rng(2)
+    normal = np.array([0.0, -np.cos(np.radians(10)), -np.sin(np.radians(10))])
+    offset = -1.5
+    walk = np.linspace([-1.1, 0, 2.0], [0.2, 0, 3.7], 100)
+    push = np.linspace([0.2, 0, 3.7], [0.4, 0, 4.6], 150) + rng.normal(0, 0.05, (150, 3)) * [1, 0, 1]
+    on_floor = np.concatenate([walk, push])
+    on_floor -= (on_floor @ normal - offset)[:, None] * normal
+    feet = np.repeat(on_floor[:, None], 6, axis=1) + normal * rng.uniform(0.0, 0.25, (250, 6, 1))
+    feet[:, 0] = on_floor
+    feet[100:] *= rng.uniform(1.12, 1.23, (150, 1, 1))
+    lean = np.array([0.0, -np.cos(np.radians(30)), np.sin(np.radians(30))]) @ np.array(
+        [[1, 0, 0], [0, np.cos(np.radians(10)), -np.sin(np.radians(10))], [0, np.sin(np.radians(10)), np.cos(np.radians(10))]])
+    torso = np.concatenate([np.repeat(normal[None], 100, 0), np.repeat(lean[None], 150, 0)])
+    torso += rng.normal(0, 0.03, torso.shape)
+    torso /= np.linalg.norm(torso, axis=1, keepdims=True)
+    n, c, inliers = fit_ground_plane(feet)
+    assert inliers[100:].mean() > 0.5 and np.degrees(np.arccos(n @ normal)) > 3.0
+    n, c, inliers = fit_ground_plane(feet, torso=torso)
+    assert np.degrees(np.arccos(n @ normal)) < 1.0 and abs(c - offset) < 0.02
+    assert inliers[:100].mean() > 0.95 and inliers[100:].mean() < 0.05
 
 
 @pytest.mark.slow

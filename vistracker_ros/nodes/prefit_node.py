@@ -46,7 +46,9 @@ class PrefitNode(StageNode):
         prior, lifter = PosePrior.load(), load_lifter(self.lifter_path or None)
         silhouette = self.param("silhouette", 0.0, "weight of the person-mask term (the body fills its silhouette; "
                                 "0: off; docs/prefit.md)")
-        self.cfg = PrefitConfig(w_silhouette=silhouette) if floor else PrefitConfig(w_ground=0.0, w_silhouette=silhouette)
+        level = self.param("level_camera", True, "the floor's plane for a camera without roll (false: any tilt)")
+        self.cfg = PrefitConfig(w_ground=PrefitConfig.w_ground if floor else 0.0, w_silhouette=silhouette,
+                                level_camera=level)
         inputs = ["keypoints", "camera_info"] + (["person_mask", "object_mask"] if silhouette > 0 else [])
         log = self.get_logger()
 

@@ -29,7 +29,7 @@ from vistracker_ros.body.layouts import layout_names
 from vistracker_ros.errors import PrefitError
 from vistracker_ros.fitting import Term, energy, geman_mcclure, hat_basis, optimise, smooth_track
 from vistracker_ros.geometry import CameraIntrinsics, project
-from vistracker_ros.prefit.ground import fit_ground_plane, foot_indices, seated
+from vistracker_ros.prefit.ground import fit_ground_plane, foot_indices, seated, torso_directions
 from vistracker_ros.prefit.prior import PosePrior
 
 if TYPE_CHECKING:
@@ -68,6 +68,7 @@ class PrefitConfig:
     #                                  val CD w=10: 6.27 off, 6.18 at 100, 5.94 at 1e3, 5.89 at 3e3, 5.87 at 1e4
     ground_sigma: float = 0.3        # metres: a foot this far off the floor counts only half (val: 0.1, 0.5 the same)
     ground_iterations: int = 60      # batch: evaluations with the floor term after the plain fit (val: 5.94 at 300)
+    level_camera: bool = True        # the floor's plane for a camera without roll (ground.fit_ground_plane's level)
     w_silhouette: float = 0.0        # the person-mask term (silhouette.py), where masks are given; 0: off
     silhouette_points: int = 200     # body vertices it projects
     silhouette_samples: int = 64     # points on each person mask (half on its outline)
@@ -339,7 +340,8 @@ def fit_sequence(model: BodyModel, keypoints: np.ndarray, intrinsics: CameraIntr
     (``cfg.w_silhouette``; silhouette.py).
     ``extra_terms``: more terms of (params, shaped body, its output), as Eq. 1's (the joint
     optimisation's body stage adds SIF-Net's human field so, Eq. 3).
-    ``info["feet"]``: (T, F, 3) the fitted feet keypoints (metres, camera frame), for a plane.
+    ``info["feet"]``: (T, F, 3) the fitted feet keypoints (metres, camera frame), and
+    ``info["torso"]``: (T, 3) the torso directions (``ground.torso_directions``), for a plane.
     ``cfg.multiscale``: the pose and translation offsets are coefficients of ``fitting.hat_basis``,
     which spreads a correction along the frames in one step (the windows' few evaluations).
     """
@@ -432,9 +434,10 @@ def fit_sequence(model: BodyModel, keypoints: np.ndarray, intrinsics: CameraIntr
     seen = feet_seen(keypoints, cfg)
     if floor is None and cfg.w_ground > 0 and cfg.ground_iterations > 0 and seen.sum() >= 10:
         with torch.no_grad():
-            points = model.keypoints(pose(params())[1], cfg.layout)[:, feet].numpy().astype(np.float64)
+            points = model.keypoints(pose(params())[1], cfg.layout).numpy().astype(np.float64)
         try:
-            normal, level, inliers = fit_ground_plane(points[seen])
+            normal, level, inliers = fit_ground_plane(points[seen][:, feet], level=cfg.level_camera,
+                                                      torso=torso_directions(points[seen], cfg.layout))
         except ValueError:  # no plane among the feet (too few frames agree): the plain fit stands
             pass
         else:
@@ -443,7 +446,8 @@ def fit_sequence(model: BodyModel, keypoints: np.ndarray, intrinsics: CameraIntr
     p = params()
     out = BodyParams(*(x.detach() for x in (p.global_orient, p.body_pose, p.transl, p.shape)))
     with torch.no_grad():
-        info["feet"] = model.keypoints(pose(p)[1], cfg.layout)[:, feet].numpy()
+        points = model.keypoints(pose(p)[1], cfg.layout).numpy()
+    info["feet"], info["torso"] = points[:, feet], torso_directions(points, cfg.layout)
     info.update({"seconds_total": time.perf_counter() - t0, "final_loss": final})
     if log:
         log(f"prefit: {len(keypoints)} frames in {info['seconds_total']:.1f} s (initialisation {t_init:.1f} s)")

@@ -5,7 +5,8 @@ on it (walking, carrying, pushing; a seated body's feet may hang, see ``seated``
 frame's depth from its keypoints alone is noisy, so its feet scatter above and below that
 plane along their viewing rays; a plane fitted robustly to the lowest foot point of all
 frames, and a term that keeps each frame's lowest foot on it, make the depths agree with
-each other.
+each other. The plane is fitted to the frames whose body stands upright (a crouch's depth is
+the keypoints' worst), for a level camera unless told otherwise (``PrefitConfig.level_camera``).
 """
 from __future__ import annotations
 
@@ -14,7 +15,8 @@ import trimesh
 
 from vistracker_ros.body.layouts import layout_names
 
-__all__ = ["FOOT_KEYPOINTS", "SEATED_THIGH_DEGREES", "fit_ground_plane", "foot_indices", "lowest_feet", "seated"]
+__all__ = ["FOOT_KEYPOINTS", "SEATED_THIGH_DEGREES", "TORSO_DEGREES", "fit_ground_plane", "foot_indices",
+           "lowest_feet", "seated", "torso_directions"]
 
 FOOT_KEYPOINTS = ("left_big_toe", "left_small_toe", "left_heel", "right_big_toe", "right_small_toe", "right_heel")
 
@@ -44,6 +46,22 @@ def seated(keypoints: np.ndarray, up: np.ndarray, layout: str) -> np.ndarray:
     return np.minimum(*raised) > SEATED_THIGH_DEGREES
 
 
+def torso_directions(keypoints: np.ndarray, layout: str) -> np.ndarray:
+    """(T, K, 3) keypoints of ``layout`` → (T, 3) unit vectors from the hips' midpoint to the
+    shoulders' (both layouts have them)."""
+    names = layout_names(layout)
+    mid = lambda a, b: (keypoints[:, names.index(a)] + keypoints[:, names.index(b)]) / 2
+    torso = mid("left_shoulder", "right_shoulder") - mid("left_hip", "right_hip")
+    return torso / np.maximum(np.linalg.norm(torso, axis=-1, keepdims=True), 1e-9)
+
+
+# A frame places the floor only where its torso stands within this of the floor's normal: the
+# keypoints' depth is worst in a crouch or a lean (test001's push, fitted 12–23 % too far for
+# 150 frames, outnumbered its upright frames and tilted the plane 23° without this; the walking
+# bodies' torsos lie within 4° of the true normal at the median).
+TORSO_DEGREES = 20.0
+
+
 def lowest_feet(feet: np.ndarray, up: np.ndarray) -> np.ndarray:
     """(T, K, 3) foot keypoints (m, camera frame) → (T, 3) the lowest of each frame along ``up``."""
     heights = feet @ np.asarray(up, float)
@@ -51,17 +69,25 @@ def lowest_feet(feet: np.ndarray, up: np.ndarray) -> np.ndarray:
 
 
 def fit_ground_plane(feet: np.ndarray, threshold: float = 0.05, trials: int = 200, seed: int = 0,
-                     min_spread: float = 0.15) -> tuple[np.ndarray, float, np.ndarray]:
+                     min_spread: float = 0.15, level: bool = True,
+                     torso: np.ndarray | None = None) -> tuple[np.ndarray, float, np.ndarray]:
     """RANSAC over the frames' lowest foot points: (T, K, 3) → (unit normal pointing up (3,),
     offset c with n·x = c on the floor, (T,) inlier mask). No library here fits a plane
     robustly (trimesh's plane_fit is the least-squares refit on the inliers).
 
     "Up" starts as the camera's −y (OpenCV: y points down) and is re-estimated with the plane.
+    ``torso``: (T, 3) the frames' torso directions (``torso_directions``); a frame is then an
+    inlier only where its torso stands within TORSO_DEGREES of the plane's normal.
+    ``level``: the camera's x axis is level (no roll: a tripod, a robot's head), so the normal
+    lies in the camera's y–z plane and only the pitch and the height are fitted. Then a walk
+    along one line places the floor unless the line itself runs level across the image, and
+    frames whose depths are off together cannot roll the plane towards them (test001: a push
+    fitted 12–23 % too far for 150 frames rolled the free plane 23° about the walking line).
     Raises ValueError where no plane is found or where the inliers spread less than
-    ``min_spread`` metres (standard deviation) along the floor's narrower direction: feet
-    along one line (a walk towards the camera, a person standing in one place) leave the
-    plane's tilt about that line to the noise, and a tilted floor would pull the depth of
-    every frame that leaves the line.
+    ``min_spread`` metres (standard deviation) along the floor in a direction the fit needs:
+    the floor's narrower direction for a free plane, its direction across x for a level one.
+    Feet along such a line leave the plane's tilt about it to the noise, and a tilted floor
+    would pull the depth of every frame that leaves the line.
     """
     rng = np.random.default_rng(seed)
     up = np.array([0.0, -1.0, 0.0])
@@ -70,19 +96,30 @@ def fit_ground_plane(feet: np.ndarray, threshold: float = 0.05, trials: int = 20
         pts = lowest_feet(feet, up)
         best_count, best_mask = -1, None
         for _ in range(trials):
-            a, b, c = pts[rng.choice(len(pts), 3, replace=False)]
-            n = np.cross(b - a, c - a)
+            if level:  # the normal is perpendicular to the camera's x axis and to b − a
+                a, b = pts[rng.choice(len(pts), 2, replace=False)]
+                n = np.array([0.0, a[2] - b[2], b[1] - a[1]])
+            else:
+                a, b, c = pts[rng.choice(len(pts), 3, replace=False)]
+                n = np.cross(b - a, c - a)
             if np.linalg.norm(n) < 1e-9:
                 continue
             n /= np.linalg.norm(n)
             if abs(n @ up) < 0.7:  # a floor, not a wall
                 continue
             mask = np.abs((pts - a) @ n) < threshold
+            if torso is not None:
+                mask &= torso @ n > np.cos(np.radians(TORSO_DEGREES))
             if mask.sum() > best_count:
                 best_count, best_mask = int(mask.sum()), mask
         if best_mask is None or best_count < 3:
             break
-        centre, normal = trimesh.points.plane_fit(pts[best_mask])
+        if level:  # the least-squares line of the inliers seen along x (trimesh fits in 3D only)
+            yz = pts[best_mask][:, 1:]
+            centre = np.concatenate([[0.0], yz.mean(0)])
+            normal = np.concatenate([[0.0], np.linalg.eigh(np.cov(yz.T, bias=True))[1][:, 0]])
+        else:
+            centre, normal = trimesh.points.plane_fit(pts[best_mask])
         normal = normal if normal @ up > 0 else -normal
         best = (normal, float(normal @ centre), best_mask)
         up = normal
@@ -91,7 +128,10 @@ def fit_ground_plane(feet: np.ndarray, threshold: float = 0.05, trials: int = 20
     normal, _, mask = best
     along = pts[mask] - pts[mask].mean(0)
     along -= (along @ normal)[:, None] * normal
-    spread = np.sqrt(np.linalg.eigvalsh(np.cov(along.T, bias=True))[1])  # [0] is the normal's, ~0
+    if level:  # along the floor across the camera's x axis: what sets the pitch
+        spread = float(np.std(along @ np.cross([1.0, 0.0, 0.0], normal)))
+    else:
+        spread = np.sqrt(np.linalg.eigvalsh(np.cov(along.T, bias=True))[1])  # [0] is the normal's, ~0
     if spread < min_spread:
         raise ValueError(f"the feet spread {spread:.2f} m across the floor, under {min_spread} m: "
                          "the plane's tilt is not determined")

@@ -22,7 +22,7 @@ def run_prefit(seq, method: str = "smplt", frames: int | None = None, init: str 
     """``seq``: a BehaveSequence. Returns its results (bodies only) and timings. A frame with
     no person in view (``fit.person_in_view``) keeps the fit's body but is marked not valid.
     ``window``, ``stride``: the windowed fit's, by default the configuration's (its ``prefit:``
-    section, as the prefit node has them), as are its ``iterations`` and ``floor``;
+    section, as the prefit node has them), as are its ``iterations``, ``floor`` and ``level_camera``;
     ``max_update_seconds``: its time bound on an update, as a live camera runs it (None: off;
     never the configuration's, so that a benchmark does not depend on the machine's speed).
     ``silhouette`` > 0: the batch and windowed fits also fit the person masks at this weight
@@ -48,7 +48,8 @@ def run_prefit(seq, method: str = "smplt", frames: int | None = None, init: str 
         model = create_body_model(body_model, "fitting_body", body_path)
     section = stage_parameters("prefit", config)
     prior = PosePrior.load()
-    cfg = PrefitConfig(layout=layout) if section.get("floor", True) else PrefitConfig(layout=layout, w_ground=0.0)
+    cfg = PrefitConfig(layout=layout, w_ground=PrefitConfig.w_ground if section.get("floor", True) else 0.0,
+                       level_camera=bool(section.get("level_camera", True)))
     lifter = load_lifter(lifter_path) if init == "lifter" else None
     silhouettes = None
     if silhouette > 0:

@@ -96,8 +96,9 @@ class PrefitWindower:
         self._shape_fitted = False  # fitted to the masks (then no longer the lifters' mean)
         self.published = 0
         self.update_seconds: list[float] = []
-        self._published_feet: deque[np.ndarray] = deque(maxlen=FLOOR_FRAMES)  # (F, 3) each, metres
-        self._solution_feet: np.ndarray | None = None                          # (T, F, 3) of `solution`
+        # Each frame's (F, 3) feet (metres) and (3,) torso direction, for the floor's plane.
+        self._published_feet: deque[tuple[np.ndarray, np.ndarray]] = deque(maxlen=FLOOR_FRAMES)
+        self._solution_feet: tuple[np.ndarray, np.ndarray] | None = None      # (T, F, 3), (T, 3) of `solution`
         self.floor: tuple[np.ndarray, float] | None = None                     # (normal, offset)
 
     def push(self, keypoints: np.ndarray, silhouette: Silhouettes | None = None) -> list[tuple[int, BodyParams]]:
@@ -163,7 +164,7 @@ class PrefitWindower:
         if fit_shape:
             self.shape, self._shape_fitted = self.solution.shape[:1], True
         # Feet the detector did not see are the fit's guess: kept as NaN, left out of the plane.
-        self._solution_feet = np.where(feet_seen(kp, self.cfg)[:, None, None], info["feet"], np.nan)
+        self._solution_feet = (np.where(feet_seen(kp, self.cfg)[:, None, None], info["feet"], np.nan), info["torso"])
         self._fit_floor()
         self.update_seconds.append(time.perf_counter() - t0)
 
@@ -172,13 +173,16 @@ class PrefitWindower:
         of them has its feet seen."""
         if self.cfg.w_ground <= 0:
             return
-        feet = np.concatenate([np.stack(self._published_feet), self._solution_feet]) if self._published_feet \
-            else self._solution_feet
-        feet = feet[np.isfinite(feet).all((1, 2))]
-        if len(feet) < self.window:
+        feet, torso = self._solution_feet
+        if self._published_feet:
+            feet = np.concatenate([np.stack([f for f, _ in self._published_feet]), feet])
+            torso = np.concatenate([np.stack([t for _, t in self._published_feet]), torso])
+        seen = np.isfinite(feet).all((1, 2))
+        if seen.sum() < self.window:
             return
         try:
-            normal, offset, _ = fit_ground_plane(feet.astype(np.float64))
+            normal, offset, _ = fit_ground_plane(feet[seen].astype(np.float64), level=self.cfg.level_camera,
+                                                 torso=torso[seen].astype(np.float64))
         except ValueError:  # no plane among these feet: keep the one before, if any
             return
         self.floor = (normal, offset)
@@ -191,8 +195,9 @@ class PrefitWindower:
         done = _rows(self.solution, slice(0, count))
         self.context = _rows(done if self.context is None else _cat([self.context, done]), slice(-2, None))
         self.solution = _rows(self.solution, slice(count, None))
-        self._published_feet.extend(self._solution_feet[:count])
-        self._solution_feet = self._solution_feet[count:]
+        feet, torso = self._solution_feet
+        self._published_feet.extend(zip(feet[:count], torso[:count]))
+        self._solution_feet = (feet[count:], torso[count:])
         self.keypoints = self.keypoints[count:]
         self.silhouettes = self.silhouettes[count:]
         self.published += count
