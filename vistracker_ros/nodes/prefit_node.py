@@ -47,8 +47,7 @@ class PrefitNode(StageNode):
         silhouette = self.param("silhouette", 0.0, "weight of the person-mask term (the body fills its silhouette; "
                                 "0: off; docs/prefit.md)")
         level = self.param("level_camera", True, "the floor's plane for a camera without roll (false: any tilt)")
-        self.cfg = PrefitConfig(w_ground=PrefitConfig.w_ground if floor else 0.0, w_silhouette=silhouette,
-                                level_camera=level)
+        self.cfg = PrefitConfig.from_parameters(floor, level, w_silhouette=silhouette)
         inputs = ["keypoints", "camera_info"] + (["person_mask", "object_mask"] if silhouette > 0 else [])
         log = self.get_logger()
 

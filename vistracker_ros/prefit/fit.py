@@ -75,6 +75,12 @@ class PrefitConfig:
     w_keypoints_off_mask: float = 0.0  # with the mask term: the keypoint term's share in frames whose
     #                                    keypoints do not span their mask (silhouette.keypoints_span_mask)
 
+    @classmethod
+    def from_parameters(cls, floor: bool = True, level_camera: bool = True, **fields) -> "PrefitConfig":
+        """The configuration for the ``prefit:`` section's (the prefit node's) ``floor`` and
+        ``level_camera`` parameters, with other fields as given."""
+        return cls(w_ground=cls.w_ground if floor else 0.0, level_camera=bool(level_camera), **fields)
+
     def to_dict(self) -> dict:
         return asdict(self)
 

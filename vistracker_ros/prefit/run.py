@@ -48,8 +48,7 @@ def run_prefit(seq, method: str = "smplt", frames: int | None = None, init: str 
         model = create_body_model(body_model, "fitting_body", body_path)
     section = stage_parameters("prefit", config)
     prior = PosePrior.load()
-    cfg = PrefitConfig(layout=layout, w_ground=PrefitConfig.w_ground if section.get("floor", True) else 0.0,
-                       level_camera=bool(section.get("level_camera", True)))
+    cfg = PrefitConfig.from_parameters(section.get("floor", True), section.get("level_camera", True), layout=layout)
     lifter = load_lifter(lifter_path) if init == "lifter" else None
     silhouettes = None
     if silhouette > 0:
