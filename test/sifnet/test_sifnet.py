@@ -151,25 +151,47 @@ def test_the_rotation_loss_is_zero_exactly_on_the_equivalent_poses(symmetry):
     assert (loss(r_gt @ other) > 1e-3) == (symmetry.kind != "spherical")
 
 
-def test_the_points_rotations_of_a_symmetric_template_are_averaged_as_one_member():
-    """Points answering two members of a box's class (R and R turned a half turn): their plain
-    mean is neither; the class mean is R's member within the noise."""
+def test_the_points_rotations_of_a_symmetric_template_are_pooled_as_one_member():
+    """Points answering two members of a box's class (R and R turned a half turn), pooled as
+    one class: R's member within the noise."""
     from scipy.spatial.transform import Rotation
 
-    from vistracker_ros.sifnet.predict import class_mean
+    from vistracker_ros.sifnet.predict import class_median
 
     box = Symmetry.box()
     r = Rotation.from_rotvec([0.3, -0.5, 0.2]).as_matrix()
     rng = np.random.default_rng(0)
     noise = Rotation.from_rotvec(rng.normal(0, 0.05, (100, 3))).as_matrix()
-    answers = np.where(np.arange(100)[:, None, None] < 50, r, r @ box.rotations[3]) @ noise
+    answers = np.where(np.arange(100)[:, None, None] < 45, r, r @ box.rotations[3]) @ noise
     rotations = torch.tensor(answers, dtype=torch.float32)
-    plain = class_mean(rotations, None).numpy()
-    assert box.error_deg(r[None], plain[None])[0] > 30
-    assert box.error_deg(r[None], class_mean(rotations, box).numpy()[None])[0] < 1.5
-    # No symmetry: the plain mean.
-    np.testing.assert_allclose(class_mean(rotations[:60], Symmetry.none()).numpy(),
-                               class_mean(rotations[:60], None).numpy())
+    assert box.error_deg(r[None], class_median(rotations, box).numpy()[None])[0] < 1.5
+    # No symmetry: pooled as they are.
+    np.testing.assert_allclose(class_median(rotations[:60], Symmetry.none()).numpy(),
+                               class_median(rotations[:60], None).numpy())
+
+
+def test_a_fifth_of_the_points_far_off_do_not_move_the_pooled_pose():
+    """70 points near the true rotation and centre offset, 30 far off on one side: the
+    geometric median stays within the noise where the mean is pulled away."""
+    from scipy.spatial.transform import Rotation
+
+    from vistracker_ros.sifnet.predict import class_median, geometric_median
+
+    rng = np.random.default_rng(1)
+    r = Rotation.from_rotvec([0.2, 0.4, -0.1])
+    good = (r * Rotation.from_rotvec(rng.normal(0, 0.03, (70, 3)))).as_matrix()
+    bad = (r * Rotation.from_rotvec([1.5, 0, 0]) * Rotation.from_rotvec(rng.normal(0, 0.3, (30, 3)))).as_matrix()
+    rotations = torch.tensor(np.concatenate([good, bad]), dtype=torch.float32)
+    mean = Rotation.from_matrix(np.concatenate([good, bad])).mean()
+    assert np.degrees((mean.inv() * r).magnitude()) > 4
+    median = Rotation.from_matrix(class_median(rotations, None).numpy().astype(np.float64))
+    assert np.degrees((median.inv() * r).magnitude()) < 1.5
+
+    centre = np.array([0.3, -0.2, 0.5])
+    offsets = np.concatenate([centre + rng.normal(0, 0.01, (70, 3)), rng.uniform(0, 1, (30, 3))])
+    x = torch.tensor(offsets, dtype=torch.float32)
+    assert np.linalg.norm(offsets.mean(0) - centre) > 0.05
+    assert np.linalg.norm(geometric_median(x, x.mean(0)).numpy() - centre) < 0.01
 
 
 def test_the_training_frames_hold_labelled_points_and_a_tiny_network_learns_from_them(tiny_sifnet):

@@ -2,8 +2,10 @@
 
 As the authors' code: query points around the body centre are moved onto the object
 surface along the predicted distance's gradient (p ← p − f·∇f/|∇f|), those that land within
-``keep_below`` of it are kept, and their rotations (averaged as members of one symmetry
-class, ``class_mean``), object centres and visibilities are averaged. On this CPU the
+``keep_below`` of it are kept, and their rotations and object centres are pooled by their
+geometric median (the rotations as members of one symmetry class, ``class_median``; a few
+points far from the truth pull a mean off: on val000–val001 the centre's median error 25.9 →
+18.7 cm), their visibilities averaged. On this CPU the
 search starts from fewer points, chosen well: half on the rays of the object mask's pixels
 (depth within ±1 m of the body centre, where the field was trained: farther out it is
 unreliable), half in the box around the body; only the ``keep`` nearest to the object (one
@@ -26,7 +28,7 @@ from vistracker_ros.runtime.stage import Dropped
 from vistracker_ros.sifnet.inputs import HALF_EXTENT, Crop, FramePreparer, SifNetInputError
 from vistracker_ros.sifnet.model import SIFNet
 
-__all__ = ["PreparedFrame", "SifNetOutput", "SifNetPredictor", "surface_search"]
+__all__ = ["PreparedFrame", "SifNetOutput", "SifNetPredictor", "class_median", "geometric_median", "surface_search"]
 
 CONTACT_M = 0.08
 # The surface search's defaults (the sifnet node and config/vistracker.yaml start from them):
@@ -159,8 +161,9 @@ class SifNetPredictor:
         kept = torch.nonzero(f < self.keep_below)[:, 0]
         if len(kept) < 10:   # too few on the surface: the 10 nearest to it still say where it is
             kept = torch.argsort(f)[:10]
-        rot = class_mean(out["rotation"][kept], symmetry).numpy().astype(np.float64)
-        transl = centre + out["centre"][kept].mean(0).numpy()
+        rot = class_median(out["rotation"][kept], symmetry).numpy().astype(np.float64)
+        offsets = out["centre"][kept]
+        transl = centre + geometric_median(offsets, offsets.mean(0)).numpy()
         vis = float(out["visibility"][kept].mean().clamp(0, 1))
         obj_pts, obj_h = found[kept].numpy(), out["udf_h"][kept].numpy()
         obj_parts = out["parts"][kept].argmax(-1).numpy()
@@ -204,18 +207,39 @@ class SifNetPredictor:
                         distances=udf_o[body_i], signed=udf_o)
 
 
-def class_mean(rotations: torch.Tensor, symmetry=None, rounds: int = 3) -> torch.Tensor:
-    """The mean rotation (3, 3) of the points' predicted (N, 3, 3) matrices, projected to SO(3).
-    The loss accepts any member of a symmetric template's class (a box turned a half turn), so
-    points may answer different members, whose plain mean is none of them: each point's member
-    nearest the current mean (through the loss's weight M) is averaged instead, a few rounds."""
-    mean = roma.special_procrustes(rotations.mean(0))
-    if symmetry is None or symmetry.kind in ("none", "spherical"):
-        return mean
-    from vistracker_ros.sifnet.dataset import nearest_members
-
+def geometric_median(x: torch.Tensor, start: torch.Tensor, rounds: int = 10, eps: float = 1e-3,
+                     project=None) -> torch.Tensor:
+    """The point (D,) least far, in sum, from the rows of x (N, D), by Weiszfeld's iteration from
+    ``start`` (each round, the mean weighted by 1 / distance, floored at ``eps``). ``project``
+    maps each round's result back where it must lie (onto SO(3) for flattened rotations).
+    Written here: neither scipy nor roma has one (scipy's Rotation.mean is the L2 mean)."""
+    m = start
     for _ in range(rounds):
-        mean = roma.special_procrustes(nearest_members(rotations, mean, symmetry).mean(0))
+        w = 1.0 / (x - m).norm(dim=-1).clamp_min(eps)
+        m = (w[:, None] * x).sum(0) / w.sum()
+        if project is not None:
+            m = project(m)
+    return m
+
+
+def class_median(rotations: torch.Tensor, symmetry=None, rounds: int = 3) -> torch.Tensor:
+    """The rotation (3, 3) pooled from the points' predicted (N, 3, 3) matrices: their chordal
+    geometric median on SO(3). The loss accepts any member of a symmetric template's class (a
+    box turned a half turn), so points may answer different members, whose plain mean is none
+    of them: each point's member nearest the current estimate (through the loss's weight M) is
+    pooled instead, found again each round from the class mean's start."""
+    to_so3 = lambda flat: roma.special_procrustes(flat.reshape(3, 3)).reshape(9)  # noqa: E731
+    members = lambda m: rotations   # noqa: E731
+    if symmetry is not None and symmetry.kind not in ("none", "spherical"):
+        from vistracker_ros.sifnet.dataset import nearest_members
+
+        members = lambda m: nearest_members(rotations, m, symmetry)  # noqa: E731
+    mean = roma.special_procrustes(rotations.mean(0))
+    for _ in range(rounds):      # the class mean: the start
+        mean = roma.special_procrustes(members(mean).mean(0))
+    for _ in range(rounds):      # its median, the members chosen again about it
+        flat = members(mean).reshape(-1, 9)
+        mean = geometric_median(flat, mean.reshape(9), rounds=4, project=to_so3).reshape(3, 3)
     return mean
 
 
