@@ -4,8 +4,8 @@ As the authors' code: query points around the body centre are moved onto the obj
 surface along the predicted distance's gradient (p ← p − f·∇f/|∇f|), those that land within
 ``keep_below`` of it are kept, and their rotations and object centres are pooled by their
 geometric median (the rotations as members of one symmetry class, ``class_median``; a few
-points far from the truth pull a mean off: on val000–val001 the centre's median error 25.9 →
-18.7 cm), their visibilities averaged. On this CPU the
+points far from the truth pull a mean off: on val000–val003 the centre's median error 24.8 →
+18.3 cm, docs/sifnet.md), their visibilities averaged. On this CPU the
 search starts from fewer points, chosen well: half on the rays of the object mask's pixels
 (depth within ±1 m of the body centre, where the field was trained: farther out it is
 unreliable), half in the box around the body; only the ``keep`` nearest to the object (one
