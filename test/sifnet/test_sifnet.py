@@ -170,7 +170,7 @@ def test_the_points_rotations_of_a_symmetric_template_are_pooled_as_one_member()
                                class_median(rotations[:60], None).numpy())
 
 
-def test_a_fifth_of_the_points_far_off_do_not_move_the_pooled_pose():
+def test_points_far_off_on_one_side_do_not_move_the_pooled_pose():
     """70 points near the true rotation and centre offset, 30 far off on one side: the
     geometric median stays within the noise where the mean is pulled away."""
     from scipy.spatial.transform import Rotation
@@ -191,7 +191,7 @@ def test_a_fifth_of_the_points_far_off_do_not_move_the_pooled_pose():
     offsets = np.concatenate([centre + rng.normal(0, 0.01, (70, 3)), rng.uniform(0, 1, (30, 3))])
     x = torch.tensor(offsets, dtype=torch.float32)
     assert np.linalg.norm(offsets.mean(0) - centre) > 0.05
-    assert np.linalg.norm(geometric_median(x, x.mean(0)).numpy() - centre) < 0.01
+    assert np.linalg.norm(geometric_median(x).numpy() - centre) < 0.01
 
 
 def test_the_training_frames_hold_labelled_points_and_a_tiny_network_learns_from_them(tiny_sifnet):

@@ -162,8 +162,7 @@ class SifNetPredictor:
         if len(kept) < 10:   # too few on the surface: the 10 nearest to it still say where it is
             kept = torch.argsort(f)[:10]
         rot = class_median(out["rotation"][kept], symmetry).numpy().astype(np.float64)
-        offsets = out["centre"][kept]
-        transl = centre + geometric_median(offsets, offsets.mean(0)).numpy()
+        transl = centre + geometric_median(out["centre"][kept]).numpy()
         vis = float(out["visibility"][kept].mean().clamp(0, 1))
         obj_pts, obj_h = found[kept].numpy(), out["udf_h"][kept].numpy()
         obj_parts = out["parts"][kept].argmax(-1).numpy()
@@ -207,13 +206,14 @@ class SifNetPredictor:
                         distances=udf_o[body_i], signed=udf_o)
 
 
-def geometric_median(x: torch.Tensor, start: torch.Tensor, rounds: int = 10, eps: float = 1e-3,
+def geometric_median(x: torch.Tensor, start: torch.Tensor | None = None, rounds: int = 10, eps: float = 1e-3,
                      project=None) -> torch.Tensor:
     """The point (D,) least far, in sum, from the rows of x (N, D), by Weiszfeld's iteration from
-    ``start`` (each round, the mean weighted by 1 / distance, floored at ``eps``). ``project``
-    maps each round's result back where it must lie (onto SO(3) for flattened rotations).
-    Written here: neither scipy nor roma has one (scipy's Rotation.mean is the L2 mean)."""
-    m = start
+    ``start`` (default: their mean; each round, the mean weighted by 1 / distance, floored at
+    ``eps``). ``project`` maps each round's result back where it must lie (onto SO(3) for
+    flattened rotations). Written here: neither scipy nor roma has one (scipy's Rotation.mean
+    is the L2 mean)."""
+    m = x.mean(0) if start is None else start
     for _ in range(rounds):
         w = 1.0 / (x - m).norm(dim=-1).clamp_min(eps)
         m = (w[:, None] * x).sum(0) / w.sum()
@@ -230,17 +230,17 @@ def class_median(rotations: torch.Tensor, symmetry=None, rounds: int = 3) -> tor
     pooled instead, found again each round from the class mean's start."""
     to_so3 = lambda flat: roma.special_procrustes(flat.reshape(3, 3)).reshape(9)  # noqa: E731
     members = lambda m: rotations   # noqa: E731
+    estimate = roma.special_procrustes(rotations.mean(0))
     if symmetry is not None and symmetry.kind not in ("none", "spherical"):
         from vistracker_ros.sifnet.dataset import nearest_members
 
         members = lambda m: nearest_members(rotations, m, symmetry)  # noqa: E731
-    mean = roma.special_procrustes(rotations.mean(0))
-    for _ in range(rounds):      # the class mean: the start
-        mean = roma.special_procrustes(members(mean).mean(0))
-    for _ in range(rounds):      # its median, the members chosen again about it
-        flat = members(mean).reshape(-1, 9)
-        mean = geometric_median(flat, mean.reshape(9), rounds=4, project=to_so3).reshape(3, 3)
-    return mean
+        for _ in range(rounds):      # the class mean: the median's start
+            estimate = roma.special_procrustes(members(estimate).mean(0))
+    for _ in range(rounds):          # its median, the members chosen again about it
+        flat = members(estimate).reshape(-1, 9)
+        estimate = geometric_median(flat, estimate.reshape(9), rounds=4, project=to_so3).reshape(3, 3)
+    return estimate
 
 
 class SifNetStream:
