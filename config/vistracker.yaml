@@ -78,6 +78,7 @@ hvop:
     occluded_below: 0.5
     weights: ""                  # empty: the packaged weights
     smooth_input: true           # SmoothNet over the input rotations first (the paper's choice)
+    object: ""                   # category or mesh file (its symmetry); `run` sets it from a sequence or --object
     slop: 0.0                    # seconds by which the three inputs' stamps may differ
     sync_queue: 300
     flush_after: 1.0

@@ -11,7 +11,7 @@ from vistracker_ros.hvop import HVOPInfill, HVOPNet, ObjectTrack, SlerpInfill, l
 from vistracker_ros.hvop.corruption import corrupt_rotations
 from vistracker_ros.hvop.online import HvopInput, SlidingInfill
 from vistracker_ros.hvop.sequences import PoseSequence, body_features
-from vistracker_ros.objects import rotation_angle_deg
+from vistracker_ros.objects import Symmetry, rotation_angle_deg
 from vistracker_ros.smoothnet import load_smoothnet
 
 
@@ -60,6 +60,26 @@ def test_occluded_run_follows_the_body(turning, hvop):
     err_slerp = rotation_angle_deg(obj, SlerpInfill()(track))[hidden].mean()
     assert err_slerp > 40.0
     assert err_hvop < 0.5 * err_slerp, (err_hvop, err_slerp)
+
+
+def test_the_heading_fill_turns_with_the_person_and_not_when_they_bend():
+    """Hidden while the person turns 90° about the vertical: the fill follows the turn. Hidden
+    while they bend 40° forward and back, holding an upright bin: it stays upright (in the
+    root's own frame it would tilt by 40°)."""
+    from vistracker_ros.hvop.infill import heading_fill
+
+    t = np.arange(160)
+    bump = lambda deg: np.where((t >= 50) & (t < 110), deg * np.sin(np.pi * (t - 50) / 60.0) ** 2, 0.0)  # noqa: E731
+    standing = Rotation.from_euler("x", 180, degrees=True).as_matrix()   # body up = the camera's −y
+    turned = _yaw(bump(90.0)) @ standing
+    hidden = (t >= 55) & (t < 105)
+    held = turned @ Rotation.from_euler("xz", [20, 35], degrees=True).as_matrix()
+    assert rotation_angle_deg(held, heading_fill(held, turned, ~hidden)).max() < 1e-6
+    bent = standing @ Rotation.from_rotvec(np.outer(np.radians(bump(40.0)), [1.0, 0, 0])).as_matrix()
+    upright = np.repeat(held[:1], len(t), 0)
+    assert rotation_angle_deg(upright, heading_fill(upright, bent, ~hidden)).max() < 1e-6
+    root_frame = bent @ np.transpose(bent[:1], (0, 2, 1)) @ upright
+    assert rotation_angle_deg(upright, root_frame)[80] > 39.0
 
 
 class _Recording(HVOPInfill):
@@ -151,3 +171,26 @@ def test_sliding_infill_carries_the_last_pose_with_the_body_through_frames_witho
     out = dict(stage.push(3, HvopInput(rot, np.zeros(3), np.eye(3), np.array([0.0, 0.0, 2.0]), 0.9)) + stage.flush())
     assert out[2].occluded and out[2].visibility == 0.0
     assert np.allclose(out[2].translation, [0.5, 0.0, 2.0])   # moved with the body's root
+
+
+@pytest.mark.parametrize("symmetry", [Symmetry.none(), Symmetry.box(), Symmetry.axial((0, 1, 0), flip=True),
+                                      Symmetry.spherical()])
+def test_the_training_loss_is_zero_on_an_equivalent_pose_and_not_on_another(symmetry):
+    from vistracker_ros.geometry.rotations import rot6d
+    from vistracker_ros.hvop.train import HvopTrainConfig, _loss
+
+    gt = Rotation.from_rotvec(np.outer(np.linspace(0, 1, 40), [0.2, 0.5, -0.1])).as_matrix()
+    equivalent = {"none": lambda: np.eye(3), "discrete": lambda: symmetry.rotations[1],
+                  "axial": lambda: Rotation.from_rotvec([0, 2.0, 0]).as_matrix() @ symmetry.equivalents()[0][1],
+                  "spherical": lambda: Rotation.from_rotvec([0.4, 1.0, 0]).as_matrix()}[symmetry.kind]()
+    tilt = Rotation.from_rotvec([0.3, 0, 0.2]).as_matrix()
+    g, m = (torch.tensor(a)[None] for a in symmetry.equivalents())
+    target = torch.tensor(gt, dtype=torch.float32)[None]
+    visible = torch.zeros(1, 40, dtype=torch.bool)
+    loss = lambda r: float(_loss(torch.tensor(rot6d(r), dtype=torch.float32)[None], target, visible, g, m,  # noqa: E731
+                                 HvopTrainConfig()))
+    assert loss(gt @ equivalent) < 1e-5
+    if symmetry.kind == "spherical":
+        assert loss(gt @ tilt) < 1e-5
+    else:
+        assert loss(gt @ tilt) > 0.05

@@ -86,3 +86,27 @@ def test_bad_template_specs_are_named(tmp_path):
     broken.write_text("this is not a mesh")
     with pytest.raises(ObjectTemplateError, match="broken.ply"):
         load_template(broken)
+
+
+@pytest.mark.parametrize("symmetry", [Symmetry.axial((0, 1, 0), flip=False), Symmetry.axial((0, 0, 1), flip=True),
+                                      Symmetry.box(), Symmetry.spherical()])
+def test_a_track_of_arbitrary_members_becomes_one_continuous_motion(symmetry):
+    """A smooth motion whose frames answer random members of their symmetry class: the
+    continuous track keeps every frame's class and turns no more between frames than the motion."""
+    rng = np.random.default_rng(0)
+    motion = Rotation.from_rotvec(np.cumsum(rng.normal(0, 0.03, (200, 3)), 0)).as_matrix()
+    if symmetry.kind == "axial":
+        members = Rotation.from_rotvec(rng.uniform(-np.pi, np.pi, 200)[:, None] * np.asarray(symmetry.axis)).as_matrix()
+        if symmetry.flip:
+            half = Rotation.from_rotvec([np.pi, 0, 0]).as_matrix()
+            members = np.where(rng.random(200)[:, None, None] < 0.5, members @ half, members)
+    elif symmetry.kind == "discrete":
+        members = symmetry.rotations[rng.integers(0, len(symmetry.rotations), 200)]
+    else:
+        members = Rotation.random(200, random_state=1).as_matrix()
+    track = symmetry.continuous(motion @ members)
+    assert symmetry.error_deg(motion, track).max() < 1e-6
+    step = lambda r: rotation_angle_deg(r[:-1], r[1:])  # noqa: E731
+    assert step(track).max() <= step(motion).max() + 1e-6
+    assert step(motion @ members).max() > 30.0   # the members alone jump
+    np.testing.assert_allclose(track[0] @ track[0].T, np.eye(3), atol=1e-9)

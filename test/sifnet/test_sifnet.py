@@ -9,7 +9,6 @@ import torch
 import trimesh
 
 from vistracker_ros.objects import Symmetry
-from vistracker_ros.sifnet.dataset import rotation_equivalents
 from vistracker_ros.sifnet.inputs import (HALF_EXTENT, Crop, MeshSampler, SifNetInputError, TriplaneRenderer,
                                           crop_box, crop_image, image_coords, triplane_coords)
 from vistracker_ros.sifnet.labels import SIGMAS, SurfaceSamples, sample_queries
@@ -134,7 +133,7 @@ def test_the_frozen_encoder_keeps_its_imagenet_statistics():
 def test_the_rotation_loss_is_zero_exactly_on_the_equivalent_poses(symmetry):
     from scipy.spatial.transform import Rotation
 
-    g, m = rotation_equivalents(symmetry)
+    g, m = symmetry.equivalents()
     r_gt = Rotation.from_rotvec([0.3, -0.5, 0.2]).as_matrix()
 
     def loss(r_pred):

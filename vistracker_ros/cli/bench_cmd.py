@@ -110,7 +110,7 @@ def add_parser(sub) -> None:
 def _hvop(args) -> int:
     import torch
 
-    from vistracker_ros.hvop import (HVOP_PATH, BodyFrameSlerpInfill, HVOPInfill, RawInput, SlerpInfill,
+    from vistracker_ros.hvop import (HVOP_PATH, HeadingSlerpInfill, HVOPInfill, RawInput, SlerpInfill,
                                      SmoothNetInfill, load_hvop, load_split)
     from vistracker_ros.hvop.benchmark import format_table, plot_errors, run_benchmark, save_report
     from vistracker_ros.smoothnet import load_smoothnet
@@ -121,7 +121,7 @@ def _hvop(args) -> int:
     methods = {
         "hvop": HVOPInfill(load_hvop(args.weights or HVOP_PATH), smoother),
         "slerp": SlerpInfill(),
-        "slerp_body": BodyFrameSlerpInfill(),
+        "slerp_heading": HeadingSlerpInfill(),
         "smoothnet": SmoothNetInfill(smoother),
         "raw": RawInput(),
     }

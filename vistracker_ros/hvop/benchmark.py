@@ -25,7 +25,8 @@ BIN_EDGES = np.round(np.linspace(0.0, 1.0, 11), 2)
 
 def corrupted_tracks(seqs: list[PoseSequence], seed: int = 0) -> list[ObjectTrack]:
     """Each sequence's ground-truth body and visibility with corrupted object rotations."""
-    return [ObjectTrack.of(s, corrupt_rotations(s.object_rot, s.visibility, np.random.default_rng([seed, i])))
+    return [ObjectTrack.of(s, corrupt_rotations(s.object_rot, s.visibility, np.random.default_rng([seed, i])),
+                           load_template(s.category).symmetry)
             for i, s in enumerate(seqs)]
 
 

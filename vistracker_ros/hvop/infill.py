@@ -6,7 +6,7 @@ the paper) are the occluded ones. Translation is not predicted by any of them.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import torch
@@ -16,29 +16,37 @@ from vistracker_ros.errors import HvopError
 from vistracker_ros.geometry.rotations import from_rot6d, rot6d
 from vistracker_ros.hvop.model import HVOPNet
 from vistracker_ros.hvop.sequences import PoseSequence, body_features
+from vistracker_ros.objects.symmetry import Symmetry
 from vistracker_ros.smoothnet import SmoothNet, smooth_rotations
 
-__all__ = ["ObjectTrack", "Infiller", "RawInput", "SlerpInfill", "BodyFrameSlerpInfill", "body_frame_fill", "SmoothNetInfill", "HVOPInfill", "OCCLUDED_BELOW"]
+__all__ = ["ObjectTrack", "Infiller", "RawInput", "SlerpInfill", "HeadingSlerpInfill", "heading_fill", "heading_frames", "SmoothNetInfill", "HVOPInfill", "OCCLUDED_BELOW"]
 
 OCCLUDED_BELOW = 0.5
 
 
 @dataclass
 class ObjectTrack:
-    """body_rot (T, J+1, 3, 3), body_transl (T, 3) m, object_rot (T, 3, 3), visibility (T,)."""
+    """body_rot (T, J+1, 3, 3), body_transl (T, 3) m, object_rot (T, 3, 3), visibility (T,);
+    symmetry: the template's, whose members the infillers do not tell apart."""
 
     body_rot: np.ndarray
     body_transl: np.ndarray
     object_rot: np.ndarray
     visibility: np.ndarray
+    symmetry: Symmetry = field(default_factory=Symmetry.none)
 
     def __len__(self) -> int:
         return len(self.object_rot)
 
     @staticmethod
-    def of(seq: PoseSequence, object_rot: np.ndarray) -> "ObjectTrack":
+    def of(seq: PoseSequence, object_rot: np.ndarray, symmetry: Symmetry | None = None) -> "ObjectTrack":
         """The sequence's body and visibility with the given (predicted) object rotations."""
-        return ObjectTrack(seq.body_rot, seq.body_transl, np.asarray(object_rot, float), seq.visibility)
+        return ObjectTrack(seq.body_rot, seq.body_transl, np.asarray(object_rot, float), seq.visibility,
+                           symmetry or Symmetry.none())
+
+    def rotations(self) -> np.ndarray:
+        """object_rot as one continuous motion (``Symmetry.continuous``), what every filter reads."""
+        return self.symmetry.continuous(self.object_rot)
 
 
 class Infiller:
@@ -81,12 +89,31 @@ def slerp_fill(rotations: np.ndarray, visible: np.ndarray) -> np.ndarray:
     return out
 
 
-def body_frame_fill(rotations: np.ndarray, root: np.ndarray, visible: np.ndarray) -> np.ndarray:
-    """``slerp_fill`` of the object's rotation relative to the body root (R_rootᵀ·R), turned back
-    into the camera frame: a held object that turns with the person stays held through a gap."""
+def heading_frames(root: np.ndarray) -> np.ndarray:
+    """The body's heading, (T, 3, 3) root rotations → (T, 3, 3) frames with columns (right, up,
+    forward): up is the clip's mean body up axis (the root's y column; the camera's pitch and
+    roll stay out), forward the root's z axis made level. The frame turns with the person
+    about the vertical and not when they bend: a carried object turns with them, and keeps
+    upright while they lift it."""
     root = np.asarray(root, float)
-    rel = np.transpose(root, (0, 2, 1)) @ np.asarray(rotations, float)
-    return root @ slerp_fill(rel, visible)
+    up = root[:, :, 1].mean(0)
+    up /= np.linalg.norm(up)
+    forward = root[:, :, 2] - np.outer(root[:, :, 2] @ up, up)
+    level = np.linalg.norm(forward, axis=1)
+    # Facing straight up or down (lying): the right axis made level stands in for it.
+    right = root[:, :, 0] - np.outer(root[:, :, 0] @ up, up)
+    forward = np.where(level[:, None] > 1e-3, forward, np.cross(right, up))
+    forward /= np.linalg.norm(forward, axis=1, keepdims=True)
+    return np.stack([np.cross(up, forward), np.broadcast_to(up, forward.shape), forward], -1)
+
+
+def heading_fill(rotations: np.ndarray, root: np.ndarray, visible: np.ndarray) -> np.ndarray:
+    """``slerp_fill`` of the object's rotation relative to the body's heading (``heading_frames``),
+    turned back into the camera frame: a held object that turns with the person stays held
+    through a gap, and one that stays upright while they bend keeps upright."""
+    frames = heading_frames(root)
+    rel = np.transpose(frames, (0, 2, 1)) @ np.asarray(rotations, float)
+    return frames @ slerp_fill(rel, visible)
 
 
 class SlerpInfill(Infiller):
@@ -95,16 +122,16 @@ class SlerpInfill(Infiller):
     name = "slerp"
 
     def __call__(self, track: ObjectTrack) -> np.ndarray:
-        return slerp_fill(track.object_rot, self.visible(track))
+        return slerp_fill(track.rotations(), self.visible(track))
 
 
-class BodyFrameSlerpInfill(Infiller):
-    """SLERP in the body root's frame (``body_frame_fill``): the base HVOP-Net corrects."""
+class HeadingSlerpInfill(Infiller):
+    """SLERP relative to the body's heading (``heading_fill``): the base HVOP-Net corrects."""
 
-    name = "slerp_body"
+    name = "slerp_heading"
 
     def __call__(self, track: ObjectTrack) -> np.ndarray:
-        return body_frame_fill(track.object_rot, track.body_rot[:, 0], self.visible(track))
+        return heading_fill(track.rotations(), track.body_rot[:, 0], self.visible(track))
 
 
 class SmoothNetInfill(Infiller):
@@ -117,7 +144,7 @@ class SmoothNetInfill(Infiller):
         self.net = net
 
     def __call__(self, track: ObjectTrack) -> np.ndarray:
-        return smooth_rotations(self.net, track.object_rot)
+        return smooth_rotations(self.net, track.rotations())
 
 
 class HVOPInfill(Infiller):
@@ -126,7 +153,8 @@ class HVOPInfill(Infiller):
     Clips of ``clip`` frames start every ``stride`` frames; the first ``stride`` frames of
     each clip after the first are the previous clips' outputs, marked visible, and each
     clip commits the ``stride`` frames after them (the last clip commits to the end). The
-    input rotations are first smoothed by ``smoother`` (the paper's choice) when given.
+    input rotations are first made one continuous motion within the template's symmetry class
+    and smoothed by ``smoother`` (the paper's choice) when given.
     Visible frames keep their (smoothed) input; occluded ones take the network's rotation.
     """
 
@@ -139,9 +167,12 @@ class HVOPInfill(Infiller):
             raise HvopError(f"HVOP-Net stride {stride} must lie between 0 and the clip length {clip}")
         self.net, self.smoother, self.clip, self.stride = net.eval(), smoother, clip, stride
 
-    def prepare(self, object_rot: np.ndarray) -> np.ndarray:
-        """(T, 3, 3) input rotations → (T, 6) network input: smoothed first when a smoother is set."""
+    def prepare(self, object_rot: np.ndarray, symmetry: Symmetry | None = None) -> np.ndarray:
+        """(T, 3, 3) input rotations → (T, 6) network input: continuous within the symmetry class
+        (``Symmetry.continuous``), then smoothed when a smoother is set."""
         rot = np.asarray(object_rot, float)
+        if symmetry is not None:
+            rot = symmetry.continuous(rot)
         if self.smoother is not None:
             rot = smooth_rotations(self.smoother, rot)
         return rot6d(rot).astype(np.float32)
@@ -152,7 +183,7 @@ class HVOPInfill(Infiller):
         """One clip (at most ``clip`` frames) through the network: (L, 6) in → (L, 6) out, where
         visible frames keep their input and occluded ones take the prediction."""
         body = body_features(body_rot, body_transl)[None]
-        base = body_frame_fill(from_rot6d(torch.from_numpy(six)).numpy(), body_rot[:, 0], visible)
+        base = heading_fill(from_rot6d(torch.from_numpy(six)).numpy(), body_rot[:, 0], visible)
         pred = self.net(body, torch.from_numpy(six)[None], torch.from_numpy(visible)[None],
                         torch.as_tensor(base, dtype=torch.float32)[None])[0]
         return np.where(visible[:, None], six, rot6d(from_rot6d(pred).numpy()))
@@ -160,7 +191,7 @@ class HVOPInfill(Infiller):
     def __call__(self, track: ObjectTrack) -> np.ndarray:
         t = len(track)
         visible = self.visible(track)
-        six_in = self.prepare(track.object_rot)
+        six_in = self.prepare(track.object_rot, track.symmetry)
         out = np.zeros_like(six_in)
         start, prefix = 0, self.stride
         while True:

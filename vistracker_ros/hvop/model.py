@@ -7,7 +7,7 @@ head: Linear(160 → 32), LeakyReLU, Linear(32 → 6): the object rotation in 6D
 GELU in every attention block; sinusoidal positions, since attention alone is order-blind.
 
 One change to the paper: the head's 6D output is a correction applied to the SLERP fill
-of the visible frames in the body root's frame (``base``, ``infill.body_frame_fill``), and
+of the visible frames relative to the body's heading (``base``, ``infill.heading_fill``), and
 starts at the identity. Predicting absolute
 rotations directly, a 6D output that starts near the opposite of its target sits on a
 saddle of Gram–Schmidt and does not turn round; with 80 training sequences the residual
@@ -66,7 +66,7 @@ class HVOPNet(nn.Module):
 
     def forward(self, body: torch.Tensor, obj: torch.Tensor, visible: torch.Tensor,
                 base: torch.Tensor) -> torch.Tensor:
-        """base (B, T, 3, 3): the body-frame SLERP fill of ``obj`` over the visible frames. Returns (B, T, 6)."""
+        """base (B, T, 3, 3): the heading-frame SLERP fill of ``obj`` over the visible frames. Returns (B, T, 6)."""
         b, t, _ = body.shape
         hs = self.body_mlp(body)
         hs = self.body_transformer(hs + _positions(t, hs.shape[-1], body.device))

@@ -16,6 +16,7 @@ import torch
 from vistracker_ros.errors import HvopError
 from vistracker_ros.geometry.rotations import from_rot6d
 from vistracker_ros.hvop.infill import HVOPInfill
+from vistracker_ros.objects.symmetry import Symmetry
 from vistracker_ros.runtime.stage import Dropped
 
 __all__ = ["HvopInput", "InfilledFrame", "SlidingInfill"]
@@ -60,10 +61,12 @@ class _Frame:
 
 class SlidingInfill:
     """HVOP-Net as an online stage (``runtime.OnlineStage``): ``push(stamp, HvopInput)`` → the
-    (stamp, InfilledFrame) pairs that are ready; ``flush()`` → all the rest."""
+    (stamp, InfilledFrame) pairs that are ready; ``flush()`` → all the rest. symmetry: the
+    template's (``HVOPInfill.prepare``)."""
 
-    def __init__(self, infill: HVOPInfill, lag: int = 30, every: int = 10, window: int | None = None) -> None:
-        self.infill = infill
+    def __init__(self, infill: HVOPInfill, lag: int = 30, every: int = 10, window: int | None = None,
+                 symmetry: Symmetry | None = None) -> None:
+        self.infill, self.symmetry = infill, symmetry
         self.window = window or infill.clip
         if not 0 <= lag < self.window or every < 1:
             raise HvopError(f"lag {lag} must lie in [0, window {self.window}) and every {every} be ≥ 1")
@@ -91,7 +94,7 @@ class SlidingInfill:
 
     def _run(self, count: int) -> list[tuple[int, InfilledFrame]]:
         frames = list(self.frames)
-        six = self.infill.prepare(np.stack([f.object_rot for f in frames]))
+        six = self.infill.prepare(np.stack([f.object_rot for f in frames]), self.symmetry)
         visible = np.array([f.visibility >= self.infill.threshold for f in frames])
         for k, f in enumerate(frames):
             if f.out6 is not None:

@@ -63,8 +63,8 @@ def _method_results(method: str, seq, prefit, raw, evidence, infill, cfg: Object
 
     template = load_template(seq.object_template or seq.object_category)
     # no_joint keeps SIF-Net's translation: the ablation without the joint optimisation.
-    init = object_init(raw, prefit, None if method in ("no_hvop", "chore_like") else infill,
-                       *((template, evidence) if method != "no_joint" else ()))
+    init = object_init(raw, prefit, None if method in ("no_hvop", "chore_like") else infill, template,
+                       evidence if method != "no_joint" else None)
     if init is None:   # no frame with an object pose: the body alone
         return joint_results(prefit, raw, np.full((len(raw.frames), 3, 3), np.nan), np.full((len(raw.frames), 3), np.nan),
                              np.ones(len(raw.frames)), None)

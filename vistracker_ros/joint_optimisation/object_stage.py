@@ -52,7 +52,7 @@ from vistracker_ros.geometry import project
 from vistracker_ros.geometry.nearest import nearest_distance
 from vistracker_ros.joint_optimisation.evidence import FrameEvidence
 from vistracker_ros.objects import ObjectTemplate
-from vistracker_ros.sifnet.dataset import nearest_members, rotation_equivalents
+from vistracker_ros.sifnet.dataset import nearest_members
 from vistracker_ros.sifnet.inputs import HALF_EXTENT
 
 __all__ = ["ObjectFit", "ObjectStageConfig", "contact_sets", "fit_object", "in_reach", "prepare_template",
@@ -234,7 +234,7 @@ def fit_object(template: ObjectTemplate, evidence: list[FrameEvidence], rotation
     r0 = torch.as_tensor(np.asarray(rotation), dtype=torch.float32)
     t_init = torch.as_tensor(np.asarray(translation), dtype=torch.float32)
     r_hvop = r0 if hvop_rotation is None else torch.as_tensor(np.asarray(hvop_rotation), dtype=torch.float32)
-    sym_m = torch.from_numpy(rotation_equivalents(template.symmetry)[1])
+    sym_m = torch.from_numpy(template.symmetry.equivalents()[1])
     # The member of HVOP-Net's rotation class nearest the start, once (a symmetric object's
     # rotation is a class; the term must not pull towards another member of it).
     r_ref = nearest_members(r_hvop, r0, template.symmetry)

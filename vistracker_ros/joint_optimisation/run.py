@@ -101,8 +101,8 @@ def object_init(raw: Results, prefit: Results, infill, template=None,
                 evidence: list[FrameEvidence] | None = None) -> ObjectInit | None:
     """From SIF-Net's per-frame results (``sifnet.benchmark.predict_sequence``), the prefit's
     bodies of the same frames and an infiller (``hvop.HVOPInfill``, or None for SIF-Net's
-    rotations as they are); None when no frame has a pose. With the template and the frames'
-    evidence, each start goes through ``start_translation``."""
+    rotations as they are); None when no frame has a pose. The template's symmetry goes to the
+    infiller; with the frames' evidence too, each start goes through ``start_translation``."""
     from vistracker_ros.hvop.infill import ObjectTrack
     from vistracker_ros.hvop.sequences import body_rotations
     from vistracker_ros.sifnet.benchmark import filled_rotations
@@ -117,7 +117,8 @@ def object_init(raw: Results, prefit: Results, infill, template=None,
         transl[:, c] = np.interp(np.arange(len(raw.frames)), idx, [raw.frames[i].object_translation[c] for i in idx])
     if infill is not None:
         body = prefit.stacked_body()
-        rot = infill(ObjectTrack(body_rotations(body), body["transl"], rot, vis))
+        rot = infill(ObjectTrack(body_rotations(body), body["transl"], rot, vis,
+                                 *([template.symmetry] if template is not None else [])))
     if template is not None and evidence is not None:
         transl = np.stack([start_translation(template, r, t, e) for r, t, e in zip(rot, transl, evidence)])
     return ObjectInit(np.asarray(rot, float), transl, vis)

@@ -27,6 +27,7 @@ from vistracker_ros.hvop.online import HvopInput, SlidingInfill
 from vistracker_ros.nodes.messages import (MessageError, body_from_msg, object_pose_from_msg, object_pose_to_msg,
                                            stamp_ns, visibility_from_msg)
 from vistracker_ros.nodes.stage import StageNode
+from vistracker_ros.objects import load_template
 from vistracker_ros.runtime import ApproximateSync, Group, PoseJoin
 from vistracker_ros.smoothnet import load_smoothnet
 
@@ -44,9 +45,13 @@ class HvopNode(StageNode):
         smooth = self.param("smooth_input", True, "SmoothNet over the input rotations first (the paper's choice)")
         slop = self.param("slop", 0.0, "seconds by which the three inputs' stamps may differ")
         flush_after = self.param("flush_after", 1.0, "seconds without input after which pending frames go out")
+        spec = self.param("object", "", "object category or mesh file, within whose symmetry class the input "
+                                        "rotations are made one continuous motion (empty: as an object without one)")
+        symmetry = load_template(spec).symmetry if spec else None
         infill = HVOPInfill(load_hvop(Path(weights) if weights else HVOP_PATH),
                             load_smoothnet() if smooth else None, clip=window, threshold=threshold)
-        self.run_stage(lambda: SlidingInfill(infill, lag=lag, every=every), self._publish, flush_after=flush_after)
+        self.run_stage(lambda: SlidingInfill(infill, lag=lag, every=every, symmetry=symmetry), self._publish,
+                       flush_after=flush_after)
         # Bodies come a window after their frame, SIF-Net's visibility later still (its queue): room for both.
         queue = self.param("sync_queue", 300, "messages per input waiting for their partners")
         self.sync = ApproximateSync(["visibility", "body"], int(slop * 1e9), queue,

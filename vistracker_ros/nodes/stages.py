@@ -169,8 +169,9 @@ HVOP = StageDecl(
     "hvop", "vistracker_ros.nodes.hvop_node:HvopNode",
     inputs=("body/joint_states_prefit", "object/pose_raw", "object/visibility"), outputs=("object/pose_hvop",),
     holds=lambda params: int(params.get("lag", 30)) + int(params.get("every", 10)),
-    replay=lambda params, ctx: {"flush_after": 1e9, "sync_queue": max(int(params.get("sync_queue", 300)),
-                                                                      ctx.max_in_flight)})
+    replay=lambda params, ctx: {**_object(params, ctx), "flush_after": 1e9,
+                                "sync_queue": max(int(params.get("sync_queue", 300)), ctx.max_in_flight)},
+    live=_object)
 JOINT = StageDecl(
     "joint", "vistracker_ros.nodes.joint_node:JointNode",
     inputs=("body/joint_states_prefit", "object/visibility", "sifnet/points", "object/pose_hvop", "frame/person_mask",

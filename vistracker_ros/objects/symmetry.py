@@ -10,6 +10,12 @@ from scipy.spatial.transform import Rotation
 __all__ = ["Symmetry", "rotation_angle_deg"]
 
 
+def _normal(a: np.ndarray) -> np.ndarray:
+    """A unit vector normal to a (3,)."""
+    n = np.cross(a, [1.0, 0, 0] if abs(a[0]) < 0.9 else [0, 1.0, 0])
+    return n / np.linalg.norm(n)
+
+
 def rotation_angle_deg(r_gt: np.ndarray, r_pred: np.ndarray) -> np.ndarray:
     """Geodesic angle θ = arccos((tr(R_gt R_predᵀ) − 1) / 2) in degrees; (..., 3, 3) → (...).
 
@@ -78,6 +84,78 @@ class Symmetry:
             return np.degrees(np.arctan2(np.linalg.norm(np.cross(u, v), axis=-1), cos))
         errors = [rotation_angle_deg(r_gt, r_pred @ g) for g in self.rotations]
         return np.min(np.stack(errors), axis=0)
+
+    def equivalents(self, count: int = 8) -> tuple[np.ndarray, np.ndarray]:
+        """How the rotation losses treat the symmetry: rotations G (count, 3, 3) and a weight M
+        (3, 3) such that min_g ‖(R_pred − R_gt·g)·M‖² is zero exactly for the equivalent poses.
+
+        none / discrete: G the group (padded with the identity), M = I; axial: only where the
+        axis a points counts, M = a·aᵀ (with ``flip`` also a half turn that reverses a);
+        spherical: M = 0."""
+        g = np.repeat(np.eye(3)[None], count, 0)
+        m = np.eye(3)
+        if self.kind == "discrete":
+            rots = np.asarray(self.rotations)[:count]
+            g[:len(rots)] = rots
+        elif self.kind == "axial":
+            a = np.asarray(self.axis, float)
+            m = np.outer(a, a)
+            if self.flip:
+                g[1] = Rotation.from_rotvec(np.pi * _normal(a)).as_matrix()
+        elif self.kind == "spherical":
+            m = np.zeros((3, 3))
+        return g.astype(np.float32), m.astype(np.float32)
+
+    def nearest(self, rotations: np.ndarray, reference: np.ndarray) -> np.ndarray:
+        """Each of the rotations (N, 3, 3) replaced by the member of its class (R·g over a discrete
+        group's g) nearest ``reference`` ((N, 3, 3) or (3, 3)) in the Frobenius norm; a ball's
+        class holds every rotation, so the reference itself. Axial classes: see ``continuous``."""
+        r = np.asarray(rotations, float)
+        ref = np.broadcast_to(np.asarray(reference, float), r.shape)
+        if self.kind == "none":
+            return r.copy()
+        if self.kind == "spherical":
+            return ref.copy()
+        if self.kind == "axial":
+            raise ValueError("Symmetry.nearest: an axial class is continuous; use Symmetry.continuous")
+        members = r[:, None] @ np.asarray(self.rotations)[None]                     # (N, G, 3, 3)
+        best = np.linalg.norm(members - ref[:, None], axis=(-2, -1)).argmin(1)
+        return members[np.arange(len(r)), best]
+
+    def continuous(self, rotations: np.ndarray) -> np.ndarray:
+        """(T, 3, 3) rotations of a track → the same poses, each frame's member of its class chosen
+        nearest the previous frame's (the first frame's nearest the identity): a symmetric
+        template's per-frame predictions may answer any member, and a temporal filter over
+        them must see one continuous motion. A ball's track becomes the identity.
+
+        Axial: the members of R are the X with X·a = R·a, and the one nearest P (P·a = u) is
+        S·P with S the least rotation taking u to R·a, so the track is the product of the least
+        rotations between consecutive axis directions (with ``flip``, the sign of each
+        direction chosen nearest the previous)."""
+        r = np.asarray(rotations, float)
+        if self.kind == "none" or len(r) == 0:
+            return r.copy()
+        out = np.empty_like(r)
+        if self.kind != "axial":
+            out[0] = self.nearest(r[:1], np.eye(3))[0]
+            for i in range(1, len(r)):
+                out[i] = self.nearest(r[i:i + 1], out[i - 1])[0]
+            return out
+        a = np.asarray(self.axis)
+        u = np.concatenate([a[None], r @ a])                                          # (T+1, 3)
+        if self.flip:
+            flips = np.where(np.einsum("ti,ti->t", u[1:], u[:-1]) < 0, -1.0, 1.0)
+            u *= np.cumprod(np.concatenate([[1.0], flips]))[:, None]
+        cross = np.cross(u[:-1], u[1:])
+        sin, cos = np.linalg.norm(cross, axis=1), np.einsum("ti,ti->t", u[:-1], u[1:])
+        axis = cross / np.maximum(sin, 1e-12)[:, None]
+        for i in np.flatnonzero(sin <= 1e-9):   # no turn, or a half turn: about any normal
+            axis[i] = _normal(u[i])
+        steps = Rotation.from_rotvec(axis * np.arctan2(sin, cos)[:, None]).as_matrix()
+        prev = np.eye(3)
+        for i, step in enumerate(steps):
+            prev = out[i] = step @ prev
+        return out
 
     def to_dict(self) -> dict:
         out: dict = {"kind": self.kind}

@@ -149,7 +149,7 @@ def _sequence_metrics(pred: Results, gt: Results, template, infillers: dict) -> 
         body = pred.stacked_body([pred.frames[r["index"]] for r in rows])
         body_rot = body_rotations(body).astype(np.float32)
         idx = [r["index"] for r in rows]
-        track = ObjectTrack(body_rot, body["transl"], rot[idx], vis[idx])
+        track = ObjectTrack(body_rot, body["transl"], rot[idx], vis[idx], template.symmetry)
         gt_rot = np.stack([gt_by[pred.frames[i].name].object_rotation for i in idx])
         for name, method in infillers.items():
             err = template.symmetry.error_deg(gt_rot, method(track))

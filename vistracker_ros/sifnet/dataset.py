@@ -29,38 +29,15 @@ from vistracker_ros.results import load_results
 from vistracker_ros.sifnet.inputs import CROP, FramePreparer, MeshSampler, SifNetInputError
 from vistracker_ros.sifnet.labels import SurfaceSamples, sample_queries
 
-__all__ = ["CACHE_VERSION", "build_cache", "load_cache", "nearest_members", "perturb_like_prefit", "rotation_equivalents"]
+__all__ = ["CACHE_VERSION", "build_cache", "load_cache", "nearest_members", "perturb_like_prefit"]
 
 CACHE_VERSION = 1
-MAX_EQUIVALENTS = 8
-
-
-def rotation_equivalents(symmetry: Symmetry) -> tuple[np.ndarray, np.ndarray]:
-    """How the rotation loss treats a template's symmetry: rotations G (8, 3, 3) and a weight M (3, 3)
-    such that the loss min_g ‖(R_pred − R_gt·g)·M‖² is zero exactly for the equivalent poses.
-
-    none / discrete: G the group (padded with the identity), M = I; axial: only where the axis
-    a points counts, M = a·aᵀ (with ``flip`` also a half turn that reverses a); spherical: M = 0."""
-    g = np.repeat(np.eye(3)[None], MAX_EQUIVALENTS, 0)
-    m = np.eye(3)
-    if symmetry.kind == "discrete":
-        rots = np.asarray(symmetry.rotations)[:MAX_EQUIVALENTS]
-        g[:len(rots)] = rots
-    elif symmetry.kind == "axial":
-        a = np.asarray(symmetry.axis, float)
-        m = np.outer(a, a)
-        if symmetry.flip:
-            perp = np.cross(a, [1.0, 0, 0] if abs(a[0]) < 0.9 else [0, 1.0, 0])
-            g[1] = Rotation.from_rotvec(np.pi * perp / np.linalg.norm(perp)).as_matrix()
-    elif symmetry.kind == "spherical":
-        m = np.zeros((3, 3))
-    return g.astype(np.float32), m.astype(np.float32)
 
 
 def nearest_members(rotations: torch.Tensor, reference: torch.Tensor, symmetry: Symmetry) -> torch.Tensor:
     """Each of the rotations (N, 3, 3) replaced by the member of its symmetry class nearest the
     reference ((N, 3, 3), or (3, 3) for all), measured as the rotation loss measures (its M)."""
-    g, m = (torch.from_numpy(a) for a in rotation_equivalents(symmetry))
+    g, m = (torch.from_numpy(a) for a in symmetry.equivalents())
     members = rotations[:, None] @ g[None]                                          # (N, G, 3, 3)
     reference = reference.expand(len(rotations), 3, 3)
     best = ((members - reference[:, None]) @ m).pow(2).sum((-1, -2)).argmin(1)
@@ -139,7 +116,7 @@ def prepare_sequence(seq_dir: Path, encoder, preparer: FramePreparer, full_model
                              for i in range(0, len(frames), 32)]).detach().numpy()
     cond_vertices = preparer.body_vertices(cond)
     labeller = _Labeller(full_model, template, points)
-    sym_g, sym_m = rotation_equivalents(template.symmetry)
+    sym_g, sym_m = template.symmetry.equivalents()
     k = seq.intrinsics
     out: dict[str, list] = {key: [] for key in ("maps0", "maps1", "crop", "masks", "triplane", "k", "box", "centre",
                                                 "points", "udf_h", "udf_o", "parts", "rotation", "offset", "visibility")}

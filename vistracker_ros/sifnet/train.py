@@ -5,7 +5,7 @@ Each step draws ``batch`` frames and ``points`` of each frame's labelled query p
   w_udf · (|f_h − min(d_h, 0.1)| + |f_o − min(d_o, 0.1)|)        distances clamped at 0.1 m
   + w_parts · CE(parts)
   + w_rot · min_g ‖(R − R_gt·g)·M‖², w_centre · |c − c_gt|₁, w_vis · (v − v_gt)²  on points
-    within 5 cm of the object (g, M: the template's symmetries, dataset.rotation_equivalents).
+    within 5 cm of the object (g, M: the template's symmetries, Symmetry.equivalents).
 
 Under ``torchrun`` (WORLD_SIZE > 1) each process draws its own batches (seed + rank),
 DistributedDataParallel averages the gradients (gloo on CPU, NCCL on GPUs), and rank 0
