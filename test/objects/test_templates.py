@@ -110,3 +110,19 @@ def test_a_track_of_arbitrary_members_becomes_one_continuous_motion(symmetry):
     assert step(track).max() <= step(motion).max() + 1e-6
     assert step(motion @ members).max() > 30.0   # the members alone jump
     np.testing.assert_allclose(track[0] @ track[0].T, np.eye(3), atol=1e-9)
+
+
+def test_frames_that_are_not_trusted_do_not_carry_the_track_on():
+    """A box's track with a run of plainly wrong (occluded) rotations: without them the members
+    after the run continue the motion before it; through them they need not."""
+    rng = np.random.default_rng(1)
+    box = Symmetry.box()
+    motion = Rotation.from_rotvec(np.cumsum(rng.normal(0, 0.02, (120, 3)), 0)).as_matrix()
+    rot = motion @ box.rotations[rng.integers(0, 4, 120)]
+    rot[40:80] = Rotation.random(40, random_state=2).as_matrix()
+    trusted = np.ones(120, bool)
+    trusted[40:80] = False
+    track = box.continuous(rot, trusted)
+    after = rotation_angle_deg(track[80:], motion[80:] @ np.linalg.inv(motion[0]) @ track[0])
+    assert after.max() < 1e-6
+    assert box.error_deg(rot, track).max() < 1e-6

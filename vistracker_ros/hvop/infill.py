@@ -44,10 +44,6 @@ class ObjectTrack:
         return ObjectTrack(seq.body_rot, seq.body_transl, np.asarray(object_rot, float), seq.visibility,
                            symmetry or Symmetry.none())
 
-    def rotations(self) -> np.ndarray:
-        """object_rot as one continuous motion (``Symmetry.continuous``), what every filter reads."""
-        return self.symmetry.continuous(self.object_rot)
-
 
 class Infiller:
     """Base: ``__call__(track) -> (T, 3, 3)``."""
@@ -59,6 +55,11 @@ class Infiller:
 
     def visible(self, track: ObjectTrack) -> np.ndarray:
         return np.asarray(track.visibility) >= self.threshold
+
+    def rotations(self, track: ObjectTrack) -> np.ndarray:
+        """The track's rotations as one continuous motion within the template's symmetry class,
+        carried on by the visible frames (``Symmetry.continuous``): what every filter reads."""
+        return track.symmetry.continuous(track.object_rot, self.visible(track))
 
     def __call__(self, track: ObjectTrack) -> np.ndarray:
         raise NotImplementedError
@@ -122,7 +123,7 @@ class SlerpInfill(Infiller):
     name = "slerp"
 
     def __call__(self, track: ObjectTrack) -> np.ndarray:
-        return slerp_fill(track.rotations(), self.visible(track))
+        return slerp_fill(self.rotations(track), self.visible(track))
 
 
 class HeadingSlerpInfill(Infiller):
@@ -131,7 +132,7 @@ class HeadingSlerpInfill(Infiller):
     name = "slerp_heading"
 
     def __call__(self, track: ObjectTrack) -> np.ndarray:
-        return heading_fill(track.rotations(), track.body_rot[:, 0], self.visible(track))
+        return heading_fill(self.rotations(track), track.body_rot[:, 0], self.visible(track))
 
 
 class SmoothNetInfill(Infiller):
@@ -144,7 +145,7 @@ class SmoothNetInfill(Infiller):
         self.net = net
 
     def __call__(self, track: ObjectTrack) -> np.ndarray:
-        return smooth_rotations(self.net, track.rotations())
+        return smooth_rotations(self.net, self.rotations(track))
 
 
 class HVOPInfill(Infiller):
@@ -167,12 +168,14 @@ class HVOPInfill(Infiller):
             raise HvopError(f"HVOP-Net stride {stride} must lie between 0 and the clip length {clip}")
         self.net, self.smoother, self.clip, self.stride = net.eval(), smoother, clip, stride
 
-    def prepare(self, object_rot: np.ndarray, symmetry: Symmetry | None = None) -> np.ndarray:
-        """(T, 3, 3) input rotations → (T, 6) network input: continuous within the symmetry class
-        (``Symmetry.continuous``), then smoothed when a smoother is set."""
+    def prepare(self, object_rot: np.ndarray, symmetry: Symmetry | None = None,
+                visible: np.ndarray | None = None) -> np.ndarray:
+        """(T, 3, 3) input rotations → (T, 6) network input: continuous within the symmetry class,
+        carried on by the visible (T,) frames (``Symmetry.continuous``), then smoothed when a
+        smoother is set."""
         rot = np.asarray(object_rot, float)
         if symmetry is not None:
-            rot = symmetry.continuous(rot)
+            rot = symmetry.continuous(rot, visible)
         if self.smoother is not None:
             rot = smooth_rotations(self.smoother, rot)
         return rot6d(rot).astype(np.float32)
@@ -191,7 +194,7 @@ class HVOPInfill(Infiller):
     def __call__(self, track: ObjectTrack) -> np.ndarray:
         t = len(track)
         visible = self.visible(track)
-        six_in = self.prepare(track.object_rot, track.symmetry)
+        six_in = self.prepare(track.object_rot, track.symmetry, visible)
         out = np.zeros_like(six_in)
         start, prefix = 0, self.stride
         while True:

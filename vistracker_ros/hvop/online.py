@@ -94,8 +94,8 @@ class SlidingInfill:
 
     def _run(self, count: int) -> list[tuple[int, InfilledFrame]]:
         frames = list(self.frames)
-        six = self.infill.prepare(np.stack([f.object_rot for f in frames]), self.symmetry)
         visible = np.array([f.visibility >= self.infill.threshold for f in frames])
+        six = self.infill.prepare(np.stack([f.object_rot for f in frames]), self.symmetry, visible)
         for k, f in enumerate(frames):
             if f.out6 is not None:
                 six[k], visible[k] = f.out6, True

@@ -83,7 +83,7 @@ def sample_clips(seqs: list[PoseSequence], cfg: HvopTrainConfig, rng: np.random.
         if rng.random() < 0.5:
             visible[:cfg.prefix] = True
             obj[:cfg.prefix] = gt[:cfg.prefix]
-        obj = symmetry.continuous(obj)
+        obj = symmetry.continuous(obj, visible)
         g, m = symmetry.equivalents()
         sym_g.append(g)
         sym_m.append(m)

@@ -107,54 +107,51 @@ class Symmetry:
         return g.astype(np.float32), m.astype(np.float32)
 
     def nearest(self, rotations: np.ndarray, reference: np.ndarray) -> np.ndarray:
-        """Each of the rotations (N, 3, 3) replaced by the member of its class (R·g over a discrete
-        group's g) nearest ``reference`` ((N, 3, 3) or (3, 3)) in the Frobenius norm; a ball's
-        class holds every rotation, so the reference itself. Axial classes: see ``continuous``."""
+        """Each of the rotations (N, 3, 3) replaced by the member of its class nearest
+        ``reference`` ((N, 3, 3) or (3, 3)) in the Frobenius norm. Discrete: the R·g nearest;
+        a ball: the reference itself; an axis a: the members of R are the X with X·a = R·a
+        (or −R·a with ``flip``), and the one nearest P is S·P, S the least rotation taking
+        P·a to R·a."""
         r = np.asarray(rotations, float)
         ref = np.broadcast_to(np.asarray(reference, float), r.shape)
         if self.kind == "none":
             return r.copy()
         if self.kind == "spherical":
             return ref.copy()
-        if self.kind == "axial":
-            raise ValueError("Symmetry.nearest: an axial class is continuous; use Symmetry.continuous")
-        members = r[:, None] @ np.asarray(self.rotations)[None]                     # (N, G, 3, 3)
-        best = np.linalg.norm(members - ref[:, None], axis=(-2, -1)).argmin(1)
-        return members[np.arange(len(r)), best]
-
-    def continuous(self, rotations: np.ndarray) -> np.ndarray:
-        """(T, 3, 3) rotations of a track → the same poses, each frame's member of its class chosen
-        nearest the previous frame's (the first frame's nearest the identity): a symmetric
-        template's per-frame predictions may answer any member, and a temporal filter over
-        them must see one continuous motion. A ball's track becomes the identity.
-
-        Axial: the members of R are the X with X·a = R·a, and the one nearest P (P·a = u) is
-        S·P with S the least rotation taking u to R·a, so the track is the product of the least
-        rotations between consecutive axis directions (with ``flip``, the sign of each
-        direction chosen nearest the previous)."""
-        r = np.asarray(rotations, float)
-        if self.kind == "none" or len(r) == 0:
-            return r.copy()
-        out = np.empty_like(r)
-        if self.kind != "axial":
-            out[0] = self.nearest(r[:1], np.eye(3))[0]
-            for i in range(1, len(r)):
-                out[i] = self.nearest(r[i:i + 1], out[i - 1])[0]
-            return out
+        if self.kind == "discrete":
+            members = r[:, None] @ np.asarray(self.rotations)[None]                 # (N, G, 3, 3)
+            best = np.linalg.norm(members - ref[:, None], axis=(-2, -1)).argmin(1)
+            return members[np.arange(len(r)), best]
         a = np.asarray(self.axis)
-        u = np.concatenate([a[None], r @ a])                                          # (T+1, 3)
+        u, v = ref @ a, r @ a
+        cos = np.einsum("ni,ni->n", u, v)
         if self.flip:
-            flips = np.where(np.einsum("ti,ti->t", u[1:], u[:-1]) < 0, -1.0, 1.0)
-            u *= np.cumprod(np.concatenate([[1.0], flips]))[:, None]
-        cross = np.cross(u[:-1], u[1:])
-        sin, cos = np.linalg.norm(cross, axis=1), np.einsum("ti,ti->t", u[:-1], u[1:])
+            v = np.where(cos[:, None] < 0, -v, v)
+            cos = np.abs(cos)
+        cross = np.cross(u, v)
+        sin = np.linalg.norm(cross, axis=1)
         axis = cross / np.maximum(sin, 1e-12)[:, None]
         for i in np.flatnonzero(sin <= 1e-9):   # no turn, or a half turn: about any normal
             axis[i] = _normal(u[i])
-        steps = Rotation.from_rotvec(axis * np.arctan2(sin, cos)[:, None]).as_matrix()
-        prev = np.eye(3)
-        for i, step in enumerate(steps):
-            prev = out[i] = step @ prev
+        return Rotation.from_rotvec(axis * np.arctan2(sin, cos)[:, None]).as_matrix() @ ref
+
+    def continuous(self, rotations: np.ndarray, trusted: np.ndarray | None = None) -> np.ndarray:
+        """(T, 3, 3) rotations of a track → the same poses, each frame's member of its class chosen
+        nearest the last trusted frame's before it (the first's nearest the identity): a
+        symmetric template's per-frame predictions may answer any member, and a temporal filter
+        over them must see one continuous motion. trusted (T,) bool, default all: frames that
+        carry the chain on (an occluded frame's rotation may be plainly wrong, and the member
+        after it would be chosen against it). A ball's track becomes the identity."""
+        r = np.asarray(rotations, float)
+        if self.kind == "none" or len(r) == 0:
+            return r.copy()
+        trusted = np.ones(len(r), bool) if trusted is None else np.asarray(trusted, bool)
+        out = np.empty_like(r)
+        ref = np.eye(3)
+        for i in range(len(r)):
+            out[i] = self.nearest(r[i:i + 1], ref)[0]
+            if trusted[i]:
+                ref = out[i]
         return out
 
     def to_dict(self) -> dict:
