@@ -194,3 +194,23 @@ def test_the_training_loss_is_zero_on_an_equivalent_pose_and_not_on_another(symm
         assert loss(gt @ tilt) < 1e-5
     else:
         assert loss(gt @ tilt) > 0.05
+
+
+def test_the_sliding_window_keeps_a_symmetric_object_on_one_member(hvop):
+    """A box turning 300° whose frames answer random members of its class: the windows' chains
+    of members continue from what was sent out, so the output turns as smoothly as the box
+    (a chain restarted at each window's first frame turned it by a half turn)."""
+    rng = np.random.default_rng(0)
+    t = 400
+    motion = _yaw(np.linspace(0, 300, t))
+    box = Symmetry.box()
+    raw = motion @ box.rotations[rng.integers(0, 4, t)]
+    body = np.repeat(Rotation.from_euler("x", 180, degrees=True).as_matrix()[None, None], t, 0).repeat(20, 1)
+    window = SlidingInfill(HVOPInfill(hvop), lag=20, every=5, symmetry=box)
+    out = []
+    for i in range(t):
+        out += window.push(i, HvopInput(body[i].astype(np.float32), np.zeros(3, np.float32), raw[i], np.zeros(3), 1.0))
+    out += window.flush()
+    rot = np.stack([f.rotation for _, f in out])
+    assert box.error_deg(motion, rot).max() < 1e-3
+    assert rotation_angle_deg(rot[:-1], rot[1:]).max() < 1.0

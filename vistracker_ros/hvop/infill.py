@@ -169,13 +169,13 @@ class HVOPInfill(Infiller):
         self.net, self.smoother, self.clip, self.stride = net.eval(), smoother, clip, stride
 
     def prepare(self, object_rot: np.ndarray, symmetry: Symmetry | None = None,
-                visible: np.ndarray | None = None) -> np.ndarray:
+                visible: np.ndarray | None = None, start: np.ndarray | None = None) -> np.ndarray:
         """(T, 3, 3) input rotations → (T, 6) network input: continuous within the symmetry class,
-        carried on by the visible (T,) frames (``Symmetry.continuous``), then smoothed when a
-        smoother is set."""
+        carried on by the visible (T,) frames from ``start`` (``Symmetry.continuous``), then
+        smoothed when a smoother is set."""
         rot = np.asarray(object_rot, float)
         if symmetry is not None:
-            rot = symmetry.continuous(rot, visible)
+            rot = symmetry.continuous(rot, visible, start)
         if self.smoother is not None:
             rot = smooth_rotations(self.smoother, rot)
         return rot6d(rot).astype(np.float32)

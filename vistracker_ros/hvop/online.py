@@ -95,7 +95,10 @@ class SlidingInfill:
     def _run(self, count: int) -> list[tuple[int, InfilledFrame]]:
         frames = list(self.frames)
         visible = np.array([f.visibility >= self.infill.threshold for f in frames])
-        six = self.infill.prepare(np.stack([f.object_rot for f in frames]), self.symmetry, visible)
+        # A symmetric template's chain of class members continues from what was sent out, not
+        # from the identity at each window's first frame (that would turn the output by a member).
+        start = None if frames[0].out6 is None else from_rot6d(torch.from_numpy(frames[0].out6)).numpy()
+        six = self.infill.prepare(np.stack([f.object_rot for f in frames]), self.symmetry, visible, start)
         for k, f in enumerate(frames):
             if f.out6 is not None:
                 six[k], visible[k] = f.out6, True

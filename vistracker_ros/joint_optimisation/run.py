@@ -105,6 +105,7 @@ def object_init(raw: Results, prefit: Results, infill, template=None,
     infiller; with the frames' evidence too, each start goes through ``start_translation``."""
     from vistracker_ros.hvop.infill import ObjectTrack
     from vistracker_ros.hvop.sequences import body_rotations
+    from vistracker_ros.objects import Symmetry
     from vistracker_ros.sifnet.benchmark import filled_rotations
 
     rot, vis = filled_rotations(raw)
@@ -117,8 +118,8 @@ def object_init(raw: Results, prefit: Results, infill, template=None,
         transl[:, c] = np.interp(np.arange(len(raw.frames)), idx, [raw.frames[i].object_translation[c] for i in idx])
     if infill is not None:
         body = prefit.stacked_body()
-        rot = infill(ObjectTrack(body_rotations(body), body["transl"], rot, vis,
-                                 *([template.symmetry] if template is not None else [])))
+        symmetry = template.symmetry if template is not None else Symmetry.none()
+        rot = infill(ObjectTrack(body_rotations(body), body["transl"], rot, vis, symmetry))
     if template is not None and evidence is not None:
         transl = np.stack([start_translation(template, r, t, e) for r, t, e in zip(rot, transl, evidence)])
     return ObjectInit(np.asarray(rot, float), transl, vis)

@@ -135,19 +135,21 @@ class Symmetry:
             axis[i] = _normal(u[i])
         return Rotation.from_rotvec(axis * np.arctan2(sin, cos)[:, None]).as_matrix() @ ref
 
-    def continuous(self, rotations: np.ndarray, trusted: np.ndarray | None = None) -> np.ndarray:
+    def continuous(self, rotations: np.ndarray, trusted: np.ndarray | None = None,
+                   start: np.ndarray | None = None) -> np.ndarray:
         """(T, 3, 3) rotations of a track → the same poses, each frame's member of its class chosen
-        nearest the last trusted frame's before it (the first's nearest the identity): a
+        nearest the last trusted frame's before it (the first's nearest ``start``, (3, 3),
+        default the identity: a window that continues a track starts from its last pose): a
         symmetric template's per-frame predictions may answer any member, and a temporal filter
         over them must see one continuous motion. trusted (T,) bool, default all: frames that
         carry the chain on (an occluded frame's rotation may be plainly wrong, and the member
-        after it would be chosen against it). A ball's track becomes the identity."""
+        after it would be chosen against it). A ball's track becomes ``start``."""
         r = np.asarray(rotations, float)
         if self.kind == "none" or len(r) == 0:
             return r.copy()
         trusted = np.ones(len(r), bool) if trusted is None else np.asarray(trusted, bool)
         out = np.empty_like(r)
-        ref = np.eye(3)
+        ref = np.eye(3) if start is None else np.asarray(start, float)
         for i in range(len(r)):
             out[i] = self.nearest(r[i:i + 1], ref)[0]
             if trusted[i]:
