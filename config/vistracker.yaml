@@ -50,6 +50,8 @@ prefit:
     max_update_seconds: 0.45     # a live camera's bound on an update: the fit stops early (0: its evaluations alone bound it)
     floor: true                  # the floor term (feet on one plane in the camera frame); false for a moving camera
     level_camera: true           # the floor's plane has no roll (a tripod, a robot's head); false for a camera tilted sideways
+    camera_height: 0.0           # the camera's height above the floor, m, where known (a robot's TF): fixes the body's scale (0: unknown)
+    camera_pitch: .nan           # the optical axis' angle below the horizon, degrees, where known (a robot's TF): the floor's normal (.nan: fitted)
     silhouette: 0.0              # the person-mask term's weight (0: off); video: and camera: sources set 1
     lifter: ""                   # the lifter's weights (empty: the packaged one); video: and camera: sources set the MediaPipe-trained one
     flush_after: 1.0

@@ -190,7 +190,7 @@ def test_a_body_scaled_about_the_camera_is_taller_and_farther_by_the_same_ratio(
     import torch as th
 
     from vistracker_ros.body import BodyParams
-    from vistracker_ros.joint_optimisation.run import scale_body
+    from vistracker_ros.body import scale_body
 
     rest = anny_fitting.rest_params(2)
     body = rest.numpy()

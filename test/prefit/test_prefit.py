@@ -337,6 +337,73 @@ def test_the_floor_term_puts_the_feet_on_the_floor_the_true_feet_stand_on(walkin
     assert np.degrees(np.arccos(np.dot(plane["normal"], normal))) < 3.0 and abs(plane["offset"] - level) < 0.06
 
 
+def test_floor_scale_is_the_true_height_over_the_fitted_one():
+    from vistracker_ros.prefit.ground import floor_scale
+
+    # A body fitted 30 % too far and too large has its floor 30 % lower: 1.3 m under a 1 m camera.
+    assert floor_scale(-1.3, 1.0) == pytest.approx(1 / 1.3)
+    assert floor_scale(0.8, 1.2) == pytest.approx(1.5)
+    with pytest.raises(ValueError, match="through the camera"):
+        floor_scale(0.0, 1.0)
+
+
+def test_a_known_pitch_places_the_floor_under_feet_that_stay_in_one_spot():
+    from vistracker_ros.prefit.ground import find_floor, fit_ground_plane, floor_normal
+
+    # A person turning on the spot 3 m ahead of a camera 1.2 m up, pitched 15° down: their feet
+    # hardly move, so the plane's tilt cannot be fitted, but with the pitch known the floor is
+    # found, and a frame whose depth is 20 % off is left out of it.
+    rng = np.random.default_rng(0)
+    n = floor_normal(15.0)
+    assert np.allclose(n, [0.0, -np.cos(np.radians(15)), -np.sin(np.radians(15))])
+    forward = np.cross([1.0, 0.0, 0.0], n)                       # along the floor, away from the camera
+    spots = (np.array([1.0, 0.0, 0.0]) * rng.normal(0, 0.03, (60, 1)) + forward * (3.0 + rng.normal(0, 0.03, (60, 1)))
+             - 1.2 * n)
+    feet = np.stack([spots, spots + [0.1, 0.0, 0.0] + 0.08 * n], 1)    # 2 keypoints, the toe 8 cm higher
+    feet[7] *= 1.2
+    with pytest.raises(ValueError):
+        fit_ground_plane(feet)
+    normal, offset, inliers = find_floor(feet, pitch_deg=15.0)
+    assert np.allclose(normal, n) and offset == pytest.approx(-1.2, abs=0.01)
+    assert not inliers[7] and inliers.sum() >= 55
+
+
+def test_a_known_camera_height_fixes_the_monocular_scale(walking, anny_prefit):
+    """The keypoints place a body only up to one scale about the camera; with the camera's height
+    above the floor the batch and the windowed fits put it at its true distance and size."""
+    from dataclasses import replace
+
+    from vistracker_ros.geometry.camera import project
+    from vistracker_ros.prefit import fit_sequence, fit_windowed
+    from vistracker_ros.prefit.lifter import load_lifter
+
+    seq, gt = walking
+    assert seq.camera_height is not None and 0.5 < seq.camera_height < 2.0
+    kp = seq.keypoints()
+    prior, lifter = PosePrior.load(), load_lifter()
+    cfg = PrefitConfig(init_iterations=20, sequence_iterations=60)
+    true_depth = np.linalg.norm(gt["transl"], axis=1)
+
+    def depth_error(params):
+        return float(np.median(np.abs(np.linalg.norm(params.transl.numpy(), axis=1) / true_depth - 1)))
+
+    plain, _ = fit_sequence(anny_prefit, kp, seq.intrinsics, prior, cfg, lifter=lifter)
+    camera = replace(cfg, camera_height=seq.camera_height, camera_pitch=seq.camera_pitch)
+    known, info = fit_sequence(anny_prefit, kp, seq.intrinsics, prior, camera, lifter=lifter)
+    windowed, _ = fit_windowed(anny_prefit, kp, seq.intrinsics, prior, camera, lifter, window=16, stride=8, iterations=20)
+    errors = [depth_error(p) for p in (plain, known, windowed)]
+    k = info["camera_height_scale"]
+    # The scale moved the depth by k; the floor now lies at the camera's height.
+    assert abs(k - 1) > 0.02 and abs(info["ground_plane"]["offset"]) == pytest.approx(seq.camera_height, abs=0.03)
+    # About 7 % without (the lifter's size), under 1 % with, batch and windowed.
+    assert errors[1] < 0.02 and errors[1] < errors[0] - 0.03, errors
+    assert errors[2] < 0.025, errors
+    # The same image: the scaled body's keypoints project where the unscaled one's did.
+    with torch.no_grad():
+        uv = [project(anny_prefit.keypoints(anny_prefit(p), "body25").numpy(), seq.intrinsics) for p in (plain, known)]
+    assert np.median(np.linalg.norm(uv[0] - uv[1], axis=-1)) < 2.0
+
+
 def test_a_seated_body_may_have_its_feet_above_the_floor(anny_prefit):
     from vistracker_ros.body import MAIN_JOINTS
     from vistracker_ros.prefit.fit import _floor_term

@@ -2,7 +2,8 @@
 from __future__ import annotations
 
 from vistracker_ros.body.layouts import BANK, LAYOUTS, MAIN_JOINTS, layout_names
-from vistracker_ros.body.model import BodyModel, BodyModelError, BodyOutput, BodyParams, ShapedBody, ShapedOutput
+from vistracker_ros.body.model import (BodyModel, BodyModelError, BodyOutput, BodyParams, ShapedBody, ShapedOutput,
+                                       scale_body)
 from vistracker_ros.body.parts import PART_NAMES
 
 __all__ = [
@@ -18,6 +19,7 @@ __all__ = [
     "BodyParams",
     "create_body_model",
     "layout_names",
+    "scale_body",
 ]
 
 

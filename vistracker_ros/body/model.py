@@ -23,7 +23,7 @@ from vistracker_ros.geometry.rotations import second_difference
 
 _SHAPED_CACHE = 4   # shapes posed_vertices keeps
 
-__all__ = ["BodyModel", "BodyModelError", "BodyOutput", "BodyParams", "ShapedBody", "ShapedOutput"]
+__all__ = ["BodyModel", "BodyModelError", "BodyOutput", "BodyParams", "ShapedBody", "ShapedOutput", "scale_body"]
 
 
 class BodyModelError(VistrackerError, ValueError):
@@ -231,3 +231,34 @@ class ShapedBody:
         ‖H_i − 2H_{i+1} + H_{i+2}‖² averaged over the vertices, m² per frame²."""
         a = second_difference(motion.reshape(len(motion), -1, 3), 0)
         return (a ** 2).sum(-1).mean(-1)
+
+
+def scale_body(model: "BodyModel", body: dict[str, np.ndarray], k: float, iterations: int = 60) -> dict[str, np.ndarray]:
+    """T bodies (BodyParams arrays sharing one shape) k times larger and farther from the camera,
+    which projects to the same image: the root translation times k, and the shape whose rest
+    body best matches k times the given one (least squares over the vertices, root-centred)."""
+    if abs(k - 1.0) < 1e-4:
+        return {key: np.array(v) for key, v in body.items()}
+    shape0 = torch.as_tensor(np.asarray(body["shape"][0]), dtype=torch.float32)[None]
+    rest = model.rest_params(1)
+
+    def vertices(shape):
+        out = model(BodyParams(rest.global_orient, rest.body_pose, rest.transl, shape)).vertices[0]
+        return out - out.mean(0)
+
+    with torch.no_grad():
+        target = k * vertices(shape0)
+    logit = torch.logit(shape0.clamp(1e-3, 1 - 1e-3)).clone().requires_grad_(True)
+    opt = torch.optim.LBFGS([logit], max_iter=iterations, line_search_fn="strong_wolfe")
+
+    def closure():
+        opt.zero_grad()
+        loss = (vertices(torch.sigmoid(logit)) - target).pow(2).sum(-1).mean()
+        loss.backward()
+        return loss
+
+    opt.step(closure)
+    out = {key: np.array(v) for key, v in body.items()}
+    out["shape"] = np.repeat(torch.sigmoid(logit).detach().numpy(), len(body["transl"]), 0).astype(np.float32)
+    out["transl"] = (np.asarray(body["transl"]) * k).astype(np.float32)
+    return out

@@ -16,6 +16,10 @@ from pathlib import Path
 from vistracker_ros.cli.prefit_cmd import positive_seconds
 
 
+KNOWN_FLOOR_HELP = ("tell the prefit each sequence's camera height and pitch (info.json; the data engine writes "
+                    "them), as a robot's TF would: they fix the body's monocular scale (docs/prefit.md)")
+
+
 def add_parser(sub) -> None:
     from vistracker_ros.data.behave import DETECTION_LAYOUTS
     from vistracker_ros.prefit.run import METHODS
@@ -48,6 +52,7 @@ def add_parser(sub) -> None:
                          "copy; results in OUT/METHOD@mediapipe33)")
     pf.add_argument("--lifter", type=Path, help="the lifter's weights (default: the packaged BODY_25 lifter, which "
                                                 "reads other layouts mapped to BODY_25); another lifter, another --out")
+    pf.add_argument("--known-floor", action="store_true", help=KNOWN_FLOOR_HELP + "; results in OUT/METHOD+floor")
     pf.add_argument("--json", type=Path, help="write the figures here (default OUT/prefit_bench.json)")
     sf = bsub.add_parser("sifnet", help="SIF-Net (and HVOP-Net after it) over a split, with the ablation")
     sf.add_argument("--data", type=Path, required=True, help="a split folder of generated sequences")
@@ -58,6 +63,7 @@ def add_parser(sub) -> None:
                                                   "ones; 'none' to skip)")
     sf.add_argument("--sequences", type=int, help="only the first N sequences")
     sf.add_argument("--frames", type=int, help="only the first N frames of each")
+    sf.add_argument("--known-floor", action="store_true", help=KNOWN_FLOOR_HELP + "; into a new --out")
     sf.add_argument("--json", type=Path, help="write the figures here (default OUT/sifnet_bench.json)")
     sf.add_argument("--plot", type=Path, help="rotation error vs visibility PNG (default: next to the JSON)")
     sf.add_argument("--real", type=Path, help="also a real photograph in the CHORE sample layout (e.g. "
@@ -78,6 +84,7 @@ def add_parser(sub) -> None:
                          "use a new --out for each")
     pl.add_argument("--no-body-stage", action="store_true",
                     help="the batch methods without the joint optimisation's body stage (Eq. 3); another --out")
+    pl.add_argument("--known-floor", action="store_true", help=KNOWN_FLOOR_HELP + "; into a new --out")
     pl.add_argument("--json", type=Path, help="write the figures here (default OUT/metrics.json)")
     dt = bsub.add_parser("detector", help="the built-in detector against the engine's keypoints and masks")
     dt.add_argument("--data", type=Path, required=True, help="a split folder of generated sequences")
@@ -140,7 +147,7 @@ def _prefit(args) -> int:
     from vistracker_ros.prefit.benchmark import format_prefit_table, run_prefit_benchmark
     report = run_prefit_benchmark(args.data, args.out, args.methods, args.sequences, args.frames, args.workers,
                                   max_update_seconds=args.max_update_seconds, silhouette=args.silhouette,
-                                  layout=args.layout, lifter=args.lifter)
+                                  layout=args.layout, lifter=args.lifter, known_floor=args.known_floor)
     print(format_prefit_table(report))
     path = args.json or args.out / "prefit_bench.json"
     path.write_text(json.dumps(report, indent=1))
@@ -159,7 +166,7 @@ def _sifnet(args) -> int:
     weights = {"sifnet": args.weights or SIFNET_PATH}
     if str(args.ablation) != "none":
         weights["no_smplt"] = args.ablation or SIFNET_ABLATION_PATH
-    report = run_sifnet_benchmark(args.data, out, weights, args.sequences, args.frames)
+    report = run_sifnet_benchmark(args.data, out, weights, args.sequences, args.frames, known_floor=args.known_floor)
     if args.real is not None:
         from vistracker_ros.sifnet.benchmark import real_sample_iou
 
@@ -188,7 +195,7 @@ def _pipeline(args) -> int:
 
     report = run_pipeline_benchmark(args.data, args.out, args.methods, args.sequences, args.frames,
                                     config_with(args.set), args.weights,
-                                    body=None if args.no_body_stage else BodyStageConfig())
+                                    body=None if args.no_body_stage else BodyStageConfig(), known_floor=args.known_floor)
     report["occlusion"] = occlusion_errors(args.data, args.out, list(report["methods"]), report["sequences"])
     report["metric_noise"] = metric_noise(args.data, args.out, report["sequences"])
     table = format_pipeline_table(report)

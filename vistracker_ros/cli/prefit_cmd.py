@@ -44,6 +44,13 @@ def add_parser(sub) -> None:
     p.add_argument("--silhouette", type=float, default=0.0, metavar="W",
                    help="also fit the person masks (the body fills its silhouette; the shape with it) "
                         "at weight W (1 on real photographs: docs/prefit.md)")
+    p.add_argument("--camera-height", type=float, metavar="M",
+                   help="the camera's height above the floor, metres: fixes the body's monocular scale")
+    p.add_argument("--camera-pitch", type=float, metavar="DEG",
+                   help="the optical axis' angle below the horizon, degrees (a camera without roll): the "
+                        "floor's normal, otherwise fitted to the feet")
+    p.add_argument("--known-floor", action="store_true",
+                   help="the camera's height and pitch from the sequence's info.json (the data engine writes them)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -59,8 +66,12 @@ def run(args: argparse.Namespace) -> int:
     if args.max_update_seconds is not None and not args.windowed:
         print("vistracker prefit: --max-update-seconds bounds a window update: it needs --windowed", file=sys.stderr)
         return 2
-    results, info = run_prefit(BehaveSequence(args.seq), method, args.frames, args.init, args.window, args.stride,
-                               max_update_seconds=args.max_update_seconds, silhouette=args.silhouette)
+    seq = BehaveSequence(args.seq)
+    floor = seq.known_floor() if args.known_floor else {}
+    floor = {"camera_height": args.camera_height if args.camera_height is not None else floor.get("camera_height"),
+             "camera_pitch": args.camera_pitch if args.camera_pitch is not None else floor.get("camera_pitch")}
+    results, info = run_prefit(seq, method, args.frames, args.init, args.window, args.stride,
+                               max_update_seconds=args.max_update_seconds, silhouette=args.silhouette, **floor)
     out = save_results(results, args.out)
     extra = (f", window update median {info['update_seconds_median']:.2f} s, max {info['update_seconds_max']:.2f} s"
              if "updates" in info else "")

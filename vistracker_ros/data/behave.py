@@ -107,6 +107,35 @@ class BehaveSequence:
     def object_template(self) -> str | None:
         return (self.info.get("object") or {}).get("template")
 
+    @property
+    def camera_height(self) -> float | None:
+        """The camera's height above the floor, metres, where info.json gives it (the data
+        engine writes it); None otherwise."""
+        return self._info_float("camera_height")
+
+    @property
+    def camera_pitch(self) -> float | None:
+        """The camera's optical axis' angle below the horizon, degrees (a camera without roll),
+        where info.json gives it (the data engine writes it); None otherwise."""
+        return self._info_float("camera_pitch")
+
+    def known_floor(self) -> dict:
+        """``camera_height`` and ``camera_pitch`` for ``prefit.run.run_prefit``, from info.json
+        (the pitch None where it is not given); raises SequenceError without the height."""
+        if self.camera_height is None:
+            raise SequenceError(f"{self.root / 'info.json'}: no 'camera_height' (metres above the floor): the "
+                                f"floor is not known for this sequence")
+        return {"camera_height": self.camera_height, "camera_pitch": self.camera_pitch}
+
+    def _info_float(self, key: str) -> float | None:
+        value = self.info.get(key)
+        if value is None:
+            return None
+        try:
+            return float(value)
+        except (TypeError, ValueError) as exc:
+            raise SequenceError(f"{self.root / 'info.json'}: bad {key!r} {value!r}") from exc
+
     def _intrinsics(self) -> CameraIntrinsics:
         where = self.root / "info.json"
         if "intrinsics" in self.info:

@@ -148,6 +148,10 @@ class Engine:
             "intrinsics": k.to_dict(), "image_size": [self.width, self.height], "fps": fps,
             "object": {"category": spec.category, "template": None}, "body_model": "anny",
             "kinect": "k1", "frames": frames,
+            # The camera's height above the floor (y = 0) and its optical axis' angle below the
+            # horizon (degrees; it has no roll), as a robot's TF would give them.
+            "camera_height": float(-(r_cw.T @ t_cw)[1]),
+            "camera_pitch": float(np.degrees(np.arcsin(-r_cw[2, 1]))),
         }
         writer = SequenceWriter(out, info)
         gt = Results(body_model="anny", object_category=spec.category, fps=fps)

@@ -121,7 +121,7 @@ def _phosa_like_results(seq, out: Path, frames: int | None, model, progress):
 
     from vistracker_ros.body import BodyParams
     from vistracker_ros.joint_optimisation.phosa_like import fit_phosa_like
-    from vistracker_ros.joint_optimisation.run import scale_body
+    from vistracker_ros.body import scale_body
     from vistracker_ros.objects import load_template
     from vistracker_ros.results import FrameResult, Results
 
@@ -173,7 +173,7 @@ def _body_root_cm(pred, gt) -> float:
 def run_pipeline_benchmark(split: Path, out: Path, methods=PIPELINE_METHODS, sequences: int | None = None,
                            frames: int | None = None, cfg: ObjectStageConfig = ObjectStageConfig(),
                            weights: Path | None = None, progress=print,
-                           body: BodyStageConfig | None = BodyStageConfig()) -> dict:
+                           body: BodyStageConfig | None = BodyStageConfig(), known_floor: bool = False) -> dict:
     import torch
 
     from vistracker_ros.body import create_body_model
@@ -188,7 +188,7 @@ def run_pipeline_benchmark(split: Path, out: Path, methods=PIPELINE_METHODS, seq
     models = {"sifnet": weights or SIFNET_PATH}
     if {"no_smplt", "chore_like"} & set(methods):
         models["no_smplt"] = SIFNET_ABLATION_PATH
-    run_sifnet_benchmark(split, out, models, sequences, frames, progress)
+    run_sifnet_benchmark(split, out, models, sequences, frames, progress, known_floor)
     seqs = sorted(p.parent for p in Path(split).glob("*/gt.json"))[:sequences]
     infill = HVOPInfill(load_hvop(HVOP_PATH), load_smoothnet())
     model = create_body_model("anny", "fitting")

@@ -7,7 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from vistracker_ros.body import BodyModel, BodyParams
+from vistracker_ros.body import BodyModel, BodyParams, scale_body
 from vistracker_ros.geometry import fill_triangles
 from vistracker_ros.joint_optimisation.evidence import FrameEvidence
 from vistracker_ros.joint_optimisation.object_stage import ObjectStageConfig, fit_object, prepare_template
@@ -15,7 +15,7 @@ from vistracker_ros.results import FrameResult, Results
 
 __all__ = ["BATCH_WINDOW", "ONLINE_ITERATIONS", "ONLINE_STRIDE", "ONLINE_WINDOW", "JointInput", "JointOutput",
            "JointStream", "ObjectInit", "ObjectStageStream",
-           "empty_evidence", "fit_object_online", "fit_object_windows", "joint_results", "object_init", "scale_body"]
+           "empty_evidence", "fit_object_online", "fit_object_windows", "joint_results", "object_init"]
 
 BATCH_WINDOW = 96   # frames per window of the batch optimisation, as the authors' code
 # Online: every ONLINE_STRIDE new frames, the frames not yet published (at most ONLINE_WINDOW)
@@ -301,37 +301,6 @@ def fit_object_online(template, evidence: list[FrameEvidence], init: ObjectInit,
     for i, r, t, k in out + s.flush():
         rot[i], transl[i], scale[i] = r, t, k
     return rot, transl, scale
-
-
-def scale_body(model: BodyModel, body: dict[str, np.ndarray], k: float, iterations: int = 60) -> dict[str, np.ndarray]:
-    """T bodies (BodyParams arrays sharing one shape) k times larger and farther from the camera,
-    which projects to the same image: the root translation times k, and the shape whose rest
-    body best matches k times the given one (least squares over the vertices, root-centred)."""
-    if abs(k - 1.0) < 1e-4:
-        return {key: np.array(v) for key, v in body.items()}
-    shape0 = torch.as_tensor(np.asarray(body["shape"][0]), dtype=torch.float32)[None]
-    rest = model.rest_params(1)
-
-    def vertices(shape):
-        out = model(BodyParams(rest.global_orient, rest.body_pose, rest.transl, shape)).vertices[0]
-        return out - out.mean(0)
-
-    with torch.no_grad():
-        target = k * vertices(shape0)
-    logit = torch.logit(shape0.clamp(1e-3, 1 - 1e-3)).clone().requires_grad_(True)
-    opt = torch.optim.LBFGS([logit], max_iter=iterations, line_search_fn="strong_wolfe")
-
-    def closure():
-        opt.zero_grad()
-        loss = (vertices(torch.sigmoid(logit)) - target).pow(2).sum(-1).mean()
-        loss.backward()
-        return loss
-
-    opt.step(closure)
-    out = {key: np.array(v) for key, v in body.items()}
-    out["shape"] = np.repeat(torch.sigmoid(logit).detach().numpy(), len(body["transl"]), 0).astype(np.float32)
-    out["transl"] = (np.asarray(body["transl"]) * k).astype(np.float32)
-    return out
 
 
 def joint_results(prefit: Results, raw: Results, rotation: np.ndarray, translation: np.ndarray, scale: np.ndarray,

@@ -47,7 +47,11 @@ class PrefitNode(StageNode):
         silhouette = self.param("silhouette", 0.0, "weight of the person-mask term (the body fills its silhouette; "
                                 "0: off; docs/prefit.md)")
         level = self.param("level_camera", True, "the floor's plane for a camera without roll (false: any tilt)")
-        self.cfg = PrefitConfig.from_parameters(floor, level, w_silhouette=silhouette)
+        height = self.param("camera_height", 0.0, "the camera's height above the floor, m (a robot's TF; "
+                            "0: unknown): fixes the body's monocular scale from the floor's plane")
+        pitch = self.param("camera_pitch", float("nan"), "the optical axis' angle below the horizon, degrees "
+                           "(a robot's TF; NaN: fitted from the feet): the floor's normal")
+        self.cfg = PrefitConfig.from_parameters(floor, level, height, pitch, w_silhouette=silhouette)
         inputs = ["keypoints", "camera_info"] + (["person_mask", "object_mask"] if silhouette > 0 else [])
         log = self.get_logger()
 

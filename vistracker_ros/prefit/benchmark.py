@@ -32,14 +32,15 @@ def seam_step_ratios(transl: np.ndarray, stride: int = 16) -> dict[str, float]:
             "seam_step_ratio_local": float(max(local))}
 
 
-def method_label(method: str, silhouette: float = 0.0, layout: str = "body25") -> str:
+def method_label(method: str, silhouette: float = 0.0, layout: str = "body25", known_floor: bool = False) -> str:
     """The results folder and report key of ``method`` with the person-mask term at ``silhouette``,
-    fitting keypoints of ``layout``."""
+    fitting keypoints of ``layout``, told the floor where ``known_floor``."""
     label = f"{method}+mask{silhouette:g}" if silhouette > 0 else method
+    label = f"{label}+floor" if known_floor else label
     return label if layout == "body25" else f"{label}@{layout}"
 
 
-def _work(args: tuple[str, str, str, int | None, float | None, float, str, str | None]) -> dict:
+def _work(args: tuple[str, str, str, int | None, float | None, float, str, str | None, bool]) -> dict:
     import torch
 
     from vistracker_ros.data.behave import BehaveSequence
@@ -48,14 +49,14 @@ def _work(args: tuple[str, str, str, int | None, float | None, float, str, str |
     from vistracker_ros.results import save_results
 
     torch.set_num_threads(1)
-    seq_dir, method, out_dir, frames, max_update_seconds, silhouette, layout, lifter = args
+    seq_dir, method, out_dir, frames, max_update_seconds, silhouette, layout, lifter, known_floor = args
     out = Path(out_dir)
     done = out / "metrics.json"
     if done.exists():
         return json.loads(done.read_text())
     seq = BehaveSequence(Path(seq_dir))
     base, _, smooth = method.partition("+")
-    unsmoothed = out.parent.parent / method_label(base, silhouette, layout) / out.name
+    unsmoothed = out.parent.parent / method_label(base, silhouette, layout, known_floor) / out.name
     if smooth and (unsmoothed / "metrics.json").exists():
         # SmoothNet over the base method's finished results: the same numbers as refitting, without the refit.
         from vistracker_ros.prefit.run import smooth_results
@@ -67,7 +68,7 @@ def _work(args: tuple[str, str, str, int | None, float | None, float, str, str |
         info = {"seconds": before.get("seconds", 0.0) + time.perf_counter() - t0, "frames": before.get("frames", 0)}
     else:
         results, info = run_prefit(seq, method, frames, max_update_seconds=max_update_seconds, silhouette=silhouette,
-                                   layout=layout, lifter_path=lifter)
+                                   layout=layout, lifter_path=lifter, **(seq.known_floor() if known_floor else {}))
     save_results(results, out / "results.json")
     report = evaluate(results, seq.ground_truth())
     doc = {k: report.metrics[k] for k in KEYS} | {k: v for k, v in info.items() if isinstance(v, (int, float))}
@@ -79,23 +80,24 @@ def _work(args: tuple[str, str, str, int | None, float | None, float, str, str |
 def run_prefit_benchmark(split: Path, out: Path, methods: list[str], sequences: int | None = None,
                          frames: int | None = None, workers: int = 2, progress=print,
                          max_update_seconds: float | None = None, silhouette: float = 0.0,
-                         layout: str = "body25", lifter: Path | None = None) -> dict:
+                         layout: str = "body25", lifter: Path | None = None, known_floor: bool = False) -> dict:
     """Run and score every method on the first ``sequences`` sequences of ``split``.
     ``max_update_seconds``: the windowed methods' time bound on an update (None: off);
     ``silhouette``: the person-mask term's weight (0: off); ``layout``: the keypoints fitted
-    (``BehaveSequence.keypoints``); ``lifter``: the lifter's weights (None: the packaged ones); the
-    report's keys are ``method_label``'s."""
+    (``BehaveSequence.keypoints``); ``lifter``: the lifter's weights (None: the packaged ones);
+    ``known_floor``: the fits are told each sequence's camera height and pitch
+    (``BehaveSequence.known_floor``); the report's keys are ``method_label``'s."""
     import multiprocessing
 
     seqs = sorted(p.parent for p in Path(split).glob("*/gt.json"))[:sequences]
     if not seqs:
         raise FileNotFoundError(f"{split}: no sequence folders with gt.json")
-    labels = {m: method_label(m, silhouette, layout) for m in methods}
+    labels = {m: method_label(m, silhouette, layout, known_floor) for m in methods}
     jobs = [(str(s), m, str(out / labels[m] / s.name), frames, max_update_seconds, silhouette, layout,
-             None if lifter is None else str(lifter)) for m in methods for s in seqs]
+             None if lifter is None else str(lifter), known_floor) for m in methods for s in seqs]
     report: dict = {"split": str(split), "sequences": [s.name for s in seqs], "methods": {},
                     "max_update_seconds": max_update_seconds, "silhouette": silhouette, "layout": layout,
-                    "lifter": None if lifter is None else str(lifter)}
+                    "lifter": None if lifter is None else str(lifter), "known_floor": known_floor}
     per: dict[str, dict] = {m: {} for m in methods}
     t0 = time.perf_counter()
     with multiprocessing.get_context("spawn").Pool(workers) as pool:

@@ -24,12 +24,13 @@ import numpy as np
 import roma
 import torch
 
-from vistracker_ros.body import BodyModel, BodyParams, ShapedBody, ShapedOutput
+from vistracker_ros.body import BodyModel, BodyParams, ShapedBody, ShapedOutput, scale_body
 from vistracker_ros.body.layouts import layout_names
 from vistracker_ros.errors import PrefitError
 from vistracker_ros.fitting import Term, energy, geman_mcclure, hat_basis, optimise, smooth_track
 from vistracker_ros.geometry import CameraIntrinsics, project
-from vistracker_ros.prefit.ground import fit_ground_plane, foot_indices, seated, torso_directions
+from vistracker_ros.prefit.ground import (find_floor, floor_scale, foot_indices, foot_keypoint_height, seated,
+                                          torso_directions)
 from vistracker_ros.prefit.prior import PosePrior
 
 if TYPE_CHECKING:
@@ -69,6 +70,10 @@ class PrefitConfig:
     ground_sigma: float = 0.3        # metres: a foot this far off the floor counts only half (val: 0.1, 0.5 the same)
     ground_iterations: int = 60      # batch: evaluations with the floor term after the plain fit (val: 5.94 at 300)
     level_camera: bool = True        # the floor's plane for a camera without roll (ground.fit_ground_plane's level)
+    camera_height: float | None = None  # metres above the floor, where known (a robot's TF): fixes the
+    #                                     monocular scale (ground.floor_scale); None: unknown
+    camera_pitch: float | None = None   # degrees of the optical axis below the horizon, where known (a
+    #                                     camera without roll): the floor's normal (ground.find_floor); None: fitted
     w_silhouette: float = 0.0        # the person-mask term (silhouette.py), where masks are given; 0: off
     silhouette_points: int = 200     # body vertices it projects
     silhouette_samples: int = 64     # points on each person mask (half on its outline)
@@ -76,10 +81,24 @@ class PrefitConfig:
     #                                    keypoints do not span their mask (silhouette.keypoints_span_mask)
 
     @classmethod
-    def from_parameters(cls, floor: bool = True, level_camera: bool = True, **fields) -> "PrefitConfig":
-        """The configuration for the ``prefit:`` section's (the prefit node's) ``floor`` and
-        ``level_camera`` parameters, with other fields as given."""
-        return cls(w_ground=cls.w_ground if floor else 0.0, level_camera=bool(level_camera), **fields)
+    def from_parameters(cls, floor: bool = True, level_camera: bool = True, camera_height: float = 0.0,
+                        camera_pitch: float = float("nan"), **fields) -> "PrefitConfig":
+        """The configuration for the ``prefit:`` section's (the prefit node's) ``floor``,
+        ``level_camera``, ``camera_height`` (metres; 0: unknown) and ``camera_pitch`` (degrees
+        below the horizon; NaN: unknown) parameters, with other fields as given."""
+        height = float(camera_height or 0.0)
+        if not np.isfinite(height) or height < 0:
+            raise PrefitError(f"camera_height must be the camera's height above the floor in metres "
+                              f"(0: unknown), got {camera_height}")
+        pitch = float("nan") if camera_pitch is None else float(camera_pitch)
+        if np.isfinite(pitch) and not -90.0 < pitch < 90.0:
+            raise PrefitError(f"camera_pitch must be degrees below the horizon in (-90, 90) (NaN: unknown), "
+                              f"got {camera_pitch}")
+        if np.isfinite(pitch) and not level_camera:
+            raise PrefitError("camera_pitch is the pitch of a camera without roll: set level_camera true, "
+                              "or leave camera_pitch unknown (NaN)")
+        return cls(w_ground=cls.w_ground if floor else 0.0, level_camera=bool(level_camera),
+                   camera_height=height or None, camera_pitch=pitch if np.isfinite(pitch) else None, **fields)
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -442,8 +461,8 @@ def fit_sequence(model: BodyModel, keypoints: np.ndarray, intrinsics: CameraIntr
         with torch.no_grad():
             points = model.keypoints(pose(params())[1], cfg.layout).numpy().astype(np.float64)
         try:
-            normal, level, inliers = fit_ground_plane(points[seen][:, feet], level=cfg.level_camera,
-                                                      torso=torso_directions(points[seen], cfg.layout))
+            normal, level, inliers = find_floor(points[seen][:, feet], torso_directions(points[seen], cfg.layout),
+                                                cfg.level_camera, cfg.camera_pitch)
         except ValueError:  # no plane among the feet (too few frames agree): the plain fit stands
             pass
         else:
@@ -452,7 +471,17 @@ def fit_sequence(model: BodyModel, keypoints: np.ndarray, intrinsics: CameraIntr
     p = params()
     out = BodyParams(*(x.detach() for x in (p.global_orient, p.body_pose, p.transl, p.shape)))
     with torch.no_grad():
-        points = model.keypoints(pose(p)[1], cfg.layout).numpy()
+        posed = pose(p)[1]
+    if cfg.camera_height and "ground_plane" in info:
+        k = floor_scale(info["ground_plane"]["offset"], cfg.camera_height,
+                        foot_keypoint_height(model, out.shape[0], cfg.layout))
+        out = BodyParams.from_numpy(scale_body(model, out.numpy(), k))
+        info["ground_plane"]["offset"] *= k
+        info["camera_height_scale"] = k
+        with torch.no_grad():
+            posed = model.shaped(out.shape[0])(out.global_orient, out.body_pose, out.transl)
+    with torch.no_grad():
+        points = model.keypoints(posed, cfg.layout).numpy()
     info["feet"], info["torso"] = points[:, feet], torso_directions(points, cfg.layout)
     info.update({"seconds_total": time.perf_counter() - t0, "final_loss": final})
     if log:

@@ -7,6 +7,11 @@ plane along their viewing rays; a plane fitted robustly to the lowest foot point
 frames, and a term that keeps each frame's lowest foot on it, make the depths agree with
 each other. The plane is fitted to the frames whose body stands upright (a crouch's depth is
 the keypoints' worst), for a level camera unless told otherwise (``PrefitConfig.level_camera``).
+
+Where the camera's height above the floor is known (``PrefitConfig.camera_height``: a robot's
+TF, a tape measure), the fitted plane also fixes the monocular scale: the keypoints give the
+body only up to one scale about the camera, and the fitted floor lies that much too far
+(``floor_scale``).
 """
 from __future__ import annotations
 
@@ -15,7 +20,8 @@ import trimesh
 
 from vistracker_ros.body.layouts import layout_names
 
-__all__ = ["FOOT_KEYPOINTS", "SEATED_THIGH_DEGREES", "TORSO_DEGREES", "fit_ground_plane", "foot_indices",
+__all__ = ["FOOT_KEYPOINTS", "SEATED_THIGH_DEGREES", "TORSO_DEGREES", "find_floor", "fit_ground_plane", "floor_normal",
+           "floor_scale", "foot_indices", "foot_keypoint_height",
            "lowest_feet", "seated", "torso_directions"]
 
 FOOT_KEYPOINTS = ("left_big_toe", "left_small_toe", "left_heel", "right_big_toe", "right_small_toe", "right_heel")
@@ -66,6 +72,67 @@ def lowest_feet(feet: np.ndarray, up: np.ndarray) -> np.ndarray:
     """(T, K, 3) foot keypoints (m, camera frame) → (T, 3) the lowest of each frame along ``up``."""
     heights = feet @ np.asarray(up, float)
     return feet[np.arange(len(feet)), heights.argmin(1)]
+
+
+def floor_scale(offset: float, camera_height: float, keypoint_height: float = 0.0) -> float:
+    """The factor k that takes a body fitted with its feet's plane at ``offset`` (n·x = offset,
+    ``find_floor``'s, metres in the fit's world) to a camera ``camera_height`` metres above the
+    floor. A monocular fit is right up to one scale about the camera (a short person fitted at
+    the mean height stands as much farther away, and their floor lies as much lower): the
+    fitted floor's distance from the camera is that scale times the true height. The plane runs
+    through the lowest foot keypoints, ``keypoint_height`` above the fitted body's soles
+    (``foot_keypoint_height``: 1.5 cm, 2 % of a camera 0.7 m up)."""
+    distance = abs(float(offset)) + float(keypoint_height)
+    if distance < 1e-3:
+        raise ValueError(f"the floor's plane passes through the camera (offset {offset} m)")
+    return float(camera_height) / distance
+
+
+def foot_keypoint_height(model, shape, layout: str) -> float:
+    """Metres from the soles of ``model``'s body of ``shape`` ((S,) tensor) standing at rest up
+    to its lowest foot keypoint of ``layout`` (the body frame's y is up)."""
+    import torch
+
+    from vistracker_ros.body import BodyParams
+
+    rest = model.rest_params(1)
+    with torch.no_grad():
+        out = model(BodyParams(rest.global_orient, rest.body_pose, rest.transl, torch.as_tensor(shape)[None]))
+        feet = model.keypoints(out, layout)[0, foot_indices(layout), 1]
+    return float(feet.min() - out.vertices[0, :, 1].min())
+
+
+def floor_normal(pitch_deg: float) -> np.ndarray:
+    """(3,) the floor's up normal in the camera frame (OpenCV: x right, y down, z forward) of a
+    camera without roll whose optical axis points ``pitch_deg`` degrees below the horizon."""
+    p = np.radians(pitch_deg)
+    return np.array([0.0, -np.cos(p), -np.sin(p)])
+
+
+def find_floor(feet: np.ndarray, torso: np.ndarray | None = None, level: bool = True,
+               pitch_deg: float | None = None, threshold: float = 0.05) -> tuple[np.ndarray, float, np.ndarray]:
+    """The floor's plane under (T, K, 3) feet (m, camera frame): (unit up normal (3,), offset c
+    with n·x = c on the floor, (T,) inlier frames). ``pitch_deg`` known (a robot's TF): the
+    normal is ``floor_normal``'s and only the offset is fitted, to the frames whose lowest foot
+    lies within ``threshold`` of their median (and whose torso stands upright, where ``torso``
+    is given); feet that stay in one spot then place it too. Unknown: ``fit_ground_plane``.
+    Fitting the normal costs the scale most: a tilt of 1° moves the floor under feet 3 m away by
+    5 cm (on the test split the fitted floor gave the scale within 0.3–12 %, the true normal
+    within 1.5 %). Raises ValueError where no plane is found."""
+    if pitch_deg is None:
+        return fit_ground_plane(feet, threshold=threshold, level=level, torso=torso)
+    normal = floor_normal(pitch_deg)
+    heights = lowest_feet(feet, normal) @ normal
+    upright = np.ones(len(heights), bool) if torso is None else torso @ normal > np.cos(np.radians(TORSO_DEGREES))
+    if upright.sum() < 3:
+        raise ValueError("fewer than 3 frames stand upright: no floor under their feet")
+    offset = float(np.median(heights[upright]))
+    for _ in range(2):  # the inliers' mean, robust to a frame whose depth is off
+        inliers = upright & (np.abs(heights - offset) < threshold)
+        if inliers.sum() < 3:
+            raise ValueError("fewer than 3 frames agree on the floor's height")
+        offset = float(heights[inliers].mean())
+    return normal, offset, inliers
 
 
 def fit_ground_plane(feet: np.ndarray, threshold: float = 0.05, trials: int = 200, seed: int = 0,

@@ -18,7 +18,8 @@ METHODS = ("smplt", "smplt+smooth", "windowed", "windowed+smooth", "fixed-depth"
 def run_prefit(seq, method: str = "smplt", frames: int | None = None, init: str = "lifter",
                window: int | None = None, stride: int | None = None, model=None,
                max_update_seconds: float | None = None, silhouette: float = 0.0,
-               layout: str = "body25", lifter_path=None) -> tuple[Results, dict]:
+               layout: str = "body25", lifter_path=None, camera_height: float | None = None,
+               camera_pitch: float | None = None) -> tuple[Results, dict]:
     """``seq``: a BehaveSequence. Returns its results (bodies only) and timings. A frame with
     no person in view (``fit.person_in_view``) keeps the fit's body but is marked not valid.
     ``window``, ``stride``: the windowed fit's, by default the configuration's (its ``prefit:``
@@ -28,7 +29,11 @@ def run_prefit(seq, method: str = "smplt", frames: int | None = None, init: str 
     ``silhouette`` > 0: the batch and windowed fits also fit the person masks at this weight
     (``prefit.silhouette``), and the shape with them. ``layout``: the keypoints fitted, OpenPose's
     BODY_25 or MediaPipe's 33 landmarks (``BehaveSequence.keypoints``); ``lifter_path``: the
-    lifter's weights (None: the packaged BODY_25 lifter, which reads other layouts converted)."""
+    lifter's weights (None: the packaged BODY_25 lifter, which reads other layouts converted).
+    ``camera_height``, ``camera_pitch``: the camera's height above the floor, metres, and its
+    optical axis' angle below the horizon, degrees (``seq.camera_height``, ``seq.camera_pitch``
+    where the sequence knows them; None: unknown). The height fixes the monocular scale
+    (``prefit.ground.floor_scale``), the pitch the floor's normal (``prefit.ground.find_floor``)."""
     from vistracker_ros.body import create_body_model
     from vistracker_ros.config import body_model_config, load_config, stage_parameters
     from vistracker_ros.prefit.fit import PrefitConfig, fit_fixed_depth, fit_sequence, initialise, person_in_view
@@ -48,7 +53,9 @@ def run_prefit(seq, method: str = "smplt", frames: int | None = None, init: str 
         model = create_body_model(body_model, "fitting_body", body_path)
     section = stage_parameters("prefit", config)
     prior = PosePrior.load()
-    cfg = PrefitConfig.from_parameters(section.get("floor", True), section.get("level_camera", True), layout=layout)
+    cfg = PrefitConfig.from_parameters(section.get("floor", True), section.get("level_camera", True),
+                                       camera_height or 0.0, float("nan") if camera_pitch is None else camera_pitch,
+                                       layout=layout)
     lifter = load_lifter(lifter_path) if init == "lifter" else None
     silhouettes = None
     if silhouette > 0:

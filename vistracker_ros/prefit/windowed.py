@@ -25,13 +25,13 @@ from dataclasses import replace
 import numpy as np
 import torch
 
-from vistracker_ros.body import BodyModel, BodyParams
+from vistracker_ros.body import BodyModel, BodyParams, scale_body
 from vistracker_ros.errors import PrefitError
 from vistracker_ros.fitting import smooth_track
 from vistracker_ros.geometry import CameraIntrinsics
 from vistracker_ros.prefit.fit import (PrefitConfig, carry_untrusted, feet_seen, fit_sequence, initialise, lift,
                                       person_in_view)
-from vistracker_ros.prefit.ground import fit_ground_plane
+from vistracker_ros.prefit.ground import find_floor, floor_scale, foot_keypoint_height
 from vistracker_ros.prefit.prior import PosePrior
 from vistracker_ros.prefit.silhouette import Silhouettes
 from vistracker_ros.runtime.stage import Dropped
@@ -45,6 +45,9 @@ WINDOW, STRIDE, ITERATIONS = 64, 16, 60
 # Published frames whose feet the floor plane is fitted to (30 s at 30 frames/s): a static
 # camera sees one floor, and a bounded history keeps the plane's RANSAC cheap.
 FLOOR_FRAMES = 900
+# With a known camera height, the stream's body is rescaled when a refitted floor is off by
+# more than this (relative): the first fit sets the scale; later refits move it by less.
+RESCALE_TOLERANCE = 0.02
 
 
 def _cat(parts: list[BodyParams]) -> BodyParams:
@@ -181,11 +184,35 @@ class PrefitWindower:
         if seen.sum() < self.window:
             return
         try:
-            normal, offset, _ = fit_ground_plane(feet[seen].astype(np.float64), level=self.cfg.level_camera,
-                                                 torso=torso[seen].astype(np.float64))
+            normal, offset, _ = find_floor(feet[seen].astype(np.float64), torso[seen].astype(np.float64),
+                                           self.cfg.level_camera, self.cfg.camera_pitch)
         except ValueError:  # no plane among these feet: keep the one before, if any
             return
+        if self.cfg.camera_height:
+            k = floor_scale(offset, self.cfg.camera_height,
+                            foot_keypoint_height(self.model, self.shape[0], self.cfg.layout))
+            if abs(k - 1.0) > RESCALE_TOLERANCE:
+                self._rescale(k)
+                offset *= k
         self.floor = (normal, offset)
+
+    def _rescale(self, k: float) -> None:
+        """The stream's body k times larger and farther (``body.scale_body``): the shape, frozen
+        from here on, the frames not yet published, the two before them and their feet. Frames
+        already published keep the scale they went out with."""
+        one = {key: v[:1] for key, v in self.solution.numpy().items()}
+        self.shape = torch.as_tensor(scale_body(self.model, one, k)["shape"][:1])
+        self._shape_fitted = True  # no longer the lifters' running mean, which has the old scale
+
+        def scaled(p: BodyParams) -> BodyParams:
+            return BodyParams(p.global_orient, p.body_pose, p.transl * k, self.shape.expand(len(p.transl), -1))
+
+        self.solution = scaled(self.solution)
+        if self.context is not None:
+            self.context = scaled(self.context)
+        feet, torso = self._solution_feet
+        self._solution_feet = (feet * k, torso)
+        self._published_feet = deque(((f * k, t) for f, t in self._published_feet), maxlen=self._published_feet.maxlen)
 
     def _publish(self, count: int) -> list[tuple[int, BodyParams]]:
         count = min(count, len(self.keypoints))

@@ -218,8 +218,10 @@ def _summary(rows: list[dict], infillers, near: bool = True) -> dict:
 
 
 def run_sifnet_benchmark(split: Path, out: Path, weights: dict[str, Path], sequences: int | None = None,
-                         frames: int | None = None, progress=print) -> dict:
-    """Every method of ``weights`` (name → SIF-Net weights file) over the split's sequences."""
+                         frames: int | None = None, progress=print, known_floor: bool = False) -> dict:
+    """Every method of ``weights`` (name → SIF-Net weights file) over the split's sequences.
+    ``known_floor``: the prefit is told each sequence's camera height and pitch
+    (``BehaveSequence.known_floor``); OUT keeps whichever prefit made it first."""
     import torch
 
     from vistracker_ros.body import create_body_model
@@ -249,7 +251,7 @@ def run_sifnet_benchmark(split: Path, out: Path, weights: dict[str, Path], seque
         if prefit_file.exists():
             prefit = load_results(prefit_file)
         else:
-            prefit, _ = run_prefit(seq, "smplt+smooth", frames)
+            prefit, _ = run_prefit(seq, "smplt+smooth", frames, **(seq.known_floor() if known_floor else {}))
             save_results(prefit, prefit_file)
         template = load_template(seq.object_template or seq.object_category)
         for name, predictor in predictors.items():
@@ -267,7 +269,7 @@ def run_sifnet_benchmark(split: Path, out: Path, weights: dict[str, Path], seque
                      f"{s['rel_cm_mean']:.1f} cm, rotation median {s['rot_deg_median']:.1f}°, visibility MAE "
                      f"{s['visibility_mae']:.3f} ({time.perf_counter() - t_start:.0f} s elapsed)")
     report = {"split": str(split), "sequences": [s.name for s in seqs], "threads": torch.get_num_threads(),
-              "methods": {}}
+              "known_floor": known_floor, "methods": {}}
     for name in weights:
         summary = _summary(rows[name], infillers)
         for key, vals in times[name].items():
