@@ -48,3 +48,18 @@ def test_a_replay_holds_every_frame_in_flight_in_each_stage_queue(name):
     params = node_parameters(name)
     assert decl.replay(params, RunContext("behave", "seq", max_in_flight=400))["max_queue"] == 400
     assert decl.replay({**params, "max_queue": 500}, RunContext("behave", "seq", max_in_flight=400))["max_queue"] == 500
+
+
+def test_a_generated_sequence_tells_the_prefit_its_camera_height_and_pitch():
+    from types import SimpleNamespace
+
+    from vistracker_ros.nodes.stages import RunContext, declaration
+
+    decl, params = declaration("prefit"), node_parameters("prefit")
+    seq = SimpleNamespace(camera_height=1.1, camera_pitch=10.7)
+    told = decl.replay(params, RunContext("behave", "seq", sequence=seq))
+    assert told["camera_height"] == 1.1 and told["camera_pitch"] == 10.7
+    # A BEHAVE recording without them, and a bag, leave the floor to the fit.
+    assert "camera_height" not in decl.replay(params, RunContext("behave", "seq", sequence=SimpleNamespace(
+        camera_height=None, camera_pitch=None)))
+    assert "camera_height" not in decl.replay(params, RunContext("bag", "b.mcap", sequence=seq))

@@ -104,7 +104,17 @@ def _prefit_replay(params: dict, ctx: RunContext) -> dict:
     # goes, the windows are bounded by their evaluations alone, so a replay gives the same
     # bodies on any machine.
     return {"flush_after": 1e9, **({"max_update_seconds": 0.0} if ctx.rate <= 0 else {}), **_prefit_detected(params, ctx),
-            **_replay_queue(params, ctx, 256)}
+            **_replay_queue(params, ctx, 256), **_known_floor(ctx)}
+
+
+def _known_floor(ctx: RunContext) -> dict:
+    # A generated sequence knows its camera's height and pitch as it knows its intrinsics
+    # (info.json): they fix the body's monocular scale (docs/prefit.md).
+    height = getattr(ctx.sequence, "camera_height", None) if ctx.kind == "behave" else None
+    if height is None:
+        return {}
+    pitch = ctx.sequence.camera_pitch
+    return {"camera_height": float(height), **({"camera_pitch": float(pitch)} if pitch is not None else {})}
 
 
 def _object(params: dict, ctx: RunContext) -> dict:
