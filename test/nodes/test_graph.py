@@ -65,14 +65,17 @@ def replays(generated, tmp_path_factory):
     assert sequence_to_bag(BehaveSequence(folder), bag) == 16
     for name, source, processes in (("folder", f"behave:{folder}", False), ("processes", f"behave:{folder}", True),
                                     ("bag", f"bag:{bag}", False)):
-        # A bag does not name its object; the folder does.
-        spec = BehaveSequence(folder).object_category if name == "bag" else ""
+        # A bag does not name its object, nor its camera's height and pitch; the folder does
+        # (info.json), and for the bag they are given as a user would (--set).
+        seq = BehaveSequence(folder)
+        spec = seq.object_category if name == "bag" else ""
+        parameters = SMALL if name != "bag" else {"prefit": {**SMALL["prefit"], **seq.known_floor()}}
         listener = _Listener(f"/{name}")
         try:
             # The replay waits for the listener (a subscriber outside the graph) before the first frame.
             summary = run_graph(source, out=tmp / f"{name}.json", processes=processes, namespace=f"/{name}",
                                 record=tmp / f"{name}.mcap" if name == "folder" else None,
-                                parameters=SMALL, drain_timeout=10.0, log=lambda *_: None, subscribers=1,
+                                parameters=parameters, drain_timeout=10.0, log=lambda *_: None, subscribers=1,
                                 object_spec=spec)
         finally:
             listener.close()
