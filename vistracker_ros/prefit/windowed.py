@@ -173,7 +173,7 @@ class PrefitWindower:
 
     def _fit_floor(self) -> None:
         """Refit the floor plane to the feet of the frames fitted so far, once a window's worth
-        of them has its feet seen."""
+        of them (a stride's, with the camera's pitch known) has its feet seen."""
         if self.cfg.w_ground <= 0:
             return
         feet, torso = self._solution_feet
@@ -181,7 +181,11 @@ class PrefitWindower:
             feet = np.concatenate([np.stack([f for f, _ in self._published_feet]), feet])
             torso = np.concatenate([np.stack([t for _, t in self._published_feet]), torso])
         seen = np.isfinite(feet).all((1, 2))
-        if seen.sum() < self.window:
+        # A fitted plane waits for a window of feet; with the pitch known only its height is
+        # fitted, from the first update on, so that a known camera height rescales the stream
+        # before its first frame goes out (later, frames already out would keep the old scale:
+        # on test000 16 of them at 1.3 times, CD w=10 20.67 cm against 4.28 for the batch fit).
+        if seen.sum() < (self.stride if self.cfg.camera_pitch is not None else self.window):
             return
         try:
             normal, offset, _ = find_floor(feet[seen].astype(np.float64), torso[seen].astype(np.float64),
