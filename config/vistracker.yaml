@@ -64,6 +64,7 @@ sifnet:
     points: 2000                 # surface search: starting points,
     keep: 300                    #   of them moved onto the object,
     steps: 3                     #   moves
+    camera_pitch: .nan           # degrees below the horizon, where known: the floor under the bodies, for weights trained with --floor (.nan: fitted)
     max_waiting: 160             # frames waiting for their SMPL-T body (the prefit's lag)
     max_queue: 64
     drop_policy: drop_oldest

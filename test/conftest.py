@@ -120,9 +120,10 @@ def tiny_sifnet(generated, tmp_path_factory):
 
     folder, _ = generated
     tmp = tmp_path_factory.mktemp("sifnet")
-    files = build_cache(folder.parent, tmp / "cache", every=2, points=1024, workers=1)
+    # With the floor and the points on the object's rays (the default weights have neither).
+    files = build_cache(folder.parent, tmp / "cache", every=2, points=1024, workers=1, ray_share=0.15)
     data = load_cache(files)
-    cfg = SifNetTrainConfig(iterations=60, batch=4, points=256, validate_every=20)
+    cfg = SifNetTrainConfig(iterations=60, batch=4, points=256, validate_every=20, floor=True)
     batch = _Batches(data).sample(np.random.default_rng(5), 8, 512)
 
     def loss_of(net):
@@ -130,6 +131,6 @@ def tiny_sifnet(generated, tmp_path_factory):
             return sifnet_loss(_Query(net)(batch), batch, cfg)[0].item()
 
     torch.manual_seed(cfg.seed)
-    before = loss_of(SIFNet(cfg.encoder, cfg.conditioning, cfg.width, context=cfg.context).eval())
+    before = loss_of(SIFNet(cfg.encoder, cfg.conditioning, cfg.width, context=cfg.context, floor=cfg.floor).eval())
     net = train_sifnet(data, None, tmp / "sifnet.pt", cfg, checkpoint=tmp / "sifnet.ckpt")
     return tmp / "sifnet.pt", data, before, loss_of(net)

@@ -54,6 +54,15 @@ def test_queries_sit_in_shells_around_the_surfaces_and_a_few_in_the_box():
     assert np.median(d) < 2 * SIGMAS[1] + 0.05
     # An empty object: all near-surface points go to the body.
     assert sample_queries(rng, body, np.zeros((0, 3)), centre, 1000).shape == (1000, 3)
+    # Points on the camera's rays through the object, 5 cm to 1.2 m off its surface along them.
+    obj = obj + [0.0, 0.0, 3.0]
+    q = sample_queries(rng, body, obj, centre, 1000, on_rays=0.2)[40:240]
+    ray = q / np.linalg.norm(q, axis=1, keepdims=True)
+    cos = ray @ (obj / np.linalg.norm(obj, axis=1, keepdims=True)).T
+    nearest = obj[cos.argmax(1)]
+    assert np.all(cos.max(1) > 1 - 1e-6)
+    off = np.linalg.norm(q, axis=1) - np.linalg.norm(nearest, axis=1)
+    assert np.all((np.abs(off) >= 0.05 - 1e-5) & (np.abs(off) <= 1.2 + 1e-5)) and (off > 0).mean() > 0.3
 
 
 def test_a_point_projects_into_the_crop_pixel_that_holds_it():
@@ -269,3 +278,77 @@ def test_training_runs_under_torchrun_with_two_processes(tiny_sifnet, generated_
     assert done.returncode == 0, done.stdout[-2000:] + done.stderr[-2000:]
     assert "rank 1" in done.stdout and out.is_file()
     assert (tmp_path / "ddp.ckpt.rank0").is_file() and (tmp_path / "ddp.ckpt.rank1").is_file()
+
+
+def test_the_floor_is_found_again_under_the_bodies_feet(generated, anny_fitting):
+    """The generated bodies stand on the floor the camera's height and pitch give; a stream knows
+    it from its 10th body on, and the ray of a pixel on it meets it at its depth."""
+    from vistracker_ros.data.behave import BehaveSequence
+    from vistracker_ros.prefit.ground import floor_normal
+    from vistracker_ros.sifnet.floor import FloorPlane, FloorTracker, body_floor, foot_vertices
+
+    seq = BehaveSequence(generated[0])
+    gt = seq.ground_truth()
+    verts = np.stack([anny_fitting.posed_vertices(f.body) for f in gt.frames])
+    feet = verts[:, foot_vertices(anny_fitting)]
+    assert feet.shape[1] == 132
+    plane = body_floor(feet, seq.camera_pitch)
+    assert np.allclose(plane.normal, floor_normal(seq.camera_pitch))
+    assert abs(plane.offset + seq.camera_height) < 0.02, (plane.offset, seq.camera_height)
+    # Feet that stay in one spot (a hold and turn) do not fix a fitted plane's tilt: no floor.
+    assert body_floor(feet) is None
+    tracker = FloorTracker(anny_fitting, seq.camera_pitch)
+    known = [tracker.add(v) is not None for v in verts]
+    assert known == [False] * 9 + [True] * 7
+    # A floor 1.5 m below a camera looking 20° down: the ray through a floor point 3 m ahead.
+    floor = FloorPlane(floor_normal(20.0), -1.5)
+    point = np.array([0.4, 0.0, 3.0])
+    point[1] = (floor.offset - point[[0, 2]] @ floor.normal[[0, 2]]) / floor.normal[1]
+    assert abs(floor.heights(point)) < 1e-9
+    z = floor.ray_depths(np.array([point / point[2], [0.0, -1.0, 1.0]]))
+    assert abs(z[0] - 3.0) < 1e-9 and np.isinf(z[1])   # the second points above the horizon
+
+
+def test_sif_net_reads_the_floor_and_its_training_frames_carry_it(tiny_sifnet, generated, anny_fitting):
+    """The training frames hold the floor under their conditioning bodies (the generated camera's
+    pitch, the height off by the prefit-like scale), and the network's answer moves with it."""
+    from vistracker_ros.data.behave import BehaveSequence
+    from vistracker_ros.prefit.ground import floor_normal
+    from vistracker_ros.sifnet import load_sifnet
+    from vistracker_ros.sifnet.train import _Batches
+
+    weights, data, *_ = tiny_sifnet
+    seq = BehaveSequence(generated[0])
+    floor = data["floor"]
+    assert np.all(floor[:, 4] == 1) and np.allclose(floor[:, :3], floor_normal(seq.camera_pitch), atol=1e-5)
+    assert 0.75 < -floor[0, 3] / seq.camera_height < 1.33
+    net = load_sifnet(weights)
+    assert net.config["floor"]
+    b = _Batches(data).take(np.arange(2), np.tile(np.arange(64), (2, 1)))
+    with torch.no_grad():
+        feats = net.frame_features(b["maps"], b["masks"], b["triplane"], b["k"], b["box"], b["centre"], b["floor"])
+        with_floor = net.query(feats, b["points"])["udf_o"]
+        feats.floor = torch.zeros_like(feats.floor)
+        without = net.query(feats, b["points"])["udf_o"]
+    assert (with_floor - without).abs().max() > 1e-4
+    # A frame's search with the floor known: a pose, and its starting rays partly about the depth
+    # where the object mask's lowest pixels meet the floor.
+    from vistracker_ros.sifnet import SifNetPredictor
+    from vistracker_ros.sifnet.floor import FloorPlane
+
+    predictor = SifNetPredictor(net, anny_fitting, points=1000, keep=200)
+    f, g = seq.frame(3), seq.ground_truth().frames[3]
+    prepared = predictor.prepare(f.image, f.person_mask, f.object_mask, seq.intrinsics)
+    plane = FloorPlane(floor_normal(seq.camera_pitch), -seq.camera_height)
+    out = predictor.predict(prepared, g.body, floor=plane)
+    assert out.rotation.shape == (3, 3) and np.isfinite(out.translation).all()
+    base = predictor._floor_depth(prepared, plane)
+    assert base is not None and base > 0.3
+    rng = np.random.default_rng(0)
+    centre = np.array([0.0, 0.0, base])
+    assert predictor._starts(rng, prepared, centre, plane).shape == (1000, 3)   # the body's span holds it
+    centre[2] = base - 1.5
+    starts = predictor._starts(rng, prepared, centre, plane)
+    assert starts.shape == (1250, 3)      # a quarter more about the floor's depth, beyond the body's span
+    assert np.all((starts[1000:, 2] >= base - 0.3 - 1e-5) & (starts[1000:, 2] <= base + 0.9 + 1e-5))
+    assert predictor._starts(rng, prepared, centre, None).shape == (1000, 3)

@@ -84,6 +84,11 @@ def add_parser(sub) -> None:
                                               "as the conditioning bodies (default: ground truth perturbed like them)")
     sf.add_argument("--encoder", choices=("lite0", "scratch"), default="lite0")
     sf.add_argument("--no-conditioning", action="store_true", help="the ablation: no SMPL-T triplane")
+    sf.add_argument("--floor", action="store_true", help="the floor under the SMPL-T bodies as a depth cue (sifnet/"
+                                                         "floor.py; tried, not shipped: docs/sifnet.md)")
+    sf.add_argument("--ray-points", type=float, default=0.0, metavar="SHARE",
+                    help="share of each frame's query points on the camera's rays through the object, off its depth "
+                         "(sifnet/labels.py; 0.15 with --floor in docs/sifnet.md; another share needs another --cache)")
     sf.add_argument("--every", type=int, default=5, help="use every N-th frame of each training sequence (default 5)")
     sf.add_argument("--iterations", type=int, default=8000)
     sf.add_argument("--seed", type=int, default=0)
@@ -222,7 +227,8 @@ def _sifnet(args) -> int:
     def prepared(split: Path, every: int, cache: Path | None = None, pred: Path | None = None) -> list[Path]:
         cache = cache or split.parent / f"{split.name}_sifnet_{args.encoder}"
         if rank == 0:  # under torchrun the others wait for rank 0's files
-            return build_cache(split, cache, args.encoder, every, pred=pred, seed=args.seed, workers=args.workers)
+            return build_cache(split, cache, args.encoder, every, pred=pred, seed=args.seed, workers=args.workers,
+                               ray_share=args.ray_points)
         while not (cache / "done").exists():
             time.sleep(5)
         return sorted(cache.glob("*.npz"))
@@ -231,7 +237,7 @@ def _sifnet(args) -> int:
     val = load_cache(prepared(args.val, 2 * args.every)) if args.val else None
     train = load_cache(train_files)
     cfg = SifNetTrainConfig(iterations=args.iterations, seed=args.seed, encoder=args.encoder,
-                            conditioning=not args.no_conditioning)
+                            conditioning=not args.no_conditioning, floor=args.floor)
     train_sifnet(train, val, out, cfg, checkpoint=args.checkpoint or out.with_suffix(".ckpt"))
     if rank == 0:
         print(f"SIF-Net from {len(train['points'])} frames written to {out}")

@@ -18,6 +18,7 @@ Run it alone with ``vistracker node sifnet``.
 """
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 from geometry_msgs.msg import PoseStamped
@@ -52,11 +53,15 @@ class SifNetNode(StageNode):
         spec = self.param("object", "", "object category or mesh file, whose symmetry the points' rotations are "
                                         "averaged over (empty: as an object without one)")
         symmetry = load_template(spec).symmetry if spec else None
+        pitch = self.param("camera_pitch", float("nan"), "the optical axis' angle below the horizon, degrees (a "
+                           "robot's TF; NaN: fitted to the feet): the floor under the bodies, for weights trained "
+                           "with --floor")
+        pitch = None if math.isnan(pitch) else pitch
         body_model, body_path = self.body_model_choice()
         model = create_body_model(body_model, "fitting", body_path)
         predictor = SifNetPredictor(load_sifnet(Path(weights) if weights else SIFNET_PATH), model, points=points,
                                     keep=keep, steps=steps)
-        self.run_stage(lambda: SifNetStream(predictor, symmetry), self._publish, flush_after=0.0,
+        self.run_stage(lambda: SifNetStream(predictor, symmetry, pitch), self._publish, flush_after=0.0,
                        max_queue=self.param("max_queue", 64, "frames waiting for the network before drops start"),
                        policy=self.param("drop_policy", "drop_oldest", "when the queue is full: drop_oldest or drop_newest"))
         self.sync = ApproximateSync(list(_TOPICS), 0, max_waiting,

@@ -117,6 +117,11 @@ def _known_floor(ctx: RunContext) -> dict:
     return {"camera_height": float(height), **({"camera_pitch": float(pitch)} if pitch is not None else {})}
 
 
+def _known_pitch(ctx: RunContext) -> dict:
+    # SIF-Net finds the floor under the bodies again (sifnet/floor.py), with the same pitch.
+    return {k: v for k, v in _known_floor(ctx).items() if k == "camera_pitch"}
+
+
 def _object(params: dict, ctx: RunContext) -> dict:
     """The object's template: the node's own parameter, else --object, else the sequence's."""
     seq = ctx.sequence
@@ -173,7 +178,7 @@ SIFNET = StageDecl(
     # bodies of a window come at once, and the network's queue takes them all.
     replay=lambda params, ctx: {**_object(params, ctx),
                                 "max_waiting": max(int(params.get("max_waiting", 160)), ctx.max_in_flight),
-                                **_replay_queue(params, ctx, 64)},
+                                **_replay_queue(params, ctx, 64), **_known_pitch(ctx)},
     live=_object)
 HVOP = StageDecl(
     "hvop", "vistracker_ros.nodes.hvop_node:HvopNode",

@@ -43,7 +43,8 @@ def sequence_outputs_saved(folder: Path) -> bool:
     return all((folder / f).exists() for f in ("results.json", "times.json", EVIDENCE_FILE))
 
 
-def sequence_outputs(seq, prefit: Results, predictor, folder: Path, frames: int | None = None) -> tuple[Results, dict]:
+def sequence_outputs(seq, prefit: Results, predictor, folder: Path, frames: int | None = None,
+                     pitch_deg: float | None = None) -> tuple[Results, dict]:
     """``predict_sequence`` kept in ``folder``: results.json, times.json and the joint
     optimisation's evidence (EVIDENCE_FILE); read back when all three are there."""
     from vistracker_ros.joint_optimisation.evidence import FrameEvidence, save_evidence
@@ -52,7 +53,7 @@ def sequence_outputs(seq, prefit: Results, predictor, folder: Path, frames: int 
     if sequence_outputs_saved(folder):
         return load_results(file), json.loads(timing.read_text())
     outputs: list = []
-    pred, t = predict_sequence(seq, prefit, predictor, frames, outputs)
+    pred, t = predict_sequence(seq, prefit, predictor, frames, outputs, pitch_deg)
     save_results(pred, file)
     timing.write_text(json.dumps(t))
     parts = predictor.vertex_parts
@@ -62,10 +63,12 @@ def sequence_outputs(seq, prefit: Results, predictor, folder: Path, frames: int 
 
 
 def predict_sequence(seq, prefit: Results, predictor, frames: int | None = None,
-                     outputs: list | None = None) -> tuple[Results, dict]:
+                     outputs: list | None = None, pitch_deg: float | None = None) -> tuple[Results, dict]:
     """SIF-Net over a sequence's frames with the prefit's bodies: results with object poses,
     visibilities and contact parts; and the time spent per frame (seconds). ``outputs``, when
-    given, receives each frame's SifNetOutput (None for a frame without body or masks)."""
+    given, receives each frame's SifNetOutput (None for a frame without body or masks). The
+    floor is the one under the bodies up to each frame, as the node's (``pitch_deg``: the
+    camera's, where known)."""
     from vistracker_ros.objects import load_template
     from vistracker_ros.sifnet.inputs import SifNetInputError
 
@@ -74,6 +77,7 @@ def predict_sequence(seq, prefit: Results, predictor, frames: int | None = None,
                   object_template=seq.object_template, fps=seq.fps)
     bodies = {f.name: f for f in prefit.frames}
     times = {"prepare": [], "predict": []}
+    floors = predictor.floor_tracker(pitch_deg)
     for i in range(len(seq) if frames is None else min(frames, len(seq))):
         f = seq.frame(i)
         body = bodies.get(f.name)
@@ -82,13 +86,14 @@ def predict_sequence(seq, prefit: Results, predictor, frames: int | None = None,
         if body is not None and body.valid:
             result = FrameResult(name=f.name, stamp_ns=f.stamp_ns, body=body.body, object_visibility=0.0)
             t0 = time.perf_counter()
+            floor = None if floors is None else floors.add(predictor.body_model.posed_vertices(body.body))
             try:
                 prepared = predictor.prepare(f.image, f.person_mask, f.object_mask, seq.intrinsics)
             except SifNetInputError:
                 prepared = None
             t1 = time.perf_counter()
             if prepared is not None:
-                pred = predictor.predict(prepared, body.body, symmetry)
+                pred = predictor.predict(prepared, body.body, symmetry, floor)
                 times["prepare"].append(t1 - t0)
                 times["predict"].append(time.perf_counter() - t1)
                 result.object_visibility = pred.visibility
@@ -255,7 +260,8 @@ def run_sifnet_benchmark(split: Path, out: Path, weights: dict[str, Path], seque
             save_results(prefit, prefit_file)
         template = load_template(seq.object_template or seq.object_category)
         for name, predictor in predictors.items():
-            pred, t = sequence_outputs(seq, prefit, predictor, out / name / seq_dir.name, frames)
+            pred, t = sequence_outputs(seq, prefit, predictor, out / name / seq_dir.name, frames,
+                                       seq.camera_pitch if known_floor else None)
             for key in times[name]:
                 times[name][key] += t[key]
             seq_rows = _sequence_metrics(pred, gt, template, infillers)

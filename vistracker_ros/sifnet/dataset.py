@@ -4,7 +4,9 @@ For every ``every``-th frame of each sequence of a split: the crop and its encod
 features (cached only for the frozen encoder; the crop itself otherwise), the SMPL-T
 triplane, and ``points`` labelled query points. The conditioning body is the prefit's fit
 of the frame when ``pred`` holds it (``vistracker bench prefit`` writes them), else the
-ground truth perturbed like the prefit's errors (``perturb_like_prefit``). The labels are
+ground truth perturbed like the prefit's errors (``perturb_like_prefit``). The floor is found
+under the conditioning bodies' feet (``sifnet.floor.body_floor``, with the sequence's camera
+pitch where info.json gives it), as at test time under the SMPL-T bodies. The labels are
 in the conditioning body's frame: the ground-truth scene is moved so that its body centre
 lands on the conditioning one, so SIF-Net learns the object relative to the body it is
 given, as at test time.
@@ -26,12 +28,13 @@ from vistracker_ros.body import BodyParams, create_body_model
 from vistracker_ros.data.behave import BehaveSequence
 from vistracker_ros.objects import Symmetry, load_template
 from vistracker_ros.results import load_results
+from vistracker_ros.sifnet.floor import body_floor, foot_vertices
 from vistracker_ros.sifnet.inputs import CROP, FramePreparer, MeshSampler, SifNetInputError
 from vistracker_ros.sifnet.labels import SurfaceSamples, sample_queries
 
 __all__ = ["CACHE_VERSION", "build_cache", "load_cache", "nearest_members", "perturb_like_prefit"]
 
-CACHE_VERSION = 1
+CACHE_VERSION = 2   # 2: the floor under the conditioning bodies
 
 
 def nearest_members(rotations: torch.Tensor, reference: torch.Tensor, symmetry: Symmetry) -> torch.Tensor:
@@ -64,8 +67,8 @@ def perturb_like_prefit(body: dict[str, np.ndarray], rng: np.random.Generator) -
 class _Labeller:
     """Ground-truth surfaces of one sequence and the labelled query points of its frames."""
 
-    def __init__(self, full_model, template, points: int) -> None:
-        self.model, self.template, self.points = full_model, template, points
+    def __init__(self, full_model, template, points: int, ray_share: float = 0.0) -> None:
+        self.model, self.template, self.points, self.ray_share = full_model, template, points, ray_share
         self.faces = full_model.faces.numpy()
         with torch.no_grad():
             rest = full_model(full_model.rest_params()).vertices[0].numpy()
@@ -83,7 +86,7 @@ class _Labeller:
         area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1).sum()
         body = SurfaceSamples(body_pts, self.body_sampler.normals(gt_vertices), float(area), self.body_parts)
         obj = SurfaceSamples(self.obj_local @ obj_r.T + obj_t + shift, self.obj_normals @ obj_r.T, self.obj_area)
-        q = sample_queries(rng, body.points, obj.points, centre, self.points)
+        q = sample_queries(rng, body.points, obj.points, centre, self.points, on_rays=self.ray_share)
         udf_h, idx = body.distance(q)
         udf_o, _ = obj.distance(q)
         parts = body.labels[idx]
@@ -94,8 +97,9 @@ class _Labeller:
 
 
 def prepare_sequence(seq_dir: Path, encoder, preparer: FramePreparer, full_model, every: int, points: int, seed: int,
-                     pred: Path | None = None) -> dict[str, np.ndarray]:
-    """The training arrays of one sequence (see ``load_cache`` for the keys)."""
+                     pred: Path | None = None, ray_share: float = 0.0) -> dict[str, np.ndarray]:
+    """The training arrays of one sequence (see ``load_cache`` for the keys); ``ray_share``: of
+    the query points, those on the object's rays (``labels.sample_queries``' ``on_rays``)."""
     seq = BehaveSequence(seq_dir)
     gt = seq.ground_truth()
     if gt is None:
@@ -115,11 +119,14 @@ def prepare_sequence(seq_dir: Path, encoder, preparer: FramePreparer, full_model
     gt_vertices = torch.cat([full_model(BodyParams.from_numpy({k: v[i:i + 32] for k, v in gt_body.items()})).vertices
                              for i in range(0, len(frames), 32)]).detach().numpy()
     cond_vertices = preparer.body_vertices(cond)
-    labeller = _Labeller(full_model, template, points)
+    # The sequence's every ``every``-th body at once (a stream's is found from 10 bodies on).
+    floor = body_floor(cond_vertices[:, foot_vertices(preparer.body_model)], seq.camera_pitch, min_frames=3)
+    floor = np.zeros(5, np.float32) if floor is None else np.append(floor.as_array(), 1.0)
+    labeller = _Labeller(full_model, template, points, ray_share)
     sym_g, sym_m = template.symmetry.equivalents()
     k = seq.intrinsics
     out: dict[str, list] = {key: [] for key in ("maps0", "maps1", "crop", "masks", "triplane", "k", "box", "centre",
-                                                "points", "udf_h", "udf_o", "parts", "rotation", "offset", "visibility")}
+                                                "points", "udf_h", "udf_o", "parts", "rotation", "offset", "visibility", "floor")}
     for j, i in enumerate(frames):
         f, g = seq.frame(i), gt.frames[i]
         try:
@@ -148,7 +155,8 @@ def prepare_sequence(seq_dir: Path, encoder, preparer: FramePreparer, full_model
         out["rotation"].append(g.object_rotation)
         out["offset"].append(g.object_translation - g.body["transl"])
         out["visibility"].append(g.object_visibility or 0.0)
-    arrays = {key: np.asarray(v, np.float32 if key in ("k", "box", "centre", "rotation", "offset", "visibility") else None)
+        out["floor"].append(floor)
+    arrays = {key: np.asarray(v, np.float32 if key in ("k", "box", "centre", "rotation", "offset", "visibility", "floor") else None)
               for key, v in out.items() if v}
     n = len(arrays["points"])
     arrays["sym_g"] = np.repeat(sym_g[None], n, 0)
@@ -169,9 +177,11 @@ def _init(encoder_name: str, threads: int = 1) -> None:
     _worker["full"] = create_body_model("anny", "full")
 
 
-def _run(seq_dir: Path, out: Path, every: int, points: int, seed: int, pred: Path | None) -> tuple[int, float]:
+def _run(seq_dir: Path, out: Path, every: int, points: int, seed: int, pred: Path | None,
+         ray_share: float = 0.0) -> tuple[int, float]:
     t = time.perf_counter()
-    arrays = prepare_sequence(seq_dir, _worker["encoder"], _worker["preparer"], _worker["full"], every, points, seed, pred)
+    arrays = prepare_sequence(seq_dir, _worker["encoder"], _worker["preparer"], _worker["full"], every, points, seed, pred,
+                              ray_share)
     tmp = out.with_suffix(".tmp.npz")
     np.savez(tmp, **arrays)
     tmp.replace(out)
@@ -179,7 +189,7 @@ def _run(seq_dir: Path, out: Path, every: int, points: int, seed: int, pred: Pat
 
 
 def build_cache(split: Path, cache: Path, encoder: str = "lite0", every: int = 4, points: int = 4096, seed: int = 0,
-                pred: Path | None = None, workers: int = 2, progress=print) -> list[Path]:
+                pred: Path | None = None, workers: int = 2, progress=print, ray_share: float = 0.0) -> list[Path]:
     """Write SPLIT's training arrays under CACHE (one .npz per sequence), skipping finished ones.
     The folder keeps its settings in cache.json and refuses other settings."""
     import multiprocessing
@@ -188,7 +198,7 @@ def build_cache(split: Path, cache: Path, encoder: str = "lite0", every: int = 4
     if not seqs:
         raise FileNotFoundError(f"{split}: no sequence folders with gt.json")
     settings = {"version": CACHE_VERSION, "encoder": encoder, "every": every, "points": points, "seed": seed,
-                "pred": str(pred) if pred else None, "crop": CROP}
+                "pred": str(pred) if pred else None, "crop": CROP, "ray_share": ray_share}
     cache.mkdir(parents=True, exist_ok=True)
     meta = cache / "cache.json"
     if meta.exists() and json.loads(meta.read_text()) != settings:
@@ -201,12 +211,12 @@ def build_cache(split: Path, cache: Path, encoder: str = "lite0", every: int = 4
     if todo and workers <= 1:  # here, without worker processes
         _init(encoder, threads=0)
         for n, (s, f) in enumerate(todo, 1):
-            frames, dt = _run(s, f, every, points, seed, pred)
+            frames, dt = _run(s, f, every, points, seed, pred, ray_share)
             progress(f"[{len(seqs) - len(todo) + n}/{len(seqs)}] {s.name}: {frames} frames in {dt:.1f} s")
     elif todo:
         ctx = multiprocessing.get_context("spawn")
         with ctx.Pool(max(1, min(workers, len(todo))), initializer=_init, initargs=(encoder,)) as pool:
-            jobs = [(s, pool.apply_async(_run, (s, f, every, points, seed, pred))) for s, f in todo]
+            jobs = [(s, pool.apply_async(_run, (s, f, every, points, seed, pred, ray_share))) for s, f in todo]
             for n, (s, job) in enumerate(jobs, 1):
                 frames, dt = job.get()
                 progress(f"[{len(seqs) - len(todo) + n}/{len(seqs)}] {s.name}: {frames} frames in {dt:.1f} s")
@@ -219,7 +229,8 @@ def load_cache(files: list[Path]) -> dict[str, np.ndarray]:
     crop (N, 5, R, R) uint8; masks (N, 2, R/4, R/4) uint8; triplane (N, 3, 64, 64) uint8; k (N, 4);
     box (N, 3) crop x0, y0, size; centre (N, 3) conditioning body centre; points (N, P, 3); udf_h,
     udf_o (N, P) metres; parts (N, P); rotation (N, 3, 3); offset (N, 3) object centre − body
-    centre; visibility (N,); sym_g (N, 8, 3, 3), sym_m (N, 3, 3)."""
+    centre; visibility (N,); floor (N, 5) up normal, offset, 1 where found (else zeros);
+    sym_g (N, 8, 3, 3), sym_m (N, 3, 3)."""
     parts: dict[str, list] = {}
     for f in files:
         with np.load(f) as z:

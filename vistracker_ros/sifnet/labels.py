@@ -19,6 +19,8 @@ __all__ = ["SIGMAS", "SurfaceSamples", "sample_queries"]
 SIGMAS = (0.08, 0.02, 0.003)   # metres, the three shells of near-surface query points
 UNIFORM = 0.04                 # share of query points uniform in the box
 OBJECT_SHARE = 0.6             # of the near-surface points, the share around the object
+RAY_SHARE = 0.15               # share of query points on the camera rays through the object, off its depth
+RAY_OFFSETS = (0.05, 1.2)      # metres nearer or farther along the ray than the object's surface sample
 FAR = 0.25                     # metres: distances beyond are stored as this (the loss clamps at 0.1)
 
 
@@ -60,14 +62,27 @@ class SurfaceSamples:
 
 
 def sample_queries(rng: np.random.Generator, body_points: np.ndarray, object_points: np.ndarray, centre: np.ndarray,
-                   n: int, uniform: float = UNIFORM, object_share: float = OBJECT_SHARE) -> np.ndarray:
-    """(n, 3) query points, metres: ``uniform`` of them in the cube of ±HALF_EXTENT around centre (3,),
-    the rest around the surface samples (S, 3) of the object (``object_share``) and the body, one
-    third at each of SIGMAS. An empty object takes no share."""
+                   n: int, uniform: float = UNIFORM, object_share: float = OBJECT_SHARE,
+                   on_rays: float = 0.0) -> np.ndarray:
+    """(n, 3) query points, metres (camera frame): ``uniform`` of them in the cube of ±HALF_EXTENT
+    around centre (3,), then ``on_rays`` of them on the camera's rays through the object's surface
+    samples (S, 3), nearer or farther than the sample by RAY_OFFSETS; the rest around the surface
+    samples of the object (``object_share``) and the body, one third at each of SIGMAS. An empty
+    object takes no share.
+
+    The ray points are where the test-time search starts (sifnet.predict): along an object pixel's
+    ray the image features are the same at every depth, and without points there the field learns
+    too little of where on the ray the object is not (spurious zeros along it)."""
     n_uniform = int(round(n * uniform))
-    n_near = n - n_uniform
+    n_ray = int(round(n * on_rays)) if len(object_points) else 0
+    n_near = n - n_uniform - n_ray
     n_obj = int(round(n_near * object_share)) if len(object_points) else 0
     parts = [centre + rng.uniform(-HALF_EXTENT, HALF_EXTENT, (n_uniform, 3))]
+    if n_ray:
+        base = object_points[rng.integers(len(object_points), size=n_ray)]
+        step = rng.uniform(*RAY_OFFSETS, n_ray) * rng.choice([-1.0, 1.0], n_ray)
+        length = np.linalg.norm(base, axis=1)
+        parts.append(base * (np.maximum(length + step, 0.2) / length)[:, None])
     for surface, count in ((object_points, n_obj), (body_points, n_near - n_obj)):
         if count == 0:
             continue

@@ -7,6 +7,8 @@ Per query point p (camera frame, metres) the network reads
   - triplane features (with ``conditioning``): one small CNN shared by the three SMPL-T
     silhouettes, sampled at p's orthographic projections around the body centre c;
   - p − c (without conditioning only its depth z − c_z, as CHORE's depth reference),
+  - (with ``floor``) p's height above the floor under the SMPL-T bodies and whether that floor
+    is known (sifnet/floor.py: the depth cue of an object standing beside the person),
 and decodes them (an MLP) to the unsigned distances to the human and the object (metres),
 logits of the 14 body parts, the object rotation (3×3, camera frame, projected to SO(3)
 afterwards), the object centre relative to c (metres; the network predicts the vector
@@ -50,14 +52,19 @@ class FrameFeatures:
     crop: torch.Tensor
     centre: torch.Tensor
     context: torch.Tensor | None = None
+    floor: torch.Tensor | None = None
+
+
+NO_FLOOR = (0.0, 0.0, 0.0, 0.0, 0.0)   # FrameFeatures.floor of a frame whose floor is not known
+FLOOR_RANGE = (-0.5, 2.5)              # metres: the heights above the floor a point is told (clamped)
 
 
 class SIFNet(nn.Module):
     def __init__(self, encoder: str = "lite0", conditioning: bool = True, width: int = 128, triplane_channels: int = 16,
-                 crop: int = CROP, context: bool = False) -> None:
+                 crop: int = CROP, context: bool = False, floor: bool = False) -> None:
         super().__init__()
         self.config = {"encoder": encoder, "conditioning": conditioning, "width": width,
-                       "triplane_channels": triplane_channels, "crop": crop, "context": context}
+                       "triplane_channels": triplane_channels, "crop": crop, "context": context, "floor": floor}
         self.encoder = create_encoder(encoder, crop)
         half = width // 2
         self.reduce = nn.ModuleList([nn.Conv2d(c, half, 1) for c in self.encoder.channels])
@@ -75,6 +82,8 @@ class SIFNet(nn.Module):
             point_dim += 3 * c + 3
         else:
             point_dim += 1
+        self.floor = floor
+        point_dim += 2 if floor else 0
         self.decoder = nn.Sequential(nn.Linear(point_dim, width), nn.ReLU(inplace=True),
                                      nn.Linear(width, width), nn.ReLU(inplace=True),
                                      nn.Linear(width, width), nn.ReLU(inplace=True))
@@ -86,8 +95,10 @@ class SIFNet(nn.Module):
         return self.encoder(crop[:, :3] if self.encoder.frozen else crop)
 
     def frame_features(self, image_maps: list[torch.Tensor], masks: torch.Tensor, triplane: torch.Tensor | None,
-                       k: torch.Tensor, crop: torch.Tensor, centre: torch.Tensor) -> FrameFeatures:
-        """image_maps from ``encode_image``; masks (B, 2, h, w); triplane (B, 3, R, R) silhouettes."""
+                       k: torch.Tensor, crop: torch.Tensor, centre: torch.Tensor,
+                       floor: torch.Tensor | None = None) -> FrameFeatures:
+        """image_maps from ``encode_image``; masks (B, 2, h, w); triplane (B, 3, R, R) silhouettes;
+        floor (B, 5) as ``FrameFeatures.floor`` (None: not known in any frame)."""
         maps = [reduce(m.float()) for reduce, m in zip(self.reduce, image_maps)]
         masks = masks.float()
         context = None
@@ -102,7 +113,9 @@ class SIFNet(nn.Module):
             b, _, r, _ = triplane.shape
             tri = self.triplane(triplane.reshape(b * 3, 1, r, r).float())
             tri = tri.reshape(b, 3, *tri.shape[1:])
-        return FrameFeatures(maps, masks, tri, k, crop, centre, context)
+        if self.floor and floor is None:
+            floor = centre.new_tensor(NO_FLOOR).expand(len(centre), 5)
+        return FrameFeatures(maps, masks, tri, k, crop, centre, context, floor if self.floor else None)
 
     # --- per point ----------------------------------------------------------------------
     def query(self, feats: FrameFeatures, points: torch.Tensor) -> dict[str, torch.Tensor]:
@@ -121,6 +134,10 @@ class SIFNet(nn.Module):
             sampled.append(rel.transpose(1, 2))
         else:
             sampled.append(rel[..., 2:3].transpose(1, 2))
+        if feats.floor is not None:
+            known = feats.floor[:, 4:5]                                                   # (B, 1)
+            height = (points @ feats.floor[:, :3, None])[..., 0] - feats.floor[:, 3:4]   # (B, N)
+            sampled.append(torch.stack([height.clamp(*FLOOR_RANGE) * known, known.expand_as(height)], 1))
         if feats.context is not None:
             sampled.append(feats.context[:, :, None].expand(-1, -1, points.shape[1]))
         x = self.heads(self.decoder(torch.cat(sampled, 1).transpose(1, 2)))

@@ -9,7 +9,9 @@ points far from the truth pull a mean off: on val000–val003 the centre's media
 search starts from fewer points, chosen well: half on the rays of the object mask's pixels
 (depth within ±1 m of the body centre, where the field was trained: farther out it is
 unreliable), half in the box around the body; only the ``keep`` nearest to the object (one
-forward pass, no gradient) are moved.
+forward pass, no gradient) are moved. With the floor known (sifnet/floor.py) and the depth
+where the mask's lowest pixels meet it beyond the body's span (an object walked up to from
+farther than the body's box), a quarter more points start about that depth.
 
 Contacts: SMPL-T vertices whose predicted object distance is under ``contact_below`` and
 found object points whose predicted human distance is under it, paired by body part.
@@ -25,6 +27,7 @@ import torch
 from vistracker_ros.geometry import CameraIntrinsics
 from vistracker_ros.objects.contacts import Contacts
 from vistracker_ros.runtime.stage import Dropped
+from vistracker_ros.sifnet.floor import FloorPlane, FloorTracker
 from vistracker_ros.sifnet.inputs import HALF_EXTENT, Crop, FramePreparer, SifNetInputError
 from vistracker_ros.sifnet.model import SIFNet
 
@@ -34,6 +37,10 @@ CONTACT_M = 0.08
 # The surface search's defaults (the sifnet node and config/vistracker.yaml start from them):
 # starting points, the ones nearest the object that are moved onto it, and their moves.
 SEARCH_POINTS, SEARCH_KEEP, SEARCH_STEPS = 2000, 300, 3
+# Metres before and behind the depth where the object mask's lowest pixels meet the floor that
+# the floor's starting points span (the lowest pixel is the object's near bottom edge: most of it
+# lies behind).
+FLOOR_SPAN = (0.3, 0.9)
 
 
 @dataclass
@@ -130,18 +137,30 @@ class SifNetPredictor:
         ys, xs = np.nonzero(object_mask)
         return PreparedFrame(maps, torch.from_numpy(masks[None]), box, k, np.stack([xs, ys], 1).astype(np.float32))
 
-    def predict(self, frame: PreparedFrame, body: dict[str, np.ndarray], symmetry=None) -> SifNetOutput:
+    @property
+    def uses_floor(self) -> bool:
+        return bool(self.net.config.get("floor"))
+
+    def floor_tracker(self, pitch_deg: float | None = None) -> FloorTracker | None:
+        """The floor under a stream's bodies, for ``predict``'s ``floor`` (None: these weights do
+        not read one)."""
+        return FloorTracker(self.body_model, pitch_deg) if self.uses_floor else None
+
+    def predict(self, frame: PreparedFrame, body: dict[str, np.ndarray], symmetry=None,
+                floor: FloorPlane | None = None) -> SifNetOutput:
         """body: one SMPL-T body (BodyParams arrays without the batch axis); symmetry: the
-        template's (``objects.Symmetry``), whose members the points' rotations are averaged as one."""
+        template's (``objects.Symmetry``), whose members the points' rotations are averaged as one;
+        floor: the floor under the SMPL-T bodies so far (``floor_tracker``), None where not found."""
         verts = torch.from_numpy(self.body_model.posed_vertices(body))
         centre = np.asarray(body["transl"], np.float32)
         k = frame.k
         with torch.no_grad():
             tri = torch.from_numpy(self.preparer.triplane(verts.numpy(), centre)[None])
+            floor_in = None if floor is None else torch.from_numpy(np.append(floor.as_array(), 1.0)[None].astype(np.float32))
             feats = self.net.frame_features(frame.maps, frame.masks, tri,
                                             torch.tensor([[k.fx, k.fy, k.cx, k.cy]], dtype=torch.float32),
                                             torch.tensor([[frame.crop.x0, frame.crop.y0, frame.crop.size]], dtype=torch.float32),
-                                            torch.from_numpy(centre[None]))
+                                            torch.from_numpy(centre[None]), floor_in)
         query = lambda p: {k: v[0] for k, v in self.net.query(feats, p[None]).items()}  # noqa: E731
         human = self._human(query, verts)
         surface = (surface_search(lambda p: query(p)["udf_h"], verts, self.human_steps).numpy()
@@ -150,7 +169,20 @@ class SifNetPredictor:
             return SifNetOutput(None, None, 0.0, np.zeros((0, 3)), np.zeros(0), np.zeros(0, np.int64), *human, None,
                                 surface)
         rng = np.random.default_rng(self.seed)
-        start = torch.from_numpy(self._starts(rng, frame, centre))
+        start = torch.from_numpy(self._starts(rng, frame, centre, floor if self.uses_floor else None))
+        found, out, kept = self._search(query, start)
+        rot = class_median(out["rotation"][kept], symmetry).numpy().astype(np.float64)
+        transl = centre + geometric_median(out["centre"][kept]).numpy()
+        vis = float(out["visibility"][kept].mean().clamp(0, 1))
+        obj_pts, obj_h = found[kept].numpy(), out["udf_h"][kept].numpy()
+        obj_parts = out["parts"][kept].argmax(-1).numpy()
+        contacts = self._contacts(verts.numpy(), human[3], obj_pts, obj_h, obj_parts)
+        return SifNetOutput(rot, transl, vis, obj_pts, obj_h, obj_parts, *human, contacts, surface)
+
+    def _search(self, query, start: torch.Tensor):
+        """The surface search from ``start`` (N, 3): the ``keep`` nearest the object (one pass)
+        moved onto it → (their places, the field there, the indices of those within
+        ``keep_below`` of it, else the 10 nearest)."""
         with torch.no_grad():
             f0 = torch.cat([query(c)["udf_o"] for c in torch.split(start, 2000)])
         nearest = start[torch.argsort(f0)[:self.keep]]
@@ -161,23 +193,42 @@ class SifNetPredictor:
         kept = torch.nonzero(f < self.keep_below)[:, 0]
         if len(kept) < 10:   # too few on the surface: the 10 nearest to it still say where it is
             kept = torch.argsort(f)[:10]
-        rot = class_median(out["rotation"][kept], symmetry).numpy().astype(np.float64)
-        transl = centre + geometric_median(out["centre"][kept]).numpy()
-        vis = float(out["visibility"][kept].mean().clamp(0, 1))
-        obj_pts, obj_h = found[kept].numpy(), out["udf_h"][kept].numpy()
-        obj_parts = out["parts"][kept].argmax(-1).numpy()
-        contacts = self._contacts(verts.numpy(), human[3], obj_pts, obj_h, obj_parts)
-        return SifNetOutput(rot, transl, vis, obj_pts, obj_h, obj_parts, *human, contacts, surface)
+        return found, out, kept
 
-    def _starts(self, rng: np.random.Generator, frame: PreparedFrame, centre: np.ndarray) -> np.ndarray:
+    def _starts(self, rng: np.random.Generator, frame: PreparedFrame, centre: np.ndarray,
+                floor: FloorPlane | None = None) -> np.ndarray:
+        """→ starting points (N, 3) float32: ``points``, and a quarter more about the floor's depth."""
         n_ray = self.points // 2
-        px = frame.object_pixels[rng.integers(len(frame.object_pixels), size=n_ray)] + rng.uniform(-0.5, 0.5, (n_ray, 2))
-        # Along the rays, ±ray_extent m around the body's depth: an object a few steps away too.
-        z = np.maximum(centre[2] + rng.uniform(-self.ray_extent, self.ray_extent, n_ray), 0.2)
         k = frame.k
-        rays = np.stack([(px[:, 0] - k.cx) / k.fx * z, (px[:, 1] - k.cy) / k.fy * z, z], 1)
-        box = centre + rng.uniform(-HALF_EXTENT, HALF_EXTENT, (self.points - n_ray, 3))
-        return np.concatenate([rays, box]).astype(np.float32)
+
+        def on_rays(n, depth, nearer, farther):   # n points on object-mask rays, depth − nearer … depth + farther
+            px = frame.object_pixels[rng.integers(len(frame.object_pixels), size=n)] + rng.uniform(-0.5, 0.5, (n, 2))
+            z = np.maximum(depth + rng.uniform(-nearer, farther, n), 0.2)
+            return np.stack([(px[:, 0] - k.cx) / k.fx * z, (px[:, 1] - k.cy) / k.fy * z, z], 1)
+
+        # Along the rays, ±ray_extent m around the body's depth: an object a few steps away too.
+        parts = [on_rays(n_ray, centre[2], self.ray_extent, self.ray_extent),
+                 centre + rng.uniform(-HALF_EXTENT, HALF_EXTENT, (self.points - n_ray, 3))]
+        base = self._floor_depth(frame, floor)
+        if base is not None and abs(base - centre[2]) > self.ray_extent:
+            # A quarter more about where the mask's lowest pixels meet the floor, where that lies
+            # beyond the body's span (within it, the span holds that depth already).
+            n = self.points // 4
+            parts.append(on_rays(n, base, *FLOOR_SPAN))
+        return np.concatenate(parts).astype(np.float32)
+
+    @staticmethod
+    def _floor_depth(frame: PreparedFrame, floor: FloorPlane | None) -> float | None:
+        """The depth (m) where the rays of the object mask's lowest pixels (its lowest 2 %) meet
+        the floor; None without a floor, or where they do not meet it in front of the camera."""
+        if floor is None:
+            return None
+        px = frame.object_pixels
+        low = px[px[:, 1] >= np.quantile(px[:, 1], 0.98)]
+        k = frame.k
+        rays = np.stack([(low[:, 0] - k.cx) / k.fx, (low[:, 1] - k.cy) / k.fy, np.ones(len(low))], 1)
+        z = float(np.median(floor.ray_depths(rays)))
+        return z if 0.3 < z < 20.0 else None
 
     def _human(self, query, verts: torch.Tensor):
         """The field at the SMPL-T vertices: the vertices, their distances to the predicted human
@@ -247,20 +298,23 @@ class SifNetStream:
     """SIF-Net as an online stage (``runtime.OnlineStage``): ``push(stamp, (frame, body))`` with a
     frame's image and masks (a dict: image, person_mask, object_mask, k) and its SMPL-T body →
     [(stamp, SifNetOutput)] at once, or ``Dropped`` when both masks are empty. Frames are
-    independent, so nothing is held. symmetry: the template's (``SifNetPredictor.predict``)."""
+    independent, but for the floor under the bodies so far (``SifNetPredictor.floor_tracker``);
+    symmetry: the template's (``SifNetPredictor.predict``); pitch_deg: the camera's, where known."""
 
     pending = 0
 
-    def __init__(self, predictor: SifNetPredictor, symmetry=None) -> None:
+    def __init__(self, predictor: SifNetPredictor, symmetry=None, pitch_deg: float | None = None) -> None:
         self.predictor, self.symmetry = predictor, symmetry
+        self.floor = predictor.floor_tracker(pitch_deg)
 
     def push(self, stamp_ns: int, inputs) -> list:
         frame, body = inputs
+        floor = None if self.floor is None else self.floor.add(self.predictor.body_model.posed_vertices(body))
         try:
             prepared = self.predictor.prepare(frame["image"], frame["person_mask"], frame["object_mask"], frame["k"])
         except SifNetInputError:
             return [(stamp_ns, Dropped("person and object masks empty"))]
-        return [(stamp_ns, self.predictor.predict(prepared, body, self.symmetry))]
+        return [(stamp_ns, self.predictor.predict(prepared, body, self.symmetry, floor))]
 
     def flush(self) -> list:
         return []

@@ -7,6 +7,10 @@ Each step draws ``batch`` frames and ``points`` of each frame's labelled query p
   + w_rot · min_g ‖(R − R_gt·g)·M‖², w_centre · |c − c_gt|₁, w_vis · (v − v_gt)²  on points
     within 5 cm of the object (g, M: the template's symmetries, Symmetry.equivalents).
 
+With ``floor`` (sifnet/floor.py) each training frame's floor is jittered as a fitted one is
+(its height by ``floor_noise`` m, its normal by ``floor_tilt`` degrees) and withheld from
+``floor_dropout`` of the frames, so the network also answers where no floor is found.
+
 Under ``torchrun`` (WORLD_SIZE > 1) each process draws its own batches (seed + rank),
 DistributedDataParallel averages the gradients (gloo on CPU, NCCL on GPUs), and rank 0
 validates and writes the weights; every rank keeps its own checkpoint.
@@ -39,6 +43,10 @@ class SifNetTrainConfig:
     encoder: str = "lite0"
     conditioning: bool = True
     context: bool = True
+    floor: bool = False            # the floor's height as a point feature (with conditioning only: it comes from SMPL-T)
+    floor_dropout: float = 0.15
+    floor_noise: float = 0.02
+    floor_tilt: float = 1.0
     width: int = 128
     w_udf: float = 10.0
     w_parts: float = 0.1
@@ -67,6 +75,7 @@ class _Batches:
             "parts": t(d["parts"][rows, point_idx], torch.int64), "rotation": t(d["rotation"][frames]),
             "offset": t(d["offset"][frames]), "visibility": t(d["visibility"][frames]),
             "sym_g": t(d["sym_g"][frames]), "sym_m": t(d["sym_m"][frames]),
+            "floor": t(d["floor"][frames]) if "floor" in d else torch.zeros(len(frames), 5, device=device),
         }
         if "maps0" in d:
             out["maps"] = [t(d["maps0"][frames]), t(d["maps1"][frames])]
@@ -74,10 +83,28 @@ class _Batches:
             out["crop"] = t(d["crop"][frames]) / 255
         return out
 
-    def sample(self, rng: np.random.Generator, batch: int, points: int, device="cpu") -> dict[str, torch.Tensor]:
+    def sample(self, rng: np.random.Generator, batch: int, points: int, device="cpu",
+               cfg: "SifNetTrainConfig | None" = None) -> dict[str, torch.Tensor]:
         frames = rng.integers(self.n, size=batch)
         idx = np.stack([rng.choice(self.data["points"].shape[1], points, replace=False) for _ in frames])
-        return self.take(frames, idx, device)
+        b = self.take(frames, idx, device)
+        if cfg is not None and cfg.floor:
+            b["floor"] = _jitter_floor(b["floor"], rng, cfg)
+        return b
+
+
+def _jitter_floor(floor: torch.Tensor, rng: np.random.Generator, cfg: "SifNetTrainConfig") -> torch.Tensor:
+    """(B, 5) floors (normal, offset, known) → as fitted ones might be: tilted, shifted, some withheld."""
+    from scipy.spatial.transform import Rotation
+
+    out = floor.clone()
+    tilt = Rotation.from_rotvec(rng.normal(0, np.radians(cfg.floor_tilt), (len(floor), 3)))
+    out[:, :3] = torch.as_tensor(tilt.apply(floor[:, :3].cpu().numpy()), dtype=floor.dtype, device=floor.device)
+    out[:, 3] += torch.as_tensor(rng.normal(0, cfg.floor_noise, len(floor)), dtype=floor.dtype, device=floor.device)
+    keep = torch.as_tensor(rng.random(len(floor)) >= cfg.floor_dropout, dtype=floor.dtype, device=floor.device)
+    out[:, 4] *= keep
+    out[out[:, 4] == 0] = 0.0
+    return out
 
 
 def sifnet_loss(pred: dict[str, torch.Tensor], b: dict[str, torch.Tensor], cfg: SifNetTrainConfig
@@ -106,7 +133,7 @@ class _Query(torch.nn.Module):
 
     def forward(self, b: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
         maps = b["maps"] if "maps" in b else self.net.encode_image(b["crop"])
-        feats = self.net.frame_features(maps, b["masks"], b["triplane"], b["k"], b["box"], b["centre"])
+        feats = self.net.frame_features(maps, b["masks"], b["triplane"], b["k"], b["box"], b["centre"], b.get("floor"))
         return self.net.query(feats, b["points"])
 
 
@@ -126,7 +153,8 @@ def train_sifnet(train: dict[str, np.ndarray], val: dict[str, np.ndarray] | None
             device = f"cuda:{int(os.environ.get('LOCAL_RANK', '0'))}"
             torch.cuda.set_device(device)
     state = TrainState(cfg.seed + 1000 * rank)
-    net = SIFNet(cfg.encoder, cfg.conditioning, cfg.width, context=cfg.context).to(device)
+    net = SIFNet(cfg.encoder, cfg.conditioning, cfg.width, context=cfg.context,
+                 floor=cfg.floor and cfg.conditioning).to(device)
     query = _Query(net)
     model: torch.nn.Module = query
     if world > 1:
@@ -142,7 +170,7 @@ def train_sifnet(train: dict[str, np.ndarray], val: dict[str, np.ndarray] | None
         train[k][::7] for k in ("points", "udf_o", "rotation", "centre")))
 
     def loss_fn(rng: np.random.Generator) -> torch.Tensor:
-        b = batches.sample(rng, cfg.batch, cfg.points, device)
+        b = batches.sample(rng, cfg.batch, cfg.points, device, cfg)
         return sifnet_loss(model(b), b, cfg)[0]
 
     validate = None
