@@ -88,7 +88,8 @@ def add_parser(sub) -> None:
                                                          "floor.py; tried, not shipped: docs/sifnet.md)")
     sf.add_argument("--ray-points", type=float, default=0.0, metavar="SHARE",
                     help="share of each frame's query points on the camera's rays through the object, off its depth "
-                         "(sifnet/labels.py; 0.15 with --floor in docs/sifnet.md; another share needs another --cache)")
+                         "(sifnet/labels.py; 0.15 with --floor in docs/sifnet.md; its frames are prepared in "
+                         "DATA_sifnet_ENCODER_raysPERCENT)")
     sf.add_argument("--every", type=int, default=5, help="use every N-th frame of each training sequence (default 5)")
     sf.add_argument("--iterations", type=int, default=8000)
     sf.add_argument("--seed", type=int, default=0)
@@ -225,7 +226,8 @@ def _sifnet(args) -> int:
         raise TrainingError("--cache and --pred name the files of one --data folder; give one, or leave them out")
 
     def prepared(split: Path, every: int, cache: Path | None = None, pred: Path | None = None) -> list[Path]:
-        cache = cache or split.parent / f"{split.name}_sifnet_{args.encoder}"
+        rays = f"_rays{round(100 * args.ray_points)}" if args.ray_points else ""   # each share its own folder
+        cache = cache or split.parent / f"{split.name}_sifnet_{args.encoder}{rays}"
         if rank == 0:  # under torchrun the others wait for rank 0's files
             return build_cache(split, cache, args.encoder, every, pred=pred, seed=args.seed, workers=args.workers,
                                ray_share=args.ray_points)
