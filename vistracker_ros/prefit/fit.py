@@ -470,17 +470,15 @@ def fit_sequence(model: BodyModel, keypoints: np.ndarray, intrinsics: CameraIntr
             final = optimise(v, loss_with((normal, level)), cfg.ground_iterations, cfg.lr, cfg.sequence_optimiser)
     p = params()
     out = BodyParams(*(x.detach() for x in (p.global_orient, p.body_pose, p.transl, p.shape)))
-    with torch.no_grad():
-        posed = pose(p)[1]
-    if cfg.camera_height and "ground_plane" in info:
+    scaled = bool(cfg.camera_height) and "ground_plane" in info
+    if scaled:
         k = floor_scale(info["ground_plane"]["offset"], cfg.camera_height,
                         foot_keypoint_height(model, out.shape[0], cfg.layout))
         out = BodyParams.from_numpy(scale_body(model, out.numpy(), k))
         info["ground_plane"]["offset"] *= k
         info["camera_height_scale"] = k
-        with torch.no_grad():
-            posed = model.shaped(out.shape[0])(out.global_orient, out.body_pose, out.transl)
-    with torch.no_grad():
+    with torch.no_grad():   # the final body posed once: the fit's own, or the scaled one
+        posed = model.shaped(out.shape[0])(out.global_orient, out.body_pose, out.transl) if scaled else pose(p)[1]
         points = model.keypoints(posed, cfg.layout).numpy()
     info["feet"], info["torso"] = points[:, feet], torso_directions(points, cfg.layout)
     info.update({"seconds_total": time.perf_counter() - t0, "final_loss": final})
