@@ -86,14 +86,14 @@ def predict_sequence(seq, prefit: Results, predictor, frames: int | None = None,
         if body is not None and body.valid:
             result = FrameResult(name=f.name, stamp_ns=f.stamp_ns, body=body.body, object_visibility=0.0)
             t0 = time.perf_counter()
-            floor = None if floors is None else floors.add(predictor.body_model.posed_vertices(body.body))
+            floor, vertices = predictor.track_floor(floors, body.body)
             try:
                 prepared = predictor.prepare(f.image, f.person_mask, f.object_mask, seq.intrinsics)
             except SifNetInputError:
                 prepared = None
             t1 = time.perf_counter()
             if prepared is not None:
-                pred = predictor.predict(prepared, body.body, symmetry, floor)
+                pred = predictor.predict(prepared, body.body, symmetry, floor, vertices)
                 times["prepare"].append(t1 - t0)
                 times["predict"].append(time.perf_counter() - t1)
                 result.object_visibility = pred.visibility

@@ -31,6 +31,7 @@ from vistracker_ros.results import load_results
 from vistracker_ros.sifnet.floor import body_floor, foot_vertices
 from vistracker_ros.sifnet.inputs import CROP, FramePreparer, MeshSampler, SifNetInputError
 from vistracker_ros.sifnet.labels import SurfaceSamples, sample_queries
+from vistracker_ros.sifnet.model import NO_FLOOR
 
 __all__ = ["CACHE_VERSION", "build_cache", "load_cache", "nearest_members", "perturb_like_prefit"]
 
@@ -121,7 +122,7 @@ def prepare_sequence(seq_dir: Path, encoder, preparer: FramePreparer, full_model
     cond_vertices = preparer.body_vertices(cond)
     # The sequence's every ``every``-th body at once (a stream's is found from 10 bodies on).
     floor = body_floor(cond_vertices[:, foot_vertices(preparer.body_model)], seq.camera_pitch, min_frames=3)
-    floor = np.zeros(5, np.float32) if floor is None else np.append(floor.as_array(), 1.0)
+    floor = np.asarray(NO_FLOOR, np.float32) if floor is None else floor.as_array()
     labeller = _Labeller(full_model, template, points, ray_share)
     sym_g, sym_m = template.symmetry.equivalents()
     k = seq.intrinsics

@@ -41,8 +41,9 @@ class FloorPlane:
         return points @ self.normal - self.offset
 
     def as_array(self) -> np.ndarray:
-        """(4,) float32: the normal, then the offset (what SIF-Net's inputs carry)."""
-        return np.append(self.normal, self.offset).astype(np.float32)
+        """(5,) float32: the normal, the offset and 1 for a known floor (``model.FrameFeatures.floor``'s
+        row; ``model.NO_FLOOR`` where none is known)."""
+        return np.array([*self.normal, self.offset, 1.0], np.float32)
 
     def ray_depths(self, rays: np.ndarray) -> np.ndarray:
         """(N, 3) ray directions from the camera (z = 1) → (N,) depth z where each meets the

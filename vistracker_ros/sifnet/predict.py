@@ -146,17 +146,26 @@ class SifNetPredictor:
         not read one)."""
         return FloorTracker(self.body_model, pitch_deg) if self.uses_floor else None
 
+    def track_floor(self, tracker: FloorTracker | None, body: dict[str, np.ndarray]):
+        """A frame's body into ``tracker`` (``floor_tracker``'s, or None) → (the floor as known
+        now or None, the body's posed vertices (V, 3) for ``predict``, posed once)."""
+        if tracker is None:
+            return None, None
+        vertices = self.body_model.posed_vertices(body)
+        return tracker.add(vertices), vertices
+
     def predict(self, frame: PreparedFrame, body: dict[str, np.ndarray], symmetry=None,
-                floor: FloorPlane | None = None) -> SifNetOutput:
+                floor: FloorPlane | None = None, vertices: np.ndarray | None = None) -> SifNetOutput:
         """body: one SMPL-T body (BodyParams arrays without the batch axis); symmetry: the
         template's (``objects.Symmetry``), whose members the points' rotations are averaged as one;
-        floor: the floor under the SMPL-T bodies so far (``floor_tracker``), None where not found."""
-        verts = torch.from_numpy(self.body_model.posed_vertices(body))
+        floor: the floor under the SMPL-T bodies so far (``floor_tracker``), None where not found;
+        vertices: the body's posed vertices (V, 3) where the caller has them (``track_floor``)."""
+        verts = torch.from_numpy(self.body_model.posed_vertices(body) if vertices is None else vertices)
         centre = np.asarray(body["transl"], np.float32)
         k = frame.k
         with torch.no_grad():
             tri = torch.from_numpy(self.preparer.triplane(verts.numpy(), centre)[None])
-            floor_in = None if floor is None else torch.from_numpy(np.append(floor.as_array(), 1.0)[None].astype(np.float32))
+            floor_in = None if floor is None else torch.from_numpy(floor.as_array()[None])
             feats = self.net.frame_features(frame.maps, frame.masks, tri,
                                             torch.tensor([[k.fx, k.fy, k.cx, k.cy]], dtype=torch.float32),
                                             torch.tensor([[frame.crop.x0, frame.crop.y0, frame.crop.size]], dtype=torch.float32),
@@ -309,12 +318,12 @@ class SifNetStream:
 
     def push(self, stamp_ns: int, inputs) -> list:
         frame, body = inputs
-        floor = None if self.floor is None else self.floor.add(self.predictor.body_model.posed_vertices(body))
+        floor, vertices = self.predictor.track_floor(self.floor, body)
         try:
             prepared = self.predictor.prepare(frame["image"], frame["person_mask"], frame["object_mask"], frame["k"])
         except SifNetInputError:
             return [(stamp_ns, Dropped("person and object masks empty"))]
-        return [(stamp_ns, self.predictor.predict(prepared, body, self.symmetry, floor))]
+        return [(stamp_ns, self.predictor.predict(prepared, body, self.symmetry, floor, vertices))]
 
     def flush(self) -> list:
         return []
