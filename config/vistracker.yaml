@@ -92,6 +92,7 @@ joint:
     stride: 8                    #   new frames per update,
     iterations: 40               #   L-BFGS evaluations per update
     max_update_seconds: 0.5      # a live camera's bound on an update (0: its evaluations alone bound it)
+    camera_pitch: .nan           # degrees below the horizon, where known: the floor under the bodies, which a free object rests on (.nan: fitted)
     sync_queue: 300
     flush_after: 1.0
     max_queue: 256

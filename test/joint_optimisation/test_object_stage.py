@@ -149,6 +149,65 @@ def test_the_contact_term_pulls_the_paired_points_together(track):
     assert start.info["terms"]["contact"] > T * 1e-4 and fit.info["terms"]["contact"] < T * 1e-5
 
 
+def test_the_floor_term_sets_a_resting_object_on_the_floor_and_lets_none_sink_into_it(track):
+    """The box on a floor 1.4 m below a camera looking 15° down. Started 8 cm above it, the
+    floor term alone brings its lowest point back onto the floor; held 50 cm up it leaves it
+    there; SIF-Net's points 10 cm under the floor do not pull it in."""
+    from vistracker_ros.prefit.ground import floor_normal
+    from vistracker_ros.sifnet.floor import FloorPlane
+
+    template, rot, _, _ = track
+    floor = FloorPlane(floor_normal(15.0), -1.4)
+    samples = template_samples(template, OFF.samples)
+    ahead = np.stack([np.linspace(-0.3, 0.3, T), np.zeros(T), np.linspace(2.6, 3.0, T)], 1)
+    lowest = lambda r, t: np.array([floor.heights(samples @ ri.T + ti).min() for ri, ti in zip(r, t)])  # noqa: E731
+    resting = ahead - lowest(rot, ahead)[:, None] * floor.normal   # each frame's lowest sample on the floor
+    cfg = replace(OFF, w_floor=1e5)
+    fit = fit_object(template, _evidence(template, rot, resting), rot, resting + 0.08 * floor.normal, cfg=cfg,
+                     floor=floor)
+    assert fit.info["rest_frames"] == T
+    assert np.abs(lowest(fit.rotation, fit.translation)).max() < 0.005
+    assert np.linalg.norm(fit.translation - resting, axis=1).max() < 0.01
+    held = resting + 0.5 * floor.normal
+    fit = fit_object(template, _evidence(template, rot, held), rot, held, cfg=cfg, floor=floor)
+    assert fit.info["rest_frames"] == 0 and np.abs(fit.translation - held).max() < 1e-4
+    # The field alone sinks it 10 cm into the floor; with the floor's support it stays on it.
+    sunk = resting - 0.1 * floor.normal
+    ev = _evidence(template, rot, sunk)
+    for w, below in ((0.0, -0.09), (1e5, -0.01)):
+        fit = fit_object(template, ev, rot, resting + 0.02 * floor.normal, cfg=replace(cfg, w_field=900.0, w_floor=w),
+                         floor=floor)
+        h = lowest(fit.rotation, fit.translation)
+        assert (h < below).all() if w == 0 else (h > below).all(), (w, h)
+
+
+def test_the_floor_is_the_one_under_the_bodies_feet_in_batch_and_on_a_stream(track):
+    """The floor the object stage rests objects on is found under the SMPL-T bodies' foot
+    vertices: over all frames in batch, from the 10th body on in a stream."""
+    from vistracker_ros.body import PART_NAMES
+    from vistracker_ros.joint_optimisation.run import ObjectStageStream, evidence_floor
+    from vistracker_ros.prefit.ground import floor_normal
+
+    template, rot, transl, _ = track
+    normal, rng = floor_normal(15.0), np.random.default_rng(4)
+    parts = np.r_[np.full(40, PART_NAMES.index("left_foot")), np.full(40, PART_NAMES.index("torso"))]
+    frames = []
+    for i in range(12):   # feet on the floor 1.4 m below the camera, walking across it; the rest 0.5 m up
+        across = np.c_[rng.uniform(-0.3, 0.3, 80) + 0.1 * i, np.zeros(80), rng.uniform(2.4, 2.8, 80)]
+        on_floor = across + (-1.4 - across @ normal)[:, None] * normal
+        body = (on_floor + np.where(parts[:, None] == parts[0], 0.0, 0.5) * normal).astype(np.float32)
+        frames.append(replace(_evidence(template, rot, transl)[i % T], body_vertices=body, body_parts=parts,
+                              body_udf_o=np.ones(80, np.float32)))
+    plane = evidence_floor(frames, 15.0)
+    assert np.allclose(plane.normal, normal) and abs(plane.offset + 1.4) < 1e-3
+    assert evidence_floor([replace(f, body_vertices=np.zeros((0, 3), np.float32)) for f in frames]) is None
+    stream = ObjectStageStream(template, replace(OFF, w_floor=1e4), window=8, stride=4, iterations=2, pitch_deg=15.0)
+    for n, e in enumerate(frames, 1):
+        stream.push(e, rot[0], transl[0])
+        assert (stream.floor.plane is not None) == (n >= 10)
+    assert abs(stream.floor.plane.offset + 1.4) < 1e-3
+
+
 def test_the_smplt_worlds_scale_is_recovered_from_the_templates_size(track):
     """SIF-Net's points 15 % too far and too large (the body it was conditioned on was): with
     the silhouette, k comes out as 1/1.15 and the object at its true place."""

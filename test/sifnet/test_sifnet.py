@@ -290,14 +290,14 @@ def test_the_floor_is_found_again_under_the_bodies_feet(generated, anny_fitting)
     seq = BehaveSequence(generated[0])
     gt = seq.ground_truth()
     verts = np.stack([anny_fitting.posed_vertices(f.body) for f in gt.frames])
-    feet = verts[:, foot_vertices(anny_fitting)]
+    feet = verts[:, foot_vertices(anny_fitting.vertex_parts.numpy())]
     assert feet.shape[1] == 132
     plane = body_floor(feet, seq.camera_pitch)
     assert np.allclose(plane.normal, floor_normal(seq.camera_pitch))
     assert abs(plane.offset + seq.camera_height) < 0.02, (plane.offset, seq.camera_height)
     # Feet that stay in one spot (a hold and turn) do not fix a fitted plane's tilt: no floor.
     assert body_floor(feet) is None
-    tracker = FloorTracker(anny_fitting, seq.camera_pitch)
+    tracker = FloorTracker(foot_vertices(anny_fitting.vertex_parts.numpy()), seq.camera_pitch)
     known = [tracker.add(v) is not None for v in verts]
     assert known == [False] * 9 + [True] * 7
     # A floor 1.5 m below a camera looking 20° down: the ray through a floor point 3 m ahead.

@@ -44,7 +44,7 @@ PIPELINE_METHODS = ("no_joint", "no_hvop", "no_smplt", "full_batch", "full_onlin
 # Where each method's SIF-Net outputs come from (OUT/SOURCE/SEQUENCE).
 _SIFNET_SOURCE = {"no_smplt": "no_smplt", "chore_like": "chore_sifnet"}
 # CHORE-like: each frame alone, no HVOP-Net to stay near.
-CHORE_CONFIG = {"w_accel": 0.0, "w_rotation": 0.0}
+CHORE_CONFIG = {"w_accel": 0.0, "w_rotation": 0.0, "w_floor": 0.0}
 # The batch methods with the joint optimisation start it with the body stage (Eq. 3); the
 # online ones do not have it yet.
 BODY_STAGE_METHODS = ("no_hvop", "no_smplt", "full_batch")
@@ -53,7 +53,7 @@ KEYS = (*CHAMFER_KEYS, "obj_rot_sym_deg", "obj_transl_cm", "body_root_cm")
 
 
 def _method_results(method: str, seq, prefit, raw, evidence, infill, cfg: ObjectStageConfig, model,
-                    body: BodyStageConfig | None = None):
+                    body: BodyStageConfig | None = None, pitch_deg: float | None = None):
     from vistracker_ros.joint_optimisation.body_stage import fit_body_results
     from vistracker_ros.joint_optimisation.run import fit_object_online, fit_object_windows, joint_results, object_init
     from vistracker_ros.objects import load_template
@@ -74,7 +74,7 @@ def _method_results(method: str, seq, prefit, raw, evidence, infill, cfg: Object
         rot, transl, scale = fit_object_windows(template, evidence, init, replace(cfg, **CHORE_CONFIG), window=1)
         return joint_results(prefit, raw, rot, transl, scale, None)
     fit = fit_object_online if method == "full_online" else fit_object_windows
-    rot, transl, scale = fit(template, evidence, init, cfg)
+    rot, transl, scale = fit(template, evidence, init, cfg, pitch_deg=pitch_deg)
     return joint_results(prefit, raw, rot, transl, scale, model if cfg.fit_scale else None)
 
 
@@ -217,7 +217,8 @@ def run_pipeline_benchmark(split: Path, out: Path, methods=PIPELINE_METHODS, seq
                 run = {"seconds": time.perf_counter() - t0}
                 save_results(results, folder / "results.json")
             else:
-                results = _method_results(method, seq, *inputs[source], infill, cfg, model, body)
+                results = _method_results(method, seq, *inputs[source], infill, cfg, model, body,
+                                          seq.camera_pitch if known_floor else None)
                 run = {"seconds": time.perf_counter() - t0}
                 save_results(results, folder / "results.json")
             seconds = run["seconds"]

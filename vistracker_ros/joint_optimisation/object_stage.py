@@ -7,6 +7,7 @@ translation t_i, and one scale k of the SMPL-T world for the window, minimise
     + λ_ao Σ_i ‖O_i − 2O_{i+1} + O_{i+2}‖² the template's acceleration
     + λ_R Σ_i ‖(R_i − R^hvop_i)·M‖²        the deviation from HVOP-Net's rotation
     + λ_c Σ_i C_i                          contacts (Eq. 5)
+    + λ_f Σ_i G_i                          the floor's support (beyond the paper)
 
 with v_i SIF-Net's visibility and
   - F_i: SIF-Net's points on the object surface against the posed template, both ways, each
@@ -29,6 +30,13 @@ with v_i SIF-Net's visibility and
     monocular guess (a child fitted as an adult farther away); the template's size and the
     silhouette fix the object's absolute depth, so k·(points, body) lets the two agree, and
     the body is then k times larger and farther (``scale``). k = 1 without ``fit_scale``.
+
+  - G_i: with the floor under the SMPL-T bodies known (``sifnet.floor``), h_i the height of the
+    posed template's lowest sample above it: h_i² in frames where the object rests on the
+    floor (h_i under ``rest_below`` at the round's start: no one holds a box that low), and
+    max(0, −h_i)² in all (nothing sinks into the floor). An object standing free beside the
+    person is placed along its pixels' rays by the silhouette's size alone, 20–40 cm off; the
+    floor meets that ray at one depth.
 
 F_i and C_i count only in frames whose start lies within SIF-Net's box (±1 m around the body
 centre, allowing for the body's monocular scale: ``in_reach``): its field is trained and
@@ -53,6 +61,7 @@ from vistracker_ros.geometry.nearest import nearest_distance
 from vistracker_ros.joint_optimisation.evidence import FrameEvidence
 from vistracker_ros.objects import ObjectTemplate
 from vistracker_ros.sifnet.dataset import nearest_members
+from vistracker_ros.sifnet.floor import FloorPlane
 from vistracker_ros.sifnet.inputs import HALF_EXTENT
 
 __all__ = ["ObjectFit", "ObjectStageConfig", "contact_sets", "fit_object", "in_reach", "prepare_template",
@@ -76,6 +85,8 @@ class ObjectStageConfig:
     w_contact: float = 1.0e3         # λ_c, on the Chamfer distance (mean squared both ways), m²
     contact_below: float = 0.08      # ε, metres
     contact_rounds: int = 2          # the contact sets are found anew this many times (iterations split among them)
+    w_floor: float = 1.0e4           # λ_f, on the lowest sample's squared height above the floor, m²
+    rest_below: float = 0.15         # metres: a lowest sample under this at a round's start rests on the floor
     fit_scale: bool = False          # one scale k of the SMPL-T world per window (off: see the docs)
     iterations: int = 100            # loss evaluations (L-BFGS)
     optimiser: str = "lbfgs"
@@ -216,14 +227,15 @@ def prepare_template(template: ObjectTemplate, cfg: ObjectStageConfig) -> None:
 def fit_object(template: ObjectTemplate, evidence: list[FrameEvidence], rotation: np.ndarray, translation: np.ndarray,
                hvop_rotation: np.ndarray | None = None, cfg: ObjectStageConfig = ObjectStageConfig(),
                context: tuple[np.ndarray, np.ndarray] | None = None, scale: float = 1.0,
-               seconds: float | None = None) -> ObjectFit:
+               seconds: float | None = None, floor: FloorPlane | None = None) -> ObjectFit:
     """The object stage over T frames.
 
     rotation (T, 3, 3), translation (T, 3): the start (HVOP-Net's rotation, SIF-Net's
     translation); hvop_rotation (T, 3, 3): the rotations the deviation term keeps to (default
     the start); context: the rotations (C, 3, 3) and translations (C, 3) of frames just before,
     already fixed, that the acceleration continues from; scale: the start of k (a previous
-    window's); seconds: a time bound besides ``cfg.iterations``.
+    window's); seconds: a time bound besides ``cfg.iterations``; floor: the floor under the
+    SMPL-T bodies (camera frame, their world: scaled by k with them), None for no support term.
     """
     t0 = time.perf_counter()
     n_frames = len(evidence)
@@ -255,9 +267,17 @@ def fit_object(template: ObjectTemplate, evidence: list[FrameEvidence], rotation
         cover, cover_valid = _padded([m.coverage if m is not None else np.zeros((0, 2), np.float32) for m in masks], 2)
     c: dict[str, torch.Tensor] = {}
     sample_tree = cKDTree(samples_np)
+    use_floor = floor is not None and cfg.w_floor > 0
+    if use_floor:
+        up, floor_offset = torch.as_tensor(floor.normal, dtype=torch.float32), float(floor.offset)
 
-    def associate(rot_now: np.ndarray, transl_now: np.ndarray) -> None:
-        """The contact sets at a pose (the template side moves with it)."""
+    def associate(rot_now: np.ndarray, transl_now: np.ndarray, k_now: float) -> None:
+        """The contact sets at a pose (the template side moves with it), and the frames whose
+        object rests on the floor."""
+        if use_floor:
+            posed_now = np.einsum("nj,tij->tni", samples_np, rot_now) + transl_now[:, None]
+            lowest = (posed_now @ floor.normal).min(1) - k_now * floor.offset
+            c["rest"] = torch.from_numpy(lowest < cfg.rest_below)
         sets = [contact_sets(sample_tree, r, t, e, cfg.contact_below) for r, t, e in
                 zip(np.asarray(rot_now, np.float32), np.asarray(transl_now, np.float32), evidence)]
         idx, c["obj_valid"] = _padded([s[0][:, None] for s in sets], 1)
@@ -267,7 +287,7 @@ def fit_object(template: ObjectTemplate, evidence: list[FrameEvidence], rotation
         c["body_part"] = _padded([s[3][:, None] for s in sets], 1)[0][..., 0]
         c["any"] = c["obj_valid"].any(1) & c["body_valid"].any(1) & reach
 
-    associate(rotation, translation)
+    associate(np.asarray(rotation), np.asarray(translation), scale)
     before = None
     if context is not None and len(context[0]):
         rc, tc = (torch.as_tensor(np.asarray(x), dtype=torch.float32) for x in context)
@@ -326,21 +346,27 @@ def fit_object(template: ObjectTemplate, evidence: list[FrameEvidence], rotation
         to_obj = (to_obj * c["body_valid"]).sum(1) / c["body_valid"].sum(1).clamp(min=1)
         return torch.where(c["any"], to_body + to_obj, torch.zeros_like(vis)).sum()
 
+    def support(r, t, posed, kk):
+        if not use_floor:
+            return None
+        h = (posed @ up).amin(1) - kk * floor_offset                              # (T,) metres
+        return torch.where(c["rest"], h ** 2, F.relu(-h) ** 2).sum()
+
     terms = [Term("field", cfg.w_field, field), Term("silhouette", cfg.w_silhouette, silhouette),
              Term("acceleration", cfg.w_accel, acceleration), Term("rotation", cfg.w_rotation, deviation),
-             Term("contact", cfg.w_contact, contact)]
+             Term("contact", cfg.w_contact, contact), Term("floor", cfg.w_floor, support)]
 
     def loss():
         r, t, posed = pose()
         return energy(terms, r, t, posed, torch.exp(v["log_k"]))
 
     # In rounds: the contact sets are found again at each round's pose (the start may be centimetres off).
-    rounds = max(1, cfg.contact_rounds if cfg.w_contact > 0 else 1)
+    rounds = max(1, cfg.contact_rounds if cfg.w_contact > 0 or use_floor else 1)
     for n in range(rounds):
         if n:
             with torch.no_grad():
                 r, t, _ = pose()
-            associate(r.numpy(), t.numpy())
+            associate(r.numpy(), t.numpy(), float(torch.exp(v["log_k"])))
         left = None if seconds is None else max(0.0, seconds - (time.perf_counter() - t0))
         final = optimise(v, loss, max(1, cfg.iterations // rounds), cfg.lr, cfg.optimiser, left)
     with torch.no_grad():
@@ -350,5 +376,6 @@ def fit_object(template: ObjectTemplate, evidence: list[FrameEvidence], rotation
         per_frame = silhouette_per_frame(r, t).numpy() if with_mask.any() else np.zeros(n_frames)
     r = roma.special_procrustes(r.detach().double()).numpy()
     info = {"loss": final, "terms": values, "seconds": time.perf_counter() - t0,
-            "contact_frames": int(c["any"].sum()), "silhouette_per_frame": per_frame}
+            "contact_frames": int(c["any"].sum()), "rest_frames": int(c["rest"].sum()) if use_floor else 0,
+            "silhouette_per_frame": per_frame}
     return ObjectFit(r, t.detach().numpy().astype(np.float64), float(kk), info)

@@ -12,10 +12,12 @@ from vistracker_ros.geometry import fill_triangles
 from vistracker_ros.joint_optimisation.evidence import FrameEvidence
 from vistracker_ros.joint_optimisation.object_stage import ObjectStageConfig, fit_object, prepare_template
 from vistracker_ros.results import FrameResult, Results
+from vistracker_ros.sifnet.floor import FloorPlane, FloorTracker, body_floor, foot_vertices
 
 __all__ = ["BATCH_WINDOW", "ONLINE_ITERATIONS", "ONLINE_STRIDE", "ONLINE_WINDOW", "JointInput", "JointOutput",
            "JointStream", "ObjectInit", "ObjectStageStream",
-           "empty_evidence", "fit_object_online", "fit_object_windows", "joint_results", "object_init"]
+           "empty_evidence", "evidence_floor", "fit_object_online", "fit_object_windows", "joint_results",
+           "object_init"]
 
 BATCH_WINDOW = 96   # frames per window of the batch optimisation, as the authors' code
 # Online: every ONLINE_STRIDE new frames, the frames not yet published (at most ONLINE_WINDOW)
@@ -131,20 +133,29 @@ def empty_evidence(intrinsics) -> FrameEvidence:
     return FrameEvidence(0.0, z3, z, np.zeros(0, np.int64), z3, z, np.zeros(0, np.int64), None, intrinsics)
 
 
+def evidence_floor(evidence: list[FrameEvidence], pitch_deg: float | None = None) -> FloorPlane | None:
+    """The floor under the SMPL-T bodies of the frames' evidence (their foot vertices,
+    ``sifnet.floor.body_floor``; ``pitch_deg`` the camera's where known); None where none is found."""
+    feet = [e.body_vertices[foot_vertices(e.body_parts)] for e in evidence if len(e.body_vertices)]
+    return body_floor(np.stack(feet), pitch_deg) if feet else None
+
+
 def fit_object_windows(template, evidence: list[FrameEvidence], init: ObjectInit,
                        cfg: ObjectStageConfig = ObjectStageConfig(), window: int = BATCH_WINDOW,
-                       progress=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                       progress=None, pitch_deg: float | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The batch object stage: consecutive windows of ``window`` frames, each continuing the
-    acceleration from the two frames before it and starting k from the window before.
+    acceleration from the two frames before it and starting k from the window before, all on
+    the floor under the whole sequence's bodies (``evidence_floor``, with ``pitch_deg``).
     Returns rotations (T, 3, 3), translations (T, 3) and each frame's scale k (T,)."""
     n = len(evidence)
+    floor = evidence_floor(evidence, pitch_deg) if cfg.w_floor > 0 else None
     rot, transl, scale = init.rotation.copy(), init.translation.copy(), np.ones(n)
     k = 1.0
     for start in range(0, n, window):
         end = min(n, start + window)
         context = (rot[max(0, start - 2):start], transl[max(0, start - 2):start]) if start else None
         fit = fit_object(template, evidence[start:end], init.rotation[start:end], init.translation[start:end],
-                         cfg=cfg, context=context, scale=k)
+                         cfg=cfg, context=context, scale=k, floor=floor)
         rot[start:end], transl[start:end], scale[start:end] = fit.rotation, fit.translation, fit.scale
         k = fit.scale
         if progress:
@@ -156,11 +167,12 @@ class ObjectStageStream:
     """The object stage on a stream: ``push(evidence, rotation, translation)`` per frame (its
     SIF-Net evidence and HVOP-Net's pose) → the frames published by it, as (index, rotation
     (3, 3), translation (3,), k); ``flush()`` publishes the rest. A published frame is final:
-    the next updates see the two last ones as fixed context for the acceleration."""
+    the next updates see the two last ones as fixed context for the acceleration. The floor is
+    the one under the bodies pushed so far (``FloorTracker``, with ``pitch_deg`` where known)."""
 
     def __init__(self, template, cfg: ObjectStageConfig = ObjectStageConfig(), window: int = ONLINE_WINDOW,
                  stride: int = ONLINE_STRIDE, iterations: int = ONLINE_ITERATIONS,
-                 max_update_seconds: float | None = None) -> None:
+                 max_update_seconds: float | None = None, pitch_deg: float | None = None) -> None:
         from dataclasses import replace
 
         if not 0 < stride <= window:
@@ -177,9 +189,15 @@ class ObjectStageStream:
         self.first = 0                             # stream index of the first unpublished frame
         self.scale = 1.0
         self.fresh = 0
+        self.pitch_deg = pitch_deg
+        self.floor: FloorTracker | None = None     # made at the first body (its foot vertices)
 
     def push(self, evidence: FrameEvidence, rotation: np.ndarray, translation: np.ndarray) -> list:
         self.evidence.append(evidence)
+        if self.cfg.w_floor > 0 and len(evidence.body_vertices):
+            if self.floor is None:
+                self.floor = FloorTracker(foot_vertices(evidence.body_parts), self.pitch_deg)
+            self.floor.add(evidence.body_vertices)
         for out, x in ((self.start_rot, rotation), (self.rot, rotation), (self.start_transl, translation),
                        (self.transl, translation)):
             out.append(np.asarray(x, float))
@@ -200,7 +218,7 @@ class ObjectStageStream:
             context = (np.stack([r for r, _ in self.published]), np.stack([t for _, t in self.published]))
         fit = fit_object(self.template, self.evidence, np.stack(self.rot), np.stack(self.transl),
                          hvop_rotation=np.stack(self.start_rot), cfg=self.cfg, context=context, scale=self.scale,
-                         seconds=self.seconds)
+                         seconds=self.seconds, floor=None if self.floor is None else self.floor.plane)
         self.rot, self.transl = list(fit.rotation), list(fit.translation)
         self.scale, self.fresh = fit.scale, 0
 

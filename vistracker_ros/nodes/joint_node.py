@@ -19,6 +19,8 @@ Run it alone with ``vistracker node joint``.
 """
 from __future__ import annotations
 
+import math
+
 from geometry_msgs.msg import PoseStamped
 from sensor_msgs.msg import CameraInfo, Image, JointState, PointCloud2
 
@@ -49,11 +51,15 @@ class JointNode(StageNode):
         window, stride, iterations, seconds = self.window_parameters(ONLINE_WINDOW, ONLINE_STRIDE, ONLINE_ITERATIONS, 0.5)
         flush_after = self.param("flush_after", 1.0, "seconds without input after which pending frames go out")
         queue = self.param("sync_queue", 300, "messages per input waiting for their partners")
+        pitch = self.param("camera_pitch", float("nan"), "the optical axis' angle below the horizon, degrees (a "
+                           "robot's TF; NaN: fitted to the feet): the floor under the bodies, which an object no "
+                           "one holds rests on")
         template = load_template(spec) if spec else None
         if template is None:
             self.get_logger().warning(NO_TEMPLATE)
         self.run_stage(lambda: JointStream(template, ObjectStageConfig(), window=window, stride=stride,
-                                           iterations=iterations, max_update_seconds=seconds or None),
+                                           iterations=iterations, max_update_seconds=seconds or None,
+                                           pitch_deg=None if math.isnan(pitch) else pitch),
                        self._publish, flush_after=flush_after,
                        max_queue=self.param("max_queue", 256, "frames waiting for the optimisation before drops start"),
                        policy=self.param("drop_policy", "drop_oldest", "when the queue is full: drop_oldest or drop_newest"))

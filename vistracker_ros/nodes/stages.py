@@ -118,7 +118,8 @@ def _known_floor(ctx: RunContext) -> dict:
 
 
 def _known_pitch(ctx: RunContext) -> dict:
-    # SIF-Net finds the floor under the bodies again (sifnet/floor.py), with the same pitch.
+    # SIF-Net and the joint optimisation find the floor under the bodies again (sifnet/floor.py),
+    # with the same pitch.
     return {k: v for k, v in _known_floor(ctx).items() if k == "camera_pitch"}
 
 
@@ -145,7 +146,8 @@ def _joint_replay(params: dict, ctx: RunContext) -> dict:
     # is bounded by its evaluations alone, so a replay gives the same poses on any machine.
     return {**_object(params, ctx), "flush_after": 1e9,
             "sync_queue": max(int(params.get("sync_queue", 300)), ctx.max_in_flight),
-            **({"max_update_seconds": 0.0} if ctx.rate <= 0 else {}), **_replay_queue(params, ctx, 256)}
+            **({"max_update_seconds": 0.0} if ctx.rate <= 0 else {}), **_replay_queue(params, ctx, 256),
+            **_known_pitch(ctx)}
 
 
 DETECTOR = StageDecl(

@@ -1,4 +1,5 @@
-"""The floor under the SMPL-T bodies, as a cue for SIF-Net's object depth (beyond the paper).
+"""The floor under the SMPL-T bodies: a cue for SIF-Net's object depth and the joint
+optimisation's support term (both beyond the paper).
 
 The paper's field knows the object only relative to the body. An object that stands or lies
 on the floor beside the person (a box put down, a chair, a stool walked up to) is then placed
@@ -12,7 +13,8 @@ plane is found again from their lowest foot vertices (``prefit.ground.find_floor
 camera's pitch known only its height, else a RANSAC plane for a camera without roll). The
 same function serves training (the conditioning bodies of a sequence) and test time (the
 bodies seen so far, ``FloorTracker``). Where no plane is found, SIF-Net is told so and
-answers as without the cue.
+answers as without the cue. The joint optimisation's object stage reads the same plane
+(``object_stage.ObjectStageConfig.w_floor``): an object no one holds rests on the floor.
 """
 from __future__ import annotations
 
@@ -54,10 +56,10 @@ class FloorPlane:
         return z
 
 
-def foot_vertices(body_model) -> np.ndarray:
-    """Indices of ``body_model``'s vertices on its feet (the 'fitting' topology: 132)."""
-    parts = body_model.vertex_parts.numpy()
-    return np.flatnonzero(np.isin(parts, [PART_NAMES.index(p) for p in FOOT_PARTS]))
+def foot_vertices(vertex_parts: np.ndarray) -> np.ndarray:
+    """Indices of the vertices on the feet, from each vertex's part (V,) (``PART_NAMES``
+    indices: a body model's ``vertex_parts``; 132 of the 'fitting' topology)."""
+    return np.flatnonzero(np.isin(np.asarray(vertex_parts), [PART_NAMES.index(p) for p in FOOT_PARTS]))
 
 
 def body_floor(feet: np.ndarray, pitch_deg: float | None = None, min_frames: int = MIN_FRAMES) -> FloorPlane | None:
@@ -74,10 +76,11 @@ def body_floor(feet: np.ndarray, pitch_deg: float | None = None, min_frames: int
 
 class FloorTracker:
     """The floor under the bodies seen so far, refitted every ``every`` bodies (online: what a
-    frame's SIF-Net query may know). ``pitch_deg``: the camera's pitch where known, else None."""
+    frame's SIF-Net query or the joint optimisation's window may know). ``feet``: the indices
+    of the foot vertices (``foot_vertices``); ``pitch_deg``: the camera's pitch where known, else None."""
 
-    def __init__(self, body_model, pitch_deg: float | None = None, every: int = 10, keep: int = 600) -> None:
-        self.index = foot_vertices(body_model)
+    def __init__(self, feet: np.ndarray, pitch_deg: float | None = None, every: int = 10, keep: int = 600) -> None:
+        self.index = np.asarray(feet)
         self.pitch_deg, self.every, self.keep = pitch_deg, every, keep
         self.feet: list[np.ndarray] = []
         self.plane: FloorPlane | None = None

@@ -27,7 +27,7 @@ import torch
 from vistracker_ros.geometry import CameraIntrinsics
 from vistracker_ros.objects.contacts import Contacts
 from vistracker_ros.runtime.stage import Dropped
-from vistracker_ros.sifnet.floor import FloorPlane, FloorTracker
+from vistracker_ros.sifnet.floor import FloorPlane, FloorTracker, foot_vertices
 from vistracker_ros.sifnet.inputs import HALF_EXTENT, Crop, FramePreparer, SifNetInputError
 from vistracker_ros.sifnet.model import SIFNet
 
@@ -144,7 +144,7 @@ class SifNetPredictor:
     def floor_tracker(self, pitch_deg: float | None = None) -> FloorTracker | None:
         """The floor under a stream's bodies, for ``predict``'s ``floor`` (None: these weights do
         not read one)."""
-        return FloorTracker(self.body_model, pitch_deg) if self.uses_floor else None
+        return FloorTracker(foot_vertices(self.body_model.vertex_parts.numpy()), pitch_deg) if self.uses_floor else None
 
     def track_floor(self, tracker: FloorTracker | None, body: dict[str, np.ndarray]):
         """A frame's body into ``tracker`` (``floor_tracker``'s, or None) → (the floor as known
