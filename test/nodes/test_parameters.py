@@ -63,3 +63,8 @@ def test_a_generated_sequence_tells_the_prefit_its_camera_height_and_pitch():
     assert "camera_height" not in decl.replay(params, RunContext("behave", "seq", sequence=SimpleNamespace(
         camera_height=None, camera_pitch=None)))
     assert "camera_height" not in decl.replay(params, RunContext("bag", "b.mcap", sequence=seq))
+    # SIF-Net and the joint optimisation find that floor again under the bodies: the pitch alone.
+    seq = SimpleNamespace(camera_height=1.1, camera_pitch=10.7, object_category=None, object_template=None)
+    for name in ("sifnet", "joint"):
+        told = declaration(name).replay(node_parameters(name), RunContext("behave", "seq", sequence=seq))
+        assert told["camera_pitch"] == 10.7 and "camera_height" not in told, name
