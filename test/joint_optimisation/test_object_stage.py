@@ -18,8 +18,8 @@ from vistracker_ros.objects import load_template
 
 K = CameraIntrinsics(300.0, 300.0, 160.0, 120.0, 320, 240)
 T = 6
-OFF = ObjectStageConfig(w_field=0.0, w_silhouette=0.0, w_accel=0.0, w_rotation=0.0, w_contact=0.0,
-                        fit_scale=False, iterations=150)
+OFF = ObjectStageConfig(w_field=0.0, w_silhouette=0.0, w_accel=0.0, w_rotation=0.0, w_contact=0.0, w_floor=0.0,
+                        w_upright=0.0, fit_scale=False, iterations=150)
 
 
 @pytest.fixture(scope="module", autouse=True)
@@ -179,6 +179,35 @@ def test_the_floor_term_sets_a_resting_object_on_the_floor_and_lets_none_sink_in
                          floor=floor)
         h = lowest(fit.rotation, fit.translation)
         assert (h < below).all() if w == 0 else (h > below).all(), (w, h)
+
+
+def test_the_upright_term_stands_a_resting_object_as_its_template_stands_and_leaves_a_held_one(track):
+    """Templates stand with y up; a box resting on the floor tilted 20° about its x axis is
+    turned back upright, about that axis alone; held 50 cm up, its tilt is left."""
+    from vistracker_ros.prefit.ground import floor_normal
+    from vistracker_ros.sifnet.floor import FloorPlane
+
+    template, _, _, _ = track
+    floor = FloorPlane(floor_normal(15.0), -1.4)
+    up = np.array([0.0, 1.0, 0.0])   # the template's y axis
+    # Upright in the camera: the template's y along the floor's normal, headings apart.
+    level = Rotation.align_vectors([floor.normal], [[0.0, 1.0, 0.0]])[0].as_matrix()
+    upright = np.stack([level @ Rotation.from_rotvec([0.0, a, 0.0]).as_matrix() for a in np.linspace(0, 1, T)])
+    tilted = upright @ Rotation.from_rotvec([np.radians(20.0), 0.0, 0.0]).as_matrix()
+    samples = template_samples(template, OFF.samples)
+    ahead = np.stack([np.linspace(-0.3, 0.3, T), np.zeros(T), np.linspace(2.6, 3.0, T)], 1)
+    lowest = np.array([floor.heights(samples @ r.T + t).min() for r, t in zip(tilted, ahead)])
+    cfg = replace(OFF, w_floor=1e4, w_upright=1e3)
+    for lift, rests in ((0.0, True), (0.5, False)):
+        at = ahead + (lift - lowest)[:, None] * floor.normal
+        fit = fit_object(template, _evidence(template, tilted, at), tilted, at, cfg=cfg, floor=floor)
+        tilt = np.degrees(np.arccos(np.clip(np.abs(fit.rotation @ up @ floor.normal), 0, 1)))
+        if rests:
+            assert fit.info["rest_frames"] == T and tilt.max() < 1.0, tilt
+            heading = np.degrees(Rotation.from_matrix(np.swapaxes(fit.rotation, 1, 2) @ upright).magnitude())
+            assert heading.max() < 1.0, heading
+        else:
+            assert fit.info["rest_frames"] == 0 and np.allclose(tilt, 20.0, atol=0.01), tilt
 
 
 def test_the_floor_is_the_one_under_the_bodies_feet_in_batch_and_on_a_stream(track):

@@ -7,7 +7,7 @@ translation t_i, and one scale k of the SMPL-T world for the window, minimise
     + λ_ao Σ_i ‖O_i − 2O_{i+1} + O_{i+2}‖² the template's acceleration
     + λ_R Σ_i ‖(R_i − R^hvop_i)·M‖²        the deviation from HVOP-Net's rotation
     + λ_c Σ_i C_i                          contacts (Eq. 5)
-    + λ_f Σ_i G_i                          the floor's support (beyond the paper)
+    + λ_f Σ_i G_i + λ_u Σ_i U_i            the floor's support, upright (beyond the paper)
 
 with v_i SIF-Net's visibility and
   - F_i: SIF-Net's points on the object surface against the posed template, both ways, each
@@ -36,7 +36,9 @@ with v_i SIF-Net's visibility and
     floor (h_i under ``rest_below`` at the round's start: no one holds a box that low), and
     max(0, −h_i)² in all (nothing sinks into the floor). An object standing free beside the
     person is placed along its pixels' rays by the silhouette's size alone, 20–40 cm off; the
-    floor meets that ray at one depth.
+    floor meets that ray at one depth. And in resting frames λ_u (1 − (n·R_i·y)²): the object
+    stands as its template does (templates are built y up, ``objects.templates``), since a
+    tilt lowers a box's corner and sets it too near.
 
 F_i and C_i count only in frames whose start lies within SIF-Net's box (±1 m around the body
 centre, allowing for the body's monocular scale: ``in_reach``): its field is trained and
@@ -87,6 +89,7 @@ class ObjectStageConfig:
     contact_rounds: int = 2          # the contact sets are found anew this many times (iterations split among them)
     w_floor: float = 1.0e4           # λ_f, on the lowest sample's squared height above the floor, m²
     rest_below: float = 0.15         # metres: a lowest sample under this at a round's start rests on the floor
+    w_upright: float = 1.0e4         # on 1 − (n·R·y)² in resting frames: the template's up axis y along the floor's n
     fit_scale: bool = False          # one scale k of the SMPL-T world per window (off: see the docs)
     iterations: int = 100            # loss evaluations (L-BFGS)
     optimiser: str = "lbfgs"
@@ -352,9 +355,16 @@ def fit_object(template: ObjectTemplate, evidence: list[FrameEvidence], rotation
         h = (posed @ up).amin(1) - kk * floor_offset                              # (T,) metres
         return torch.where(c["rest"], h ** 2, F.relu(-h) ** 2).sum()
 
+    def upright(r, t, posed, kk):
+        if not use_floor or cfg.w_upright <= 0:
+            return None
+        tilt = 1 - (r[:, :, 1] @ up) ** 2                                           # (T,) sin² of the up axis' tilt
+        return (tilt * c["rest"]).sum()
+
     terms = [Term("field", cfg.w_field, field), Term("silhouette", cfg.w_silhouette, silhouette),
              Term("acceleration", cfg.w_accel, acceleration), Term("rotation", cfg.w_rotation, deviation),
-             Term("contact", cfg.w_contact, contact), Term("floor", cfg.w_floor, support)]
+             Term("contact", cfg.w_contact, contact), Term("floor", cfg.w_floor, support),
+             Term("upright", cfg.w_upright, upright)]
 
     def loss():
         r, t, posed = pose()
