@@ -43,8 +43,8 @@ PIPELINE_METHODS = ("no_joint", "no_hvop", "no_smplt", "full_batch", "full_onlin
                     "phosa_like")
 # Where each method's SIF-Net outputs come from (OUT/SOURCE/SEQUENCE).
 _SIFNET_SOURCE = {"no_smplt": "no_smplt", "chore_like": "chore_sifnet"}
-# CHORE-like: each frame alone, no HVOP-Net to stay near.
-CHORE_CONFIG = {"w_accel": 0.0, "w_rotation": 0.0, "w_floor": 0.0}
+# CHORE-like: each frame alone, no HVOP-Net to stay near, no floor.
+CHORE_CONFIG = {"w_accel": 0.0, "w_rotation": 0.0, "w_floor": 0.0, "w_upright": 0.0}
 # The batch methods with the joint optimisation start it with the body stage (Eq. 3); the
 # online ones do not have it yet.
 BODY_STAGE_METHODS = ("no_hvop", "no_smplt", "full_batch")

@@ -95,6 +95,11 @@ class ObjectStageConfig:
     optimiser: str = "lbfgs"
     lr: float = 0.01                 # Adam's, when chosen
 
+    @property
+    def uses_floor(self) -> bool:
+        """Whether a floor term is on (both read the frames resting on the floor)."""
+        return self.w_floor > 0 or self.w_upright > 0
+
     def to_dict(self) -> dict:
         return asdict(self)
 
@@ -270,17 +275,20 @@ def fit_object(template: ObjectTemplate, evidence: list[FrameEvidence], rotation
         cover, cover_valid = _padded([m.coverage if m is not None else np.zeros((0, 2), np.float32) for m in masks], 2)
     c: dict[str, torch.Tensor] = {}
     sample_tree = cKDTree(samples_np)
-    use_floor = floor is not None and cfg.w_floor > 0
+    use_floor = floor is not None and cfg.uses_floor
     if use_floor:
         up, floor_offset = torch.as_tensor(floor.normal, dtype=torch.float32), float(floor.offset)
+
+    def lowest(posed: torch.Tensor, kk) -> torch.Tensor:
+        """(T, N, 3) posed samples → (T,) the lowest one's height above the floor, metres."""
+        return (posed @ up).amin(1) - kk * floor_offset
 
     def associate(rot_now: np.ndarray, transl_now: np.ndarray, k_now: float) -> None:
         """The contact sets at a pose (the template side moves with it), and the frames whose
         object rests on the floor."""
         if use_floor:
-            posed_now = np.einsum("nj,tij->tni", samples_np, rot_now) + transl_now[:, None]
-            lowest = (posed_now @ floor.normal).min(1) - k_now * floor.offset
-            c["rest"] = torch.from_numpy(lowest < cfg.rest_below)
+            r_now, t_now = (torch.as_tensor(np.asarray(x), dtype=torch.float32) for x in (rot_now, transl_now))
+            c["rest"] = lowest(samples[None] @ r_now.transpose(1, 2) + t_now[:, None], k_now) < cfg.rest_below
         sets = [contact_sets(sample_tree, r, t, e, cfg.contact_below) for r, t, e in
                 zip(np.asarray(rot_now, np.float32), np.asarray(transl_now, np.float32), evidence)]
         idx, c["obj_valid"] = _padded([s[0][:, None] for s in sets], 1)
@@ -350,9 +358,9 @@ def fit_object(template: ObjectTemplate, evidence: list[FrameEvidence], rotation
         return torch.where(c["any"], to_body + to_obj, torch.zeros_like(vis)).sum()
 
     def support(r, t, posed, kk):
-        if not use_floor:
+        if not use_floor or cfg.w_floor <= 0:
             return None
-        h = (posed @ up).amin(1) - kk * floor_offset                              # (T,) metres
+        h = lowest(posed, kk)
         return torch.where(c["rest"], h ** 2, F.relu(-h) ** 2).sum()
 
     def upright(r, t, posed, kk):

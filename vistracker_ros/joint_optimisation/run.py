@@ -148,7 +148,7 @@ def fit_object_windows(template, evidence: list[FrameEvidence], init: ObjectInit
     the floor under the whole sequence's bodies (``evidence_floor``, with ``pitch_deg``).
     Returns rotations (T, 3, 3), translations (T, 3) and each frame's scale k (T,)."""
     n = len(evidence)
-    floor = evidence_floor(evidence, pitch_deg) if cfg.w_floor > 0 else None
+    floor = evidence_floor(evidence, pitch_deg) if cfg.uses_floor else None
     rot, transl, scale = init.rotation.copy(), init.translation.copy(), np.ones(n)
     k = 1.0
     for start in range(0, n, window):
@@ -194,7 +194,7 @@ class ObjectStageStream:
 
     def push(self, evidence: FrameEvidence, rotation: np.ndarray, translation: np.ndarray) -> list:
         self.evidence.append(evidence)
-        if self.cfg.w_floor > 0 and len(evidence.body_vertices):
+        if self.cfg.uses_floor and len(evidence.body_vertices):
             if self.floor is None:
                 self.floor = FloorTracker(foot_vertices(evidence.body_parts), self.pitch_deg)
             self.floor.add(evidence.body_vertices)

@@ -121,7 +121,8 @@ def prepare_sequence(seq_dir: Path, encoder, preparer: FramePreparer, full_model
                              for i in range(0, len(frames), 32)]).detach().numpy()
     cond_vertices = preparer.body_vertices(cond)
     # The sequence's every ``every``-th body at once (a stream's is found from 10 bodies on).
-    floor = body_floor(cond_vertices[:, foot_vertices(preparer.body_model.vertex_parts.numpy())], seq.camera_pitch, min_frames=3)
+    feet = cond_vertices[:, foot_vertices(preparer.body_model.vertex_parts.numpy())]
+    floor = body_floor(feet, seq.camera_pitch, min_frames=3)
     floor = np.asarray(NO_FLOOR, np.float32) if floor is None else floor.as_array()
     labeller = _Labeller(full_model, template, points, ray_share)
     sym_g, sym_m = template.symmetry.equivalents()
