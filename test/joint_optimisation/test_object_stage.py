@@ -357,8 +357,9 @@ def test_sif_nets_evidence_does_not_pull_an_object_lying_outside_its_box(track):
 
 def test_a_start_the_mask_contradicts_moves_to_the_masks_depth(track):
     """The mask's area and the template's size put the object on its ray at the right depth. A
-    partly hidden object's start within the depth gap is kept, one a metre off is moved there;
-    a fully visible object's start is the mask's whatever SIF-Net's."""
+    partly hidden object's start within the depth gap is kept, one a metre off is moved there
+    unless the frame before's start lies nearer SIF-Net's; a fully visible object's start is the
+    mask's whatever SIF-Net's."""
     from vistracker_ros.joint_optimisation.run import START_MASK_VISIBILITY, mask_translation, start_translation
 
     template, rot, transl, masks = track
@@ -374,6 +375,11 @@ def test_a_start_the_mask_contradicts_moves_to_the_masks_depth(track):
         np.testing.assert_allclose(mask_translation(template, rot[i], half), t, rtol=1e-6)
         np.testing.assert_array_equal(start_translation(template, rot[i], near, half), near)
         np.testing.assert_allclose(start_translation(template, rot[i], transl[i] * 1.4, half), t, rtol=1e-6)
+        # Given the frame before's start, the one of the two nearer it: an object moves little.
+        far = transl[i] * 1.4
+        np.testing.assert_array_equal(start_translation(template, rot[i], far, half, previous=far + 0.02), far)
+        np.testing.assert_allclose(start_translation(template, rot[i], far, half, previous=t + 0.02), t, rtol=1e-6)
+        np.testing.assert_allclose(start_translation(template, rot[i], far, seen[i], previous=far), t, rtol=1e-6)
     hidden = replace(seen[0], visibility=0.1)   # too little of it seen to measure
     assert mask_translation(template, rot[0], hidden) is None
     np.testing.assert_array_equal(start_translation(template, rot[0], transl[0] * 1.4, hidden), transl[0] * 1.4)

@@ -1,6 +1,9 @@
 """SIF-Net: its labels against analytic distances, its inputs' geometry, the surface search on
-an analytic field, the symmetry-aware rotation loss, and a tiny network that learns."""
+an analytic field, the symmetry-aware rotation loss, a tiny network that learns, and the shipped
+weights with the object stage on a real photograph."""
 from __future__ import annotations
+
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -13,6 +16,8 @@ from vistracker_ros.sifnet.inputs import (HALF_EXTENT, Crop, MeshSampler, SifNet
                                           crop_box, crop_image, image_coords, triplane_coords)
 from vistracker_ros.sifnet.labels import SIGMAS, SurfaceSamples, sample_queries
 from vistracker_ros.sifnet.predict import surface_search
+
+REAL = Path(__file__).resolve().parents[3] / "shared" / "real_samples" / "coco_basketball"
 
 
 def _samples(mesh: trimesh.Trimesh, n: int = 20000) -> SurfaceSamples:
@@ -352,3 +357,16 @@ def test_sif_net_reads_the_floor_and_its_training_frames_carry_it(tiny_sifnet, g
     assert starts.shape == (1250, 3)      # a quarter more about the floor's depth, beyond the body's span
     assert np.all((starts[1000:, 2] >= base - 0.3 - 1e-5) & (starts[1000:, 2] <= base + 0.9 + 1e-5))
     assert predictor._starts(rng, prepared, centre, None).shape == (1000, 3)
+
+
+@pytest.mark.skipif(not REAL.exists(), reason="the shared real sample is not here")
+def test_the_object_stage_puts_the_real_photographs_ball_on_its_mask(tmp_path):
+    """The shipped weights on a real photograph: the object stage from the mask's start covers
+    the given ball mask (SIF-Net's own pose, placed by a body of monocular scale, may miss it)."""
+    from vistracker_ros.sifnet.benchmark import real_sample_iou
+    from vistracker_ros.sifnet.model import SIFNET_PATH
+
+    r = real_sample_iou(REAL, "basketball", SIFNET_PATH, tmp_path)
+    assert 0.3 < r["visibility"] <= 1.0
+    assert r["iou_joint"] > 0.7, r
+    assert 1.0 < r["depth_joint_m"] < 4.0, r

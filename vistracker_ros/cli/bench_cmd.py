@@ -174,7 +174,8 @@ def _sifnet(args) -> int:
     print(format_sifnet_table(report))
     if "real_sample" in report:
         r = report["real_sample"]
-        print(f"real photograph {r['sample']}: IoU of the projected {r['category']} with its mask {r['iou']:.3f}")
+        print(f"real photograph {r['sample']}: IoU of the projected {r['category']} with its mask {r['iou']:.3f}"
+              + (f" (SIF-Net), {r['iou_joint']:.3f} after the object stage" if "iou_joint" in r else ""))
     path = args.json or out / "sifnet_bench.json"
     path.write_text(json.dumps(report, indent=1))
     plot = plot_sifnet(report, args.plot or path.with_suffix(".png"))

@@ -85,18 +85,28 @@ def mask_translation(template, rotation: np.ndarray, evidence: FrameEvidence) ->
     return z * ray - to_ray.T @ np.array([centroid[0], centroid[1], 0.0])
 
 
-def start_translation(template, rotation: np.ndarray, translation: np.ndarray, evidence: FrameEvidence) -> np.ndarray:
+def start_translation(template, rotation: np.ndarray, translation: np.ndarray, evidence: FrameEvidence,
+                      previous: np.ndarray | None = None) -> np.ndarray:
     """The object stage's start for a frame: the mask's translation where SIF-Net's visibility
     is at least START_MASK_VISIBILITY or the mask puts the object more than START_DEPTH_GAP
     deeper or nearer than ``translation`` (SIF-Net's: its field covers ±1 m around the body, an
-    object farther off lands anywhere); otherwise SIF-Net's. The gap rule was chosen on
-    validation sequences over one that allows any visibility from SIF-Net's less 0.3 up to 1
+    object farther off lands anywhere); otherwise SIF-Net's. In the second case, with the
+    previous frame's start given, the one of the two nearer it: an object partly hidden makes
+    the mask's depth as uncertain as SIF-Net's visibility, and it moves a few centimetres a
+    frame (a trash bin hidden behind the body lifting it, SIF-Net's visibility 0.36 where 0.03
+    was seen, was put 4 m too far by its mask, SIF-Net's within 15 cm). The gap rule was chosen
+    on validation sequences over one that allows any visibility from SIF-Net's less 0.3 up to 1
     (it lost on the keyboard lying on a table, object CD w=1 41.9 against 31.1 cm)."""
+    translation = np.asarray(translation, float)
     from_mask = mask_translation(template, rotation, evidence)
-    if from_mask is not None and (evidence.visibility >= START_MASK_VISIBILITY
-                                  or abs(translation[2] / from_mask[2] - 1.0) > START_DEPTH_GAP):
+    if from_mask is None:
+        return translation
+    if evidence.visibility >= START_MASK_VISIBILITY:
         return from_mask
-    return np.asarray(translation, float)
+    if abs(translation[2] / from_mask[2] - 1.0) > START_DEPTH_GAP:
+        if previous is None or np.linalg.norm(from_mask - previous) <= np.linalg.norm(translation - previous):
+            return from_mask
+    return translation
 
 
 def object_init(raw: Results, prefit: Results, infill, template=None,
@@ -123,7 +133,10 @@ def object_init(raw: Results, prefit: Results, infill, template=None,
         symmetry = template.symmetry if template is not None else Symmetry.none()
         rot = infill(ObjectTrack(body_rotations(body), body["transl"], rot, vis, symmetry))
     if template is not None and evidence is not None:
-        transl = np.stack([start_translation(template, r, t, e) for r, t, e in zip(rot, transl, evidence)])
+        starts = []
+        for r, t, e in zip(rot, transl, evidence):
+            starts.append(start_translation(template, r, t, e, starts[-1] if starts else None))
+        transl = np.stack(starts)
     return ObjectInit(np.asarray(rot, float), transl, vis)
 
 
@@ -272,6 +285,7 @@ class JointStream:
         self.template, self.cfg, self.model, self.stream_args = template, cfg, model, stream
         self.objects = self._new_stream()
         self.held: list[tuple[int, dict, float]] = []   # (stamp, body, visibility) of the frames in ``objects``
+        self.last_start: np.ndarray | None = None         # the object stage's start of the frame before
 
     def _new_stream(self) -> ObjectStageStream | None:
         return None if self.template is None else ObjectStageStream(self.template, self.cfg, **self.stream_args)
@@ -285,14 +299,15 @@ class JointStream:
         if self.objects is None or x.rotation is None:
             return self.flush() + [(stamp_ns, JointOutput(x.body, x.rotation, x.translation, vis))]
         self.held.append((stamp_ns, x.body, vis))
-        start = start_translation(self.template, x.rotation, x.translation, x.evidence)
+        start = self.last_start = start_translation(self.template, x.rotation, x.translation, x.evidence,
+                                                    self.last_start)
         return self._out(self.objects.push(x.evidence, x.rotation, start))
 
     def flush(self) -> list[tuple[int, JointOutput]]:
         if self.objects is None or not self.held:
             return []
         out = self._out(self.objects.flush())
-        self.objects = self._new_stream()
+        self.objects, self.last_start = self._new_stream(), None
         return out
 
     def _out(self, published: list) -> list[tuple[int, JointOutput]]:

@@ -340,10 +340,15 @@ def real_sample_iou(folder: Path, category: str, weights: Path, work: Path) -> d
     """SIF-Net on one real photograph in the CHORE sample layout (FOLDER/k1.color.jpg,
     k1.person_mask.jpg, k1.obj_mask.jpg, k1.color.json; no intrinsics: the Kinect k1's scaled
     to the image, as for real BEHAVE data): the prefit on its keypoints, SIF-Net, and the IoU of
-    the projected predicted object with the given object mask."""
+    the projected predicted object with the given object mask (``iou``), and the same after the
+    joint optimisation's object stage on that frame (``iou_joint``: the mask's start and its
+    silhouette, SIF-Net's points and contacts; one frame, so no temporal term)."""
     from vistracker_ros.body import create_body_model
     from vistracker_ros.data.behave import single_frame_sequence
     from vistracker_ros.evaluation import mask_iou
+    from vistracker_ros.joint_optimisation.evidence import FrameEvidence
+    from vistracker_ros.joint_optimisation.object_stage import fit_object
+    from vistracker_ros.joint_optimisation.run import start_translation
     from vistracker_ros.objects import load_template
     from vistracker_ros.prefit.run import run_prefit
     from vistracker_ros.sifnet.model import load_sifnet
@@ -360,5 +365,10 @@ def real_sample_iou(folder: Path, category: str, weights: Path, work: Path) -> d
     if pred.rotation is None:
         return out | {"iou": 0.0}
     drawn = template.silhouette(pred.rotation, pred.translation, seq.intrinsics)
-    return out | {"iou": mask_iou(drawn, f.object_mask), "mask_pixels": int(f.object_mask.sum()),
-                  "projected_pixels": int(drawn.sum())}
+    evidence = FrameEvidence.of(pred, predictor.vertex_parts, f.object_mask, f.person_mask, seq.intrinsics)
+    start = start_translation(template, pred.rotation, pred.translation, evidence)
+    fit = fit_object(template, [evidence], pred.rotation[None], start[None])
+    joint = template.silhouette(fit.rotation[0], fit.translation[0], seq.intrinsics)
+    return out | {"iou": mask_iou(drawn, f.object_mask), "iou_joint": mask_iou(joint, f.object_mask),
+                  "mask_pixels": int(f.object_mask.sum()), "projected_pixels": int(drawn.sum()),
+                  "depth_m": float(pred.translation[2]), "depth_joint_m": float(fit.translation[0][2])}
