@@ -181,6 +181,38 @@ def test_the_floor_term_sets_a_resting_object_on_the_floor_and_lets_none_sink_in
         assert (h < below).all() if w == 0 else (h > below).all(), (w, h)
 
 
+def test_the_contacts_count_a_tenth_where_the_object_rests_on_the_floor(track):
+    """A box with a hand 2 cm off it: resting on the floor, its contact term is
+    ``contact_resting`` of what it is held up or with no floor known (the floor holds it there)."""
+    from vistracker_ros.prefit.ground import floor_normal
+    from vistracker_ros.sifnet.floor import FloorPlane
+
+    template, rot, _, _ = track
+    floor = FloorPlane(floor_normal(15.0), -1.4)
+    samples = template_samples(template, OFF.samples)
+    ahead = np.stack([np.linspace(-0.3, 0.3, T), np.zeros(T), np.linspace(2.6, 3.0, T)], 1)
+    resting = ahead - np.array([floor.heights(samples @ r.T + t).min() for r, t in zip(rot, ahead)])[:, None] * floor.normal
+    cfg = replace(OFF, w_contact=1e3, w_floor=1e4, iterations=1)   # the start's terms
+    values = {}
+    for name, transl in (("resting", resting), ("held", resting + 0.5 * floor.normal)):
+        ev = _evidence(template, rot, transl)
+        hand = template_samples(template, OFF.samples)[::10]
+        for i, e in enumerate(ev):
+            touch = (hand @ rot[i].T + transl[i]).astype(np.float32)
+            e.object_points = np.concatenate([touch, e.object_points])
+            e.object_udf_h = np.concatenate([np.full(len(touch), 0.01, np.float32), e.object_udf_h])
+            e.object_parts = np.concatenate([np.full(len(touch), 5), e.object_parts])
+            e.body_vertices, e.body_parts = touch + [0.0, 0.0, 0.02], np.full(len(touch), 5)
+            e.body_udf_o = np.full(len(touch), 0.01, np.float32)
+        for known in (True, False):
+            fit = fit_object(template, ev, rot, transl, cfg=cfg, floor=floor if known else None)
+            values[name, known] = fit.info["terms"]["contact"]
+            assert fit.info["rest_frames"] == (T if (known and name == "resting") else 0)
+    assert values["resting", False] > T * 1e-4
+    np.testing.assert_allclose(values["resting", True], cfg.contact_resting * values["resting", False], rtol=1e-5)
+    np.testing.assert_allclose(values["held", True], values["held", False], rtol=1e-6)
+
+
 def test_the_upright_term_stands_a_resting_object_as_its_template_stands_and_leaves_a_held_one(track):
     """Templates stand with y up; a box resting on the floor tilted 20° about its x axis is
     turned back upright, about that axis alone; held 50 cm up, its tilt is left."""

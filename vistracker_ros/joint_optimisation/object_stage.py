@@ -25,7 +25,9 @@ with v_i SIF-Net's visibility and
     instead of a rendered silhouette: no differentiable rasteriser on this CPU.
   - C_i: the Chamfer distance (squared), part by part, between the template samples at
     SIF-Net's points predicted in contact (human distance under ε; each point's nearest
-    sample at the start) and the body vertices predicted in contact (object distance under ε).
+    sample at the start) and the body vertices predicted in contact (object distance under ε);
+    a tenth of it (``contact_resting``) in frames resting on the floor (below): the floor and
+    the silhouette place a box pushed along it, and the crouching pusher's body is the less sure.
   - k: SIF-Net's points and the body live in the SMPL-T world, whose scale is the prefit's
     monocular guess (a child fitted as an adult farther away); the template's size and the
     silhouette fix the object's absolute depth, so k·(points, body) lets the two agree, and
@@ -85,6 +87,7 @@ class ObjectStageConfig:
     w_accel: float = 1.0e4           # λ_ao, on the samples' mean squared acceleration, m² per frame²
     w_rotation: float = 200.0        # on ‖(R − R_hvop)·M‖²_F
     w_contact: float = 1.0e3         # λ_c, on the Chamfer distance (mean squared both ways), m²
+    contact_resting: float = 0.1     # λ_c's share in frames resting on the floor (the floor holds them there)
     contact_below: float = 0.08      # ε, metres
     contact_rounds: int = 2          # the contact sets are found anew this many times (iterations split among them)
     w_floor: float = 1.0e4           # λ_f, on the lowest sample's squared height above the floor, m²
@@ -355,7 +358,10 @@ def fit_object(template: ObjectTemplate, evidence: list[FrameEvidence], rotation
         to_obj = nearest_distance(body, obj, c["obj_valid"], (c["body_part"], c["obj_part"])) ** 2
         to_body = (to_body * c["obj_valid"]).sum(1) / c["obj_valid"].sum(1).clamp(min=1)
         to_obj = (to_obj * c["body_valid"]).sum(1) / c["body_valid"].sum(1).clamp(min=1)
-        return torch.where(c["any"], to_body + to_obj, torch.zeros_like(vis)).sum()
+        per_frame = torch.where(c["any"], to_body + to_obj, torch.zeros_like(vis))
+        if use_floor:
+            per_frame = per_frame * torch.where(c["rest"], cfg.contact_resting, 1.0)
+        return per_frame.sum()
 
     def support(r, t, posed, kk):
         if not use_floor or cfg.w_floor <= 0:
