@@ -66,6 +66,20 @@ def _evidence(template, rot, transl, masks=None, person=None, scale=1.0, vis=0.9
     return out
 
 
+def _with_hand(template, evidence, rot, transl, body_offset=(0.0, 0.0, 0.0)):
+    """A hand on the box: body vertices on 30 of the stage's own template samples (moved by
+    ``body_offset``, m), which SIF-Net (its points there) predicts in contact, part 5 on both sides."""
+    hand = template_samples(template, OFF.samples)[::10]
+    for i, e in enumerate(evidence):
+        touch = (hand @ rot[i].T + transl[i]).astype(np.float32)
+        e.object_points = np.concatenate([touch, e.object_points])
+        e.object_udf_h = np.concatenate([np.full(len(touch), 0.01, np.float32), e.object_udf_h])
+        e.object_parts = np.concatenate([np.full(len(touch), 5), e.object_parts])
+        e.body_vertices = (touch + np.asarray(body_offset, np.float32)).astype(np.float32)
+        e.body_parts, e.body_udf_o = np.full(len(touch), 5), np.full(len(touch), 0.01, np.float32)
+    return evidence
+
+
 def _errors(fit, rot, transl):
     ang = np.degrees(Rotation.from_matrix(np.swapaxes(fit.rotation, 1, 2) @ rot).magnitude())
     return ang.max(), 100 * np.linalg.norm(fit.translation - transl, axis=1).max()
@@ -130,16 +144,7 @@ def test_the_rotation_term_keeps_hvop_nets_rotation_up_to_the_symmetry(track):
 
 def test_the_contact_term_pulls_the_paired_points_together(track):
     template, rot, transl, _ = track
-    ev = _evidence(template, rot, transl)
-    # A hand on the box: body vertices on 30 of the stage's own template samples, which SIF-Net
-    # (its points there) predicts in contact, part 5 on both sides.
-    hand = template_samples(template, OFF.samples)[::10]
-    for i, e in enumerate(ev):
-        touch = (hand @ rot[i].T + transl[i]).astype(np.float32)
-        e.object_points = np.concatenate([touch, e.object_points])
-        e.object_udf_h = np.concatenate([np.full(len(touch), 0.01, np.float32), e.object_udf_h])
-        e.object_parts = np.concatenate([np.full(len(touch), 5), e.object_parts])
-        e.body_vertices, e.body_parts, e.body_udf_o = touch, np.full(len(touch), 5), np.full(len(touch), 0.01, np.float32)
+    ev = _with_hand(template, _evidence(template, rot, transl), rot, transl)
     moved = transl + np.array([0.0, 0.0, 0.02])   # 2 cm off: the contacts are still found near
     cfg = replace(OFF, w_contact=1e3)
     start = fit_object(template, ev, rot, moved, cfg=replace(cfg, iterations=1))
@@ -195,15 +200,7 @@ def test_the_contacts_count_a_tenth_where_the_object_rests_on_the_floor(track):
     cfg = replace(OFF, w_contact=1e3, w_floor=1e4, iterations=1)   # the start's terms
     values = {}
     for name, transl in (("resting", resting), ("held", resting + 0.5 * floor.normal)):
-        ev = _evidence(template, rot, transl)
-        hand = template_samples(template, OFF.samples)[::10]
-        for i, e in enumerate(ev):
-            touch = (hand @ rot[i].T + transl[i]).astype(np.float32)
-            e.object_points = np.concatenate([touch, e.object_points])
-            e.object_udf_h = np.concatenate([np.full(len(touch), 0.01, np.float32), e.object_udf_h])
-            e.object_parts = np.concatenate([np.full(len(touch), 5), e.object_parts])
-            e.body_vertices, e.body_parts = touch + [0.0, 0.0, 0.02], np.full(len(touch), 5)
-            e.body_udf_o = np.full(len(touch), 0.01, np.float32)
+        ev = _with_hand(template, _evidence(template, rot, transl), rot, transl, body_offset=(0.0, 0.0, 0.02))
         for known in (True, False):
             fit = fit_object(template, ev, rot, transl, cfg=cfg, floor=floor if known else None)
             values[name, known] = fit.info["terms"]["contact"]
