@@ -292,6 +292,7 @@ def fit_object(template: ObjectTemplate, evidence: list[FrameEvidence], rotation
         if use_floor:
             r_now, t_now = (torch.as_tensor(np.asarray(x), dtype=torch.float32) for x in (rot_now, transl_now))
             c["rest"] = lowest(samples[None] @ r_now.transpose(1, 2) + t_now[:, None], k_now) < cfg.rest_below
+            c["contact_share"] = torch.where(c["rest"], cfg.contact_resting, 1.0)
         sets = [contact_sets(sample_tree, r, t, e, cfg.contact_below) for r, t, e in
                 zip(np.asarray(rot_now, np.float32), np.asarray(transl_now, np.float32), evidence)]
         idx, c["obj_valid"] = _padded([s[0][:, None] for s in sets], 1)
@@ -359,9 +360,7 @@ def fit_object(template: ObjectTemplate, evidence: list[FrameEvidence], rotation
         to_body = (to_body * c["obj_valid"]).sum(1) / c["obj_valid"].sum(1).clamp(min=1)
         to_obj = (to_obj * c["body_valid"]).sum(1) / c["body_valid"].sum(1).clamp(min=1)
         per_frame = torch.where(c["any"], to_body + to_obj, torch.zeros_like(vis))
-        if use_floor:
-            per_frame = per_frame * torch.where(c["rest"], cfg.contact_resting, 1.0)
-        return per_frame.sum()
+        return (per_frame * c["contact_share"]).sum() if use_floor else per_frame.sum()
 
     def support(r, t, posed, kk):
         if not use_floor or cfg.w_floor <= 0:
