@@ -15,6 +15,8 @@ from vistracker_ros.geometry import CameraIntrinsics
 from vistracker_ros.joint_optimisation.evidence import FrameEvidence, MaskEvidence
 from vistracker_ros.joint_optimisation.object_stage import ObjectStageConfig, fit_object, in_reach, template_samples
 from vistracker_ros.objects import load_template
+from vistracker_ros.prefit.ground import floor_normal
+from vistracker_ros.sifnet.floor import FloorPlane
 
 K = CameraIntrinsics(300.0, 300.0, 160.0, 120.0, 320, 240)
 T = 6
@@ -78,6 +80,21 @@ def _with_hand(template, evidence, rot, transl, body_offset=(0.0, 0.0, 0.0)):
         e.body_vertices = (touch + np.asarray(body_offset, np.float32)).astype(np.float32)
         e.body_parts, e.body_udf_o = np.full(len(touch), 5), np.full(len(touch), 0.01, np.float32)
     return evidence
+
+
+FLOOR = FloorPlane(floor_normal(15.0), -1.4)   # 1.4 m below a camera looking 15° down
+
+
+def _lowest(template, rot, transl):
+    """(T,) the height of each frame's lowest stage sample above FLOOR, metres."""
+    samples = template_samples(template, OFF.samples)
+    return np.array([FLOOR.heights(samples @ r.T + t).min() for r, t in zip(rot, transl)])
+
+
+def _resting(template, rot):
+    """(T, 3) translations 2.6–3.0 m ahead that set each frame's lowest sample (at ``rot``) on FLOOR."""
+    ahead = np.stack([np.linspace(-0.3, 0.3, T), np.zeros(T), np.linspace(2.6, 3.0, T)], 1)
+    return ahead - _lowest(template, rot, ahead)[:, None] * FLOOR.normal
 
 
 def _errors(fit, rot, transl):
@@ -158,20 +175,13 @@ def test_the_floor_term_sets_a_resting_object_on_the_floor_and_lets_none_sink_in
     """The box on a floor 1.4 m below a camera looking 15° down. Started 8 cm above it, the
     floor term alone brings its lowest point back onto the floor; held 50 cm up it leaves it
     there; SIF-Net's points 10 cm under the floor do not pull it in."""
-    from vistracker_ros.prefit.ground import floor_normal
-    from vistracker_ros.sifnet.floor import FloorPlane
-
     template, rot, _, _ = track
-    floor = FloorPlane(floor_normal(15.0), -1.4)
-    samples = template_samples(template, OFF.samples)
-    ahead = np.stack([np.linspace(-0.3, 0.3, T), np.zeros(T), np.linspace(2.6, 3.0, T)], 1)
-    lowest = lambda r, t: np.array([floor.heights(samples @ ri.T + ti).min() for ri, ti in zip(r, t)])  # noqa: E731
-    resting = ahead - lowest(rot, ahead)[:, None] * floor.normal   # each frame's lowest sample on the floor
+    floor, resting = FLOOR, _resting(template, rot)
     cfg = replace(OFF, w_floor=1e5)
     fit = fit_object(template, _evidence(template, rot, resting), rot, resting + 0.08 * floor.normal, cfg=cfg,
                      floor=floor)
     assert fit.info["rest_frames"] == T
-    assert np.abs(lowest(fit.rotation, fit.translation)).max() < 0.005
+    assert np.abs(_lowest(template, fit.rotation, fit.translation)).max() < 0.005
     assert np.linalg.norm(fit.translation - resting, axis=1).max() < 0.01
     held = resting + 0.5 * floor.normal
     fit = fit_object(template, _evidence(template, rot, held), rot, held, cfg=cfg, floor=floor)
@@ -182,21 +192,15 @@ def test_the_floor_term_sets_a_resting_object_on_the_floor_and_lets_none_sink_in
     for w, below in ((0.0, -0.09), (1e5, -0.01)):
         fit = fit_object(template, ev, rot, resting + 0.02 * floor.normal, cfg=replace(cfg, w_field=900.0, w_floor=w),
                          floor=floor)
-        h = lowest(fit.rotation, fit.translation)
+        h = _lowest(template, fit.rotation, fit.translation)
         assert (h < below).all() if w == 0 else (h > below).all(), (w, h)
 
 
 def test_the_contacts_count_a_tenth_where_the_object_rests_on_the_floor(track):
     """A box with a hand 2 cm off it: resting on the floor, its contact term is
     ``contact_resting`` of what it is held up or with no floor known (the floor holds it there)."""
-    from vistracker_ros.prefit.ground import floor_normal
-    from vistracker_ros.sifnet.floor import FloorPlane
-
     template, rot, _, _ = track
-    floor = FloorPlane(floor_normal(15.0), -1.4)
-    samples = template_samples(template, OFF.samples)
-    ahead = np.stack([np.linspace(-0.3, 0.3, T), np.zeros(T), np.linspace(2.6, 3.0, T)], 1)
-    resting = ahead - np.array([floor.heights(samples @ r.T + t).min() for r, t in zip(rot, ahead)])[:, None] * floor.normal
+    floor, resting = FLOOR, _resting(template, rot)
     cfg = replace(OFF, w_contact=1e3, w_floor=1e4, iterations=1)   # the start's terms
     values = {}
     for name, transl in (("resting", resting), ("held", resting + 0.5 * floor.normal)):
@@ -213,22 +217,17 @@ def test_the_contacts_count_a_tenth_where_the_object_rests_on_the_floor(track):
 def test_the_upright_term_stands_a_resting_object_as_its_template_stands_and_leaves_a_held_one(track):
     """Templates stand with y up; a box resting on the floor tilted 20° about its x axis is
     turned back upright, about that axis alone; held 50 cm up, its tilt is left."""
-    from vistracker_ros.prefit.ground import floor_normal
-    from vistracker_ros.sifnet.floor import FloorPlane
-
     template, _, _, _ = track
-    floor = FloorPlane(floor_normal(15.0), -1.4)
+    floor = FLOOR
     up = np.array([0.0, 1.0, 0.0])   # the template's y axis
     # Upright in the camera: the template's y along the floor's normal, headings apart.
     level = Rotation.align_vectors([floor.normal], [[0.0, 1.0, 0.0]])[0].as_matrix()
     upright = np.stack([level @ Rotation.from_rotvec([0.0, a, 0.0]).as_matrix() for a in np.linspace(0, 1, T)])
     tilted = upright @ Rotation.from_rotvec([np.radians(20.0), 0.0, 0.0]).as_matrix()
-    samples = template_samples(template, OFF.samples)
-    ahead = np.stack([np.linspace(-0.3, 0.3, T), np.zeros(T), np.linspace(2.6, 3.0, T)], 1)
-    lowest = np.array([floor.heights(samples @ r.T + t).min() for r, t in zip(tilted, ahead)])
+    resting = _resting(template, tilted)
     cfg = replace(OFF, w_floor=1e4, w_upright=1e3)
     for lift, rests in ((0.0, True), (0.5, False)):
-        at = ahead + (lift - lowest)[:, None] * floor.normal
+        at = resting + lift * floor.normal
         fit = fit_object(template, _evidence(template, tilted, at), tilted, at, cfg=cfg, floor=floor)
         tilt = np.degrees(np.arccos(np.clip(np.abs(fit.rotation @ up @ floor.normal), 0, 1)))
         if rests:
@@ -244,7 +243,6 @@ def test_the_floor_is_the_one_under_the_bodies_feet_in_batch_and_on_a_stream(tra
     vertices: over all frames in batch, from the 10th body on in a stream."""
     from vistracker_ros.body import PART_NAMES
     from vistracker_ros.joint_optimisation.run import ObjectStageStream, evidence_floor
-    from vistracker_ros.prefit.ground import floor_normal
 
     template, rot, transl, _ = track
     normal, rng = floor_normal(15.0), np.random.default_rng(4)

@@ -293,6 +293,8 @@ def fit_object(template: ObjectTemplate, evidence: list[FrameEvidence], rotation
             r_now, t_now = (torch.as_tensor(np.asarray(x), dtype=torch.float32) for x in (rot_now, transl_now))
             c["rest"] = lowest(samples[None] @ r_now.transpose(1, 2) + t_now[:, None], k_now) < cfg.rest_below
             c["contact_share"] = torch.where(c["rest"], cfg.contact_resting, 1.0)
+        else:
+            c["contact_share"] = torch.ones(n_frames)
         sets = [contact_sets(sample_tree, r, t, e, cfg.contact_below) for r, t, e in
                 zip(np.asarray(rot_now, np.float32), np.asarray(transl_now, np.float32), evidence)]
         idx, c["obj_valid"] = _padded([s[0][:, None] for s in sets], 1)
@@ -360,7 +362,7 @@ def fit_object(template: ObjectTemplate, evidence: list[FrameEvidence], rotation
         to_body = (to_body * c["obj_valid"]).sum(1) / c["obj_valid"].sum(1).clamp(min=1)
         to_obj = (to_obj * c["body_valid"]).sum(1) / c["body_valid"].sum(1).clamp(min=1)
         per_frame = torch.where(c["any"], to_body + to_obj, torch.zeros_like(vis))
-        return (per_frame * c["contact_share"]).sum() if use_floor else per_frame.sum()
+        return (per_frame * c["contact_share"]).sum()
 
     def support(r, t, posed, kk):
         if not use_floor or cfg.w_floor <= 0:
