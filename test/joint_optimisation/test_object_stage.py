@@ -13,7 +13,8 @@ from scipy.spatial.transform import Rotation
 
 from vistracker_ros.geometry import CameraIntrinsics
 from vistracker_ros.joint_optimisation.evidence import FrameEvidence, MaskEvidence
-from vistracker_ros.joint_optimisation.object_stage import ObjectStageConfig, fit_object, in_reach, template_samples
+from vistracker_ros.joint_optimisation.object_stage import (ObjectStageConfig, fit_object, hull_points, in_reach,
+                                                             template_samples)
 from vistracker_ros.objects import load_template
 from vistracker_ros.prefit.ground import floor_normal
 from vistracker_ros.sifnet.floor import FloorPlane
@@ -86,13 +87,13 @@ FLOOR = FloorPlane(floor_normal(15.0), -1.4)   # 1.4 m below a camera looking 15
 
 
 def _lowest(template, rot, transl):
-    """(T,) the height of each frame's lowest stage sample above FLOOR, metres."""
-    samples = template_samples(template, OFF.samples)
-    return np.array([FLOOR.heights(samples @ r.T + t).min() for r, t in zip(rot, transl)])
+    """(T,) the height of each frame's lowest point (of the template's hull) above FLOOR, metres."""
+    hull = hull_points(template)
+    return np.array([FLOOR.heights(hull @ r.T + t).min() for r, t in zip(rot, transl)])
 
 
 def _resting(template, rot):
-    """(T, 3) translations 2.6–3.0 m ahead that set each frame's lowest sample (at ``rot``) on FLOOR."""
+    """(T, 3) translations 2.6–3.0 m ahead that set each frame's lowest point (at ``rot``) on FLOOR."""
     ahead = np.stack([np.linspace(-0.3, 0.3, T), np.zeros(T), np.linspace(2.6, 3.0, T)], 1)
     return ahead - _lowest(template, rot, ahead)[:, None] * FLOOR.normal
 
@@ -135,6 +136,22 @@ def test_the_silhouette_term_fits_the_mask_and_leaves_person_pixels_alone(track)
     assert fit.info["terms"]["silhouette"] < 0.8 * start.info["terms"]["silhouette"]
     assert fit.info["terms"]["silhouette"] < 1.05 * at_truth
     assert lateral(fit) < 0.5 * lateral(start) and lateral(fit) < 1.5, (lateral(start), lateral(fit))
+
+
+def test_the_silhouette_costs_least_at_the_boxs_own_depth():
+    # Its size in the mask is what tells a box's depth along its ray: at 640×480 a term whose
+    # edge lay inside the mask's (the last allowed pixel's centre) cost least 4 % too far.
+    k = CameraIntrinsics(500.0, 500.0, 320.0, 240.0, 640, 480)
+    template = load_template("boxmedium")
+    rot = Rotation.from_rotvec([[0.1, 0.6 + 0.3 * i, 0.05] for i in range(4)]).as_matrix()
+    transl = np.array([[0.3, 0.4, 3.2]] * 4)
+    z3, z, zi = np.zeros((0, 3), np.float32), np.zeros(0, np.float32), np.zeros(0, np.int64)
+    evidence = [FrameEvidence(1.0, z3, z, zi, z3, z, zi, MaskEvidence.of(template.silhouette(r, t, k), None), k)
+                for r, t in zip(rot, transl)]
+    at = replace(OFF, w_silhouette=1.0, optimiser="adam", lr=0.0, iterations=1)   # the cost where it starts
+    factors = np.array([0.96, 0.98, 0.99, 1.0, 1.01, 1.02, 1.04])
+    cost = [fit_object(template, evidence, rot, transl * f, cfg=at).info["silhouette_per_frame"].mean() for f in factors]
+    assert 0.99 <= factors[np.argmin(cost)] <= 1.01, dict(zip(factors, np.round(cost, 3)))
 
 
 def test_the_acceleration_term_smooths_a_shaking_track(track):
@@ -476,3 +493,40 @@ def test_the_templates_silhouette_area_matches_a_ten_times_finer_raster():
             fine_area, fine_centroid = _silhouette_along_z(template, rot, cells=2000)
             assert abs(area / fine_area - 1) < 0.01, (name, area, fine_area)
             assert np.linalg.norm(centroid - fine_centroid) < 0.003
+
+
+def test_the_heading_of_an_object_no_one_holds_is_searched_by_its_silhouette():
+    """A suitcase standing on the floor 3 m away, HVOP-Net's rotation 90° off its heading and
+    tilted: the start found stands it upright at its heading (within 10°: a silhouette seen from
+    3 m tells a few degrees of heading from a few centimetres of depth) and on its place (within
+    7 cm), and keeps that heading in the next frame. A hand on it (SIF-Net's contacts, in reach)
+    or a ball (no heading) leaves the start alone."""
+    from vistracker_ros.joint_optimisation.run import HeadingSearch
+
+    k = CameraIntrinsics(500.0, 500.0, 320.0, 240.0, 640, 480)
+    template = load_template("suitcase")
+    level = Rotation.align_vectors([FLOOR.normal], [[0.0, 1.0, 0.0]])[0].as_matrix()
+    truth = Rotation.from_rotvec(FLOOR.normal * np.radians(40.0)).as_matrix() @ level
+    transl = np.array([0.4, 0.0, 3.0])
+    transl = transl - _lowest(template, truth[None], transl[None])[0] * FLOOR.normal   # on the floor
+    mask = MaskEvidence.of(template.silhouette(truth, transl, k), None)
+    hvop = Rotation.from_rotvec(FLOOR.normal * np.radians(90.0)).as_matrix() @ truth @ \
+        Rotation.from_rotvec([0.15, 0.0, 0.0]).as_matrix()
+    body = np.random.default_rng(0).normal([-1.5, 0.2, 3.0], 0.2, (50, 3)).astype(np.float32)
+    z3, z, zi = np.zeros((0, 3), np.float32), np.zeros(0, np.float32), np.zeros(0, np.int64)
+    free = FrameEvidence(1.0, z3, z, zi, body, np.full(50, 1.0, np.float32), np.zeros(50, np.int64), mask, k)
+    search = HeadingSearch(template)
+    start = transl + [0.0, 0.0, 0.4]
+    for _ in range(2):   # the second frame from the heading kept
+        r, t, searched = search.start(free, hvop, start, FLOOR)
+        assert searched
+        assert template.symmetry.error_deg(truth[None], r[None])[0] < 10.0
+        assert np.linalg.norm(t - transl) < 0.07, t - transl
+    assert search.kept is not None
+    near = transl + np.array([0.3, 0.0, 0.0], np.float32)
+    held = replace(free, body_vertices=np.tile(near, (50, 1)).astype(np.float32),
+                   body_udf_o=np.full(50, 0.01, np.float32))
+    r, t, searched = search.start(held, hvop, start, FLOOR)
+    assert not searched and np.array_equal(r, hvop) and np.array_equal(t, start)
+    ball = HeadingSearch(load_template("basketball"))
+    assert not ball.start(free, hvop, start, FLOOR)[2]

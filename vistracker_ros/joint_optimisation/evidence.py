@@ -21,9 +21,10 @@ COVERAGE_SAMPLES = 100
 class MaskEvidence:
     """The object mask as the occlusion-aware silhouette term reads it.
 
-    outside (h, w) float32: the distance, in pixels of the original image, from each pixel to
-    the nearest pixel of the object or of the person (a projected object point there costs
-    nothing: the person may hide the object); scale: the transform's pixels per image pixel;
+    outside (h, w) float32: the signed distance, in pixels of the original image, from each
+    pixel to the edge of the object's and the person's pixels together, negative inside (a
+    projected object point there costs nothing: the person may hide the object); scale: the
+    transform's pixels per image pixel;
     coverage (K, 2) float32: object-mask pixels (x, y) of the original image, that the projected
     object must cover; area: the object mask's pixels; centre (2,): their mean (x, y)."""
 
@@ -42,10 +43,23 @@ class MaskEvidence:
         h, w = object_mask.shape
         scale = min(1.0, SILHOUETTE_WIDTH / w)
         size = (max(1, round(w * scale)), max(1, round(h * scale)))
-        allowed = object_mask if person_mask is None else (object_mask | person_mask)
-        small = cv2.resize(allowed.astype(np.uint8), size, interpolation=cv2.INTER_NEAREST)
-        # distanceTransform measures to the nearest zero pixel: the allowed pixels are the zeros.
-        outside = cv2.distanceTransform((small == 0).astype(np.uint8), cv2.DIST_L2, 3) / scale
+        allowed = (object_mask if person_mask is None else (object_mask | person_mask)).astype(np.float32)
+        # Signed, then averaged down: the silhouette term samples it bilinearly and counts its
+        # positive part, and a signed distance is linear across the mask's edge, so the edge
+        # stays where it is. An unsigned one is zero up to the last allowed pixel's centre: at
+        # this size half a small pixel (2 image pixels) inside the edge, which paid the
+        # template for shrinking and put a suitcase 3.2 m away 14 cm too far. Taken at twice
+        # the term's width: at the full image's the two transforms cost 10 ms a frame.
+        fine = min(1.0, 2 * scale)
+        if fine < 1.0:
+            allowed = cv2.resize(allowed, (round(w * fine), round(h * fine)), interpolation=cv2.INTER_AREA)
+        inside = (allowed >= 0.5).astype(np.uint8)
+        # distanceTransform measures to the nearest zero pixel; pixels' centres lie half a pixel
+        # from the edge on either side.
+        out_d = cv2.distanceTransform(1 - inside, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+        in_d = cv2.distanceTransform(inside, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+        signed = np.where(inside > 0, 0.5 - in_d, out_d - 0.5) / fine
+        outside = cv2.resize(signed, size, interpolation=cv2.INTER_AREA)
         ys, xs = np.nonzero(object_mask)
         rng = np.random.default_rng(seed)
         pick = rng.choice(len(xs), size=min(COVERAGE_SAMPLES, len(xs)), replace=False)

@@ -19,7 +19,8 @@ with v_i SIF-Net's visibility and
     template's vertices at every step; the points SIF-Net's surface search already found are
     its zero level set, and these distances cost a thousandth of a network pass here.
   - S_i: projected surface samples outside both the object and the person masks, by their
-    distance to them (the person may hide the object: those pixels do not count against it),
+    distance to their edge (the positive part of a signed distance transform; the person may
+    hide the object: those pixels do not count against it),
     and object-mask pixels not covered by the projection, by their distance to the nearest
     projected sample; pixels at 640 width. A distance transform sampled at projected points
     instead of a rendered silhouette: no differentiable rasteriser on this CPU.
@@ -34,13 +35,14 @@ with v_i SIF-Net's visibility and
     the body is then k times larger and farther (``scale``). k = 1 without ``fit_scale``.
 
   - G_i: with the floor under the SMPL-T bodies known (``sifnet.floor``), h_i the height of the
-    posed template's lowest sample above it: h_i² in frames where the object rests on the
-    floor (h_i under ``rest_below`` at the round's start: no one holds a box that low), and
+    posed template's lowest point (of its convex hull's vertices) above it: h_i² in frames
+    where the object rests on the floor (h_i under ``rest_below`` at the round's start: no one holds a box that low), and
     max(0, −h_i)² in all (nothing sinks into the floor). An object standing free beside the
     person is placed along its pixels' rays by the silhouette's size alone, 20–40 cm off; the
     floor meets that ray at one depth. And in resting frames λ_u (1 − (n·R_i·y)²): the object
     stands as its template does (templates are built y up, ``objects.templates``), since a
-    tilt lowers a box's corner and sets it too near.
+    tilt lowers a box's corner and sets it too near; so too in the frames whose start's heading
+    was searched (``standing``: no one holds the object, ``run.HeadingSearch``).
 
 F_i and C_i count only in frames whose start lies within SIF-Net's box (±1 m around the body
 centre, allowing for the body's monocular scale: ``in_reach``): its field is trained and
@@ -90,9 +92,10 @@ class ObjectStageConfig:
     contact_resting: float = 0.1     # λ_c's share in frames resting on the floor (the floor holds them there)
     contact_below: float = 0.08      # ε, metres
     contact_rounds: int = 2          # the contact sets are found anew this many times (iterations split among them)
-    w_floor: float = 1.0e4           # λ_f, on the lowest sample's squared height above the floor, m²
-    rest_below: float = 0.15         # metres: a lowest sample under this at a round's start rests on the floor
+    w_floor: float = 1.0e4           # λ_f, on the lowest point's squared height above the floor, m²
+    rest_below: float = 0.15         # metres: a lowest point under this at a round's start rests on the floor
     w_upright: float = 1.0e4         # on 1 − (n·R·y)² in resting frames: the template's up axis y along the floor's n
+    heading_search: bool = True      # where no one holds the object, the start's heading searched by the silhouette (run.HeadingSearch)
     fit_scale: bool = False          # one scale k of the SMPL-T world per window (off: see the docs)
     iterations: int = 100            # loss evaluations (L-BFGS)
     optimiser: str = "lbfgs"
@@ -221,6 +224,14 @@ def _padded(arrays: list[np.ndarray], dim: int, fill: float = 0.0) -> tuple[torc
     return torch.from_numpy(out), torch.from_numpy(valid)
 
 
+def hull_points(template: ObjectTemplate) -> np.ndarray:
+    """(H, 3) float32 the vertices of the template's convex hull, template frame: at any pose its
+    lowest point is one of them. Surface samples miss it: the lowest of 300 lay 3.5 cm above a
+    suitcase's wheels, which the floor term then sank into the floor, and along a ray that
+    meets the floor at a shallow angle that put the suitcase 14 cm too far."""
+    return _per_template(template, ("hull",), lambda: np.asarray(template.mesh().convex_hull.vertices, np.float32))
+
+
 def _sample_sets(template: ObjectTemplate, cfg: ObjectStageConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The template's surface samples fit_object uses, each set seeded apart: O_i (field,
     acceleration, contacts), the silhouette's and the field's cover direction's."""
@@ -233,12 +244,14 @@ def prepare_template(template: ObjectTemplate, cfg: ObjectStageConfig) -> None:
     made now: a stream's first update would otherwise stall on it (seconds on a busy machine)."""
     _distance_grid(template)
     _sample_sets(template, cfg)
+    hull_points(template)
 
 
 def fit_object(template: ObjectTemplate, evidence: list[FrameEvidence], rotation: np.ndarray, translation: np.ndarray,
                hvop_rotation: np.ndarray | None = None, cfg: ObjectStageConfig = ObjectStageConfig(),
                context: tuple[np.ndarray, np.ndarray] | None = None, scale: float = 1.0,
-               seconds: float | None = None, floor: FloorPlane | None = None) -> ObjectFit:
+               seconds: float | None = None, floor: FloorPlane | None = None,
+               standing: np.ndarray | None = None) -> ObjectFit:
     """The object stage over T frames.
 
     rotation (T, 3, 3), translation (T, 3): the start (HVOP-Net's rotation, SIF-Net's
@@ -246,7 +259,8 @@ def fit_object(template: ObjectTemplate, evidence: list[FrameEvidence], rotation
     the start); context: the rotations (C, 3, 3) and translations (C, 3) of frames just before,
     already fixed, that the acceleration continues from; scale: the start of k (a previous
     window's); seconds: a time bound besides ``cfg.iterations``; floor: the floor under the
-    SMPL-T bodies (camera frame, their world: scaled by k with them), None for no support term.
+    SMPL-T bodies (camera frame, their world: scaled by k with them), None for no support term;
+    standing (T,) bool: frames held upright (λ_u) whatever their height, besides the resting ones.
     """
     t0 = time.perf_counter()
     n_frames = len(evidence)
@@ -281,17 +295,19 @@ def fit_object(template: ObjectTemplate, evidence: list[FrameEvidence], rotation
     use_floor = floor is not None and cfg.uses_floor
     if use_floor:
         up, floor_offset = torch.as_tensor(floor.normal, dtype=torch.float32), float(floor.offset)
+        hull = torch.from_numpy(hull_points(template))
+    standing = torch.zeros(n_frames, dtype=torch.bool) if standing is None else torch.as_tensor(np.asarray(standing, bool))
 
-    def lowest(posed: torch.Tensor, kk) -> torch.Tensor:
-        """(T, N, 3) posed samples → (T,) the lowest one's height above the floor, metres."""
-        return (posed @ up).amin(1) - kk * floor_offset
+    def lowest(r: torch.Tensor, t: torch.Tensor, kk) -> torch.Tensor:
+        """(T, 3, 3), (T, 3) a pose → (T,) its lowest hull point's height above the floor, metres."""
+        return ((hull[None] @ r.transpose(1, 2) + t[:, None]) @ up).amin(1) - kk * floor_offset
 
     def associate(rot_now: np.ndarray, transl_now: np.ndarray, k_now: float) -> None:
         """The contact sets at a pose (the template side moves with it), and the frames whose
         object rests on the floor."""
         if use_floor:
             r_now, t_now = (torch.as_tensor(np.asarray(x), dtype=torch.float32) for x in (rot_now, transl_now))
-            c["rest"] = lowest(samples[None] @ r_now.transpose(1, 2) + t_now[:, None], k_now) < cfg.rest_below
+            c["rest"] = lowest(r_now, t_now, k_now) < cfg.rest_below
             c["contact_share"] = torch.where(c["rest"], cfg.contact_resting, 1.0)
         else:
             c["contact_share"] = torch.ones(n_frames)
@@ -333,7 +349,7 @@ def fit_object(template: ObjectTemplate, evidence: list[FrameEvidence], rotation
         h, w = outside.shape[-2:]
         at = torch.stack([2 * uv[..., 0] * mscale / w - 1, 2 * uv[..., 1] * mscale / h - 1], -1)[:, :, None]
         out = F.grid_sample(outside[:, None], at, padding_mode="border", align_corners=False)[:, 0, :, 0]
-        spill = out.mean(1)
+        spill = F.relu(out).mean(1)
         gap = nearest_distance(cover, uv)
         gap = (gap * cover_valid).sum(1) / cover_valid.sum(1).clamp(min=1)
         return torch.where(with_mask, (spill + gap) * px640, torch.zeros_like(vis))
@@ -367,14 +383,14 @@ def fit_object(template: ObjectTemplate, evidence: list[FrameEvidence], rotation
     def support(r, t, posed, kk):
         if not use_floor or cfg.w_floor <= 0:
             return None
-        h = lowest(posed, kk)
+        h = lowest(r, t, kk)
         return torch.where(c["rest"], h ** 2, F.relu(-h) ** 2).sum()
 
     def upright(r, t, posed, kk):
         if not use_floor or cfg.w_upright <= 0:
             return None
         tilt = 1 - (r[:, :, 1] @ up) ** 2                                           # (T,) sin² of the up axis' tilt
-        return (tilt * c["rest"]).sum()
+        return (tilt * (c["rest"] | standing)).sum()
 
     terms = [Term("field", cfg.w_field, field), Term("silhouette", cfg.w_silhouette, silhouette),
              Term("acceleration", cfg.w_accel, acceleration), Term("rotation", cfg.w_rotation, deviation),

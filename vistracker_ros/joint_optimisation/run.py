@@ -60,11 +60,12 @@ def _silhouette_along_z(template, rotation: np.ndarray, cells: int = 200) -> tup
     return float(len(rows)) * res * res, lo + res * (np.array([cols.mean(), rows.mean()]) + 0.5)
 
 
-def mask_translation(template, rotation: np.ndarray, evidence: FrameEvidence) -> np.ndarray | None:
+def mask_translation(template, rotation: np.ndarray, evidence: FrameEvidence, cells: int = 200) -> np.ndarray | None:
     """The translation (3,) m the object mask implies for the template at ``rotation``: its
     silhouette's centre on the ray through the mask's centre, at the depth where the template
     covers the mask's area over SIF-Net's visibility (the hidden part counted back). None
-    without a mask or below START_MIN_VISIBILITY (too little of it to measure)."""
+    without a mask or below START_MIN_VISIBILITY (too little of it to measure). ``cells``: the
+    raster of that silhouette (``_silhouette_along_z``)."""
     from scipy.spatial.transform import Rotation
 
     mask, k = evidence.mask, evidence.intrinsics
@@ -76,7 +77,7 @@ def mask_translation(template, rotation: np.ndarray, evidence: FrameEvidence) ->
     # Seen along its ray (a thin object's area changes fast with the angle); a patch of area A
     # there, off the optical axis by θ, covers f²·A / (z²·cos θ) pixels.
     to_ray = Rotation.align_vectors([[0.0, 0.0, 1.0]], [d])[0].as_matrix()
-    area, centroid = _silhouette_along_z(template, to_ray @ np.asarray(rotation))
+    area, centroid = _silhouette_along_z(template, to_ray @ np.asarray(rotation), cells)
     z = np.sqrt(k.fx * k.fy * area / (full * d[2]))
     # The mask's centre is the silhouette's, not the template origin's (its vertex mean: a
     # handle or a backrest pulls it off): on val000 the origin on that ray put a toolbox
@@ -107,6 +108,137 @@ def start_translation(template, rotation: np.ndarray, translation: np.ndarray, e
         if previous is None or np.linalg.norm(from_mask - previous) <= np.linalg.norm(translation - previous):
             return from_mask
     return translation
+
+
+# The heading search of an object no one holds (``HeadingSearch``): upright headings this many
+# degrees apart, each fitted to the mask (silhouette, floor, upright) for HEADING_COARSE
+# evaluations, the HEADING_KEEP best of them for HEADING_FINE more.
+HEADING_STEP_DEG = 15
+HEADING_COARSE, HEADING_KEEP, HEADING_FINE = 6, 3, 14
+# Silhouette costs within this share of the least do not tell two headings apart: a monitor's
+# or a backpack's outline seen from the front fits its back as well (0.77 against 0.79 px on
+# val002, where a suitcase's true heading costs 0.94 and the next 1.05). Of such, the one
+# nearest HVOP-Net's is taken: it has seen the object's appearance (preferring the heading kept
+# from before instead held a backpack's first, wrong, choice: 175° off on val007).
+HEADING_TIE = 0.05
+# The candidates' silhouettes are rasterised this coarsely for their depth from the mask's area
+# (a start: within a few per cent of 200 cells, at a tenth of the time).
+HEADING_CELLS = 64
+# While its mask's centre stays within HEADING_MOVED_PX of where the kept heading was found, a
+# frame takes the kept pose as it is; every HEADING_CHECK frames, or once the mask has moved,
+# the kept heading is fitted again against HVOP-Net's stood upright, and every HEADING_REFRESH
+# frames against all headings (all of them at every frame cost 0.6 s a frame at one thread).
+HEADING_MOVED_PX = 3.0
+HEADING_CHECK, HEADING_REFRESH = 8, 48
+
+
+def stood_upright(rotation: np.ndarray, normal: np.ndarray) -> np.ndarray:
+    """The rotation (3, 3) turned least so that the template's up axis y lies along ±``normal``."""
+    from scipy.spatial.transform import Rotation
+
+    y = np.asarray(rotation)[:, 1]
+    target = normal if y @ normal >= 0 else -normal
+    return Rotation.align_vectors([target], [y])[0].as_matrix() @ np.asarray(rotation)
+
+
+def upright_headings(normal: np.ndarray, step_deg: float = HEADING_STEP_DEG) -> np.ndarray:
+    """(360/step, 3, 3) rotations standing the template's y along ``normal``, at headings
+    ``step_deg`` apart about it."""
+    from scipy.spatial.transform import Rotation
+
+    base = Rotation.align_vectors([normal], [[0.0, 1.0, 0.0]])[0]
+    angles = np.radians(np.arange(0.0, 360.0, step_deg))
+    return np.stack([(Rotation.from_rotvec(np.asarray(normal) * a) * base).as_matrix() for a in angles])
+
+
+def search_heading(template, evidence: FrameEvidence, candidates: np.ndarray, floor: FloorPlane,
+                   cfg: ObjectStageConfig = ObjectStageConfig(), iterations: int = HEADING_COARSE + HEADING_FINE,
+                   translations: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Each candidate rotation (K, 3, 3), at ``translations`` (K, 3) or placed by the mask
+    (``mask_translation``), fitted to the mask for ``iterations`` evaluations: the silhouette,
+    the floor's support and upright (``cfg``'s weights), nothing else. Returns the fitted
+    rotations (K, 3, 3), translations (K, 3) and their silhouette costs (K,) (pixels at 640
+    width; inf where the mask gives no place). The candidates are frames of one fit, side by
+    side: without temporal terms they do not interact."""
+    from dataclasses import replace
+
+    starts = (list(translations) if translations is not None
+              else [mask_translation(template, r, evidence, HEADING_CELLS) for r in candidates])
+    placed = np.array([s is not None for s in starts])
+    rot, transl, cost = np.array(candidates, float), np.zeros((len(candidates), 3)), np.full(len(candidates), np.inf)
+    if not placed.any():
+        return rot, transl, cost
+    fit_cfg = replace(cfg, w_field=0.0, w_accel=0.0, w_rotation=0.0, w_contact=0.0, contact_rounds=1,
+                      iterations=iterations, optimiser="lbfgs")
+    idx = np.flatnonzero(placed)
+    fit = fit_object(template, [evidence] * len(idx), rot[idx], np.stack([starts[i] for i in idx]), cfg=fit_cfg,
+                     floor=floor, standing=np.ones(len(idx), bool))
+    rot[idx], transl[idx], cost[idx] = fit.rotation, fit.translation, fit.info["silhouette_per_frame"]
+    return rot, transl, cost
+
+
+class HeadingSearch:
+    """The start of frames whose object no one holds (SIF-Net puts no body vertex in contact, or
+    the object lies out of its reach, ``object_stage.in_reach``), frame by frame as a stream
+    gives them. HVOP-Net's rotation carried to an object standing alone may be 90° off its
+    heading (a suitcase left standing 3 m from the person: SIF-Net's rotation there comes from
+    a field trained near the body). An object no one holds stands on the floor or a table,
+    upright as its template is built: of the upright headings (``upright_headings``),
+    HVOP-Net's rotation stood upright and the heading kept from before, the one whose
+    silhouette, fitted to the mask (``search_heading``), costs least is the start, rotation and
+    translation (of those alike, HEADING_TIE, the one nearest HVOP-Net's). ``start(...)`` → (rotation, translation, searched); other frames pass through."""
+
+    def __init__(self, template, cfg: ObjectStageConfig = ObjectStageConfig()) -> None:
+        self.template, self.cfg = template, cfg
+        self.spherical = template.symmetry.kind == "spherical"    # a ball has no heading
+        self.kept: tuple[np.ndarray, np.ndarray] | None = None   # the heading found, its pose
+        self.kept_at = np.zeros(2)                                # the mask's centre there (pixels)
+        self.since_check = self.since_full = 0
+
+    def start(self, evidence: FrameEvidence, rotation: np.ndarray, translation: np.ndarray,
+              floor: FloorPlane | None) -> tuple[np.ndarray, np.ndarray, bool]:
+        from scipy.spatial.transform import Rotation
+
+        from vistracker_ros.joint_optimisation.object_stage import in_reach
+
+        held = ((evidence.body_udf_o < self.cfg.contact_below).any()
+                and in_reach([evidence], np.asarray(translation)[None])[0])
+        self.since_check += 1
+        self.since_full += 1
+        if floor is None or evidence.mask is None or not len(evidence.body_vertices) or held or self.spherical:
+            # Held, it may turn: the next frame no one holds fits the kept heading again.
+            self.since_check = HEADING_CHECK
+            return rotation, translation, False
+        moved = np.linalg.norm(evidence.mask.centre - self.kept_at) > HEADING_MOVED_PX
+        if self.kept is not None and not moved and self.since_check < HEADING_CHECK:
+            return self.kept[0], self.kept[1], True
+        upright = stood_upright(rotation, floor.normal)[None]
+        if self.kept is None or self.since_full >= HEADING_REFRESH:
+            # Coarse over all headings, then the best few further.
+            rot, transl, cost = search_heading(self.template, evidence, np.concatenate([upright,
+                                               upright_headings(floor.normal)]), floor, self.cfg, HEADING_COARSE)
+            best = np.argsort(cost)[:HEADING_KEEP]
+            best = best[np.isfinite(cost[best])]
+            # With each its half turn about the floor's normal: the outline's own ambiguity.
+            half = Rotation.from_rotvec(np.pi * floor.normal).as_matrix()
+            candidates, starts = np.concatenate([rot[best], half @ rot[best]]), np.concatenate([transl[best]] * 2)
+            if self.kept is not None:
+                candidates, starts = np.concatenate([self.kept[0][None], candidates]), np.concatenate([self.kept[1][None], starts])
+            self.since_full = 0
+        else:
+            candidates, starts = np.stack([self.kept[0], upright[0]]), None
+        if not len(candidates):
+            self.kept = None
+            return rotation, translation, False
+        iterations = HEADING_FINE if starts is not None else HEADING_COARSE + HEADING_FINE
+        rot, transl, cost = search_heading(self.template, evidence, candidates, floor, self.cfg, iterations, starts)
+        if not np.isfinite(cost.min()):
+            self.kept = None
+            return rotation, translation, False
+        alike = np.flatnonzero(cost <= (1 + HEADING_TIE) * cost.min())
+        best = int(alike[np.argmin(self.template.symmetry.error_deg(upright.repeat(len(alike), 0), rot[alike]))])
+        self.kept, self.kept_at, self.since_check = (rot[best], transl[best]), evidence.mask.centre.copy(), 0
+        return rot[best], transl[best], True
 
 
 def object_init(raw: Results, prefit: Results, infill, template=None,
@@ -153,6 +285,24 @@ def evidence_floor(evidence: list[FrameEvidence], pitch_deg: float | None = None
     return body_floor(np.stack(feet), pitch_deg) if feet else None
 
 
+@dataclass
+class _Starts:
+    rotation: np.ndarray     # (T, 3, 3)
+    translation: np.ndarray  # (T, 3)
+    standing: np.ndarray     # (T,) bool: searched out of reach, held upright
+
+
+def _searched_starts(template, evidence: list[FrameEvidence], init: ObjectInit, cfg: ObjectStageConfig,
+                     floor: FloorPlane | None) -> _Starts:
+    """The batch stage's starts: ``init``'s, through ``HeadingSearch`` frame by frame as a stream's."""
+    rot, transl, standing = init.rotation.copy(), init.translation.copy(), np.zeros(len(evidence), bool)
+    if cfg.heading_search and floor is not None:
+        search = HeadingSearch(template, cfg)
+        for i, e in enumerate(evidence):
+            rot[i], transl[i], standing[i] = search.start(e, rot[i], transl[i], floor)
+    return _Starts(rot, transl, standing)
+
+
 def fit_object_windows(template, evidence: list[FrameEvidence], init: ObjectInit,
                        cfg: ObjectStageConfig = ObjectStageConfig(), window: int = BATCH_WINDOW,
                        progress=None, pitch_deg: float | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -162,13 +312,14 @@ def fit_object_windows(template, evidence: list[FrameEvidence], init: ObjectInit
     Returns rotations (T, 3, 3), translations (T, 3) and each frame's scale k (T,)."""
     n = len(evidence)
     floor = evidence_floor(evidence, pitch_deg) if cfg.uses_floor else None
-    rot, transl, scale = init.rotation.copy(), init.translation.copy(), np.ones(n)
+    starts = _searched_starts(template, evidence, init, cfg, floor)
+    rot, transl, scale = starts.rotation.copy(), starts.translation.copy(), np.ones(n)
     k = 1.0
     for start in range(0, n, window):
         end = min(n, start + window)
         context = (rot[max(0, start - 2):start], transl[max(0, start - 2):start]) if start else None
-        fit = fit_object(template, evidence[start:end], init.rotation[start:end], init.translation[start:end],
-                         cfg=cfg, context=context, scale=k, floor=floor)
+        fit = fit_object(template, evidence[start:end], starts.rotation[start:end], starts.translation[start:end],
+                         cfg=cfg, context=context, scale=k, floor=floor, standing=starts.standing[start:end])
         rot[start:end], transl[start:end], scale[start:end] = fit.rotation, fit.translation, fit.scale
         k = fit.scale
         if progress:
@@ -204,6 +355,9 @@ class ObjectStageStream:
         self.fresh = 0
         self.pitch_deg = pitch_deg
         self.floor: FloorTracker | None = None     # made at the first body (its foot vertices)
+        self.heading = HeadingSearch(template, self.cfg) if cfg.heading_search and cfg.uses_floor else None
+        self.standing: list[bool] = []             # the start's heading searched (HeadingSearch), held upright
+        self.searched: list[bool] = []             # gone through HeadingSearch (once the floor is known)
 
     def push(self, evidence: FrameEvidence, rotation: np.ndarray, translation: np.ndarray) -> list:
         self.evidence.append(evidence)
@@ -214,6 +368,8 @@ class ObjectStageStream:
         for out, x in ((self.start_rot, rotation), (self.rot, rotation), (self.start_transl, translation),
                        (self.transl, translation)):
             out.append(np.asarray(x, float))
+        self.standing.append(False)
+        self.searched.append(False)
         self.fresh += 1
         if self.fresh < self.stride:
             return []
@@ -226,12 +382,22 @@ class ObjectStageStream:
         return self._publish(len(self.evidence))
 
     def _update(self) -> None:
+        plane = None if self.floor is None else self.floor.plane
+        if self.heading is not None and plane is not None:
+            for i in range(len(self.evidence)):   # in order: the search keeps a heading from frame to frame
+                if not self.searched[i]:
+                    r, t, self.standing[i] = self.heading.start(self.evidence[i], self.start_rot[i],
+                                                                self.start_transl[i], plane)
+                    if self.standing[i]:
+                        self.start_rot[i], self.rot[i], self.start_transl[i], self.transl[i] = r, r, t, t
+                    self.searched[i] = True
         context = None
         if self.published:
             context = (np.stack([r for r, _ in self.published]), np.stack([t for _, t in self.published]))
         fit = fit_object(self.template, self.evidence, np.stack(self.rot), np.stack(self.transl),
                          hvop_rotation=np.stack(self.start_rot), cfg=self.cfg, context=context, scale=self.scale,
-                         seconds=self.seconds, floor=None if self.floor is None else self.floor.plane)
+                         seconds=self.seconds, floor=None if self.floor is None else self.floor.plane,
+                         standing=np.array(self.standing))
         self.rot, self.transl = list(fit.rotation), list(fit.translation)
         self.scale, self.fresh = fit.scale, 0
 
@@ -239,7 +405,7 @@ class ObjectStageStream:
         out = []
         for _ in range(count):
             r, t = self.rot.pop(0), self.transl.pop(0)
-            for queue in (self.evidence, self.start_rot, self.start_transl):
+            for queue in (self.evidence, self.start_rot, self.start_transl, self.standing, self.searched):
                 queue.pop(0)
             out.append((self.first, r, t, self.scale))
             self.published = (self.published + [(r, t)])[-2:]
