@@ -2,6 +2,7 @@
 body rescaled by the SMPL-T world's fitted scale."""
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -382,6 +383,7 @@ class ObjectStageStream:
         return self._publish(len(self.evidence))
 
     def _update(self) -> None:
+        t0 = time.perf_counter()
         plane = None if self.floor is None else self.floor.plane
         if self.heading is not None and plane is not None:
             for i in range(len(self.evidence)):   # in order: the search keeps a heading from frame to frame
@@ -396,7 +398,9 @@ class ObjectStageStream:
             context = (np.stack([r for r, _ in self.published]), np.stack([t for _, t in self.published]))
         fit = fit_object(self.template, self.evidence, np.stack(self.rot), np.stack(self.transl),
                          hvop_rotation=np.stack(self.start_rot), cfg=self.cfg, context=context, scale=self.scale,
-                         seconds=self.seconds, floor=None if self.floor is None else self.floor.plane,
+                         # the heading search's time counts against the update's bound
+                         seconds=None if self.seconds is None else max(0.0, self.seconds - (time.perf_counter() - t0)),
+                         floor=plane,
                          standing=np.array(self.standing))
         self.rot, self.transl = list(fit.rotation), list(fit.translation)
         self.scale, self.fresh = fit.scale, 0
