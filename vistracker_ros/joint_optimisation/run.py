@@ -187,7 +187,8 @@ class HeadingSearch:
     upright as its template is built: of the upright headings (``upright_headings``),
     HVOP-Net's rotation stood upright and the heading kept from before, the one whose
     silhouette, fitted to the mask (``search_heading``), costs least is the start, rotation and
-    translation (of those alike, HEADING_TIE, the one nearest HVOP-Net's). ``start(...)`` → (rotation, translation, searched); other frames pass through."""
+    translation (of those alike, HEADING_TIE, the one nearest HVOP-Net's).
+    ``start(...)`` → (rotation, translation, searched); other frames pass through."""
 
     def __init__(self, template, cfg: ObjectStageConfig = ObjectStageConfig()) -> None:
         self.template, self.cfg = template, cfg
@@ -286,22 +287,16 @@ def evidence_floor(evidence: list[FrameEvidence], pitch_deg: float | None = None
     return body_floor(np.stack(feet), pitch_deg) if feet else None
 
 
-@dataclass
-class _Starts:
-    rotation: np.ndarray     # (T, 3, 3)
-    translation: np.ndarray  # (T, 3)
-    standing: np.ndarray     # (T,) bool: searched out of reach, held upright
-
-
 def _searched_starts(template, evidence: list[FrameEvidence], init: ObjectInit, cfg: ObjectStageConfig,
-                     floor: FloorPlane | None) -> _Starts:
-    """The batch stage's starts: ``init``'s, through ``HeadingSearch`` frame by frame as a stream's."""
+                     floor: FloorPlane | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The batch stage's starts: ``init``'s through ``HeadingSearch``, frame by frame as a
+    stream's. Rotations (T, 3, 3), translations (T, 3) and the frames searched (T,) bool, held upright."""
     rot, transl, standing = init.rotation.copy(), init.translation.copy(), np.zeros(len(evidence), bool)
     if cfg.heading_search and floor is not None:
         search = HeadingSearch(template, cfg)
         for i, e in enumerate(evidence):
             rot[i], transl[i], standing[i] = search.start(e, rot[i], transl[i], floor)
-    return _Starts(rot, transl, standing)
+    return rot, transl, standing
 
 
 def fit_object_windows(template, evidence: list[FrameEvidence], init: ObjectInit,
@@ -313,14 +308,14 @@ def fit_object_windows(template, evidence: list[FrameEvidence], init: ObjectInit
     Returns rotations (T, 3, 3), translations (T, 3) and each frame's scale k (T,)."""
     n = len(evidence)
     floor = evidence_floor(evidence, pitch_deg) if cfg.uses_floor else None
-    starts = _searched_starts(template, evidence, init, cfg, floor)
-    rot, transl, scale = starts.rotation.copy(), starts.translation.copy(), np.ones(n)
+    start_rot, start_transl, standing = _searched_starts(template, evidence, init, cfg, floor)
+    rot, transl, scale = start_rot.copy(), start_transl.copy(), np.ones(n)
     k = 1.0
     for start in range(0, n, window):
         end = min(n, start + window)
         context = (rot[max(0, start - 2):start], transl[max(0, start - 2):start]) if start else None
-        fit = fit_object(template, evidence[start:end], starts.rotation[start:end], starts.translation[start:end],
-                         cfg=cfg, context=context, scale=k, floor=floor, standing=starts.standing[start:end])
+        fit = fit_object(template, evidence[start:end], start_rot[start:end], start_transl[start:end],
+                         cfg=cfg, context=context, scale=k, floor=floor, standing=standing[start:end])
         rot[start:end], transl[start:end], scale[start:end] = fit.rotation, fit.translation, fit.scale
         k = fit.scale
         if progress:
@@ -358,7 +353,7 @@ class ObjectStageStream:
         self.floor: FloorTracker | None = None     # made at the first body (its foot vertices)
         self.heading = HeadingSearch(template, self.cfg) if cfg.heading_search and cfg.uses_floor else None
         self.standing: list[bool] = []             # the start's heading searched (HeadingSearch), held upright
-        self.searched: list[bool] = []             # gone through HeadingSearch (once the floor is known)
+        self.unsearched = 0                        # the newest frames, not yet through HeadingSearch (no floor yet)
 
     def push(self, evidence: FrameEvidence, rotation: np.ndarray, translation: np.ndarray) -> list:
         self.evidence.append(evidence)
@@ -370,7 +365,7 @@ class ObjectStageStream:
                        (self.transl, translation)):
             out.append(np.asarray(x, float))
         self.standing.append(False)
-        self.searched.append(False)
+        self.unsearched += 1
         self.fresh += 1
         if self.fresh < self.stride:
             return []
@@ -386,13 +381,13 @@ class ObjectStageStream:
         t0 = time.perf_counter()
         plane = None if self.floor is None else self.floor.plane
         if self.heading is not None and plane is not None:
-            for i in range(len(self.evidence)):   # in order: the search keeps a heading from frame to frame
-                if not self.searched[i]:
-                    r, t, self.standing[i] = self.heading.start(self.evidence[i], self.start_rot[i],
-                                                                self.start_transl[i], plane)
-                    if self.standing[i]:
-                        self.start_rot[i], self.rot[i], self.start_transl[i], self.transl[i] = r, r, t, t
-                    self.searched[i] = True
+            # In order: the search keeps a heading from frame to frame.
+            for i in range(max(0, len(self.evidence) - self.unsearched), len(self.evidence)):
+                r, t, self.standing[i] = self.heading.start(self.evidence[i], self.start_rot[i],
+                                                            self.start_transl[i], plane)
+                if self.standing[i]:
+                    self.start_rot[i], self.rot[i], self.start_transl[i], self.transl[i] = r, r, t, t
+            self.unsearched = 0
         context = None
         if self.published:
             context = (np.stack([r for r, _ in self.published]), np.stack([t for _, t in self.published]))
@@ -409,7 +404,7 @@ class ObjectStageStream:
         out = []
         for _ in range(count):
             r, t = self.rot.pop(0), self.transl.pop(0)
-            for queue in (self.evidence, self.start_rot, self.start_transl, self.standing, self.searched):
+            for queue in (self.evidence, self.start_rot, self.start_transl, self.standing):
                 queue.pop(0)
             out.append((self.first, r, t, self.scale))
             self.published = (self.published + [(r, t)])[-2:]
