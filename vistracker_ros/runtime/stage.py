@@ -75,6 +75,7 @@ class StageRunner(Generic[I, O]):
         self.errors, self.last_error = 0, ""
         self._meta: dict[int, tuple[Any, float]] = {}  # stamp → (meta, submitted at) of frames in flight
         self._lock = threading.Lock()
+        self._wake = threading.Condition(self._lock)   # a frame queued, or the stop
         self._last_input = time.perf_counter()
         self._stop = threading.Event()
         self._worker = threading.Thread(target=self._work, name=name, daemon=True)
@@ -96,6 +97,7 @@ class StageRunner(Generic[I, O]):
             self._meta[stamp_ns] = (meta, time.perf_counter())
             self.queue.put((stamp_ns, inputs))
             self._last_input = time.perf_counter()
+            self._wake.notify()
 
     def _lose(self, stamp_ns: int, reason: str) -> None:
         self._meta.pop(stamp_ns, None)
@@ -105,13 +107,24 @@ class StageRunner(Generic[I, O]):
         while not self._stop.is_set():
             with self._lock:
                 item = self.queue.get()
-                idle = self.flush_after > 0 and time.perf_counter() - self._last_input > self.flush_after
+                if item is None:
+                    until_flush = self._until_flush()
+                    if until_flush is None or until_flush > 0:
+                        # Asleep until a frame or the stop comes, or the idle flush is due: a
+                        # worker that polled would take the GIL from the stages that compute.
+                        self._wake.wait(until_flush)
+                        continue
             if item is not None:
                 self._call(lambda: self._stage().push(*item))
-            elif idle and self.stage is not None and self.stage.pending:
-                self._call(self.stage.flush)
             else:
-                time.sleep(0.005)
+                self._call(self.stage.flush)
+
+    def _until_flush(self) -> float | None:
+        """Seconds until the frames the stage holds are flushed for want of input (≤ 0: now);
+        None when it holds none or ``flush_after`` is off. Called with the lock held."""
+        if self.flush_after <= 0 or self.stage is None or not self.stage.pending:
+            return None
+        return self.flush_after - (time.perf_counter() - self._last_input)
 
     def _stage(self) -> OnlineStage[I, O]:
         if self.stage is None:
@@ -160,6 +173,8 @@ class StageRunner(Generic[I, O]):
             self._call(self.stage.flush)
 
     def close(self) -> None:
-        self._stop.set()
+        with self._lock:
+            self._stop.set()
+            self._wake.notify()
         if self._worker.is_alive():
             self._worker.join()

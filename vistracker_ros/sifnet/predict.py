@@ -21,10 +21,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import roma
 import torch
 
 from vistracker_ros.geometry import CameraIntrinsics
+from vistracker_ros.geometry.rotations import nearest_rotation
 from vistracker_ros.objects.contacts import Contacts
 from vistracker_ros.runtime.stage import Dropped
 from vistracker_ros.sifnet.floor import FloorPlane, FloorTracker, foot_vertices
@@ -288,15 +288,15 @@ def class_median(rotations: torch.Tensor, symmetry=None, rounds: int = 3) -> tor
     box turned a half turn), so points may answer different members, whose plain mean is none
     of them: each point's member nearest the current estimate (through the loss's weight M) is
     pooled instead, found again each round from the class mean's start."""
-    to_so3 = lambda flat: roma.special_procrustes(flat.reshape(3, 3)).reshape(9)  # noqa: E731
+    to_so3 = lambda flat: nearest_rotation(flat.reshape(3, 3)).reshape(9)  # noqa: E731
     members = lambda m: rotations   # noqa: E731
-    estimate = roma.special_procrustes(rotations.mean(0))
+    estimate = nearest_rotation(rotations.mean(0))
     if symmetry is not None and symmetry.kind not in ("none", "spherical"):
         from vistracker_ros.sifnet.dataset import nearest_members
 
         members = lambda m: nearest_members(rotations, m, symmetry)  # noqa: E731
         for _ in range(rounds):      # the class mean: the median's start
-            estimate = roma.special_procrustes(members(estimate).mean(0))
+            estimate = nearest_rotation(members(estimate).mean(0))
     for _ in range(rounds):          # its median, the members chosen again about it
         flat = members(estimate).reshape(-1, 9)
         estimate = geometric_median(flat, estimate.reshape(9), rounds=4, project=to_so3).reshape(3, 3)
