@@ -119,6 +119,19 @@ def test_a_paused_stream_is_flushed_after_flush_after_seconds():
     assert runner.pending == 0
 
 
+def test_an_idle_worker_sleeps_until_a_frame_comes():
+    runner, stats, emitted, _ = _runner(flush_after=0)
+    polls = []
+    get = runner.queue.get
+    runner.queue.get = lambda: polls.append(1) or get()
+    time.sleep(0.3)
+    assert len(polls) <= 2, len(polls)        # a worker polling every 5 ms would look 60 times
+    for i in range(3):
+        runner.submit(i, None, 1)
+    assert _wait(lambda: len(emitted) == 1)   # woken by the frames (the stage holds two)
+    runner.close()
+
+
 def test_the_stages_own_compute_time_is_reported_per_frame():
     class Slow(_Lagged):
         def push(self, stamp_ns, x):
