@@ -188,6 +188,24 @@ def test_the_contact_term_pulls_the_paired_points_together(track):
     assert start.info["terms"]["contact"] > T * 1e-4 and fit.info["terms"]["contact"] < T * 1e-5
 
 
+def test_the_touch_term_sets_the_object_at_the_contact_vertices_predicted_distance(track):
+    """A hand on the box whose object points SIF-Net does not put in contact (as in a lift): the
+    contact term has no pairs, the touch term alone brings the box 3 cm back onto the hand."""
+    template, rot, transl, _ = track
+    ev = _with_hand(template, _evidence(template, rot, transl), rot, transl)
+    for e in ev:
+        e.object_udf_h = np.full(len(e.object_udf_h), 0.5, np.float32)
+        e.body_udf_o = np.zeros(len(e.body_udf_o), np.float32)   # the vertices lie on the surface
+    moved = transl + np.array([0.0, 0.01, 0.03])
+    cfg = replace(OFF, w_contact=1e3, w_touch=1e3)
+    start = fit_object(template, ev, rot, moved, cfg=replace(cfg, iterations=1))
+    fit = fit_object(template, ev, rot, moved, cfg=cfg)
+    assert fit.info["contact_frames"] == 0 and fit.info["terms"]["contact"] is None
+    # The mean squared gap to the predicted distance: from about (2 cm)² to under (2 mm)².
+    assert start.info["terms"]["touch"] > T * 1e-4 and fit.info["terms"]["touch"] < T * 4e-6
+    assert np.linalg.norm(fit.translation - transl, axis=1).max() < 0.004
+
+
 def test_the_floor_term_sets_a_resting_object_on_the_floor_and_lets_none_sink_into_it(track):
     """The box on a floor 1.4 m below a camera looking 15° down. Started 8 cm above it, the
     floor term alone brings its lowest point back onto the floor; held 50 cm up it leaves it

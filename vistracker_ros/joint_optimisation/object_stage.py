@@ -6,7 +6,7 @@ translation t_i, and one scale k of the SMPL-T world for the window, minimise
     Σ_i v_i [λ_o F_i + λ_occ S_i]         SIF-Net's field and the occlusion-aware silhouette
     + λ_ao Σ_i ‖O_i − 2O_{i+1} + O_{i+2}‖² the template's acceleration
     + λ_R Σ_i ‖(R_i − R^hvop_i)·M‖²        the deviation from HVOP-Net's rotation
-    + λ_c Σ_i C_i                          contacts (Eq. 5)
+    + λ_c Σ_i C_i + λ_t Σ_i H_i            contacts (Eq. 5), and the hands' touch (beyond the paper)
     + λ_f Σ_i G_i + λ_u Σ_i U_i            the floor's support, upright (beyond the paper)
 
 with v_i SIF-Net's visibility and
@@ -29,6 +29,11 @@ with v_i SIF-Net's visibility and
     sample at the start) and the body vertices predicted in contact (object distance under ε);
     a tenth of it (``contact_resting``) in frames resting on the floor (below): the floor and
     the silhouette place a box pushed along it, and the crouching pusher's body is the less sure.
+  - H_i: in frames off the floor (held), the body vertices SIF-Net predicts in contact (object
+    distance under ε) at that predicted distance from the posed template: the mean of
+    (d_i(v) − u_v)², d the signed distance to the template's surface. C_i needs SIF-Net's
+    object points in contact too, and in a lift it finds few (0–16, against 200 body vertices):
+    there the hands place the object, SIF-Net's object points lying 20–30 cm off.
   - k: SIF-Net's points and the body live in the SMPL-T world, whose scale is the prefit's
     monocular guess (a child fitted as an adult farther away); the template's size and the
     silhouette fix the object's absolute depth, so k·(points, body) lets the two agree, and
@@ -92,6 +97,7 @@ class ObjectStageConfig:
     contact_resting: float = 0.1     # λ_c's share in frames resting on the floor (the floor holds them there)
     contact_below: float = 0.08      # ε, metres
     contact_rounds: int = 2          # the contact sets are found anew this many times (iterations split among them)
+    w_touch: float = 0.0             # λ_t, on the mean squared gap between a contact vertex's distance to the template and SIF-Net's, m²
     w_floor: float = 1.0e4           # λ_f, on the lowest point's squared height above the floor, m²
     rest_below: float = 0.15         # metres: a lowest point under this at a round's start rests on the floor
     w_upright: float = 1.0e4         # on 1 − (n·R·y)² in resting frames: the template's up axis y along the floor's n
@@ -164,14 +170,15 @@ def _distance_grid(template: ObjectTemplate, resolution: int = 64, margin: float
     return _per_template(template, ("grid", resolution, margin), make)
 
 
-def _template_distance(grid, local: torch.Tensor) -> torch.Tensor:
-    """(T, M, 3) points in the template's frame → (T, M) unsigned distances to its surface;
-    beyond the grid, at least the distance to the grid's box."""
+def _template_distance(grid, local: torch.Tensor, signed: bool = False) -> torch.Tensor:
+    """(T, M, 3) points in the template's frame → (T, M) distances to its surface, unsigned or
+    ``signed`` (negative inside); beyond the grid, at least the distance to the grid's box."""
     sdf, lo, hi = grid
     inside = torch.minimum(torch.maximum(local, lo), hi)
     norm = 2 * (inside - lo) / (hi - lo) - 1
     d = F.grid_sample(sdf.expand(len(local), -1, -1, -1, -1), norm[:, :, None, None], align_corners=True)
-    return d[:, 0, :, 0, 0].abs() + (local - inside).norm(dim=-1)
+    d = d[:, 0, :, 0, 0]
+    return (d if signed else d.abs()) + (local - inside).norm(dim=-1)
 
 
 def contact_sets(samples: cKDTree, rotation: np.ndarray, translation: np.ndarray, ev: FrameEvidence,
@@ -319,6 +326,11 @@ def fit_object(template: ObjectTemplate, evidence: list[FrameEvidence], rotation
         c["body"], c["body_valid"] = _padded([s[2] for s in sets], 3)
         c["body_part"] = _padded([s[3][:, None] for s in sets], 1)[0][..., 0]
         c["any"] = c["obj_valid"].any(1) & c["body_valid"].any(1) & reach
+        touching = [np.flatnonzero(e.body_udf_o < cfg.contact_below) if cfg.w_touch > 0 else np.zeros(0, np.int64)
+                    for e in evidence]
+        c["touch"], c["touch_valid"] = _padded([e.body_vertices[i] for e, i in zip(evidence, touching)], 3)
+        c["touch_udf"] = _padded([e.body_udf_o[i][:, None] for e, i in zip(evidence, touching)], 1)[0][..., 0]
+        c["touch_any"] = c["touch_valid"].any(1) & reach
 
     associate(np.asarray(rotation), np.asarray(translation), scale)
     before = None
@@ -380,6 +392,19 @@ def fit_object(template: ObjectTemplate, evidence: list[FrameEvidence], rotation
         per_frame = torch.where(c["any"], to_body + to_obj, torch.zeros_like(vis))
         return (per_frame * c["contact_share"]).sum()
 
+    def touch(r, t, posed, kk):
+        # The body vertices SIF-Net puts in contact at the distance it predicts from the template,
+        # whether or not it found object points in contact (few in a lift: 0-16 of 200 vertices),
+        # in frames off the floor: a resting object's predicted contacts are often the feet, 30 cm off.
+        # Signed: a hand 1 cm inside the object does not pass for one 1 cm outside it.
+        if cfg.w_touch <= 0 or not c["touch_any"].any():
+            return None
+        local = (kk * c["touch"] - t[:, None]) @ r
+        gap = (_template_distance(grid, local, signed=True) - c["touch_udf"]) ** 2
+        per_frame = (gap * c["touch_valid"]).sum(1) / c["touch_valid"].sum(1).clamp(min=1)
+        held = c["touch_any"] & ~c["rest"] if use_floor else c["touch_any"]   # resting: the floor places it
+        return torch.where(held, per_frame, torch.zeros_like(vis)).sum()
+
     def support(r, t, posed, kk):
         if not use_floor or cfg.w_floor <= 0:
             return None
@@ -394,7 +419,7 @@ def fit_object(template: ObjectTemplate, evidence: list[FrameEvidence], rotation
 
     terms = [Term("field", cfg.w_field, field), Term("silhouette", cfg.w_silhouette, silhouette),
              Term("acceleration", cfg.w_accel, acceleration), Term("rotation", cfg.w_rotation, deviation),
-             Term("contact", cfg.w_contact, contact), Term("floor", cfg.w_floor, support),
+             Term("contact", cfg.w_contact, contact), Term("touch", cfg.w_touch, touch), Term("floor", cfg.w_floor, support),
              Term("upright", cfg.w_upright, upright)]
 
     def loss():
