@@ -326,13 +326,13 @@ def fit_object(template: ObjectTemplate, evidence: list[FrameEvidence], rotation
         c["body"], c["body_valid"] = _padded([s[2] for s in sets], 3)
         c["body_part"] = _padded([s[3][:, None] for s in sets], 1)[0][..., 0]
         c["any"] = c["obj_valid"].any(1) & c["body_valid"].any(1) & reach
-        touching = [np.flatnonzero(e.body_udf_o < cfg.contact_below) if cfg.w_touch > 0 else np.zeros(0, np.int64)
-                    for e in evidence]
-        c["touch"], c["touch_valid"] = _padded([e.body_vertices[i] for e, i in zip(evidence, touching)], 3)
-        c["touch_udf"] = _padded([e.body_udf_o[i][:, None] for e, i in zip(evidence, touching)], 1)[0][..., 0]
-        c["touch_any"] = c["touch_valid"].any(1) & reach
 
     associate(np.asarray(rotation), np.asarray(translation), scale)
+    if cfg.w_touch > 0:   # the touch term's vertices and their predicted distances do not move with the pose
+        touching = [e.body_udf_o < cfg.contact_below for e in evidence]
+        touch_vertices, touch_valid = _padded([e.body_vertices[m] for e, m in zip(evidence, touching)], 3)
+        touch_udf = _padded([e.body_udf_o[m][:, None] for e, m in zip(evidence, touching)], 1)[0][..., 0]
+        touch_any = touch_valid.any(1) & reach
     before = None
     if context is not None and len(context[0]):
         rc, tc = (torch.as_tensor(np.asarray(x), dtype=torch.float32) for x in context)
@@ -397,12 +397,12 @@ def fit_object(template: ObjectTemplate, evidence: list[FrameEvidence], rotation
         # whether or not it found object points in contact (few in a lift: 0-16 of 200 vertices),
         # in frames off the floor: a resting object's predicted contacts are often the feet, 30 cm off.
         # Signed: a hand 1 cm inside the object does not pass for one 1 cm outside it.
-        if cfg.w_touch <= 0 or not c["touch_any"].any():
+        if cfg.w_touch <= 0 or not touch_any.any():
             return None
-        local = (kk * c["touch"] - t[:, None]) @ r
-        gap = (_template_distance(grid, local, signed=True) - c["touch_udf"]) ** 2
-        per_frame = (gap * c["touch_valid"]).sum(1) / c["touch_valid"].sum(1).clamp(min=1)
-        held = c["touch_any"] & ~c["rest"] if use_floor else c["touch_any"]   # resting: the floor places it
+        local = (kk * touch_vertices - t[:, None]) @ r
+        gap = (_template_distance(grid, local, signed=True) - touch_udf) ** 2
+        per_frame = (gap * touch_valid).sum(1) / touch_valid.sum(1).clamp(min=1)
+        held = touch_any & ~c["rest"] if use_floor else touch_any   # resting: the floor places it
         return torch.where(held, per_frame, torch.zeros_like(vis)).sum()
 
     def support(r, t, posed, kk):
