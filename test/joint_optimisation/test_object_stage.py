@@ -206,6 +206,24 @@ def test_the_touch_term_sets_the_object_at_the_contact_vertices_predicted_distan
     assert np.linalg.norm(fit.translation - transl, axis=1).max() < 0.004
 
 
+def test_the_touch_term_leaves_alone_an_object_the_hands_predicted_in_contact_are_far_from(track):
+    """A person walking up to a box, 1 m off, whose forearms SIF-Net puts in contact: no frame is
+    held (their gap is above ``touch_gate``), and the box stays where the field puts it; ungated,
+    the term drags it towards the forearms."""
+    template, rot, transl, _ = track
+    ev = _with_hand(template, _evidence(template, rot, transl), rot, transl, body_offset=(1.0, 0.0, 0.0))
+    for e in ev:
+        e.object_udf_h = np.full(len(e.object_udf_h), 0.5, np.float32)
+        e.body_udf_o = np.zeros(len(e.body_udf_o), np.float32)
+    cfg = replace(OFF, w_field=900.0, w_touch=1e3)
+    gated, ungated = fit_object(template, ev, rot, transl, cfg=cfg), \
+        fit_object(template, ev, rot, transl, cfg=replace(cfg, touch_gate=10.0))
+    assert gated.info["held_frames"] == 0 and gated.info["terms"]["touch"] is None
+    assert ungated.info["held_frames"] == T
+    moved = lambda f: 100 * np.linalg.norm(f.translation - transl, axis=1).max()  # noqa: E731
+    assert moved(gated) < 0.6 and moved(ungated) > 5.0, (moved(gated), moved(ungated))
+
+
 def test_the_floor_term_sets_a_resting_object_on_the_floor_and_lets_none_sink_into_it(track):
     """The box on a floor 1.4 m below a camera looking 15° down. Started 8 cm above it, the
     floor term alone brings its lowest point back onto the floor; held 50 cm up it leaves it

@@ -29,11 +29,13 @@ with v_i SIF-Net's visibility and
     sample at the start) and the body vertices predicted in contact (object distance under ε);
     a tenth of it (``contact_resting``) in frames resting on the floor (below): the floor and
     the silhouette place a box pushed along it, and the crouching pusher's body is the less sure.
-  - H_i: in frames off the floor (held), the body vertices SIF-Net predicts in contact (object
-    distance under ε) at that predicted distance from the posed template: the mean of
-    (d_i(v) − u_v)², d the signed distance to the template's surface. C_i needs SIF-Net's
-    object points in contact too, and in a lift it finds few (0–16, against 200 body vertices):
-    there the hands place the object, SIF-Net's object points lying 20–30 cm off.
+  - H_i: in frames held, the body vertices SIF-Net predicts in contact (object distance under
+    ε) at that predicted distance from the posed template: the mean of (d_i(v) − u_v)², d the
+    signed distance to the template's surface. C_i needs SIF-Net's object points in contact
+    too, and in a lift it finds few (0–16, against 200 body vertices): there the hands place
+    the object, SIF-Net's object points lying 20–30 cm off. Held: off the floor, and the
+    median |d_i(v) − u_v| under ``touch_gate`` at the round's start: a monitor on a table is
+    off the floor while the person walks up, and SIF-Net puts the forearms 2 m away in contact.
   - k: SIF-Net's points and the body live in the SMPL-T world, whose scale is the prefit's
     monocular guess (a child fitted as an adult farther away); the template's size and the
     silhouette fix the object's absolute depth, so k·(points, body) lets the two agree, and
@@ -98,6 +100,7 @@ class ObjectStageConfig:
     contact_below: float = 0.08      # ε, metres
     contact_rounds: int = 2          # the contact sets are found anew this many times (iterations split among them)
     w_touch: float = 0.0             # λ_t, on the mean squared gap between a contact vertex's distance to the template and SIF-Net's, m²
+    touch_gate: float = 0.3          # metres: H_i only where the median gap is under this at the round's start (the hands are on it)
     w_floor: float = 1.0e4           # λ_f, on the lowest point's squared height above the floor, m²
     rest_below: float = 0.15         # metres: a lowest point under this at a round's start rests on the floor
     w_upright: float = 1.0e4         # on 1 − (n·R·y)² in resting frames: the template's up axis y along the floor's n
@@ -326,13 +329,24 @@ def fit_object(template: ObjectTemplate, evidence: list[FrameEvidence], rotation
         c["body"], c["body_valid"] = _padded([s[2] for s in sets], 3)
         c["body_part"] = _padded([s[3][:, None] for s in sets], 1)[0][..., 0]
         c["any"] = c["obj_valid"].any(1) & c["body_valid"].any(1) & reach
+        if cfg.w_touch > 0:
+            r_now, t_now = (torch.as_tensor(np.asarray(x), dtype=torch.float32) for x in (rot_now, transl_now))
+            gap = touch_gap(r_now, t_now, k_now).abs().masked_fill(~touch_valid, float("nan")).nanmedian(1).values
+            c["held"] = touch_any & (gap < cfg.touch_gate)
+            if use_floor:   # resting: the floor places it
+                c["held"] &= ~c["rest"]
 
-    associate(np.asarray(rotation), np.asarray(translation), scale)
     if cfg.w_touch > 0:   # the touch term's vertices and their predicted distances do not move with the pose
         touching = [e.body_udf_o < cfg.contact_below for e in evidence]
         touch_vertices, touch_valid = _padded([e.body_vertices[m] for e, m in zip(evidence, touching)], 3)
         touch_udf = _padded([e.body_udf_o[m][:, None] for e, m in zip(evidence, touching)], 1)[0][..., 0]
         touch_any = touch_valid.any(1) & reach
+
+    def touch_gap(r: torch.Tensor, t: torch.Tensor, kk) -> torch.Tensor:
+        """(T, V) each touch vertex's signed distance to the posed template less SIF-Net's, metres."""
+        return _template_distance(grid, (kk * touch_vertices - t[:, None]) @ r, signed=True) - touch_udf
+
+    associate(np.asarray(rotation), np.asarray(translation), scale)
     before = None
     if context is not None and len(context[0]):
         rc, tc = (torch.as_tensor(np.asarray(x), dtype=torch.float32) for x in context)
@@ -395,15 +409,12 @@ def fit_object(template: ObjectTemplate, evidence: list[FrameEvidence], rotation
     def touch(r, t, posed, kk):
         # The body vertices SIF-Net puts in contact at the distance it predicts from the template,
         # whether or not it found object points in contact (few in a lift: 0-16 of 200 vertices),
-        # in frames off the floor: a resting object's predicted contacts are often the feet, 30 cm off.
+        # in frames held (associate): a resting object's predicted contacts are often the feet, 30 cm off.
         # Signed: a hand 1 cm inside the object does not pass for one 1 cm outside it.
-        if cfg.w_touch <= 0 or not touch_any.any():
+        if cfg.w_touch <= 0 or not c["held"].any():
             return None
-        local = (kk * touch_vertices - t[:, None]) @ r
-        gap = (_template_distance(grid, local, signed=True) - touch_udf) ** 2
-        per_frame = (gap * touch_valid).sum(1) / touch_valid.sum(1).clamp(min=1)
-        held = touch_any & ~c["rest"] if use_floor else touch_any   # resting: the floor places it
-        return torch.where(held, per_frame, torch.zeros_like(vis)).sum()
+        per_frame = (touch_gap(r, t, kk) ** 2 * touch_valid).sum(1) / touch_valid.sum(1).clamp(min=1)
+        return torch.where(c["held"], per_frame, torch.zeros_like(vis)).sum()
 
     def support(r, t, posed, kk):
         if not use_floor or cfg.w_floor <= 0:
@@ -443,5 +454,6 @@ def fit_object(template: ObjectTemplate, evidence: list[FrameEvidence], rotation
     r = roma.special_procrustes(r.detach().double()).numpy()
     info = {"loss": final, "terms": values, "seconds": time.perf_counter() - t0,
             "contact_frames": int(c["any"].sum()), "rest_frames": int(c["rest"].sum()) if use_floor else 0,
+            "held_frames": int(c["held"].sum()) if cfg.w_touch > 0 else 0,
             "silhouette_per_frame": per_frame}
     return ObjectFit(r, t.detach().numpy().astype(np.float64), float(kk), info)
