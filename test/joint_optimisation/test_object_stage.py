@@ -21,7 +21,7 @@ from vistracker_ros.sifnet.floor import FloorPlane
 
 K = CameraIntrinsics(300.0, 300.0, 160.0, 120.0, 320, 240)
 T = 6
-OFF = ObjectStageConfig(w_field=0.0, w_silhouette=0.0, w_accel=0.0, w_rotation=0.0, w_contact=0.0, w_floor=0.0,
+OFF = ObjectStageConfig(w_field=0.0, w_silhouette=0.0, w_accel=0.0, w_rotation=0.0, w_contact=0.0, w_touch=0.0, w_floor=0.0,
                         w_upright=0.0, fit_scale=False, iterations=150)
 
 

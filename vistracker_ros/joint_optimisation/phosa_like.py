@@ -80,7 +80,7 @@ class PhosaLikeConfig:
 
     def silhouette_stage(self) -> ObjectStageConfig:
         """The object stage with its silhouette term alone."""
-        return replace(ObjectStageConfig(), w_field=0.0, w_accel=0.0, w_rotation=0.0, w_contact=0.0,
+        return replace(ObjectStageConfig(), w_field=0.0, w_accel=0.0, w_rotation=0.0, w_contact=0.0, w_touch=0.0,
                        iterations=self.iterations, silhouette_samples=self.silhouette_samples)
 
 
