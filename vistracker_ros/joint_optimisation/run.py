@@ -169,7 +169,7 @@ def search_heading(template, evidence: FrameEvidence, candidates: np.ndarray, fl
     rot, transl, cost = np.array(candidates, float), np.zeros((len(candidates), 3)), np.full(len(candidates), np.inf)
     if not placed.any():
         return rot, transl, cost
-    fit_cfg = replace(cfg, w_field=0.0, w_accel=0.0, w_rotation=0.0, w_contact=0.0, contact_rounds=1,
+    fit_cfg = replace(cfg, w_field=0.0, w_accel=0.0, w_rotation=0.0, w_contact=0.0, w_touch=0.0, contact_rounds=1,
                       iterations=iterations, optimiser="lbfgs")
     idx = np.flatnonzero(placed)
     fit = fit_object(template, [evidence] * len(idx), rot[idx], np.stack([starts[i] for i in idx]), cfg=fit_cfg,
