@@ -83,6 +83,16 @@ def _with_hand(template, evidence, rot, transl, body_offset=(0.0, 0.0, 0.0)):
     return evidence
 
 
+def _hand_alone(template, rot, transl, body_offset=(0.0, 0.0, 0.0)):
+    """``_with_hand``'s, as in a lift: SIF-Net puts none of its object points in contact (human
+    distance 0.5 m) and the hand's vertices on the surface (object distance 0)."""
+    ev = _with_hand(template, _evidence(template, rot, transl), rot, transl, body_offset)
+    for e in ev:
+        e.object_udf_h = np.full(len(e.object_udf_h), 0.5, np.float32)
+        e.body_udf_o = np.zeros(len(e.body_udf_o), np.float32)
+    return ev
+
+
 FLOOR = FloorPlane(floor_normal(15.0), -1.4)   # 1.4 m below a camera looking 15° down
 
 
@@ -192,10 +202,7 @@ def test_the_touch_term_sets_the_object_at_the_contact_vertices_predicted_distan
     """A hand on the box whose object points SIF-Net does not put in contact (as in a lift): the
     contact term has no pairs, the touch term alone brings the box 3 cm back onto the hand."""
     template, rot, transl, _ = track
-    ev = _with_hand(template, _evidence(template, rot, transl), rot, transl)
-    for e in ev:
-        e.object_udf_h = np.full(len(e.object_udf_h), 0.5, np.float32)
-        e.body_udf_o = np.zeros(len(e.body_udf_o), np.float32)   # the vertices lie on the surface
+    ev = _hand_alone(template, rot, transl)
     moved = transl + np.array([0.0, 0.01, 0.03])
     cfg = replace(OFF, w_contact=1e3, w_touch=1e3)
     start = fit_object(template, ev, rot, moved, cfg=replace(cfg, iterations=1))
@@ -211,10 +218,7 @@ def test_the_touch_term_leaves_alone_an_object_the_hands_predicted_in_contact_ar
     held (their gap is above ``touch_gate``), and the box stays where the field puts it; ungated,
     the term drags it towards the forearms."""
     template, rot, transl, _ = track
-    ev = _with_hand(template, _evidence(template, rot, transl), rot, transl, body_offset=(1.0, 0.0, 0.0))
-    for e in ev:
-        e.object_udf_h = np.full(len(e.object_udf_h), 0.5, np.float32)
-        e.body_udf_o = np.zeros(len(e.body_udf_o), np.float32)
+    ev = _hand_alone(template, rot, transl, body_offset=(1.0, 0.0, 0.0))
     cfg = replace(OFF, w_field=900.0, w_touch=1e3)
     gated, ungated = fit_object(template, ev, rot, transl, cfg=cfg), \
         fit_object(template, ev, rot, transl, cfg=replace(cfg, touch_gate=10.0))

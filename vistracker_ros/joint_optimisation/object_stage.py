@@ -315,8 +315,8 @@ def fit_object(template: ObjectTemplate, evidence: list[FrameEvidence], rotation
     def associate(rot_now: np.ndarray, transl_now: np.ndarray, k_now: float) -> None:
         """The contact sets at a pose (the template side moves with it), and the frames whose
         object rests on the floor."""
+        r_now, t_now = (torch.as_tensor(np.asarray(x), dtype=torch.float32) for x in (rot_now, transl_now))
         if use_floor:
-            r_now, t_now = (torch.as_tensor(np.asarray(x), dtype=torch.float32) for x in (rot_now, transl_now))
             c["rest"] = lowest(r_now, t_now, k_now) < cfg.rest_below
             c["contact_share"] = torch.where(c["rest"], cfg.contact_resting, 1.0)
         else:
@@ -330,7 +330,6 @@ def fit_object(template: ObjectTemplate, evidence: list[FrameEvidence], rotation
         c["body_part"] = _padded([s[3][:, None] for s in sets], 1)[0][..., 0]
         c["any"] = c["obj_valid"].any(1) & c["body_valid"].any(1) & reach
         if cfg.w_touch > 0:
-            r_now, t_now = (torch.as_tensor(np.asarray(x), dtype=torch.float32) for x in (rot_now, transl_now))
             gap = touch_gap(r_now, t_now, k_now).abs().masked_fill(~touch_valid, float("nan")).nanmedian(1).values
             c["held"] = touch_any & (gap < cfg.touch_gate)
             if use_floor:   # resting: the floor places it
