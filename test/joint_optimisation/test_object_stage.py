@@ -570,3 +570,33 @@ def test_the_heading_of_an_object_no_one_holds_is_searched_by_its_silhouette():
     assert not searched and np.array_equal(r, hvop) and np.array_equal(t, start)
     ball = HeadingSearch(load_template("basketball"))
     assert not ball.start(free, hvop, start, FLOOR)[2]
+
+
+def test_frames_before_sif_net_first_gives_a_pose_get_no_object_pose_and_the_rest_are_fitted(track):
+    """A sequence whose first two frames have no SIF-Net pose (the object not seen yet): the
+    batch path leaves them without an object pose, as the graph does, and fits the others."""
+    from vistracker_ros.joint_optimisation.run import empty_evidence, fit_object_online, joint_results, object_init
+    from vistracker_ros.results import FrameResult, Results
+
+    template, rot, transl, masks = track
+    lead = 2
+    body = {"global_orient": np.zeros(3), "body_pose": np.zeros((2, 3)), "transl": np.array([0.0, 0.0, 2.5]),
+            "shape": np.zeros(4)}
+    r0, t0 = _start(rot, transl, angle=0.08, shift=0.02)
+    frames = [FrameResult(f"f{i:02d}", 1000 + i, valid=i >= lead, body=body) for i in range(lead)]
+    frames += [FrameResult(f"f{i + lead:02d}", 1000 + i + lead, body=body, object_rotation=r0[i],
+                           object_translation=t0[i], object_visibility=0.9) for i in range(T)]
+    raw = Results("anny", "boxmedium", frames=frames)
+    evidence = [empty_evidence(K)] * lead + _evidence(template, rot, transl, masks)
+    init = object_init(raw, raw, None)
+    assert init.first == lead and len(init.tracked().rotation) == T
+    cfg = replace(OFF, w_field=900.0, w_silhouette=1.0, w_accel=1e3)
+    r, t, k = fit_object_online(template, evidence[init.first:], init.tracked(), cfg, window=4, stride=2, iterations=30)
+    out = joint_results(raw, raw, r, t, k, None, init.first)
+    assert [f.name for f in out.frames] == [f.name for f in frames]
+    assert all(f.object_rotation is None and f.object_translation is None for f in out.frames[:lead])
+    fitted = np.stack([f.object_translation for f in out.frames[lead:]])
+    err, start = (100 * np.linalg.norm(x - transl, axis=1).mean() for x in (fitted, t0))
+    assert err < 0.5 * start, (err, start)
+    none = joint_results(raw, raw, None, None, None, None)
+    assert all(f.object_rotation is None for f in none.frames) and none.frames[0].valid is False

@@ -66,16 +66,17 @@ def _method_results(method: str, seq, prefit, raw, evidence, infill, cfg: Object
     init = object_init(raw, prefit, None if method in ("no_hvop", "chore_like") else infill, template,
                        evidence if method != "no_joint" else None)
     if init is None:   # no frame with an object pose: the body alone
-        return joint_results(prefit, raw, np.full((len(raw.frames), 3, 3), np.nan), np.full((len(raw.frames), 3), np.nan),
-                             np.ones(len(raw.frames)), None)
+        return joint_results(prefit, raw, None, None, None, None)
+    # Fitted from the first frame SIF-Net gave a pose on, as the graph does.
+    first, tracked, evidence = init.first, init.tracked(), evidence[init.first:]
     if method == "no_joint":
-        return joint_results(prefit, raw, init.rotation, init.translation, np.ones(len(raw.frames)), None)
+        return joint_results(prefit, raw, tracked.rotation, tracked.translation, None, None, first)
     if method == "chore_like":
-        rot, transl, scale = fit_object_windows(template, evidence, init, replace(cfg, **CHORE_CONFIG), window=1)
-        return joint_results(prefit, raw, rot, transl, scale, None)
+        rot, transl, scale = fit_object_windows(template, evidence, tracked, replace(cfg, **CHORE_CONFIG), window=1)
+        return joint_results(prefit, raw, rot, transl, scale, None, first)
     fit = fit_object_online if method == "full_online" else fit_object_windows
-    rot, transl, scale = fit(template, evidence, init, cfg, pitch_deg=pitch_deg)
-    return joint_results(prefit, raw, rot, transl, scale, model if cfg.fit_scale else None)
+    rot, transl, scale = fit(template, evidence, tracked, cfg, pitch_deg=pitch_deg)
+    return joint_results(prefit, raw, rot, transl, scale, model if cfg.fit_scale else None, first)
 
 
 def _stage_inputs(seq, out: Path, source: str, frames: int | None, progress, chore_predictor):
@@ -235,6 +236,8 @@ def run_pipeline_benchmark(split: Path, out: Path, methods=PIPELINE_METHODS, seq
         summary[method] = {k: float(np.nansum([r.get(k, np.nan) * w for r, w in zip(rows.values(), weight)]) / weight.sum())
                            for k in KEYS}
         summary[method]["ms_per_frame"] = 1000 * sum(r["seconds"] for r in rows.values()) / weight.sum()
+        # Scored frames the method gave no object pose (the object's figures leave them out).
+        summary[method]["frames_without_object"] = int(sum(r.get("frames_without_object", 0) for r in rows.values()))
         if method == "graph":
             summary[method].update({k: float(np.mean([r[k] for r in rows.values()]))
                                     for k in ("fps", "latency_p50_ms", "latency_p90_ms")})
@@ -346,11 +349,13 @@ def format_pipeline_table(report: dict) -> str:
         if key in m:
             lines.append(f"| {_LABELS[key]} | {m[key]['smpl_cd_w10']:.2f} | {m[key]['obj_cd_w10']:.2f} |")
     lines += ["", "Every figure (rotation symmetry-aware; translation and body root in the camera frame; ms per "
-              "frame of the method's own stages, the graph's from its first frame to its last output):", "",
+              "frame of the method's own stages, the graph's from its first frame to its last output; the frames scored "
+              "without an object pose, which the object's figures leave out):", "",
               "| method | SMPL w=1 | SMPL w=10 | object w=1 | object w=10 | rot. (sym.) ° | transl. cm | body root cm "
-              "| ms/frame |", "|" + "---|" * 9]
+              "| ms/frame | frames without object |", "|" + "---|" * 10]
     for method, r in m.items():
-        lines.append(f"| {method} | " + " | ".join(f"{r[k]:.2f}" for k in KEYS) + f" | {r['ms_per_frame']:.0f} |")
+        lines.append(f"| {method} | " + " | ".join(f"{r[k]:.2f}" for k in KEYS) + f" | {r['ms_per_frame']:.0f} | "
+                     f"{r.get('frames_without_object', 0)} |")
     if "graph" in m:
         g = m["graph"]
         lines.append(f"\nThe graph (`vistracker run`, one process, {report['threads']} threads): {g['fps']:.2f} frames/s, "

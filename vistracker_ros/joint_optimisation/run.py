@@ -30,11 +30,19 @@ ONLINE_WINDOW, ONLINE_STRIDE, ONLINE_ITERATIONS = 24, 8, 40
 @dataclass
 class ObjectInit:
     """The object stage's start: rotation (T, 3, 3) (HVOP-Net's), translation (T, 3) (SIF-Net's,
-    interpolated over frames without a pose), visibility (T,) (SIF-Net's, 0 without a pose)."""
+    interpolated over frames without a pose), visibility (T,) (SIF-Net's, 0 without a pose);
+    first, the first frame with a SIF-Net pose: the frames before it have no object tracked yet
+    (as in the graph, where HVOP-Net publishes nothing before it) and are not fitted."""
 
     rotation: np.ndarray
     translation: np.ndarray
     visibility: np.ndarray
+    first: int = 0
+
+    def tracked(self) -> "ObjectInit":
+        """The frames from ``first`` on."""
+        f = self.first
+        return ObjectInit(self.rotation[f:], self.translation[f:], self.visibility[f:])
 
 
 # A start whose depth the mask contradicts by more than this (relative) is moved to the mask's.
@@ -271,7 +279,7 @@ def object_init(raw: Results, prefit: Results, infill, template=None,
         for r, t, e in zip(rot, transl, evidence):
             starts.append(start_translation(template, r, t, e, starts[-1] if starts else None))
         transl = np.stack(starts)
-    return ObjectInit(np.asarray(rot, float), transl, vis)
+    return ObjectInit(np.asarray(rot, float), transl, vis, int(idx[0]))
 
 
 def empty_evidence(intrinsics) -> FrameEvidence:
@@ -501,23 +509,33 @@ def fit_object_online(template, evidence: list[FrameEvidence], init: ObjectInit,
     return rot, transl, scale
 
 
-def joint_results(prefit: Results, raw: Results, rotation: np.ndarray, translation: np.ndarray, scale: np.ndarray,
-                  model: BodyModel | None) -> Results:
+def joint_results(prefit: Results, raw: Results, rotation: np.ndarray | None, translation: np.ndarray | None,
+                  scale: np.ndarray | None, model: BodyModel | None, first: int = 0) -> Results:
     """The final results: the prefit's bodies scaled by their window's k (``model`` None: as
     they are), the object poses, SIF-Net's visibility; frames the prefit had not tracked stay
-    not valid."""
+    not valid. rotation (N, 3, 3), translation (N, 3) and k (N,) are those of the frames from
+    ``first`` on (N = T − first); the frames before have no object pose and k 1, as all frames
+    have where rotation is None (no object tracked)."""
     out = Results(body_model=prefit.body_model, object_category=raw.object_category,
                   object_template=raw.object_template, fps=raw.fps)
+    n = len(raw.frames)
+    if rotation is None:
+        first = n
     bodies = prefit.stacked_body()
+    k_all = np.ones(n)
+    if scale is not None:
+        k_all[first:] = scale
     if model is not None:
-        for k in np.unique(scale):
-            sel = np.flatnonzero(scale == k)
+        for k in np.unique(k_all):
+            sel = np.flatnonzero(k_all == k)
             scaled = scale_body(model, {key: v[sel] for key, v in bodies.items()}, float(k))
             for key in bodies:
                 bodies[key][sel] = scaled[key]
     for i, (f, r) in enumerate(zip(prefit.frames, raw.frames)):
+        tracked = i >= first
         out.frames.append(FrameResult(name=f.name, stamp_ns=f.stamp_ns, valid=f.valid,
                                       body={key: bodies[key][i] for key in bodies},
-                                      object_rotation=rotation[i], object_translation=translation[i],
+                                      object_rotation=rotation[i - first] if tracked else None,
+                                      object_translation=translation[i - first] if tracked else None,
                                       object_visibility=r.object_visibility))
     return out
