@@ -153,3 +153,41 @@ def test_messages_an_upstream_node_published_and_that_never_came_are_reported_lo
     finally:
         node.destroy_node()
         peer.destroy_node()
+
+
+def test_messages_that_arrive_before_the_upstreams_first_report_are_not_counted_lost(ros_context, spin_until):
+    """The upstream's first report says 5 published, but 8 have arrived by the time it is heard
+    (the data outran the report): once it reports 8, none is lost; 2 more published and not
+    received are."""
+    from rclpy.node import Node
+    from sensor_msgs.msg import JointState
+
+    from vistracker_ros.nodes.stage import RELIABLE
+
+    node = _CountingNode(context=ros_context, parameter_overrides=[
+        Parameter("loss_grace", value=0.3), Parameter("diagnostics_period", value=0.2)])
+    peer = Node("upstream", context=ros_context)
+    pub = peer.create_publisher(JointState, "body/joint_states", RELIABLE)
+    diag = peer.create_publisher(DiagnosticArray, "/diagnostics", 10)
+    heard: list[DiagnosticStatus] = []
+    peer.create_subscription(DiagnosticArray, "/diagnostics",
+                             lambda m: heard.extend(s for s in m.status if s.hardware_id == "/counting"), 10)
+    executor = SingleThreadedExecutor(context=ros_context)
+    executor.add_node(node)
+    executor.add_node(peer)
+    values = lambda: {kv.key: kv.value for kv in heard[-1].values}  # noqa: E731
+    try:
+        assert spin_until(executor, lambda: pub.get_subscription_count() > 0 and len(heard) > 0)
+        for _ in range(8):
+            pub.publish(JointState())
+        assert spin_until(executor, lambda: node.stats.received == 8)
+        diag.publish(_upstream_report(5))
+        spin_until(executor, lambda: False, timeout=0.4)
+        diag.publish(_upstream_report(8))
+        spin_until(executor, lambda: False, timeout=0.4)
+        assert node.losses() == {"/body/joint_states": 0}
+        diag.publish(_upstream_report(10))
+        assert spin_until(executor, lambda: values().get("lost on /body/joint_states") == "2", timeout=5.0)
+    finally:
+        node.destroy_node()
+        peer.destroy_node()

@@ -135,8 +135,13 @@ class StageNode(Node):
                     if reports is None or count < reports[-1][1]:
                         # First heard, or the upstream restarted (counts from 0): what it published
                         # before is counted from here, against what this node has received by now.
+                        # First heard, no more than the report's count: messages published after the
+                        # report can arrive before it (another topic), and are not owed by it.
+                        received = self._received_on[topic]
+                        if reports is None:
+                            received = min(received, count)
                         reports = by_node[status.hardware_id] = deque(maxlen=32)
-                        self._baseline[(topic, status.hardware_id)] = (count, self._received_on[topic])
+                        self._baseline[(topic, status.hardware_id)] = (count, received)
                     reports.append((now, count))
                     self._upstream_heard[status.hardware_id] = now
 
