@@ -105,20 +105,18 @@ def _upstream_report(count: int, node: str = "/prefit"):
     return DiagnosticArray(status=[status])
 
 
-def test_messages_an_upstream_node_published_and_that_never_came_are_reported_lost(ros_context, spin_until):
-    """The upstream reports 10 published, 6 arrive: after the grace period, 4 are lost on the topic;
-    when the upstream stops reporting, it is named as silent."""
+def _with_upstream(ros_context, **params):
+    """A ``_CountingNode`` with ``params``, and a peer publishing body/joint_states and
+    /diagnostics: (node, peer, its body publisher, its diagnostics publisher, the node's
+    reports heard (DiagnosticStatus), an executor spinning both)."""
     from rclpy.node import Node
     from sensor_msgs.msg import JointState
 
     from vistracker_ros.nodes.stage import RELIABLE
 
-    node = _CountingNode(context=ros_context, parameter_overrides=[
-        Parameter("loss_grace", value=0.3), Parameter("silent_after", value=1.0),
-        Parameter("diagnostics_period", value=0.2)])
+    node = _CountingNode(context=ros_context, parameter_overrides=[Parameter(k, value=v) for k, v in params.items()])
     peer = Node("upstream", context=ros_context)
     pub = peer.create_publisher(JointState, "body/joint_states", RELIABLE)
-    feedback = peer.create_publisher(JointState, "feedback", RELIABLE)
     diag = peer.create_publisher(DiagnosticArray, "/diagnostics", 10)
     heard: list[DiagnosticStatus] = []
     peer.create_subscription(DiagnosticArray, "/diagnostics",
@@ -126,6 +124,19 @@ def test_messages_an_upstream_node_published_and_that_never_came_are_reported_lo
     executor = SingleThreadedExecutor(context=ros_context)
     executor.add_node(node)
     executor.add_node(peer)
+    return node, peer, pub, diag, heard, executor
+
+
+def test_messages_an_upstream_node_published_and_that_never_came_are_reported_lost(ros_context, spin_until):
+    """The upstream reports 10 published, 6 arrive: after the grace period, 4 are lost on the topic;
+    when the upstream stops reporting, it is named as silent."""
+    from sensor_msgs.msg import JointState
+
+    from vistracker_ros.nodes.stage import RELIABLE
+
+    node, peer, pub, diag, heard, executor = _with_upstream(ros_context, loss_grace=0.3, silent_after=1.0,
+                                                            diagnostics_period=0.2)
+    feedback = peer.create_publisher(JointState, "feedback", RELIABLE)
     try:
         assert spin_until(executor, lambda: pub.get_subscription_count() > 0 and len(heard) > 0)
         diag.publish(_upstream_report(0))  # the first report: counts start here
@@ -159,22 +170,9 @@ def test_messages_that_arrive_before_the_upstreams_first_report_are_not_counted_
     """The upstream's first report says 5 published, but 8 have arrived by the time it is heard
     (the data outran the report): once it reports 8, none is lost; 2 more published and not
     received are."""
-    from rclpy.node import Node
     from sensor_msgs.msg import JointState
 
-    from vistracker_ros.nodes.stage import RELIABLE
-
-    node = _CountingNode(context=ros_context, parameter_overrides=[
-        Parameter("loss_grace", value=0.3), Parameter("diagnostics_period", value=0.2)])
-    peer = Node("upstream", context=ros_context)
-    pub = peer.create_publisher(JointState, "body/joint_states", RELIABLE)
-    diag = peer.create_publisher(DiagnosticArray, "/diagnostics", 10)
-    heard: list[DiagnosticStatus] = []
-    peer.create_subscription(DiagnosticArray, "/diagnostics",
-                             lambda m: heard.extend(s for s in m.status if s.hardware_id == "/counting"), 10)
-    executor = SingleThreadedExecutor(context=ros_context)
-    executor.add_node(node)
-    executor.add_node(peer)
+    node, peer, pub, diag, heard, executor = _with_upstream(ros_context, loss_grace=0.3, diagnostics_period=0.2)
     values = lambda: {kv.key: kv.value for kv in heard[-1].values}  # noqa: E731
     try:
         assert spin_until(executor, lambda: pub.get_subscription_count() > 0 and len(heard) > 0)
