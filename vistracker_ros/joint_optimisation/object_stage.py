@@ -99,7 +99,7 @@ class ObjectStageConfig:
     contact_resting: float = 0.1     # λ_c's share in frames resting on the floor (the floor holds them there)
     contact_below: float = 0.08      # ε, metres
     contact_rounds: int = 2          # the contact sets are found anew this many times (iterations split among them)
-    w_touch: float = 1.0e3           # λ_t, on the mean squared gap between a contact vertex's distance to the template and SIF-Net's, m²
+    w_touch: float = 3.0e3           # λ_t, on the mean squared gap between a contact vertex's distance to the template and SIF-Net's, m²
     touch_gate: float = 0.3          # metres: H_i only where the median gap is under this at the round's start (the hands are on it)
     w_floor: float = 1.0e4           # λ_f, on the lowest point's squared height above the floor, m²
     rest_below: float = 0.15         # metres: a lowest point under this at a round's start rests on the floor
