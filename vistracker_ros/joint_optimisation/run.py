@@ -274,12 +274,14 @@ def object_init(raw: Results, prefit: Results, infill, template=None,
         body = prefit.stacked_body()
         symmetry = template.symmetry if template is not None else Symmetry.none()
         rot = infill(ObjectTrack(body_rotations(body), body["transl"], rot, vis, symmetry))
+    first = int(idx[0])
     if template is not None and evidence is not None:
+        # From the first pose on, with no frame before it, as ``JointStream`` starts.
         starts = []
-        for r, t, e in zip(rot, transl, evidence):
+        for r, t, e in zip(rot[first:], transl[first:], evidence[first:]):
             starts.append(start_translation(template, r, t, e, starts[-1] if starts else None))
-        transl = np.stack(starts)
-    return ObjectInit(np.asarray(rot, float), transl, vis, int(idx[0]))
+        transl[first:] = np.stack(starts)
+    return ObjectInit(np.asarray(rot, float), transl, vis, first)
 
 
 def empty_evidence(intrinsics) -> FrameEvidence:
