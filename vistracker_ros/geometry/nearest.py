@@ -17,10 +17,19 @@ def nearest_index(a: torch.Tensor, b: torch.Tensor, b_valid: torch.Tensor | None
     point (``b_valid`` (T, M)), with ``labels`` (T, N), (T, M): of the same label. Without
     the graph."""
     with torch.no_grad():
-        # cdist, not the cheaper |b|² − 2a·b: that one orders near-equal partners otherwise, and
-        # the fits' paths follow such ties (the prefit's person-mask term moved test018's
-        # windowed fit from 5.9 to 13.2 cm at w=10).
-        d = torch.cdist(a, b)
+        # The squared distances as torch.cdist computes them (for sets over 25 points, the matrix
+        # product of the points padded with their squared norms, clamped at 0), less its square
+        # root: the same partners (all 12 million searches of test001's online object stage), and
+        # the root cost a third of the search. The matrix product in numpy, or without the clamp,
+        # is faster and orders near-equal partners otherwise (65 and 116 of those searches); so
+        # does the plain |a|² − 2a·b + |b|², and the fits' paths follow such ties (the prefit's
+        # person-mask term moved test018's windowed fit from 5.9 to 13.2 cm at w=10).
+        if max(a.shape[1], b.shape[1]) <= 25:   # cdist takes the differences themselves there
+            d = torch.cdist(a, b)
+        else:
+            a_norm, b_norm = a.pow(2).sum(-1, keepdim=True), b.pow(2).sum(-1, keepdim=True)
+            d = torch.cat([a.mul(-2), a_norm, torch.ones_like(a_norm)], -1).matmul(
+                torch.cat([b, torch.ones_like(b_norm), b_norm], -1).mT).clamp_min_(0)
         if b_valid is not None:
             d = d.masked_fill(~b_valid[:, None], float("inf"))
         if labels is not None:
