@@ -590,6 +590,10 @@ def test_frames_before_sif_net_first_gives_a_pose_get_no_object_pose_and_the_res
     evidence = [empty_evidence(K)] * lead + _evidence(template, rot, transl, masks)
     init = object_init(raw, raw, None)
     assert init.first == lead and len(init.tracked().rotation) == T
+    seen = []   # HVOP-Net's infill sees the frames from the first pose on, as in the graph
+    with_infill = object_init(raw, raw, lambda track: seen.append(track) or track.object_rot[::-1])
+    assert len(seen) == 1 and len(seen[0]) == T and seen[0].visibility.min() == 0.9
+    assert np.array_equal(with_infill.rotation[lead:], r0[::-1])
     cfg = replace(OFF, w_field=900.0, w_silhouette=1.0, w_accel=1e3)
     r, t, k = fit_object_online(template, evidence[init.first:], init.tracked(), cfg, window=4, stride=2, iterations=30)
     out = joint_results(raw, raw, r, t, k, None, init.first)

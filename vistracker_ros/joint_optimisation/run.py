@@ -270,11 +270,15 @@ def object_init(raw: Results, prefit: Results, infill, template=None,
     transl = np.zeros((len(raw.frames), 3))
     for c in range(3):
         transl[:, c] = np.interp(np.arange(len(raw.frames)), idx, [raw.frames[i].object_translation[c] for i in idx])
+    first = int(idx[0])
     if infill is not None:
+        # From the first pose on, as the graph's HVOP-Net starts: before it the rotation is only
+        # the first one held, at visibility 0, and would shift the infill's clips and smoothing.
         body = prefit.stacked_body()
         symmetry = template.symmetry if template is not None else Symmetry.none()
-        rot = infill(ObjectTrack(body_rotations(body), body["transl"], rot, vis, symmetry))
-    first = int(idx[0])
+        rot = rot.copy()
+        rot[first:] = infill(ObjectTrack(body_rotations(body)[first:], body["transl"][first:], rot[first:],
+                                         vis[first:], symmetry))
     if template is not None and evidence is not None:
         # From the first pose on, with no frame before it, as ``JointStream`` starts.
         starts = []
