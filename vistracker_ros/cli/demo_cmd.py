@@ -17,19 +17,21 @@ import json
 import sys
 from pathlib import Path
 
+from typing import TYPE_CHECKING
+
 import cv2
 import numpy as np
-from scipy.spatial.transform import Rotation
 
-from vistracker_ros.body import BodyParams
-from vistracker_ros.data.behave import BehaveSequence
-from vistracker_ros.data.engine import Engine
 from vistracker_ros.data.programs import PROGRAMS, programs_for
-from vistracker_ros.data.scene import sample_scene, split_pool
-from vistracker_ros.evaluation import evaluate, format_table
 from vistracker_ros.objects import CATEGORIES, build_category
-from vistracker_ros.results import FrameResult, Results, load_results, save_results
-from vistracker_ros.visualization import MeshLayer, draw_meshes
+
+if TYPE_CHECKING:
+    from vistracker_ros.data.behave import BehaveSequence
+    from vistracker_ros.results import Results
+
+# The body model, the data engine, the evaluation and the renderer are imported where used:
+# every `vistracker` command (and each node's process) builds this parser, and importing them
+# here made `vistracker --help` take 6 s.
 
 
 def add_parser(sub) -> None:
@@ -51,6 +53,10 @@ def add_parser(sub) -> None:
 def corrupt(gt: Results, seed: int, noise_m: float = 0.02, drift_m_per_s: float = 0.10,
             rot_noise_deg: float = 5.0) -> Results:
     """A copy with Gaussian translation noise, a depth drift and object rotation noise."""
+    from scipy.spatial.transform import Rotation
+
+    from vistracker_ros.results import FrameResult, Results
+
     rng = np.random.default_rng(seed)
     out = Results(body_model=gt.body_model, object_category=gt.object_category,
                   object_template=gt.object_template, fps=gt.fps)
@@ -67,6 +73,9 @@ def corrupt(gt: Results, seed: int, noise_m: float = 0.02, drift_m_per_s: float 
 
 
 def _overlay(seq: BehaveSequence, results: Results, model, template, index: int, gt: Results) -> np.ndarray:
+    from vistracker_ros.body import BodyParams
+    from vistracker_ros.visualization import MeshLayer, draw_meshes
+
     frame = seq.frame(index)
     f = results.frames[index]
     params = BodyParams.from_numpy({k: v[None] for k, v in f.body.items()})
@@ -95,10 +104,12 @@ def _video_frames_at(path: Path, indices: list[int]) -> dict[int, np.ndarray]:
 
 
 def _video_demo(args: argparse.Namespace) -> int:
-    from vistracker_ros.body import create_body_model
+    from vistracker_ros.body import BodyParams, create_body_model
     from vistracker_ros.geometry import KINECT_K1, CameraIntrinsics
     from vistracker_ros.nodes.graph import run_graph
     from vistracker_ros.objects import load_template
+    from vistracker_ros.results import load_results
+    from vistracker_ros.visualization import MeshLayer, draw_meshes
 
     args.out.mkdir(parents=True, exist_ok=True)
     print(f"tracking {args.video} through the runtime graph with the built-in detector ...")
@@ -140,6 +151,13 @@ def _video_demo(args: argparse.Namespace) -> int:
 def run(args: argparse.Namespace) -> int:
     if args.video is not None:
         return _video_demo(args)
+    from vistracker_ros.data.behave import BehaveSequence
+    from vistracker_ros.data.engine import Engine
+    from vistracker_ros.data.scene import sample_scene, split_pool
+    from vistracker_ros.evaluation import evaluate, format_table
+    from vistracker_ros.nodes.graph import run_graph
+    from vistracker_ros.results import load_results, save_results
+
     if args.object not in CATEGORIES:
         print(f"vistracker demo: error: --object {args.object!r} is not a category the data engine generates "
               f"({', '.join(CATEGORIES)})", file=sys.stderr)
@@ -162,8 +180,6 @@ def run(args: argparse.Namespace) -> int:
     noisy = corrupt(gt, seed=args.seed + 1)
     save_results(gt, args.out / "gt.json")
     save_results(noisy, args.out / "corrupted.json")
-    from vistracker_ros.nodes.graph import run_graph
-
     window = min(32, max(4, args.frames // 2))
     print(f"tracking it through the runtime graph (prefit window {window}, stride {window // 4}) ...")
     summary = run_graph(f"behave:{args.out / 'sequence'}", out=args.out / "results.json", log=lambda *_: None,

@@ -6,10 +6,6 @@ import json
 import math
 from pathlib import Path
 
-from vistracker_ros.config import load_config
-from vistracker_ros.evaluation import evaluate, format_table
-from vistracker_ros.results import load_results
-
 
 def add_parser(sub) -> None:
     p = sub.add_parser("eval", help="evaluate results against ground truth (Chamfer w=1/w=10, rotation, ...)",
@@ -28,6 +24,10 @@ def _finite_or_none(value):
 
 
 def run(args: argparse.Namespace) -> int:
+    from vistracker_ros.config import load_config
+    from vistracker_ros.evaluation import evaluate, format_table
+    from vistracker_ros.results import load_results
+
     cfg = load_config(args.config).get("evaluation", {})
     window = args.window_seconds if args.window_seconds is not None else float(cfg.get("window_seconds", 10.0))
     samples = args.samples if args.samples is not None else int(cfg.get("samples", 10_000))
