@@ -17,6 +17,19 @@ def test_help_lists_the_subcommands(capsys):
         assert cmd in out
 
 
+def test_a_node_command_parses_without_importing_the_body_model_or_roma():
+    """Each node's process is a `vistracker node` command: its parser alone is built, and what
+    it imports leaves out roma (with torch._dynamo, 1.5 s at each start)."""
+    import subprocess
+    import sys
+
+    code = ("import sys; from vistracker_ros.cli.main import build_parser; "
+            "a = build_parser('node').parse_args(['node', 'ingest']); "
+            "print(a.name, 'roma' in sys.modules, 'vistracker_ros.body.model' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split()
+    assert out == ["ingest", "False", "False"]
+
+
 def test_eval_of_ground_truth_against_itself_prints_zeros(tmp_path, short_sequence, capsys):
     save_results(short_sequence, tmp_path / "seq")  # a folder holding results.json
     rc = main(["eval", "--pred", str(tmp_path / "seq"), "--gt", str(tmp_path / "seq" / "results.json"),

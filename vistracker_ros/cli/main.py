@@ -31,20 +31,26 @@ def _user_errors() -> tuple[type[Exception], ...]:
     return (VistrackerError, FileNotFoundError)
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(command: str | None = None) -> argparse.ArgumentParser:
+    """The whole parser, or with ``command`` that subcommand's alone: some build their options
+    from the modules they run (torch and roma among them, seconds to import), and each node's
+    process is a `vistracker node` command."""
     parser = argparse.ArgumentParser(
         prog="vistracker",
         description="Visibility-aware human-object tracking from one RGB camera (VisTracker, CVPR 2023).",
     )
     parser.add_argument("-v", "--verbose", action="store_true", help="log debug messages")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
-    for module in COMMANDS.values():
-        module.add_parser(sub)
+    for name, module in COMMANDS.items():
+        if command in (None, name):
+            module.add_parser(sub)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    argv = sys.argv[1:] if argv is None else argv
+    command = next((a for a in argv if not a.startswith("-")), None)
+    args = build_parser(command if command in COMMANDS else None).parse_args(argv)
     logging.basicConfig(level=logging.DEBUG if args.verbose else logging.INFO,
                         format="%(levelname)s %(name)s: %(message)s")
     try:
