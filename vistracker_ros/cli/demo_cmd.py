@@ -16,7 +16,6 @@ import argparse
 import json
 import sys
 from pathlib import Path
-
 from typing import TYPE_CHECKING
 
 import cv2
@@ -30,7 +29,7 @@ if TYPE_CHECKING:
     from vistracker_ros.results import Results
 
 # The body model, the data engine, the evaluation and the renderer are imported where used:
-# every `vistracker` command (and each node's process) builds this parser, and importing them
+# every `vistracker` command (each node's process too) imports this module, and importing them
 # here made `vistracker --help` take 6 s.
 
 

@@ -276,7 +276,6 @@ def object_init(raw: Results, prefit: Results, infill, template=None,
         # the first one held, at visibility 0, and would shift the infill's clips and smoothing.
         body = prefit.stacked_body()
         symmetry = template.symmetry if template is not None else Symmetry.none()
-        rot = rot.copy()
         rot[first:] = infill(ObjectTrack(body_rotations(body)[first:], body["transl"][first:], rot[first:],
                                          vis[first:], symmetry))
     if template is not None and evidence is not None:
