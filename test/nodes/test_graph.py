@@ -195,3 +195,26 @@ def test_the_executor_is_the_events_one_and_falls_back_where_stderr_is_no_file(r
     executor = make_executor(ros_context)
     assert isinstance(executor, SingleThreadedExecutor)
     executor.spin_once(timeout_sec=0)   # usable
+
+
+def test_a_second_publisher_on_the_graphs_topics_stops_the_run_before_its_first_frame(generated, tmp_path):
+    """Another graph (here one stray node) in the same namespace and ROS domain publishing on a
+    stage's output: the run names the topic and sends nothing, instead of mixing its messages."""
+    import rclpy
+    from rclpy.context import Context
+
+    from vistracker_ros.nodes.graph import GraphError
+
+    folder, _ = generated
+    ctx = Context()
+    rclpy.init(context=ctx)
+    stray = rclpy.create_node("prefit", namespace="/twice", context=ctx)
+    stray.create_publisher(JointState, "body/joint_states_prefit", RELIABLE)
+    try:
+        with pytest.raises(GraphError, match="/twice/body/joint_states_prefit \\(2 publishers, 1 of them"):
+            run_graph(f"behave:{folder}", out=tmp_path / "out.json", namespace="/twice", parameters=SMALL,
+                      drain_timeout=10.0, log=lambda *_: None)
+    finally:
+        stray.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+    assert not (tmp_path / "out.json").exists()

@@ -219,8 +219,11 @@ def run_graph(source: str, out: Path | None = None, record: Path | None = None, 
             f"{source} brings its own masks: ignored")
     run = _GraphRun(source, out, record, processes, namespace, parameters, max_in_flight, drain_timeout, log, rate,
                     restart, object_spec, object_box, fov_deg)
+    started = False
     try:
         run.wait_until_connected()
+        run.check_publishers()
+        started = True
         if subscribers > 0 and not run.spin_until(lambda: run.outside_subscribers() >= subscribers, 30.0):
             log(f"warning: {run.outside_subscribers()} of the {subscribers} expected subscribers to the outputs "
                 "appeared within 30 s; going on")
@@ -235,7 +238,8 @@ def run_graph(source: str, out: Path | None = None, record: Path | None = None, 
             run.replay(rate, frames)
     finally:
         run.finish()
-        summary = run.summarise()
+        # A run refused before its first frame writes no results (--out, --record): it has none.
+        summary = run.summarise() if started else None
         run.close()
     return summary
 
@@ -323,6 +327,23 @@ class _GraphRun:
                               **d.replay(mine, ctx)}
             mine.update({k: v for k, v in run_params.items() if k not in given})
         return params
+
+    def check_publishers(self) -> None:
+        """Raises GraphError where a topic this run publishes on has more publishers than this run
+        has there: a second graph in the same namespace and ROS domain (or a stray node) whose
+        messages would mix with this run's, and take this run's frames. Discovery of a publisher
+        started long before is complete by the time the stages report themselves connected."""
+        rec = self.recorder
+        ours: dict[str, int] = {}
+        for topic in (*(self.src.topics() if self.src is not None else ()), *(t for d in self.graph for t in d.outputs)):
+            name = rec.resolve_topic_name(topic)
+            ours[name] = ours.get(name, 0) + 1
+        extra = {name: n for name in ours if (n := rec.count_publishers(name)) > ours[name]}
+        if extra:
+            listed = ", ".join(f"{name} ({n} publishers, {ours[name]} of them this run's)" for name, n in extra.items())
+            raise GraphError(f"other nodes publish on this run's topics: {listed}. Another vistracker graph in the "
+                             f"namespace '{self.namespace or '/'}' and this ROS domain? Its messages would mix with "
+                             "this run's. Stop it, or give this run another --namespace or ROS_DOMAIN_ID.")
 
     def outside_subscribers(self) -> int:
         """Nodes outside this graph subscribed to any of the stages' outputs."""

@@ -132,6 +132,10 @@ class SourceNode(Node):
                 pub = self._pubs[topic] = self.create_publisher(cls, topic, self._qos)
             pub.publish(msg)
 
+    def topics(self) -> list[str]:
+        """The camera topics it publishes on, in its namespace (/clock, global, is not one)."""
+        return list(self._pubs)
+
     def subscribed(self) -> bool:
         """Whether every camera topic has a subscriber yet (discovery takes a moment)."""
         return all(self._pubs[t].get_subscription_count() > 0 for t in CAMERA_TOPICS)
