@@ -93,6 +93,11 @@ def test_one_output_per_frame_with_its_stamp(replays, name):
     assert all(m.header.frame_id == "camera" for m in got)
     results, summary = out[name]
     assert summary.frames_in == summary.frames_out == 16 and summary.fps > 0
+    # The outputs' own rate leaves out the pipeline's fill (the windows before the first output).
+    assert summary.output_fps > summary.fps
+    lat = summary.latency_ms
+    assert lat["p50_first_quarter"] <= lat["max"] and lat["p50_last_quarter"] <= lat["max"]
+    assert "from the first out to the last" in summary.text()
     # Every stage's final /diagnostics counts every frame, the last stage's too.
     for stage in ("ingest", "prefit", "sifnet", "hvop", "joint", "markers"):
         assert summary.stages[stage]["processed"] == "16", (stage, summary.stages[stage])

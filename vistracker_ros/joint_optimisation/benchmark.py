@@ -154,13 +154,14 @@ def _phosa_like_results(seq, out: Path, frames: int | None, model, progress):
 
 
 def _graph_results(seq_dir: Path, folder: Path, frames: int | None):
-    """The graph over one sequence: its results and {fps, latency_p50_ms, latency_p90_ms, seconds}."""
+    """The graph over one sequence: its results and {fps, output_fps, latency_p50_ms, latency_p90_ms, seconds}."""
     from vistracker_ros.nodes.graph import run_graph
 
     summary = run_graph(f"behave:{seq_dir}", out=folder / "results.json", frames=frames, log=lambda *_: None)
     lat = summary.latency_ms
     return load_results(folder / "results.json"), {
-        "fps": summary.fps, "latency_p50_ms": lat.get("p50", float("nan")), "latency_p90_ms": lat.get("p90", float("nan")),
+        "fps": summary.fps, "output_fps": summary.output_fps, "latency_p50_ms": lat.get("p50", float("nan")),
+        "latency_p90_ms": lat.get("p90", float("nan")),
         "seconds": summary.seconds, "image": list(summary.image_size or ())}
 
 
@@ -239,8 +240,9 @@ def run_pipeline_benchmark(split: Path, out: Path, methods=PIPELINE_METHODS, seq
         # Scored frames the method gave no object pose (the object's figures leave them out).
         summary[method]["frames_without_object"] = int(sum(r.get("frames_without_object", 0) for r in rows.values()))
         if method == "graph":
-            summary[method].update({k: float(np.mean([r[k] for r in rows.values()]))
-                                    for k in ("fps", "latency_p50_ms", "latency_p90_ms")})
+            # (output_fps: not in the rows of runs before it was measured)
+            summary[method].update({k: float(np.nanmean([r.get(k, np.nan) for r in rows.values()]))
+                                    for k in ("fps", "output_fps", "latency_p50_ms", "latency_p90_ms")})
     return {"split": str(split), "sequences": [s.name for s in seqs], "threads": torch.get_num_threads(),
             "config": cfg.to_dict(), "body_stage": None if body is None else body.to_dict(), "methods": summary,
             "per_sequence": per_seq}
@@ -358,8 +360,9 @@ def format_pipeline_table(report: dict) -> str:
                      f"{r.get('frames_without_object', 0)} |")
     if "graph" in m:
         g = m["graph"]
-        lines.append(f"\nThe graph (`vistracker run`, one process, {report['threads']} threads): {g['fps']:.2f} frames/s, "
-                     f"latency p50 {g['latency_p50_ms'] / 1000:.2f} s, p90 {g['latency_p90_ms'] / 1000:.2f} s "
+        lines.append(f"\nThe graph (`vistracker run`, one process, {report['threads']} threads): {g['fps']:.2f} frames/s "
+                     f"from the first frame in to the last out ({g['output_fps']:.2f} from the first out to the last), latency p50 "
+                     f"{g['latency_p50_ms'] / 1000:.2f} s, p90 {g['latency_p90_ms'] / 1000:.2f} s "
                      "(means over the sequences).")
     if "metric_noise" in report:
         n = report["metric_noise"]

@@ -146,7 +146,10 @@ class RunSummary:
     frames_in: int = 0
     frames_out: int = 0
     seconds: float = 0.0
-    fps: float = 0.0
+    fps: float = 0.0            # frames out over ``seconds``: from the first frame in to the last out
+    output_fps: float = 0.0     # the outputs' own rate, first to last (the pipeline's fill, its latency, left out)
+    # p50, p90, max, and the p50 of the first and of the last quarter of the frames (the last
+    # higher: the graph fell behind its source)
     latency_ms: dict[str, float] = field(default_factory=dict)
     image_size: tuple[int, int] | None = None
     stages: dict[str, dict[str, str]] = field(default_factory=dict)
@@ -159,11 +162,14 @@ class RunSummary:
         return asdict(self)
 
     def text(self) -> str:
-        lat = ", ".join(f"{k} {v:.0f} ms" for k, v in self.latency_ms.items())
+        lat = ", ".join(f"{k} {self.latency_ms[k]:.0f} ms" for k in ("p50", "p90", "max") if k in self.latency_ms)
+        if "p50_last_quarter" in self.latency_ms:
+            lat += (f" (p50 of the first / last quarter of the frames {self.latency_ms['p50_first_quarter']:.0f} / "
+                    f"{self.latency_ms['p50_last_quarter']:.0f} ms)")
         size = f" at {self.image_size[0]}x{self.image_size[1]}" if self.image_size else ""
         line = (f"{self.frames_in} frames in, {self.frames_out} out{size} in {self.seconds:.1f} s: {self.fps:.2f} "
-                f"frames/s sustained; latency {lat or 'n/a'} "
-                f"({'one process per node' if self.processes else 'one process'})")
+                f"frames/s from the first in to the last out, {self.output_fps:.2f} from the first out to the last; "
+                f"latency {lat or 'n/a'} ({'one process per node' if self.processes else 'one process'})")
         drops = ", ".join(f"{name} {n}" for name, n in self.dropped.items() if n)
         lost = ", ".join(f"{topic} {n}" for topic, n in self.lost.items() if n)
         return (line + (f"\ndropped frames: {drops} (reasons on /diagnostics and in the log)" if drops else "")
@@ -597,10 +603,14 @@ class _GraphRun:
             start = rec.first_image if self.live and rec.first_image else min(sent.values())
             s.seconds = max(arrivals) - start
             s.fps = s.frames_out / s.seconds if s.seconds > 0 else 0.0
-            lat = 1000 * np.array([rec.arrival[t] - sent[t] for t in rec.bodies if t in sent])
+            span = max(arrivals) - min(arrivals)
+            s.output_fps = (len(arrivals) - 1) / span if span > 0 else 0.0
+            lat = 1000 * np.array([rec.arrival[t] - sent[t] for t in sorted(rec.bodies) if t in sent])
             if len(lat):
+                q = max(1, len(lat) // 4)
                 s.latency_ms = {"p50": float(np.percentile(lat, 50)), "p90": float(np.percentile(lat, 90)),
-                                "max": float(lat.max())}
+                                "max": float(lat.max()), "p50_first_quarter": float(np.median(lat[:q])),
+                                "p50_last_quarter": float(np.median(lat[-q:]))}
         if self.out is not None:
             from vistracker_ros.results import save_results
 
