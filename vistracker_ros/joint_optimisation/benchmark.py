@@ -361,8 +361,8 @@ def format_pipeline_table(report: dict) -> str:
     if "graph" in m:
         g = m["graph"]
         lines.append(f"\nThe graph (`vistracker run`, one process, {report['threads']} threads): {g['fps']:.2f} frames/s "
-                     f"from the first frame in to the last out ({g['output_fps']:.2f} from the first out to the last), latency p50 "
-                     f"{g['latency_p50_ms'] / 1000:.2f} s, p90 {g['latency_p90_ms'] / 1000:.2f} s "
+                     f"from the first frame in to the last out ({g['output_fps']:.2f} from the first out to the "
+                     f"last), latency p50 {g['latency_p50_ms'] / 1000:.2f} s, p90 {g['latency_p90_ms'] / 1000:.2f} s "
                      "(means over the sequences).")
     if "metric_noise" in report:
         n = report["metric_noise"]

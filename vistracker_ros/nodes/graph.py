@@ -341,7 +341,8 @@ class _GraphRun:
         started long before is complete by the time the stages report themselves connected."""
         rec = self.recorder
         ours: dict[str, int] = {}
-        for topic in (*(self.src.topics() if self.src is not None else ()), *(t for d in self.graph for t in d.outputs)):
+        source = self.src.topics() if self.src is not None else []
+        for topic in (*source, *(t for d in self.graph for t in d.outputs)):
             name = rec.resolve_topic_name(topic)
             ours[name] = ours.get(name, 0) + 1
         extra = {name: n for name in ours if (n := rec.count_publishers(name)) > ours[name]}
