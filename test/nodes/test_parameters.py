@@ -68,3 +68,21 @@ def test_a_generated_sequence_tells_the_prefit_its_camera_height_and_pitch():
     for name in ("sifnet", "joint"):
         told = declaration(name).replay(node_parameters(name), RunContext("behave", "seq", sequence=seq))
         assert told["camera_pitch"] == 10.7 and "camera_height" not in told, name
+
+
+def test_a_runs_stage_parameters_come_without_importing_the_stages_modules():
+    """`vistracker run` sets its stages' parameters before it starts them; for a live topic that
+    takes neither torch's optimisation stack (roma, with torch._dynamo) nor a stage's module, and
+    the frames each stage holds come from the configuration (prefit 64 + 2 × 16, joint 24 + 8)."""
+    import subprocess
+    import sys
+
+    code = ("import sys; from vistracker_ros.nodes.graph import node_parameters; "
+            "from vistracker_ros.nodes.stages import GRAPH, RunContext; "
+            "ctx = RunContext('topic', '/cam/image_raw'); "
+            "holds = {d.name: d.holds(node_parameters(d.name)) for d in GRAPH}; "
+            "[d.live(node_parameters(d.name), ctx) for d in GRAPH]; "
+            "print(holds['prefit'], holds['joint'], 'roma' in sys.modules, 'vistracker_ros.prefit' in sys.modules, "
+            "'vistracker_ros.joint_optimisation' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split()
+    assert out == ["96", "32", "False", "False", "False"]

@@ -77,20 +77,29 @@ def _detector_replay(params: dict, ctx: RunContext) -> dict:
             **_object(params, ctx)}
 
 
-def _prefit_holds(params: dict) -> int:
-    from vistracker_ros.prefit.windowed import STRIDE, WINDOW
+def _param_or_default(params: dict, key: str, module: str, name: str) -> int:
+    """params[key], else the constant ``name`` of ``module``, imported only then: the stages'
+    modules import torch (seconds), and `vistracker run` reads this before it starts the nodes."""
+    if key in params:
+        return int(params[key])
+    import importlib
 
-    return int(params.get("window", WINDOW)) + 2 * int(params.get("stride", STRIDE))
+    return int(getattr(importlib.import_module(module), name))
+
+
+def _prefit_holds(params: dict) -> int:
+    return (_param_or_default(params, "window", "vistracker_ros.prefit.windowed", "WINDOW")
+            + 2 * _param_or_default(params, "stride", "vistracker_ros.prefit.windowed", "STRIDE"))
 
 
 def _prefit_detected(params: dict, ctx: RunContext) -> dict:
     # The built-in detector's keypoints are noisier than an upstream OpenPose's: there the
     # person-mask term lowered the windowed CD w=10 on 5 of 6 test sequences (docs/prefit.md),
     # and the lifter trained on MediaPipe's own keypoints starts the fit (docs/detection.md).
-    from vistracker_ros.prefit.lifter import LIFTER_MEDIAPIPE_PATH
-
     if ctx.kind not in DETECTED_SOURCES:
         return {}
+    from vistracker_ros.prefit.lifter import LIFTER_MEDIAPIPE_PATH   # the prefit package: roma, torch._dynamo
+
     return {"silhouette": DETECTED_SILHOUETTE, "lifter": str(LIFTER_MEDIAPIPE_PATH)}
 
 
@@ -136,9 +145,8 @@ def _object(params: dict, ctx: RunContext) -> dict:
 
 
 def _joint_holds(params: dict) -> int:
-    from vistracker_ros.joint_optimisation.run import ONLINE_STRIDE, ONLINE_WINDOW
-
-    return int(params.get("window", ONLINE_WINDOW)) + int(params.get("stride", ONLINE_STRIDE))
+    return (_param_or_default(params, "window", "vistracker_ros.joint_optimisation.run", "ONLINE_WINDOW")
+            + _param_or_default(params, "stride", "vistracker_ros.joint_optimisation.run", "ONLINE_STRIDE"))
 
 
 def _joint_replay(params: dict, ctx: RunContext) -> dict:
