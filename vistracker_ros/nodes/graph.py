@@ -341,9 +341,8 @@ class _GraphRun:
         started long before is complete by the time the stages report themselves connected."""
         rec = self.recorder
         ours: dict[str, int] = {}
-        source = self.src.topics() if self.src is not None else []
-        for topic in (*source, *(t for d in self.graph for t in d.outputs)):
-            name = rec.resolve_topic_name(topic)
+        source = [rec.resolve_topic_name(t) for t in self.src.topics()] if self.src is not None else []
+        for name in (*source, *self._output_topics()):
             ours[name] = ours.get(name, 0) + 1
         extra = {name: n for name in ours if (n := rec.count_publishers(name)) > ours[name]}
         if extra:
@@ -356,12 +355,15 @@ class _GraphRun:
         """Nodes outside this graph subscribed to any of the stages' outputs."""
         rec, ours = self.recorder, {n.get_name() for n in self._nodes()} | set(self.names_in_graph)
         nodes = set()
-        for d in self.graph:
-            for topic in d.outputs:
-                for info in rec.get_subscriptions_info_by_topic(rec.resolve_topic_name(topic)):
-                    if info.node_name not in ours:
-                        nodes.add((info.node_namespace, info.node_name))
+        for topic in set(self._output_topics()):
+            for info in rec.get_subscriptions_info_by_topic(topic):
+                if info.node_name not in ours:
+                    nodes.add((info.node_namespace, info.node_name))
         return len(nodes)
+
+    def _output_topics(self) -> list[str]:
+        """Every stage's outputs, resolved in the run's namespace, once per stage publishing each."""
+        return [self.recorder.resolve_topic_name(t) for d in self.graph for t in d.outputs]
 
     def _nodes(self) -> list:
         return [n for n in (*self.stages.values(), self.recorder, self.bag, self.src) if n is not None]
