@@ -53,6 +53,7 @@ prefit:
     camera_height: 0.0           # the camera's height above the floor, m, where known (a robot's TF): fixes the body's scale (0: unknown)
     camera_pitch: .nan           # the optical axis' angle below the horizon, degrees, where known (a robot's TF): the floor's normal (.nan: fitted)
     silhouette: 0.0              # the person-mask term's weight (0: off); video: and camera: sources set 1
+    smooth: true                 # SmoothNet over each frame as it leaves the window (no added latency)
     lifter: ""                   # the lifter's weights (empty: the packaged one); video: and camera: sources set the MediaPipe-trained one
     flush_after: 1.0
     max_queue: 256

@@ -176,6 +176,38 @@ def test_windowed_fit_matches_the_batch_fit(walking, anny_prefit):
 
 
 @pytest.mark.slow
+def test_the_windowed_fit_smooths_each_frame_as_it_leaves_the_window(walking, anny_prefit):
+    """SmoothNet online: the same frames out, each smoothed from the frames fitted by then,
+    close to SmoothNet over the finished track and with less acceleration than the raw fit."""
+    from vistracker_ros.prefit import fit_windowed
+    from vistracker_ros.prefit.lifter import load_lifter
+    from vistracker_ros.smoothnet import SMOOTHNET_BODY_PATH, load_smoothnet, smooth_body
+
+    seq, gt = walking
+    kp = seq.keypoints()
+    prior, lifter, net = PosePrior.load(), load_lifter(), load_smoothnet(SMOOTHNET_BODY_PATH)
+    cfg = PrefitConfig(init_iterations=20)
+    args = (anny_prefit, kp, seq.intrinsics, prior, cfg, lifter)
+    raw, _ = fit_windowed(*args, window=24, stride=8, iterations=15)
+    online, _ = fit_windowed(*args, window=24, stride=8, iterations=15, smoother=net)
+    offline = smooth_body(net, raw)
+    assert online.transl.shape == raw.transl.shape
+    torch.testing.assert_close(online.shape, raw.shape)  # SmoothNet leaves the shape alone
+    with torch.no_grad():
+        v_raw, v_online, v_offline = (anny_prefit(p).vertices for p in (raw, online, offline))
+
+    def accel(v):
+        return (v[2:] - 2 * v[1:-1] + v[:-2]).norm(dim=-1).mean().item()
+
+    assert accel(v_online) < 0.7 * accel(v_raw), (accel(v_online), accel(v_raw))
+    # 16 frames of lookahead (window − stride) against all of them: a few millimetres apart.
+    assert (v_online - v_offline).norm(dim=-1).mean() < 0.01  # metres
+    # The smoothed track is no farther from the truth than the raw one.
+    gt_transl = gt["transl"]
+    assert _root_drift_cm(online.transl.numpy(), gt_transl) < 1.1 * _root_drift_cm(raw.transl.numpy(), gt_transl)
+
+
+@pytest.mark.slow
 def test_mediapipe_landmarks_are_fitted_in_their_own_layout(walking, anny_prefit):
     """The 33 landmarks of the true bodies (2 px noise) fitted as they are, the lifter starting
     from their BODY_25 mapping: the track as close as the BODY_25 fit's above."""

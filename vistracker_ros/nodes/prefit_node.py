@@ -3,7 +3,8 @@
 Subscribes ``frame/keypoints`` and ``frame/camera_info`` (the ingest node's outputs, one
 stamp per frame), and with ``silhouette`` > 0 (the person-mask term's weight) also
 ``frame/person_mask`` and ``frame/object_mask``. Publishes, per frame and with its stamp and frame_id, ``window`` frames
-after it arrived (or ``flush_after`` seconds after the input stops):
+after it arrived (or ``flush_after`` seconds after the input stops), through the body SmoothNet
+where ``smooth`` is on:
   ``body/joint_states_prefit``  sensor_msgs/JointState, the body encoding of ``messages``
   ``body/pose_prefit``          geometry_msgs/PoseStamped, the root joint in the camera frame
 (the joint optimisation publishes the final ``body/joint_states`` and ``body/pose``)
@@ -51,13 +52,20 @@ class PrefitNode(StageNode):
                             "0: unknown): fixes the body's monocular scale from the floor's plane")
         pitch = self.param("camera_pitch", float("nan"), "the optical axis' angle below the horizon, degrees "
                            "(a robot's TF; NaN: fitted from the feet): the floor's normal")
+        smooth = self.param("smooth", True, "SmoothNet over each frame as it leaves the window (its windows "
+                            "within the fitted frames; no added latency)")
+        smoother = None
+        if smooth:
+            from vistracker_ros.smoothnet import SMOOTHNET_BODY_PATH, load_smoothnet
+
+            smoother = load_smoothnet(SMOOTHNET_BODY_PATH)
         self.cfg = PrefitConfig.from_parameters(floor, level, height, pitch, w_silhouette=silhouette)
         inputs = ["keypoints", "camera_info"] + (["person_mask", "object_mask"] if silhouette > 0 else [])
         log = self.get_logger()
 
         def make_stage() -> PrefitStream:
             return PrefitStream(model, prior, self.cfg, lifter, window, stride, iterations,
-                                max_update_seconds or None, on_restart=log.warning)
+                                max_update_seconds or None, on_restart=log.warning, smoother=smoother)
 
         self.sync = ApproximateSync(inputs, 0, 10,
                                     on_drop=lambda name, stamp, reason: self.reject(_TOPICS[name], stamp, reason))

@@ -57,8 +57,9 @@ def _work(args: tuple[str, str, str, int | None, float | None, float, str, str |
     seq = BehaveSequence(Path(seq_dir))
     base, _, smooth = method.partition("+")
     unsmoothed = out.parent.parent / method_label(base, silhouette, layout, known_floor) / out.name
-    if smooth and (unsmoothed / "metrics.json").exists():
-        # SmoothNet over the base method's finished results: the same numbers as refitting, without the refit.
+    if smooth and base != "windowed" and (unsmoothed / "metrics.json").exists():
+        # SmoothNet over the batch fit's finished results: the same numbers as refitting, without the
+        # refit. The windowed fit smooths each frame as it leaves the window, so it runs again.
         from vistracker_ros.prefit.run import smooth_results
         from vistracker_ros.results import load_results
 

@@ -11,7 +11,8 @@ __all__ = ["METHODS", "run_prefit", "smooth_results"]
 # smplt: Eq. 1 over the whole sequence; windowed: the same over overlapping windows, as
 # online; fixed-depth: CHORE's per-frame baseline; per-frame: each frame placed alone by its
 # keypoints for the sequence's mean lifted shape (the fit's start; PHOSA-like's human).
-# "+smooth" adds SmoothNet to the first two.
+# "+smooth" adds SmoothNet to the first two: after the batch fit, and online to the windowed
+# one (each frame as it leaves the window, ``PrefitWindower``).
 METHODS = ("smplt", "smplt+smooth", "windowed", "windowed+smooth", "fixed-depth", "per-frame")
 
 
@@ -81,11 +82,13 @@ def run_prefit(seq, method: str = "smplt", frames: int | None = None, init: str 
                                     int(section.get("window", WINDOW)) if window is None else window,
                                     int(section.get("stride", STRIDE)) if stride is None else stride,
                                     int(section.get("iterations", ITERATIONS)), max_update_seconds=max_update_seconds,
-                                    silhouettes=silhouettes)
+                                    silhouettes=silhouettes,
+                                    # online, as the prefit node smooths: each frame as it leaves the window
+                                    smoother=load_smoothnet(SMOOTHNET_BODY_PATH) if smooth else None)
     else:
         params, info = fit_sequence(model, keypoints, seq.intrinsics, prior, cfg, lifter=lifter,
                                     silhouettes=silhouettes)
-    if smooth:
+    if smooth and base != "windowed":
         params = smooth_body(load_smoothnet(SMOOTHNET_BODY_PATH), params)
     info["seconds"] = time.perf_counter() - t0
     info["frames"] = len(names)

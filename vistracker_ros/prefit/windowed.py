@@ -12,6 +12,12 @@ publication (shape and distance trade off, so a shape from a few frames misplace
 with the person-mask term (``PrefitConfig.w_silhouette`` and masks pushed with the
 keypoints) the updates before it fit that shape to the masks instead, the first from the
 mean of its frames, each later one from the one before.
+With a SmoothNet (``smoother``), a frame goes out smoothed over the 64-frame windows around
+it (every SMOOTH_STRIDE frames) that lie within what has been fitted: the frames published
+before (as fitted, not as smoothed: SmoothNet was trained on fits) and the window's current
+solution. A frame leaves the window ``window − stride`` frames before the newest one, so with
+the defaults (64 / 16) from three quarters to all of its SmoothNet windows are in reach: close
+to the offline smoothing's result, at no added latency.
 The floor term (``PrefitConfig.w_ground``) pulls each window's lowest feet to one floor
 plane, fitted after every update to the feet of the frames fitted so far (the last
 FLOOR_FRAMES of them), once a whole window has been; the first windows go without it.
@@ -35,6 +41,7 @@ from vistracker_ros.prefit.ground import find_floor, floor_scale, foot_keypoint_
 from vistracker_ros.prefit.prior import PosePrior
 from vistracker_ros.prefit.silhouette import Silhouettes
 from vistracker_ros.runtime.stage import Dropped
+from vistracker_ros.smoothnet import SmoothNet, smooth_body
 
 __all__ = ["ITERATIONS", "NO_PERSON", "STRIDE", "WINDOW", "PrefitStream", "PrefitWindower", "fit_windowed"]
 
@@ -48,6 +55,10 @@ FLOOR_FRAMES = 900
 # With a known camera height, the stream's body is rescaled when a refitted floor is off by
 # more than this (relative): the first fit sets the scale; later refits move it by less.
 RESCALE_TOLERANCE = 0.02
+# The online SmoothNet's windows start every this many frames: the 64 windows of an update at a
+# stride of 1 cost 120 ms at one thread, and a stride of 4 moves the smoothed bodies of the test
+# split's windowed fits by 1.2–2.6 mm from it at a quarter of that.
+SMOOTH_STRIDE = 4
 
 
 def _cat(parts: list[BodyParams]) -> BodyParams:
@@ -76,13 +87,17 @@ class PrefitWindower:
 
     ``max_update_seconds``: stop an update's fit at this time, even before its ``iterations``
     evaluations (None: evaluations alone bound it, and the output does not depend on speed).
+    ``smoother``: the body SmoothNet the published frames go through (None: as fitted).
     """
 
     def __init__(self, model: BodyModel, intrinsics: CameraIntrinsics, prior: PosePrior,
                  cfg: PrefitConfig = PrefitConfig(), lifter=None, window: int = WINDOW, stride: int = STRIDE,
-                 iterations: int = ITERATIONS, max_update_seconds: float | None = None) -> None:
+                 iterations: int = ITERATIONS, max_update_seconds: float | None = None,
+                 smoother: SmoothNet | None = None) -> None:
         check_window(window, stride, iterations, max_update_seconds)
         self.model, self.k, self.prior, self.cfg, self.lifter = model, intrinsics, prior, cfg, lifter
+        self.smoother = smoother
+        self.history: BodyParams | None = None   # the last smoother.window − 1 published frames, as fitted
         # The stream keeps one shape (above), so the windows never refine it; their floor plane
         # comes from the frames before (below), not from a second fit of their own.
         self._window_cfg = replace(cfg, lr=cfg.window_lr, multiscale=cfg.window_multiscale, refine_shape=False,
@@ -214,6 +229,8 @@ class PrefitWindower:
         self.solution = scaled(self.solution)
         if self.context is not None:
             self.context = scaled(self.context)
+        if self.history is not None:   # the smoother's input stays one track, as the context does
+            self.history = scaled(self.history)
         feet, torso = self._solution_feet
         self._solution_feet = (feet * k, torso)
         self._published_feet = deque(((f * k, t) for f, t in self._published_feet), maxlen=self._published_feet.maxlen)
@@ -222,8 +239,12 @@ class PrefitWindower:
         count = min(count, len(self.keypoints))
         if count == 0:
             return []
-        out = [(self.published + i, _rows(self.solution, slice(i, i + 1))) for i in range(count)]
         done = _rows(self.solution, slice(0, count))
+        shown = done if self.smoother is None else self._smoothed(count)
+        out = [(self.published + i, _rows(shown, slice(i, i + 1))) for i in range(count)]
+        if self.smoother is not None:
+            kept = done if self.history is None else _cat([self.history, done])
+            self.history = _rows(kept, slice(-(self.smoother.window - 1), None))
         self.context = _rows(done if self.context is None else _cat([self.context, done]), slice(-2, None))
         self.solution = _rows(self.solution, slice(count, None))
         feet, torso = self._solution_feet
@@ -233,6 +254,16 @@ class PrefitWindower:
         self.silhouettes = self.silhouettes[count:]
         self.published += count
         return out
+
+
+    def _smoothed(self, count: int) -> BodyParams:
+        """The first ``count`` frames of the solution through SmoothNet: the windows (every
+        SMOOTH_STRIDE frames) that hold one of them and lie within the published history and the
+        solution are averaged (``smooth_sequence``), so the history's window − 1 frames are all
+        that can reach them."""
+        track = self.solution if self.history is None else _cat([self.history, self.solution])
+        first = 0 if self.history is None else len(self.history.transl)
+        return _rows(smooth_body(self.smoother, track, SMOOTH_STRIDE), slice(first, first + count))
 
 
 # The one reason the stream gives a frame no body (runtime.Dropped).
@@ -252,9 +283,9 @@ class PrefitStream:
 
     def __init__(self, model: BodyModel, prior: PosePrior, cfg: PrefitConfig = PrefitConfig(), lifter=None,
                  window: int = WINDOW, stride: int = STRIDE, iterations: int = ITERATIONS,
-                 max_update_seconds: float | None = None, on_restart=None) -> None:
+                 max_update_seconds: float | None = None, on_restart=None, smoother: SmoothNet | None = None) -> None:
         check_window(window, stride, iterations, max_update_seconds)  # now, rather than at the first frame
-        self._args = (model, prior, cfg, lifter, window, stride, iterations, max_update_seconds)
+        self._args = (model, prior, cfg, lifter, window, stride, iterations, max_update_seconds, smoother)
         self.cfg, self.on_restart = cfg, on_restart
         self.windower: PrefitWindower | None = None
         self._held: list[tuple[int, bool]] = []  # (stamp, person in view) of the frames in the windower
@@ -271,8 +302,8 @@ class PrefitStream:
                 self.on_restart("camera intrinsics changed: the fit starts over")
             out = self.flush()
         if self.windower is None:
-            model, prior, cfg, lifter, window, stride, iterations, seconds = self._args
-            self.windower = PrefitWindower(model, k, prior, cfg, lifter, window, stride, iterations, seconds)
+            model, prior, cfg, lifter, window, stride, iterations, seconds, smoother = self._args
+            self.windower = PrefitWindower(model, k, prior, cfg, lifter, window, stride, iterations, seconds, smoother)
         self._held.append((stamp_ns, bool(person_in_view(np.asarray(keypoints)[None], self.cfg)[0])))
         person, obj = masks if masks else (None, None)
         silhouette = (Silhouettes([person], [obj], self.cfg.silhouette_samples,
@@ -298,11 +329,13 @@ class PrefitStream:
 def fit_windowed(model: BodyModel, keypoints: np.ndarray, intrinsics: CameraIntrinsics, prior: PosePrior,
                  cfg: PrefitConfig = PrefitConfig(), lifter=None, window: int = WINDOW, stride: int = STRIDE,
                  iterations: int = ITERATIONS, max_update_seconds: float | None = None,
-                 silhouettes: Silhouettes | None = None) -> tuple[BodyParams, dict]:
+                 silhouettes: Silhouettes | None = None, smoother: SmoothNet | None = None) -> tuple[BodyParams, dict]:
     """A whole sequence through the windower, as a live stream would go: (T, K, 3) → T bodies,
     and the update count and times (s), with the last floor plane where one was found.
-    ``silhouettes``: the T frames' masks, for the person-mask term (``cfg.w_silhouette``)."""
-    w = PrefitWindower(model, intrinsics, prior, cfg, lifter, window, stride, iterations, max_update_seconds)
+    ``silhouettes``: the T frames' masks, for the person-mask term (``cfg.w_silhouette``);
+    ``smoother``: the body SmoothNet over the published frames (``PrefitWindower``)."""
+    w = PrefitWindower(model, intrinsics, prior, cfg, lifter, window, stride, iterations, max_update_seconds,
+                       smoother)
     frames = []
     for i, kp in enumerate(keypoints):
         frames += w.push(kp, None if silhouettes is None else silhouettes.rows(slice(i, i + 1)))
