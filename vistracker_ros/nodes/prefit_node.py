@@ -33,6 +33,7 @@ class PrefitNode(StageNode):
         from vistracker_ros.prefit import PosePrior, PrefitConfig
         from vistracker_ros.prefit.lifter import load_lifter
         from vistracker_ros.prefit.windowed import ITERATIONS, STRIDE, WINDOW, PrefitStream
+        from vistracker_ros.smoothnet import SMOOTHNET_BODY_PATH, load_smoothnet
 
         window, stride, iterations, max_update_seconds = self.window_parameters(WINDOW, STRIDE, ITERATIONS, 0.45)
         flush_after = self.param("flush_after", 1.0, "seconds without input after which pending frames go out")
@@ -54,11 +55,7 @@ class PrefitNode(StageNode):
                            "(a robot's TF; NaN: fitted from the feet): the floor's normal")
         smooth = self.param("smooth", True, "SmoothNet over each frame as it leaves the window (its windows "
                             "within the fitted frames; no added latency)")
-        smoother = None
-        if smooth:
-            from vistracker_ros.smoothnet import SMOOTHNET_BODY_PATH, load_smoothnet
-
-            smoother = load_smoothnet(SMOOTHNET_BODY_PATH)
+        smoother = load_smoothnet(SMOOTHNET_BODY_PATH) if smooth else None
         self.cfg = PrefitConfig.from_parameters(floor, level, height, pitch, w_silhouette=silhouette)
         inputs = ["keypoints", "camera_info"] + (["person_mask", "object_mask"] if silhouette > 0 else [])
         log = self.get_logger()

@@ -73,6 +73,7 @@ def run_prefit(seq, method: str = "smplt", frames: int | None = None, init: str 
                                   keypoints=keypoints, layout=layout)
     t0 = time.perf_counter()
     info: dict = {}
+    smoother = load_smoothnet(SMOOTHNET_BODY_PATH) if smooth else None
     if base == "fixed-depth":
         params = fit_fixed_depth(model, keypoints, seq.intrinsics, prior, cfg, lifter)
     elif base == "per-frame":
@@ -84,12 +85,12 @@ def run_prefit(seq, method: str = "smplt", frames: int | None = None, init: str 
                                     int(section.get("iterations", ITERATIONS)), max_update_seconds=max_update_seconds,
                                     silhouettes=silhouettes,
                                     # online, as the prefit node smooths: each frame as it leaves the window
-                                    smoother=load_smoothnet(SMOOTHNET_BODY_PATH) if smooth else None)
+                                    smoother=smoother)
     else:
         params, info = fit_sequence(model, keypoints, seq.intrinsics, prior, cfg, lifter=lifter,
                                     silhouettes=silhouettes)
-    if smooth and base != "windowed":
-        params = smooth_body(load_smoothnet(SMOOTHNET_BODY_PATH), params)
+    if smoother is not None and base != "windowed":
+        params = smooth_body(smoother, params)
     info["seconds"] = time.perf_counter() - t0
     info["frames"] = len(names)
     arrays = params.numpy()

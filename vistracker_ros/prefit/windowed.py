@@ -255,7 +255,6 @@ class PrefitWindower:
         self.published += count
         return out
 
-
     def _smoothed(self, count: int) -> BodyParams:
         """The first ``count`` frames of the solution through SmoothNet: the windows (every
         SMOOTH_STRIDE frames) that hold one of them and lie within the published history and the
