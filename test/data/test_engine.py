@@ -196,3 +196,25 @@ def test_palms_under_an_object_set_its_roll():
     _follow_hands(rot, trans, grip, palms, normals[None], np.ones((1, 2), bool), np.ones(1), np.zeros(1, bool), standoff)
     np.testing.assert_allclose(rot[0], roll, atol=1e-6)
     np.testing.assert_allclose(trans[0], 0.0, atol=1e-6)
+
+
+@pytest.mark.parametrize("program, category, seed, phases", [
+    ("drag_by_handle", "suitcase", 10, {"tip", "drag", "release"}), ("carry_long", "boxlong", 3, {"lift", "put_down"})])
+def test_the_object_moves_without_jumps(engine, program, category, seed, phases):
+    """The realised object (after the hands are followed and the body cleared) moves at most a
+    few centimetres a frame: through the tip and the drag, when let go, and through a lift and a
+    put-down. Before, a tipped suitcase was lifted 61 cm to the hand and dropped back in one
+    frame, one let go jumped back 39 cm to where its script had it, and a long box carried
+    swung 25 cm in a frame as the body was cleared out of it."""
+    from vistracker_ros.data.scene import sample_scene, split_pool
+
+    spec = sample_scene(seed, "test", program, category, split_pool("test", 0))
+    inter, _ = engine.interaction(spec, 150, 30.0)
+    assert phases <= set(inter.phase), set(inter.phase)
+    step = np.linalg.norm(np.diff(inter.object_translation, axis=0), axis=1)
+    assert step.max() < 0.12, (step.max(), inter.phase[int(step.argmax()) + 1])
+    if program == "drag_by_handle":   # tipped and dragged on its wheels: its lowest point on the floor
+        template = build_category(category)
+        low = np.array([(template.vertices @ r.T + t)[:, 1].min() for r, t, p in
+                        zip(inter.object_rotation, inter.object_translation, inter.phase) if p in ("tip", "drag")])
+        assert np.abs(low).max() < 0.01, np.abs(low).max()

@@ -92,6 +92,9 @@ def _blend(a, b, w):
     return slerp([w]).as_matrix()[0], (1 - w) * ta + w * tb
 
 
+PUT_MIN_FRAMES = 15   # the fewest frames an object takes from the hands to the floor (half a second)
+
+
 def _object_track(plan: Plan, root_r, root_t, template_v):
     t_count = len(root_t)
     rot, trans = np.zeros((t_count, 3, 3)), np.zeros((t_count, 3))
@@ -107,6 +110,10 @@ def _object_track(plan: Plan, root_r, root_t, template_v):
             b = _to_world(mode[2], root_r[i], root_t[i], template_v)
             rot[i], trans[i] = _blend(a, b, mode[3])
             follow[i] = mode[3] if mode[1][0] == "floor" else 1 - mode[3]
+            if "push" in (mode[1][0], mode[2][0]):
+                # Tipped from resting to pushed: it pivots on the floor, where the hands cannot lift it.
+                trans[i][1] = -(template_v @ rot[i].T)[:, 1].min()
+                floor_bound[i] = True
         elif kind == "put":
             # Down onto the floor below where the object is at the end of the phase, upright.
             end = i
@@ -118,7 +125,8 @@ def _object_track(plan: Plan, root_r, root_t, template_v):
                 r0 = yaw_matrix(yaw)
                 placed = (r0, np.array([t_end[0], -(template_v @ r0.T)[:, 1].min(), t_end[2]]))
                 start = i
-            w = (i - start + 1) / (end - start + 1)
+            # A put-down the sequence's end cuts short stops partway down, not dropped to the floor.
+            w = (i - start + 1) / max(end - start + 1, PUT_MIN_FRAMES)
             w = w * w * (3 - 2 * w)
             rot[i], trans[i] = _blend(_to_world(mode[1], root_r[i], root_t[i], template_v), placed, w)
             follow[i] = 1 - w
@@ -141,6 +149,23 @@ def _object_track(plan: Plan, root_r, root_t, template_v):
             follow[i] = 1.0 if kind in ("carry", "push") else 0.0
             floor_bound[i] = kind == "push"
     return rot, trans, follow, floor_bound
+
+
+def _place_where_left(plan: Plan, rot, trans, template_v) -> None:
+    """Each run of resting ('placed') frames at the pose of the frame before it, on the floor.
+
+    ``_object_track`` places them before the hands are followed; a dragged object that followed
+    the hands 35 cm off its scripted path would otherwise jump back when let go."""
+    modes = plan.script.mode
+    left = None
+    for i in range(1, len(trans)):
+        if modes[i][0] != "placed":
+            left = None
+            continue
+        if left is None:
+            r0 = rot[i - 1].copy()
+            left = (r0, np.array([trans[i - 1][0], -(template_v @ r0.T)[:, 1].min(), trans[i - 1][2]]))
+        rot[i], trans[i] = left
 
 
 def _solve_strided(ik: HandIK, params: BodyParams, points, normals, active, clearance_for, stride: int = 3):
@@ -168,27 +193,55 @@ def _solve_strided(ik: HandIK, params: BodyParams, points, normals, active, clea
     return BodyParams(params.global_orient, body_pose, params.transl, params.shape), residual
 
 
+# The clearance shifts are smoothed over this many frames (Gaussian σ): the mean normal of the
+# body vertices inside an object turns from frame to frame, and a shift found per frame swung
+# a carried box by 25 cm in one frame (test000 of the benchmark, 2026-12-25).
+CLEAR_SMOOTH_FRAMES = 3.0
+CLEAR_PASSES = 3
+
+
+def _clearance(rot, trans, vertices, surface: SurfaceDistance, floor_bound: bool, margin: float) -> np.ndarray:
+    """(3,) the shift that takes one frame's object out of the body (along the object normals
+    where body vertices sink in, a few rounds), zero where none does."""
+    total = np.zeros(3)
+    for _ in range(3):
+        local = (vertices - (trans + total)) @ rot
+        near = np.flatnonzero(np.all(np.abs(local) < np.abs(surface.bounds).max(0) + 0.05, axis=1))
+        if not len(near):
+            break
+        d, _, n = surface.closest(local[near])
+        inside = d < 0
+        if not inside.any():
+            break
+        away = -(rot @ n[inside].mean(0))
+        away /= max(np.linalg.norm(away), 1e-9)
+        shift = away * (margin - d[inside].min())
+        if floor_bound:
+            shift[1] = 0.0
+        total += shift
+    return total
+
+
 def _clear_body(rot, trans, vertices, surface: SurfaceDistance, follow, floor_bound, margin: float = 0.015) -> None:
-    """Slide a held object out of the body: along the object normals where body vertices sink in.
+    """Slide a held object out of the body, smoothly over time: each pass finds every held
+    frame's shift out of the body, smooths the shifts over time and applies them, scaled by
+    ``follow``; the next pass removes what the smoothing left.
 
     The margin covers the full mesh, which bulges a little beyond the fitting one used here.
     """
-    for i in np.flatnonzero(follow > 0):
-        for _ in range(3):
-            local = (vertices[i] - trans[i]) @ rot[i]
-            near = np.flatnonzero(np.all(np.abs(local) < np.abs(surface.bounds).max(0) + 0.05, axis=1))
-            if not len(near):
-                break
-            d, _, n = surface.closest(local[near])
-            inside = d < 0
-            if not inside.any():
-                break
-            away = -(rot[i] @ n[inside].mean(0))
-            away /= max(np.linalg.norm(away), 1e-9)
-            shift = away * (margin - d[inside].min())
-            if floor_bound[i]:
-                shift[1] = 0.0
-            trans[i] = trans[i] + follow[i] * shift
+    from scipy.ndimage import gaussian_filter1d
+
+    held = np.flatnonzero(follow > 0)
+    if not len(held):
+        return
+    for _ in range(CLEAR_PASSES):
+        need = np.zeros((len(trans), 3))
+        for i in held:
+            need[i] = _clearance(rot[i], trans[i], vertices[i], surface, bool(floor_bound[i]), margin)
+        if not need.any():
+            break
+        smooth = gaussian_filter1d(need, CLEAR_SMOOTH_FRAMES, axis=0, mode="nearest")
+        trans[held] += follow[held, None] * smooth[held]
 
 
 def _follow_hands(rot, trans, grip, palms, palm_normals, active, follow, floor_bound, standoff):
@@ -287,6 +340,8 @@ def realise(plan: Plan, model: AnnyBody, shape: np.ndarray, style: np.ndarray, t
                       follow[rows], floor_bound[rows], standoff)
         _clear_body(r_rows, t_rows, vertices.numpy(), surface, follow[rows], floor_bound[rows])
         rot[rows], trans[rows] = r_rows, t_rows
+        _place_where_left(plan, rot, trans, template_v)
+        r_rows, t_rows = rot[rows], trans[rows]
         normals = np.einsum("tij,kj->tki", r_rows, grip.normals)
         points = np.einsum("tij,kj->tki", r_rows, grip.points) + t_rows[:, None] - standoff * normals
         solved, residual = _solve_strided(ik, solved, points, normals, weight[rows] > 0, clearance_for)
