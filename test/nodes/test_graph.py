@@ -17,7 +17,10 @@ from vistracker_ros.results import load_results
 # Every test here shares the replays of one module fixture (about a minute).
 pytestmark = pytest.mark.slow
 
-SMALL = {"prefit": {"window": 8, "stride": 4, "iterations": 5, "flush_after": 0.5}}
+# No flush_after here: a replay flushes at the end of the stream, and a user's flush_after
+# wins over the replay's; an idle flush after 0.5 s came when the machine was busy, and the
+# processes' bodies then differed by 0.03 rad (one run in six of this file and test_live.py).
+SMALL = {"prefit": {"window": 8, "stride": 4, "iterations": 5}}
 
 
 class _Listener:
@@ -43,6 +46,16 @@ class _Listener:
     def _spin(self) -> None:
         while not self.done.is_set():
             self.executor.spin_once(timeout_sec=0.02)
+
+    def wait_for(self, count: int, timeout: float = 20.0) -> None:
+        """Until ``count`` messages came or ``timeout`` seconds passed: the graph returns once its
+        own collector has every frame, while on a busy machine this thread may not have taken
+        the last ones from its queue yet (5 of 16 had been, in one run of twelve)."""
+        import time
+
+        deadline = time.monotonic() + timeout
+        while len(self.got) < count and time.monotonic() < deadline:
+            time.sleep(0.05)
 
     def close(self) -> None:
         import rclpy
@@ -77,6 +90,7 @@ def replays(generated, tmp_path_factory):
                                 record=tmp / f"{name}.mcap" if name == "folder" else None,
                                 parameters=parameters, drain_timeout=10.0, log=lambda *_: None, subscribers=1,
                                 object_spec=spec)
+            listener.wait_for(summary.frames_out)
         finally:
             listener.close()
         out[name], heard[name] = (load_results(tmp / f"{name}.json"), summary), listener.got
