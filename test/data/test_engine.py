@@ -199,13 +199,13 @@ def test_palms_under_an_object_set_its_roll():
 
 
 @pytest.mark.parametrize("program, category, seed, phases", [
-    ("drag_by_handle", "suitcase", 10, {"tip", "drag", "release"}), ("carry_long", "boxlong", 3, {"lift", "put_down"})])
+    ("drag_by_handle", "suitcase", 3, {"tip", "drag", "release"}), ("carry_long", "boxlong", 3, {"lift", "put_down"})])
 def test_the_object_moves_without_jumps(engine, program, category, seed, phases):
     """The realised object (after the hands are followed and the body cleared) moves at most a
     few centimetres a frame: through the tip and the drag, when let go, and through a lift and a
     put-down. Before, a tipped suitcase was lifted 61 cm to the hand and dropped back in one
-    frame, one let go jumped back 39 cm to where its script had it, and a long box carried
-    swung 25 cm in a frame as the body was cleared out of it."""
+    frame, one let go jumped back 39 cm to where its script had it (and stayed tipped on its
+    edge), and a long box carried swung 25 cm in a frame as the body was cleared out of it."""
     from vistracker_ros.data.scene import sample_scene, split_pool
 
     spec = sample_scene(seed, "test", program, category, split_pool("test", 0))
@@ -218,3 +218,9 @@ def test_the_object_moves_without_jumps(engine, program, category, seed, phases)
         low = np.array([(template.vertices @ r.T + t)[:, 1].min() for r, t, p in
                         zip(inter.object_rotation, inter.object_translation, inter.phase) if p in ("tip", "drag")])
         assert np.abs(low).max() < 0.01, np.abs(low).max()
+        # Let go, it falls back onto its base: upright from SETTLE_FRAMES after the release on.
+        from vistracker_ros.data.interaction import SETTLE_FRAMES
+
+        first = inter.phase.index("release")
+        assert (inter.object_rotation[:first, 1, 1] < 0.9).any()        # tipped before
+        assert inter.object_rotation[first + SETTLE_FRAMES:, 1, 1].min() > 0.999

@@ -100,7 +100,7 @@ def _object_track(plan: Plan, root_r, root_t, template_v):
     rot, trans = np.zeros((t_count, 3, 3)), np.zeros((t_count, 3))
     follow = np.zeros(t_count)   # how far the object follows the hands (0: it rests on the floor)
     floor_bound = np.zeros(t_count, bool)
-    placed = None
+    placed, since = None, 0
     modes = plan.script.mode
     for i in range(t_count):
         mode = modes[i]
@@ -131,10 +131,10 @@ def _object_track(plan: Plan, root_r, root_t, template_v):
             rot[i], trans[i] = _blend(_to_world(mode[1], root_r[i], root_t[i], template_v), placed, w)
             follow[i] = 1 - w
         elif kind == "placed":
-            if placed is None:  # left where it last was, on the floor
-                r0 = rot[i - 1]
-                placed = (r0, np.array([trans[i - 1][0], -(template_v @ r0.T)[:, 1].min(), trans[i - 1][2]]))
-            rot[i], trans[i] = placed
+            if placed is None:  # left where it last was
+                placed = (rot[i - 1], trans[i - 1])
+            since = i if modes[i - 1][0] != "placed" else since
+            rot[i], trans[i] = _let_go(*placed, template_v, i - since)
         elif kind == "ball":
             _, u, hand_y, side, ahead = mode
             radius = np.ptp(template_v[:, 1]) / 2
@@ -151,21 +151,31 @@ def _object_track(plan: Plan, root_r, root_t, template_v):
     return rot, trans, follow, floor_bound
 
 
+SETTLE_FRAMES = 8   # a tipped object let go falls back onto its base in this many frames
+
+
+def _let_go(rotation, translation, template_v, k: int) -> tuple[np.ndarray, np.ndarray]:
+    """The pose k frames (0, 1, ...) after an object is let go at (rotation, translation): on
+    the floor and, tilted (a suitcase dragged on its wheels), turned back onto its base over
+    SETTLE_FRAMES frames by the least turn that stands its up axis y vertical, faster as it falls."""
+    upright = Rotation.align_vectors([[0.0, 1.0, 0.0]], [rotation[:, 1]])[0]
+    w = min(1.0, (k + 1) / SETTLE_FRAMES) ** 2
+    r = (Rotation.from_rotvec(upright.as_rotvec() * w) * Rotation.from_matrix(rotation)).as_matrix()
+    return r, np.array([translation[0], -(template_v @ r.T)[:, 1].min(), translation[2]])
+
+
 def _place_where_left(plan: Plan, rot, trans, template_v) -> None:
-    """Each run of resting ('placed') frames at the pose of the frame before it, on the floor.
+    """Each run of resting ('placed') frames from the pose of the frame before it (``_let_go``).
 
     ``_object_track`` places them before the hands are followed; a dragged object that followed
     the hands 35 cm off its scripted path would otherwise jump back when let go."""
     modes = plan.script.mode
-    left = None
     for i in range(1, len(trans)):
         if modes[i][0] != "placed":
-            left = None
             continue
-        if left is None:
-            r0 = rot[i - 1].copy()
-            left = (r0, np.array([trans[i - 1][0], -(template_v @ r0.T)[:, 1].min(), trans[i - 1][2]]))
-        rot[i], trans[i] = left
+        if modes[i - 1][0] != "placed":
+            left, since = (rot[i - 1].copy(), trans[i - 1].copy()), i
+        rot[i], trans[i] = _let_go(*left, template_v, i - since)
 
 
 def _solve_strided(ik: HandIK, params: BodyParams, points, normals, active, clearance_for, stride: int = 3):
