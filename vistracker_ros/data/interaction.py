@@ -10,6 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import torch
+from scipy.ndimage import gaussian_filter1d
 from scipy.spatial.transform import Rotation, Slerp
 
 from vistracker_ros.body import BodyParams
@@ -234,13 +235,11 @@ def _clearance(rot, trans, vertices, surface: SurfaceDistance, floor_bound: bool
 
 def _clear_body(rot, trans, vertices, surface: SurfaceDistance, follow, floor_bound, margin: float = 0.015) -> None:
     """Slide a held object out of the body, smoothly over time: each pass finds every held
-    frame's shift out of the body, smooths the shifts over time and applies them, scaled by
-    ``follow``; the next pass removes what the smoothing left.
+    frame's shift out of the body, smooths the shifts along the frames given (those the hands
+    engage) and applies them, scaled by ``follow``; the next pass removes what the smoothing left.
 
     The margin covers the full mesh, which bulges a little beyond the fitting one used here.
     """
-    from scipy.ndimage import gaussian_filter1d
-
     held = np.flatnonzero(follow > 0)
     if not len(held):
         return
