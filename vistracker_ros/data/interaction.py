@@ -101,7 +101,7 @@ def _object_track(plan: Plan, root_r, root_t, template_v):
     rot, trans = np.zeros((t_count, 3, 3)), np.zeros((t_count, 3))
     follow = np.zeros(t_count)   # how far the object follows the hands (0: it rests on the floor)
     floor_bound = np.zeros(t_count, bool)
-    placed, since = None, 0
+    placed = None
     modes = plan.script.mode
     for i in range(t_count):
         mode = modes[i]
@@ -126,16 +126,14 @@ def _object_track(plan: Plan, root_r, root_t, template_v):
                 r0 = yaw_matrix(yaw)
                 placed = (r0, np.array([t_end[0], -(template_v @ r0.T)[:, 1].min(), t_end[2]]))
                 start = i
-            # A put-down the sequence's end cuts short stops partway down, not dropped to the floor.
-            w = (i - start + 1) / max(end - start + 1, PUT_MIN_FRAMES)
+            # A put-down the sequence's end cuts short stops partway down, not dropped to the floor;
+            # one followed by frames at rest reaches it.
+            w = (i - start + 1) / (max(end - start + 1, PUT_MIN_FRAMES) if end == t_count - 1 else end - start + 1)
             w = w * w * (3 - 2 * w)
             rot[i], trans[i] = _blend(_to_world(mode[1], root_r[i], root_t[i], template_v), placed, w)
             follow[i] = 1 - w
         elif kind == "placed":
-            if placed is None:  # left where it last was
-                placed = (rot[i - 1], trans[i - 1])
-            since = i if modes[i - 1][0] != "placed" else since
-            rot[i], trans[i] = _let_go(*placed, template_v, i - since)
+            pass   # where the frame before each run left it: _place_where_left, below
         elif kind == "ball":
             _, u, hand_y, side, ahead = mode
             radius = np.ptp(template_v[:, 1]) / 2
@@ -149,6 +147,7 @@ def _object_track(plan: Plan, root_r, root_t, template_v):
             rot[i], trans[i] = _to_world(mode, root_r[i], root_t[i], template_v)
             follow[i] = 1.0 if kind in ("carry", "push") else 0.0
             floor_bound[i] = kind == "push"
+    _place_where_left(plan, rot, trans, template_v)
     return rot, trans, follow, floor_bound
 
 
@@ -166,10 +165,9 @@ def _let_go(rotation, translation, template_v, k: int) -> tuple[np.ndarray, np.n
 
 
 def _place_where_left(plan: Plan, rot, trans, template_v) -> None:
-    """Each run of resting ('placed') frames from the pose of the frame before it (``_let_go``).
-
-    ``_object_track`` places them before the hands are followed; a dragged object that followed
-    the hands 35 cm off its scripted path would otherwise jump back when let go."""
+    """Each run of resting ('placed') frames from the pose of the frame before it (``_let_go``):
+    in ``_object_track``, and again once the hands are followed (a dragged object that followed
+    them 35 cm off its scripted path would otherwise jump back when let go)."""
     modes = plan.script.mode
     for i in range(1, len(trans)):
         if modes[i][0] != "placed":
